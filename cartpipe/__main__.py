@@ -1,0 +1,5 @@
+import sys
+
+from cartpipe.cli import main
+
+sys.exit(main())

@@ -1,0 +1,217 @@
+"""The ``cartpipe`` command line.
+
+Exit codes: 0 success; 1 internal error (a bug: please report it); 2 bad user input
+(pipeline, files, parameters), with one message naming the file, step and line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import traceback
+from pathlib import Path
+
+import cartpipe
+from cartpipe.errors import UserError
+
+EXIT_OK, EXIT_INTERNAL, EXIT_USER = 0, 1, 2
+
+
+def bind_inputs(pipeline, arguments):
+    """Map command-line input arguments to the pipeline's declared inputs.
+
+    Parameters
+    ----------
+    pipeline : Pipeline
+    arguments : list of str
+        Either paths in declared order, ``name=path`` items, or one specimen folder
+        whose files are matched by each input's ``glob`` (default ``*name*``).
+
+    Returns
+    -------
+    dict
+        Input name -> Path.
+    """
+    names = [decl.name for decl in pipeline.inputs]
+    if len(arguments) == 1 and Path(arguments[0]).is_dir():
+        return bind_folder(pipeline, Path(arguments[0]))
+    bindings, positional = {}, []
+    for argument in arguments:
+        name, sep, path = argument.partition("=")
+        if sep and name in names:
+            if name in bindings:
+                raise UserError(f"input {name} is given twice")
+            bindings[name] = Path(path)
+        elif sep and not Path(argument).exists():
+            raise UserError(f"{argument}: the pipeline has no input {name!r} (inputs: {', '.join(names) or 'none'})")
+        else:
+            positional.append(Path(argument))
+    free = [n for n in names if n not in bindings]
+    if len(positional) > len(free):
+        raise UserError(f"{len(positional)} input files given, the pipeline takes {len(names)} "
+                        f"({', '.join(names) or 'none'})")
+    bindings.update(zip(free, positional))
+    return bindings
+
+
+def bind_folder(pipeline, folder):
+    """Bind each input to the one file in ``folder`` matching its glob (none or several is an error)."""
+    bindings = {}
+    for decl in pipeline.inputs:
+        pattern = decl.glob or f"*{decl.name}*"
+        matches = sorted(p for p in folder.glob(pattern) if p.is_file() and not p.name.startswith("."))
+        if len(matches) != 1:
+            found = ", ".join(p.name for p in matches) or "no file"
+            raise UserError(f"{folder}: input {decl.name} (glob {pattern!r}) matches {found}",
+                            hint="exactly one file must match; rename files or pass NAME=PATH")
+        bindings[decl.name] = matches[0]
+    return bindings
+
+
+def _registry(args):
+    from cartpipe.registry import default_registry
+
+    return default_registry(args.kernels or ())
+
+
+def cmd_run(args):
+    from cartpipe.check import parse_overrides
+    from cartpipe.executor import RESULT_FILE, run_pipeline
+    from cartpipe.pipeline import load_pipeline
+
+    pipeline = load_pipeline(args.pipeline)
+    registry = _registry(args)
+    bindings = bind_inputs(pipeline, args.inputs)
+    document = run_pipeline(pipeline, registry, bindings, parse_overrides(args.set),
+                            out_dir=Path(args.out) if args.out else None, quiet=args.quiet or args.json)
+    if args.json:
+        json.dump(document, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(format_results(document))
+        if args.out:
+            print(f"\nwritten: {Path(args.out) / RESULT_FILE}")
+    return EXIT_OK
+
+
+def format_results(document) -> str:
+    """The result document as a short table for a terminal."""
+    rows = [(name, _format_value(r["value"]), r["unit"]) for name, r in document["results"].items()]
+    width = max([len(r[0]) for r in rows] + [6])
+    lines = [f"{document['pipeline']['name']}  (cartpipe {document['cartpipe_version']}, "
+             f"{document['seconds_total']:.2f} s, peak {document['peak_memory_mb']:.0f} MB)"]
+    for name, info in document["inputs"].items():
+        lines.append(f"  input {name}: {info['path']}")
+    lines.append("")
+    lines += [f"  {name:<{width}}  {value:>14}  {unit}" for name, value, unit in rows] or ["  (no results)"]
+    for warning in document["warnings"]:
+        lines.append(f"  warning: {warning}")
+    return "\n".join(lines)
+
+
+def _format_value(value):
+    if value is None:
+        return "n/a"
+    return f"{value:.6g}" if abs(value) < 1e6 else f"{value:.6e}"
+
+
+def cmd_validate(args):
+    from cartpipe.check import check, parse_overrides
+    from cartpipe.pipeline import load_pipeline
+
+    pipeline = load_pipeline(args.pipeline)
+    result = check(pipeline, _registry(args), parse_overrides(args.set))
+    if result.errors:
+        for error in result.errors:
+            print(f"cartpipe: error: {error}", file=sys.stderr)
+        return EXIT_USER
+    print(f"{args.pipeline}: ok ({len(pipeline.steps)} steps; inputs: "
+          f"{', '.join(d.name for d in pipeline.inputs) or 'none'})")
+    return EXIT_OK
+
+
+def cmd_kernels(args):
+    registry = _registry(args)
+    if args.name:
+        print(registry.get(args.name).help_text())
+        return EXIT_OK
+    specs = list(registry)
+    width = max(len(s.name) for s in specs)
+    for spec in specs:
+        print(f"{spec.name:<{width}}  {spec.signature()}")
+        print(f"{'':<{width}}  {spec.summary}")
+    return EXIT_OK
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="cartpipe", description="Measure articular cartilage from surface scans.")
+    parser.add_argument("--version", action="version", version=f"cartpipe {cartpipe.__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks for every error")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def add_kernel_dirs(sub):
+        sub.add_argument("--kernels", action="append", metavar="DIR",
+                         help="also load kernels from the .py files in DIR (repeatable)")
+
+    run = commands.add_parser("run", help="run a pipeline on input meshes")
+    run.add_argument("pipeline", help="pipeline YAML file")
+    run.add_argument("inputs", nargs="*", metavar="INPUT",
+                     help="input files in declared order, NAME=PATH, or one specimen folder")
+    run.add_argument("--out", metavar="DIR", help="write results.json and saved meshes here")
+    run.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a pipeline param")
+    run.add_argument("--json", action="store_true", help="print the result document as JSON on stdout")
+    run.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_kernel_dirs(run)
+    run.set_defaults(handler=cmd_run)
+
+    validate = commands.add_parser("validate", help="check a pipeline without running it")
+    validate.add_argument("pipeline")
+    validate.add_argument("--set", action="append", metavar="NAME=VALUE")
+    add_kernel_dirs(validate)
+    validate.set_defaults(handler=cmd_validate)
+
+    kernels = commands.add_parser("kernels", help="list kernels, or show one kernel's documentation")
+    kernels.add_argument("name", nargs="?")
+    add_kernel_dirs(kernels)
+    kernels.set_defaults(handler=cmd_kernels)
+
+    for module_name in _PLUGGED_COMMANDS:
+        module = __import__(module_name, fromlist=["configure_parser"])
+        sub = commands.add_parser(module.COMMAND, help=module.HELP, description=module.__doc__)
+        module.configure_parser(sub)
+        sub.set_defaults(handler=module.run)
+    return parser
+
+
+# Commands defined next to the code they drive; each module provides
+# COMMAND, HELP, configure_parser(parser) and run(args) -> exit code.
+_PLUGGED_COMMANDS = []
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.handler(args)
+    except UserError as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"cartpipe: error: {exc}", file=sys.stderr)
+        return EXIT_USER
+    except BrokenPipeError:  # output piped into `head` and closed early
+        sys.stderr.close()
+        return EXIT_OK
+    except KeyboardInterrupt:
+        print("cartpipe: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        if args.debug:
+            traceback.print_exc()
+        print(f"cartpipe: internal error: {type(exc).__name__}: {exc} "
+              "(a bug in cartpipe or a kernel: rerun with --debug and report the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

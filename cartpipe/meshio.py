@@ -1,0 +1,252 @@
+"""Reading and writing mesh files, with clear errors and atomic writes.
+
+PLY, STL, OBJ and OFF go through trimesh; OpenInventor ASCII (``.iv``, the ATOS
+scanner export used by Grabner et al. 2007) has its own reader because trimesh has none.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from cartpipe.errors import MeshFileError
+
+READ_FORMATS = (".ply", ".stl", ".obj", ".off", ".iv")
+WRITE_FORMATS = (".ply", ".stl", ".obj", ".off")
+
+
+def file_sha256(path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def read_mesh(path):
+    """Read a triangle mesh file.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.ply`` (ASCII or binary), ``.stl`` (ASCII or binary), ``.obj``, ``.off`` or ``.iv``.
+
+    Returns
+    -------
+    vertices : (n, 3) float64 ndarray
+    faces : (m, 3) int64 ndarray
+        Polygons are fan-triangulated. STL facets are joined at identical vertex
+        positions (STL stores no shared vertices); other formats keep their vertex order.
+
+    Raises
+    ------
+    MeshFileError
+        Missing, empty, unreadable, face-less, NaN/Inf or out-of-range files, naming the file.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if not path.is_file():
+        raise MeshFileError("file not found", file=path, hint="check the path or the input glob")
+    if suffix not in READ_FORMATS:
+        raise MeshFileError(f"unsupported mesh format {suffix or '(no extension)'!r}",
+                            file=path, hint=f"use one of {', '.join(READ_FORMATS)}")
+    if path.stat().st_size == 0:
+        raise MeshFileError("file is empty", file=path)
+    if suffix == ".iv":
+        vertices, faces = read_inventor(path)
+    else:
+        vertices, faces = _read_with_trimesh(path, suffix)
+    _check_arrays(vertices, faces, path)
+    return vertices, faces
+
+
+def _read_with_trimesh(path, suffix):
+    kind = suffix[1:].upper()
+    try:
+        loaded = trimesh.load(str(path), file_type=suffix[1:], process=False)
+    except Exception as exc:  # trimesh raises many types for malformed files
+        raise MeshFileError(f"not a readable {kind} mesh ({type(exc).__name__}: {exc})", file=path) from None
+    if isinstance(loaded, trimesh.Scene):
+        meshes = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
+        loaded = trimesh.util.concatenate(meshes) if meshes else loaded
+    if isinstance(loaded, trimesh.PointCloud):
+        raise MeshFileError(f"file holds {len(loaded.vertices)} points but no faces (a point cloud?)", file=path,
+                            hint="cartpipe needs a triangulated surface")
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0:
+        raise MeshFileError(f"not a readable {kind} mesh (no vertices found)", file=path)
+    if suffix == ".stl":
+        if not np.isfinite(loaded.vertices).all():
+            raise MeshFileError("vertex coordinates contain NaN or Inf", file=path)
+        loaded.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=None)
+    return np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+
+
+def _check_arrays(vertices, faces, path):
+    if len(vertices) == 0:
+        raise MeshFileError("file holds no vertices", file=path)
+    if len(faces) == 0:
+        raise MeshFileError(f"file holds {len(vertices)} vertices but no faces (a point cloud?)", file=path,
+                            hint="cartpipe needs a triangulated surface")
+    if not np.isfinite(vertices).all():
+        bad = int((~np.isfinite(vertices)).any(axis=1).sum())
+        raise MeshFileError(f"{bad} vertices have NaN or Inf coordinates", file=path)
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise MeshFileError(f"face indices out of range (0..{len(vertices) - 1})", file=path)
+
+
+_IV_BLOCK = re.compile(
+    r"\b(Coordinate3|IndexedFaceSet)\s*\{[^{}]*?\b(point|coordIndex)\s*\[([^\]]*)\]", re.S)
+
+
+def read_inventor(path):
+    """Read an OpenInventor ASCII file: ``Coordinate3`` points and ``IndexedFaceSet`` faces.
+
+    Each ``IndexedFaceSet`` indexes the most recent ``Coordinate3`` before it (the
+    usual scanner export, one or several ``Separator`` groups). Polygons of more than
+    three vertices are fan-triangulated.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    vertices : (n, 3) float64 ndarray
+    faces : (m, 3) int64 ndarray
+
+    Examples
+    --------
+    A file holding ``Coordinate3 { point [0 0 0, 1 0 0, 0 1 0] }
+    IndexedFaceSet { coordIndex [0, 1, 2, -1] }`` gives one triangle.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="latin-1")
+    except OSError as exc:
+        raise MeshFileError(f"cannot read file: {exc.strerror}", file=path) from None
+    if not text.lstrip().startswith("#Inventor V2"):
+        raise MeshFileError("not an OpenInventor ASCII file (the first line must be '#Inventor V2.x ascii')",
+                            file=path)
+    text = re.sub(r"#[^\n]*", " ", text)
+    all_vertices, all_faces = [], []
+    offset, current = 0, None
+    for node, _, body in _IV_BLOCK.findall(text):
+        numbers = _parse_numbers(body.replace(",", " "), path, node)
+        if node == "Coordinate3":
+            if numbers.size % 3:
+                raise MeshFileError("Coordinate3 point list is not a multiple of 3 numbers", file=path)
+            current = numbers.reshape(-1, 3)
+            offset = sum(len(v) for v in all_vertices)
+            all_vertices.append(current)
+        else:
+            if current is None:
+                raise MeshFileError("IndexedFaceSet before any Coordinate3", file=path)
+            faces = _fan_triangulate(numbers.astype(np.int64), path)
+            if faces.size and (faces.min() < 0 or faces.max() >= len(current)):
+                raise MeshFileError(f"face indices out of range (0..{len(current) - 1})", file=path)
+            all_faces.append(faces + offset)
+    if not all_vertices:
+        raise MeshFileError("no Coordinate3 point list found", file=path)
+    vertices = np.concatenate(all_vertices)
+    faces = np.concatenate(all_faces) if all_faces else np.empty((0, 3), dtype=np.int64)
+    return vertices, faces
+
+
+def _parse_numbers(body, path, node):
+    try:
+        return np.array(body.split(), dtype=np.float64)
+    except ValueError:
+        raise MeshFileError(f"{node} holds something that is not a number", file=path) from None
+
+
+def _fan_triangulate(indices, path):
+    """coordIndex with -1 separators -> triangles (a, b, c), (a, c, d), ... per polygon."""
+    if indices.size == 0:
+        return np.empty((0, 3), dtype=np.int64)
+    if indices[-1] != -1:
+        indices = np.append(indices, -1)
+    ends = np.flatnonzero(indices == -1)
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    sizes = ends - starts
+    if (sizes < 3).any():
+        raise MeshFileError("IndexedFaceSet holds a polygon with fewer than 3 vertices", file=path)
+    triangles_per_polygon = sizes - 2
+    polygon = np.repeat(np.arange(len(sizes)), triangles_per_polygon)
+    corner = np.arange(triangles_per_polygon.sum()) - np.repeat(np.cumsum(triangles_per_polygon) - triangles_per_polygon,
+                                                                triangles_per_polygon)
+    first = indices[starts[polygon]]
+    second = indices[starts[polygon] + corner + 1]
+    third = indices[starts[polygon] + corner + 2]
+    return np.stack([first, second, third], axis=1)
+
+
+@contextlib.contextmanager
+def atomic_write(path, mode="wb"):
+    """Write ``path`` through a temporary file in the same folder, renamed into place on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(handle, mode) as stream:
+            yield stream
+        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp creates 0600; results are shared files
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def mesh_to_trimesh(mesh, colors=None):
+    """A trimesh copy of ``mesh`` whose vertex fields become PLY vertex properties.
+
+    Vector fields (n, k) are written as ``name_0 .. name_{k-1}``; booleans as uint8.
+    """
+    tm = trimesh.Trimesh(vertices=mesh.vertices, faces=mesh.faces, process=False, validate=False)
+    for name, values in mesh.vertex_fields.items():
+        values = np.asarray(values)
+        if values.dtype == bool:
+            values = values.astype(np.uint8)
+        if values.ndim == 1:
+            tm.vertex_attributes[name] = values
+        else:
+            for k in range(values.shape[1]):
+                tm.vertex_attributes[f"{name}_{k}"] = values[:, k]
+    if colors is not None:
+        tm.visual = trimesh.visual.ColorVisuals(tm, vertex_colors=colors)
+    return tm
+
+
+def write_mesh(mesh, path, colors=None):
+    """Write ``mesh`` atomically; PLY files carry its vertex fields as properties.
+
+    Parameters
+    ----------
+    mesh : cartpipe.Mesh
+    path : str or Path
+        ``.ply`` (binary), ``.stl``, ``.obj`` or ``.off``.
+    colors : (n, 4) uint8 ndarray, optional
+        Per-vertex RGBA colours (e.g. a thickness map).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in WRITE_FORMATS:
+        raise MeshFileError(f"cannot write {suffix or 'files without an extension'}", file=path,
+                            hint=f"use one of {', '.join(WRITE_FORMATS)}")
+    tm = mesh_to_trimesh(mesh, colors)
+    data = tm.export(file_type=suffix[1:])
+    with atomic_write(path, "wb") as stream:
+        stream.write(data if isinstance(data, bytes) else data.encode("utf-8"))

@@ -1,0 +1,386 @@
+"""Kernel declarations and the registry built from them.
+
+A kernel is a plain function plus one declaration of what it pops, what it pushes
+and its typed parameters. Parameter validation, ``cartpipe kernels`` docs and the
+static stack check are all derived from that declaration, never written twice.
+
+Examples
+--------
+>>> from cartpipe import kernel, Input, Output, Param
+>>> @kernel(
+...     "scaled_area",
+...     pops=[Input("mesh", keep=True, description="surface to measure")],
+...     pushes=[Output("scaled_area", unit="mm^2", description="area times a factor")],
+...     params=[Param("factor", float, 1.0, description="multiplier", min=0)],
+...     registry=Registry(),
+... )
+... def scaled_area(ctx, mesh, *, factor):
+...     return mesh.tm.area * factor
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.metadata
+import importlib.util
+import inspect
+import pkgutil
+import sys
+import textwrap
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from cartpipe.errors import PipelineError, UserError
+from cartpipe.values import Mesh, Scalar
+
+ENTRY_POINT_GROUP = "cartpipe.kernels"
+
+
+class _Required:
+    def __repr__(self):
+        return "required"
+
+
+REQUIRED = _Required()
+
+_TYPE_NAMES = {float: "float", int: "int", bool: "bool", str: "str", "path": "path", list: "list"}
+
+
+@dataclass(frozen=True)
+class Param:
+    """One typed kernel parameter.
+
+    Parameters
+    ----------
+    name : str
+        Name used in YAML; lengths end in ``_mm`` (or document mm).
+    type : {float, int, bool, str, "path", list}
+        Expected type. ``int`` is accepted where ``float`` is expected.
+    default : object
+        Default value, or ``REQUIRED``.
+    description : str
+        One line for ``cartpipe kernels NAME``.
+    unit : str
+        Unit of the value (``mm``, ``deg``, ``count``...), empty when unitless.
+    min, max : float, optional
+        Inclusive allowed range for numbers.
+    exclusive_min : bool
+        Whether ``min`` itself is excluded (e.g. a strictly positive length).
+    choices : tuple, optional
+        Allowed values for strings.
+    """
+
+    name: str
+    type: Any
+    default: Any = REQUIRED
+    description: str = ""
+    unit: str = ""
+    min: float | None = None
+    max: float | None = None
+    exclusive_min: bool = False
+    choices: tuple | None = None
+
+    @property
+    def type_name(self) -> str:
+        return _TYPE_NAMES.get(self.type, str(self.type))
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    def check(self, value):
+        """Return ``value`` converted to this parameter's type, or raise ``ValueError``."""
+        if self.type is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"expects a number, got {value!r}")
+            value = float(value)
+        elif self.type is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                if isinstance(value, float) and value.is_integer():
+                    value = int(value)
+                else:
+                    raise ValueError(f"expects a whole number, got {value!r}")
+        elif self.type is bool:
+            if not isinstance(value, bool):
+                raise ValueError(f"expects true or false, got {value!r}")
+        elif self.type in (str, "path"):
+            if not isinstance(value, str) or (self.type == "path" and not value):
+                raise ValueError(f"expects a {self.type_name}, got {value!r}")
+        elif self.type is list:
+            if not isinstance(value, list):
+                raise ValueError(f"expects a list, got {value!r}")
+        if self.choices is not None and value not in self.choices:
+            raise ValueError(f"must be one of {', '.join(map(str, self.choices))}; got {value!r}")
+        if self.min is not None and (value < self.min or (self.exclusive_min and value == self.min)):
+            relation = ">" if self.exclusive_min else ">="
+            raise ValueError(f"must be {relation} {self.min:g}{' ' + self.unit if self.unit else ''}, got {value!r}")
+        if self.max is not None and value > self.max:
+            raise ValueError(f"must be <= {self.max:g}{' ' + self.unit if self.unit else ''}, got {value!r}")
+        return value
+
+    def describe_range(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(map(str, self.choices))
+        low = "" if self.min is None else f"{'>' if self.exclusive_min else '>='} {self.min:g}"
+        high = "" if self.max is None else f"<= {self.max:g}"
+        return ", ".join(p for p in (low, high) if p)
+
+
+@dataclass(frozen=True)
+class Input:
+    """Something a kernel takes from the stack.
+
+    Parameters
+    ----------
+    name : str
+        For a mesh, a descriptive role (``cartilage``); for a scalar, the name of
+        the scalar to take (the topmost scalar with that name).
+    kind : {Mesh, Scalar}
+    description : str
+    requires_fields : tuple of str
+        Per-vertex fields the mesh must carry (checked statically, like VTK's typed ports).
+    keep : bool
+        Read the value but leave it on the stack (measurement kernels such as ``area``).
+    """
+
+    name: str
+    kind: type = Mesh
+    description: str = ""
+    requires_fields: tuple = ()
+    keep: bool = False
+
+
+@dataclass(frozen=True)
+class Output:
+    """Something a kernel pushes.
+
+    Parameters
+    ----------
+    name : str
+        For a scalar, its result name; for a mesh, a descriptive role.
+    kind : {Mesh, Scalar}
+        Defaults to Scalar when ``unit`` is given, else Mesh.
+    unit : str
+        Required for scalars.
+    like : str, optional
+        For a mesh derived from an input: the input's name; the output inherits its
+        label and fields (for the static check).
+    adds_fields : tuple of str
+        Per-vertex fields this output is guaranteed to carry.
+    """
+
+    name: str
+    kind: type | None = None
+    description: str = ""
+    unit: str = ""
+    like: str | None = None
+    adds_fields: tuple = ()
+
+    def __post_init__(self):
+        if self.kind is None:
+            object.__setattr__(self, "kind", Scalar if self.unit else Mesh)
+        if self.kind is Scalar and not self.unit:
+            raise ValueError(f"scalar output {self.name!r} needs a unit ('1' for dimensionless)")
+
+
+@dataclass
+class KernelSpec:
+    """A registered kernel: the function and its declaration."""
+
+    name: str
+    func: Callable
+    pops: list
+    pushes: list
+    params: list
+    doc: str
+    module: str
+    stack_word: bool = False
+
+    def param(self, name):
+        for p in self.params:
+            if p.name == name:
+                return p
+        return None
+
+    def signature(self) -> str:
+        pops = ", ".join(_port_text(i, keep=i.keep) for i in self.pops) or "-"
+        pushes = ", ".join(_port_text(o) for o in self.pushes) or "-"
+        return f"( {pops} -- {pushes} )"
+
+    @property
+    def summary(self) -> str:
+        return self.doc.strip().splitlines()[0] if self.doc.strip() else ""
+
+    def help_text(self) -> str:
+        lines = [f"{self.name} {self.signature()}", ""]
+        if self.pops:
+            lines.append("Pops:")
+            for i in self.pops:
+                extra = " (kept on the stack)" if i.keep else ""
+                fields = f" [needs fields: {', '.join(i.requires_fields)}]" if i.requires_fields else ""
+                lines.append(f"  {i.name}: {i.kind.__name__}{extra}{fields}  {i.description}")
+        if self.pushes:
+            lines.append("Pushes:")
+            for o in self.pushes:
+                unit = f" [{o.unit}]" if o.unit else ""
+                fields = f" [fields: {', '.join(o.adds_fields)}]" if o.adds_fields else ""
+                lines.append(f"  {o.name}: {o.kind.__name__}{unit}{fields}  {o.description}")
+        if self.params:
+            lines.append("Parameters:")
+            for p in self.params:
+                default = "required" if p.required else repr(p.default)
+                unit = f", unit {p.unit}" if p.unit else ""
+                allowed = p.describe_range()
+                allowed = f", {allowed}" if allowed else ""
+                lines.append(f"  {p.name} ({p.type_name}, default {default}{unit}{allowed})")
+                if p.description:
+                    lines.append(f"      {p.description}")
+        lines += ["", textwrap.dedent(self.doc).strip(), "", f"Defined in: {self.module}"]
+        return "\n".join(lines)
+
+
+def _port_text(port, keep=False):
+    kind = "Mesh" if port.kind is Mesh else "Scalar"
+    return f"{port.name}:{kind}{'*' if keep else ''}"
+
+
+class Registry:
+    """Kernel name -> :class:`KernelSpec`, with the lookups the CLI and executor need."""
+
+    def __init__(self):
+        self._kernels: dict[str, KernelSpec] = {}
+        self.loaded_sources: list[str] = []
+
+    def add(self, spec: KernelSpec):
+        existing = self._kernels.get(spec.name)
+        if existing is not None and existing.module != spec.module:
+            raise UserError(
+                f"kernel {spec.name!r} from {spec.module} clashes with the one from {existing.module}",
+                hint="rename one of them",
+            )
+        self._kernels[spec.name] = spec
+
+    def __contains__(self, name):
+        return name in self._kernels
+
+    def __iter__(self):
+        return iter(sorted(self._kernels.values(), key=lambda s: s.name))
+
+    def get(self, name: str) -> KernelSpec:
+        try:
+            return self._kernels[name]
+        except KeyError:
+            raise PipelineError(f"unknown kernel {name!r}{did_you_mean(name, self._kernels)}",
+                                hint="`cartpipe kernels` lists them") from None
+
+    # Loading -----------------------------------------------------------------
+    def load_builtin(self):
+        """Import every module of the built-in ``kernels`` package (they register themselves)."""
+        import kernels as package
+
+        for info in pkgutil.iter_modules(package.__path__):
+            if not info.name.startswith("_"):
+                importlib.import_module(f"kernels.{info.name}")
+        self.loaded_sources.append("builtin")
+
+    def load_entry_points(self):
+        """Import the modules that installed distributions register under ``cartpipe.kernels``."""
+        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+            try:
+                ep.load()
+            except Exception as exc:  # a broken plugin must not hide the built-in kernels
+                raise UserError(f"kernel plugin {ep.name!r} ({ep.value}) failed to load: {exc}",
+                                hint="fix or uninstall that package") from exc
+            self.loaded_sources.append(f"entry point {ep.name}")
+
+    def load_directory(self, directory):
+        """Import every ``*.py`` file in ``directory`` (not ``_*`` or ``test_*``) as kernel code."""
+        directory = Path(directory)
+        if not directory.is_dir():
+            raise UserError(f"--kernels {directory}: not a directory")
+        for path in sorted(directory.glob("*.py")):
+            if path.name.startswith(("_", "test_")):
+                continue
+            module_name = f"cartpipe_local_kernels.{path.stem}"
+            spec = importlib.util.spec_from_file_location(module_name, path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[module_name] = module
+            try:
+                spec.loader.exec_module(module)
+            except UserError:
+                raise
+            except Exception as exc:
+                raise UserError(f"{path}: kernel file failed to import: {type(exc).__name__}: {exc}") from exc
+        self.loaded_sources.append(str(directory))
+
+
+REGISTRY = Registry()
+
+
+def did_you_mean(name, candidates) -> str:
+    close = difflib.get_close_matches(str(name), list(candidates), n=3, cutoff=0.6)
+    return f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+
+
+def kernel(name, *, pops=(), pushes=(), params=(), stack_word=False, registry=None):
+    """Register the decorated function as a kernel.
+
+    Parameters
+    ----------
+    name : str
+        Name used in pipeline YAML.
+    pops : sequence of Input
+        In stack order: the last one is the top of the stack.
+    pushes : sequence of Output
+        In push order: the last one ends on top.
+    params : sequence of Param
+    stack_word : bool
+        For words whose effect cannot be declared as pops and pushes (``pick``): the
+        function is called as ``func(stack, **params)`` and moves values itself. It
+        runs on the simulated stack of types during the static check and on the real
+        stack during the run (:mod:`cartpipe.stack`), so both agree.
+    registry : Registry, optional
+        Defaults to the process-wide registry.
+
+    Notes
+    -----
+    Otherwise the function is called as ``func(ctx, *popped, **params)`` and returns its
+    pushes in declaration order (a single value when there is one push). Scalar
+    pushes may be returned as plain floats: the declaration supplies name and unit.
+    """
+
+    def decorate(func):
+        doc = inspect.getdoc(func) or ""
+        if not doc:
+            raise ValueError(f"kernel {name!r} needs a docstring: it is the user documentation")
+        names = [p.name for p in params]
+        if len(set(names)) != len(names):
+            raise ValueError(f"kernel {name!r} declares a parameter twice")
+        spec = KernelSpec(
+            name=name,
+            func=func,
+            pops=list(pops),
+            pushes=list(pushes),
+            params=list(params),
+            doc=doc,
+            module=getattr(func, "__module__", "?"),
+            stack_word=stack_word,
+        )
+        (registry or REGISTRY).add(spec)
+        func.kernel_spec = spec
+        return func
+
+    return decorate
+
+
+def default_registry(kernel_dirs=()) -> Registry:
+    """The process-wide registry with built-in, entry-point and ``--kernels`` kernels loaded."""
+    if not REGISTRY.loaded_sources:
+        REGISTRY.load_builtin()
+        REGISTRY.load_entry_points()
+    for directory in kernel_dirs:
+        if str(Path(directory)) not in REGISTRY.loaded_sources:
+            REGISTRY.load_directory(directory)
+    return REGISTRY

@@ -1,0 +1,14 @@
+name: solid-volume
+description: >
+  Area and volume of one closed cartilage solid, e.g. from an MRI or CT
+  segmentation: largest component, area, enclosed volume (refused if not closed).
+inputs:
+  cartilage: {description: "closed cartilage solid", glob: "*cart*"}
+params:
+  units: {default: mm, description: "units of the input file (mm, or m to scale to mm)"}
+steps:
+  - load: {path: "${cartilage}", units: "${units}"}
+  - largest_component
+  - area
+  - volume
+results: [area, volume]
