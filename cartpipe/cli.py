@@ -7,6 +7,7 @@ Exit codes: 0 success; 1 internal error (a bug: please report it); 2 bad user in
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 import traceback
@@ -176,17 +177,21 @@ def build_parser():
     add_kernel_dirs(kernels)
     kernels.set_defaults(handler=cmd_kernels)
 
-    for module_name in _PLUGGED_COMMANDS:
-        module = __import__(module_name, fromlist=["configure_parser"])
-        sub = commands.add_parser(module.COMMAND, help=module.HELP, description=module.__doc__)
+    for command, module_name, summary in _MODULE_COMMANDS:
+        module = importlib.import_module(module_name)
+        sub = commands.add_parser(command, help=summary, description=module.__doc__,
+                                  formatter_class=argparse.RawDescriptionHelpFormatter)
         module.configure_parser(sub)
         sub.set_defaults(handler=module.run)
     return parser
 
 
-# Commands defined next to the code they drive; each module provides
-# COMMAND, HELP, configure_parser(parser) and run(args) -> exit code.
-_PLUGGED_COMMANDS = []
+# Commands that live next to the code they drive; each module provides
+# configure_parser(parser) and run(args) -> exit code.
+_MODULE_COMMANDS = [
+    ("batch", "cartpipe.batch", "run a pipeline over every specimen folder (parallel, resumable)"),
+    ("synth", "cartpipe.synth", "write a synthetic specimen with analytic ground truth"),
+]
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,23 @@
+import numpy as np
+import pytest
+
+from kernels.area import area, triangle_areas
+from tests.conftest import grid_patch, icosphere_mesh
+
+
+def test_triangle_areas_of_a_unit_square():
+    assert triangle_areas(grid_patch(n=1, size=1.0).vertices, grid_patch(n=1, size=1.0).faces).tolist() == [0.5, 0.5]
+
+
+def test_area_of_a_patch_and_a_sphere(ctx):
+    assert area(ctx, grid_patch(n=7, size=3.0)) == pytest.approx(9.0, rel=1e-12)
+    sphere = icosphere_mesh(radius=5.0, subdivisions=5)
+    assert area(ctx, sphere) == pytest.approx(4 * np.pi * 25, rel=2e-3)
+
+
+def test_area_is_invariant_under_rigid_motion_and_scales_quadratically(ctx):
+    sphere = icosphere_mesh(subdivisions=2)
+    rotation, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
+    moved = sphere.replace(tm=type(sphere.tm)(sphere.vertices @ rotation.T * 2.0 + [100, -50, 7], sphere.faces,
+                                              process=False))
+    assert area(ctx, moved) == pytest.approx(4 * area(ctx, sphere), rel=1e-12)

@@ -1,0 +1,166 @@
+"""`cartpipe batch`: parallel specimens, a failing one, kill + resume, and the Dask executor."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from tests.conftest import REPO
+
+AREA_PIPELINE = """\
+name: shell-area
+inputs:
+  cartilage: {description: outer cap, glob: "cartilage.ply"}
+steps:
+  - load: {path: "${cartilage}"}
+  - largest_component
+  - %s
+  - area: {as: cartilage_area}
+results: [cartilage_area]
+"""
+
+COUNTING_KERNEL = textwrap.dedent('''
+    import os, time
+    from cartpipe import Input, Param, kernel
+
+    @kernel("count_run", pops=[Input("mesh", keep=True)],
+            params=[Param("sleep_s", float, 0.0, description="pause", unit="s", min=0)])
+    def count_run(ctx, mesh, *, sleep_s):
+        """Append a line to $CARTPIPE_TEST_LOG for every run (test helper)."""
+        time.sleep(sleep_s)
+        with open(os.environ["CARTPIPE_TEST_LOG"], "a") as log:
+            log.write(f"{mesh.n_faces}\\n")
+''')
+
+
+@pytest.fixture(scope="module")
+def specimens(tmp_path_factory):
+    """Six sphere-shell specimens of different sizes, and one folder with a broken cartilage file."""
+    root = tmp_path_factory.mktemp("specimens")
+    for k in range(6):
+        generate_specimen(SpecimenParams.create("sphere-shell", faces=1500 + 300 * k, seed=k), root / f"s{k}")
+    broken = root / "s_broken"
+    broken.mkdir()
+    (broken / "cartilage.ply").write_text("ply\nthis file was truncated")
+    return root
+
+
+def write_pipeline(tmp_path, extra_step="largest_component"):
+    path = tmp_path / "shell-area.yaml"
+    path.write_text(AREA_PIPELINE % extra_step)
+    return path
+
+
+def batch(*args, env_extra=None, **kwargs):
+    env = {**os.environ, **(env_extra or {})}
+    return subprocess.run([sys.executable, "-m", "cartpipe", "batch", *map(str, args)], capture_output=True,
+                          text=True, cwd=REPO, env=env, timeout=600, **kwargs)
+
+
+def read_rows(out):
+    with open(out / "results.csv") as handle:
+        return {row["specimen"]: row for row in csv.DictReader(handle)}
+
+
+def test_parallel_batch_with_one_broken_specimen(tmp_path, specimens):
+    out = tmp_path / "out"
+    completed = batch(write_pipeline(tmp_path), specimens, "--out", out, "-j", "2")
+    assert completed.returncode == 3, completed.stderr
+    rows = read_rows(out)
+    assert len(rows) == 7
+    for k in range(6):
+        row = rows[f"s{k}"]
+        truth = load_truth(specimens / f"s{k}")["cartilage_area"]
+        assert row["status"] == "ok"
+        assert float(row["cartilage_area [mm^2]"]) == pytest.approx(truth, rel=5e-3)
+        document = json.loads((out / f"s{k}" / "results.json").read_text())
+        assert document["results"]["cartilage_area"]["value"] == float(row["cartilage_area [mm^2]"])
+    broken = rows["s_broken"]
+    assert broken["status"] == "failed" and "cartilage.ply" in broken["error"] and "not a readable PLY" in broken["error"]
+    assert not (out / "s_broken").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    values = [float(rows[f"s{k}"]["cartilage_area [mm^2]"]) for k in range(6)]
+    assert summary["specimens"] == {"ok": 6, "failed": 1, "skipped": 0, "pending": 0}
+    assert summary["results"]["cartilage_area"]["n"] == 6
+    assert summary["results"]["cartilage_area"]["mean"] == pytest.approx(sum(values) / 6)
+    assert "s_broken: failed" in completed.stderr
+
+
+def test_folder_that_matches_no_file_is_skipped(tmp_path, specimens):
+    lonely = tmp_path / "lonely"
+    (lonely / "empty_specimen").mkdir(parents=True)
+    completed = batch(write_pipeline(tmp_path), lonely, "--out", tmp_path / "out")
+    assert completed.returncode == 3
+    row = read_rows(tmp_path / "out")["empty_specimen"]
+    assert row["status"] == "skipped" and "matches no file" in row["error"]
+
+
+def test_kill_and_resume_recomputes_nothing_finished(tmp_path, specimens):
+    kernel_dir = tmp_path / "k"
+    kernel_dir.mkdir()
+    (kernel_dir / "count_run.py").write_text(COUNTING_KERNEL)
+    pipeline = write_pipeline(tmp_path, "count_run: {sleep_s: 1.0}")
+    out = tmp_path / "out"
+    first_log, second_log = tmp_path / "first.log", tmp_path / "second.log"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cartpipe", "batch", str(pipeline), str(specimens), "--out", str(out), "-j", "1",
+         "--kernels", str(kernel_dir)], cwd=REPO, env={**os.environ, "CARTPIPE_TEST_LOG": str(first_log)},
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(out.glob("s*/results.json"))) < 2:
+        time.sleep(0.05)
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+    finished = {p.parent.name for p in out.glob("s*/results.json")}
+    assert 2 <= len(finished) < 6, "the kill must land in the middle of the batch"
+
+    completed = batch(pipeline, specimens, "--out", out, "-j", "2", "--resume", "--kernels", kernel_dir,
+                      env_extra={"CARTPIPE_TEST_LOG": str(second_log)})
+    assert completed.returncode == 3  # the broken specimen still fails
+    rows = read_rows(out)
+    assert all(rows[f"s{k}"]["status"] == "ok" for k in range(6))
+    for k in range(6):
+        json.loads((out / f"s{k}" / "results.json").read_text())
+    reran = second_log.read_text().split()
+    assert len(reran) == 6 - len(finished), "resume must run exactly the unfinished specimens"
+    faces = {f"s{k}": json.loads((out / f"s{k}" / "results.json").read_text())["steps"][0]["report"]["faces"]
+             for k in range(6)}
+    assert not {str(faces[name]) for name in finished} & set(reran), "a finished specimen ran again"
+    assert not list(out.glob(".*.cartpipe-*")), "stale staging folders must be cleaned"
+
+
+def test_resume_keeps_unchanged_results_and_reruns_a_changed_pipeline(tmp_path, specimens):
+    out = tmp_path / "out"
+    pipeline = write_pipeline(tmp_path)
+    batch(pipeline, specimens, "--out", out, "-j", "1")
+    result = out / "s0" / "results.json"
+    first = result.stat().st_mtime_ns
+    (specimens / "s0" / "cartilage.ply").touch()  # a new mtime but the same content: still up to date
+    batch(pipeline, specimens, "--out", out, "-j", "1", "--resume")
+    assert result.stat().st_mtime_ns == first
+    pipeline.write_text(pipeline.read_text().replace("name: shell-area", "name: shell-area-v2"))
+    batch(pipeline, specimens, "--out", out, "-j", "1", "--resume")
+    assert result.stat().st_mtime_ns != first
+    assert json.loads(result.read_text())["pipeline"]["name"] == "shell-area-v2"
+
+
+def test_dask_executor_gives_the_same_table(tmp_path, specimens):
+    pytest.importorskip("distributed", reason="the dask extra is not installed")
+    pipeline = write_pipeline(tmp_path)
+    local = batch(pipeline, specimens, "--out", tmp_path / "local", "-j", "2")
+    dask = batch(pipeline, specimens, "--out", tmp_path / "dask", "-j", "2", "--executor", "dask")
+    assert local.returncode == dask.returncode == 3, dask.stderr
+    local_rows, dask_rows = read_rows(tmp_path / "local"), read_rows(tmp_path / "dask")
+    assert local_rows.keys() == dask_rows.keys()
+    for name in local_rows:
+        assert local_rows[name]["status"] == dask_rows[name]["status"]
+        assert local_rows[name]["cartilage_area [mm^2]"] == dask_rows[name]["cartilage_area [mm^2]"]
