@@ -191,6 +191,7 @@ def build_parser():
 _MODULE_COMMANDS = [
     ("batch", "cartpipe.batch", "run a pipeline over every specimen folder (parallel, resumable)"),
     ("synth", "cartpipe.synth", "write a synthetic specimen with analytic ground truth"),
+    ("inspect", "cartpipe.inspect", "report what is wrong with a mesh file (topology, duplicates, units)"),
 ]
 
 

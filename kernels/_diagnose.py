@@ -1,0 +1,99 @@
+"""What is wrong with a mesh, in counts a user can act on (``cartpipe inspect``, ``repair``)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from kernels._topology import boundary_edge_mask, directed_edges, edge_report
+from kernels.area import triangle_areas
+from kernels.largest_component import face_components
+from kernels.volume import enclosed_volume
+
+METRE_SUSPICION_EXTENT = 1.0
+
+
+def count_boundary_loops(faces: np.ndarray, n_vertices: int) -> int:
+    """Number of connected chains of boundary edges (holes plus outer borders)."""
+    edges = directed_edges(faces)[boundary_edge_mask(faces)]
+    if not len(edges):
+        return 0
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices))
+    n_labels, labels = connected_components(graph, directed=False)
+    return int(len(np.unique(labels[edges[:, 0]])))
+
+
+def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
+    """Topology, duplicates, size and units guess of a triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Returns
+    -------
+    dict
+        Counts (``components``, ``boundary_loops``, ``nonmanifold_edges``,
+        ``inconsistent_edges``, ``duplicate_vertices``, ``unreferenced_vertices``,
+        ``degenerate_faces``, ``duplicate_faces``), geometry (``bbox_min``, ``bbox_max``,
+        ``extent``, ``area``, ``mean_edge_length``, ``volume`` when closed),
+        ``units_guess`` and ``problems``: one sentence per problem, with what to do.
+
+    Examples
+    --------
+    >>> diagnose(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]))["boundary_loops"]
+    1
+    """
+    n = len(vertices)
+    edges = edge_report(faces)
+    extent = float(np.ptp(vertices, axis=0).max())
+    areas = triangle_areas(vertices, faces)
+    repeated_index = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    degenerate = repeated_index | (areas <= 1e-12 * max(extent, 1e-300) ** 2)
+    duplicate_faces = len(faces) - len(np.unique(np.sort(faces, axis=1), axis=0))
+    duplicate_vertices = n - len(np.unique(vertices, axis=0))
+    unreferenced = n - len(np.unique(faces))
+    components = len(np.unique(face_components(faces, n)))
+    d = directed_edges(faces)
+    report = {
+        "vertices": n,
+        "faces": len(faces),
+        "components": components,
+        "boundary_edges": edges.boundary_edges,
+        "boundary_loops": count_boundary_loops(faces, n),
+        "nonmanifold_edges": edges.nonmanifold_edges,
+        "inconsistent_edges": edges.inconsistent_edges,
+        "duplicate_vertices": int(duplicate_vertices),
+        "unreferenced_vertices": int(unreferenced),
+        "degenerate_faces": int(degenerate.sum()),
+        "duplicate_faces": int(duplicate_faces),
+        "bbox_min": vertices.min(axis=0).tolist(),
+        "bbox_max": vertices.max(axis=0).tolist(),
+        "extent": extent,
+        "area": float(areas.sum()),
+        "mean_edge_length": float(np.linalg.norm(vertices[d[:, 0]] - vertices[d[:, 1]], axis=1).mean()),
+        "closed": edges.is_closed_oriented_manifold,
+        "units_guess": "m" if extent < METRE_SUSPICION_EXTENT else "mm",
+    }
+    if report["closed"]:
+        report["volume"] = enclosed_volume(vertices, faces)
+    report["problems"] = _problems(report)
+    return report
+
+
+def _problems(r) -> list:
+    problems = []
+    if r["units_guess"] == "m":
+        problems.append(f"the mesh spans {r['extent']:.3g} units: it is probably in metres; load it with `units: m`")
+    if r["components"] > 1:
+        problems.append(f"{r['components']} separate components: `largest_component` keeps the surface of interest")
+    for key, what in (("duplicate_vertices", "duplicate vertices"), ("degenerate_faces", "zero-area faces"),
+                      ("duplicate_faces", "duplicate faces"), ("nonmanifold_edges", "non-manifold edges"),
+                      ("inconsistent_edges", "edges with inconsistent winding (flipped patches)")):
+        if r[key]:
+            problems.append(f"{r[key]} {what}: add a `repair` step after `load`")
+    if r["unreferenced_vertices"]:
+        problems.append(f"{r['unreferenced_vertices']} vertices used by no face (harmless; `repair` drops them)")
+    return problems

@@ -1,0 +1,52 @@
+import numpy as np
+import pytest
+
+from cartpipe.errors import KernelError
+from cartpipe.values import Mesh
+from kernels._diagnose import diagnose
+from kernels.repair import repair, repair_mesh
+from kernels.volume import enclosed_volume
+from tests.conftest import grid_patch, icosphere_mesh
+
+
+def dirty_sphere():
+    sphere = icosphere_mesh(subdivisions=3)
+    faces = sphere.faces.copy()
+    faces[:20] = faces[:20, ::-1]  # a flipped patch
+    vertices = np.vstack([sphere.vertices, sphere.vertices[:5]])  # unreferenced duplicates
+    faces = np.vstack([faces, faces[30:33], [[0, 0, 1]]])  # duplicate faces and a degenerate one
+    return sphere, vertices, faces
+
+
+def test_diagnose_counts_every_problem():
+    _, vertices, faces = dirty_sphere()
+    report = diagnose(vertices, faces)
+    assert report["duplicate_vertices"] == 5 and report["unreferenced_vertices"] == 5
+    assert report["duplicate_faces"] == 3 and report["degenerate_faces"] == 1
+    assert report["inconsistent_edges"] > 0 and not report["closed"]
+    assert any("repair" in p for p in report["problems"])
+
+
+def test_repair_restores_the_closed_sphere(ctx):
+    sphere, vertices, faces = dirty_sphere()
+    repaired = repair(ctx, Mesh.from_arrays(vertices, faces, label="scan"), merge_tolerance_mm=1e-6)
+    report = diagnose(repaired.vertices, repaired.faces)
+    assert report["closed"] and report["faces"] == sphere.n_faces and report["vertices"] == sphere.n_vertices
+    assert enclosed_volume(repaired.vertices, repaired.faces) == pytest.approx(
+        enclosed_volume(sphere.vertices, sphere.faces), rel=1e-12)
+    assert ctx.report["before"]["duplicate_faces"] == 3 and ctx.report["after"]["duplicate_faces"] == 0
+    assert repaired.label == "scan"
+
+
+def test_repair_keeps_the_majority_orientation_of_an_open_patch():
+    patch = grid_patch(n=8)
+    faces = patch.faces.copy()
+    faces[:10] = faces[:10, ::-1]
+    vertices, repaired = repair_mesh(patch.vertices, faces)
+    normals = np.cross(vertices[repaired[:, 1]] - vertices[repaired[:, 0]], vertices[repaired[:, 2]] - vertices[repaired[:, 0]])
+    assert (normals[:, 2] > 0).all()
+
+
+def test_repair_of_only_degenerate_faces_is_refused(ctx):
+    with pytest.raises(KernelError, match="no faces left"):
+        repair(ctx, Mesh.from_arrays(np.array([[0., 0, 0], [1, 0, 0], [2, 0, 0]]), [[0, 1, 2]]), merge_tolerance_mm=1e-6)
