@@ -1,0 +1,51 @@
+"""Synthetic specimens with analytic ground truth (``cartpipe synth``).
+
+A specimen folder holds two independently triangulated scans (binary PLY) and
+``truth.json`` with the exact volume, areas, thickness statistics or contact area of the
+clean surfaces, computed by converged quadrature of the parametric surfaces, never from a
+mesh. See ``docs/synth.md`` for the kinds, options and truth fields.
+
+Examples
+--------
+>>> from cartpipe.synth import SpecimenParams, generate_specimen, load_truth   # doctest: +SKIP
+>>> folder = generate_specimen(SpecimenParams.create("layer", faces=10000), "out/layer")  # doctest: +SKIP
+>>> truth = load_truth(folder)                                                   # doctest: +SKIP
+>>> truth["cartilage_volume"], truth.thickness_at(bone_vertices)                 # doctest: +SKIP
+"""
+
+from cartpipe.synth.command import configure_parser, generate_specimen, params_from_args, run
+from cartpipe.synth.specimens import (
+    CONTACT_TABLE,
+    DEFAULT_EPS1_MM,
+    DEFAULT_EPS2_MM,
+    KINDS,
+    ContactGeometry,
+    LayerGeometry,
+    ScanOptions,
+    ShellGeometry,
+    SpecimenParams,
+    SpecimenTruth,
+    build_model,
+    contact_truth,
+    load_truth,
+)
+
+__all__ = [
+    "CONTACT_TABLE",
+    "DEFAULT_EPS1_MM",
+    "DEFAULT_EPS2_MM",
+    "KINDS",
+    "ContactGeometry",
+    "LayerGeometry",
+    "ScanOptions",
+    "ShellGeometry",
+    "SpecimenParams",
+    "SpecimenTruth",
+    "build_model",
+    "configure_parser",
+    "contact_truth",
+    "generate_specimen",
+    "load_truth",
+    "params_from_args",
+    "run",
+]
