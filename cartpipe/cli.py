@@ -192,6 +192,7 @@ _MODULE_COMMANDS = [
     ("batch", "cartpipe.batch", "run a pipeline over every specimen folder (parallel, resumable)"),
     ("synth", "cartpipe.synth", "write a synthetic specimen with analytic ground truth"),
     ("inspect", "cartpipe.inspect", "report what is wrong with a mesh file (topology, duplicates, units)"),
+    ("precision", "cartpipe.precision", "accuracy and precision of a scanner and pipeline (Ateshian et al. 1991)"),
 ]
 
 

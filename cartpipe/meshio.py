@@ -210,13 +210,23 @@ def _umask() -> int:
     return mask
 
 
-def mesh_to_trimesh(mesh, colors=None):
+COLOR_FIELD = "color"
+
+
+def mesh_to_trimesh(mesh):
     """A trimesh copy of ``mesh`` whose vertex fields become PLY vertex properties.
 
     Vector fields (n, k) are written as ``name_0 .. name_{k-1}``; booleans as uint8.
+    A field ``color`` of (n, 4) uint8 RGBA (``render_map`` adds it) becomes the
+    vertex colours, so any PLY viewer shows the map.
     """
     tm = trimesh.Trimesh(vertices=mesh.vertices, faces=mesh.faces, process=False, validate=False)
+    colors = mesh.vertex_fields.get(COLOR_FIELD)
+    if colors is not None and not (np.asarray(colors).dtype == np.uint8 and np.shape(colors)[1:] == (4,)):
+        colors = None
     for name, values in mesh.vertex_fields.items():
+        if name == COLOR_FIELD and colors is not None:
+            continue
         values = np.asarray(values)
         if values.dtype == bool:
             values = values.astype(np.uint8)
@@ -230,23 +240,21 @@ def mesh_to_trimesh(mesh, colors=None):
     return tm
 
 
-def write_mesh(mesh, path, colors=None):
-    """Write ``mesh`` atomically; PLY files carry its vertex fields as properties.
+def write_mesh(mesh, path):
+    """Write ``mesh`` atomically; PLY files carry its vertex fields as properties (and colours).
 
     Parameters
     ----------
     mesh : cartpipe.Mesh
     path : str or Path
         ``.ply`` (binary), ``.stl``, ``.obj`` or ``.off``.
-    colors : (n, 4) uint8 ndarray, optional
-        Per-vertex RGBA colours (e.g. a thickness map).
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in WRITE_FORMATS:
         raise MeshFileError(f"cannot write {suffix or 'files without an extension'}", file=path,
                             hint=f"use one of {', '.join(WRITE_FORMATS)}")
-    tm = mesh_to_trimesh(mesh, colors)
+    tm = mesh_to_trimesh(mesh)
     data = tm.export(file_type=suffix[1:])
     with atomic_write(path, "wb") as stream:
         stream.write(data if isinstance(data, bytes) else data.encode("utf-8"))

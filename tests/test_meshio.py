@@ -98,3 +98,14 @@ def test_write_ply_keeps_vertex_fields(tmp_path):
 def test_mesh_fields_must_match_sizes():
     with pytest.raises(ValueError, match="thickness"):
         Mesh.from_arrays(np.zeros((3, 3)), [[0, 1, 2]], vertex_fields={"thickness": np.zeros(2)})
+
+
+def test_color_field_becomes_vertex_colours(tmp_path):
+    sphere = icosphere_mesh(subdivisions=1)
+    colors = np.zeros((sphere.n_vertices, 4), dtype=np.uint8)
+    colors[:, 0], colors[:, 3] = np.arange(sphere.n_vertices), 255
+    path = tmp_path / "map.ply"
+    write_mesh(sphere.with_fields(vertex={"color": colors}), path)
+    loaded = trimesh.load(path, process=False)
+    np.testing.assert_array_equal(loaded.visual.vertex_colors, colors)
+    assert "color_0" not in loaded.metadata["_ply_raw"]["vertex"]["data"].dtype.names

@@ -1,0 +1,179 @@
+"""Contact area (Grabner et al. 2007, 3.8) on synthetic contact pairs: speed up to 2 x 300k faces, accuracy.
+
+Run by hand from the repository root::
+
+    python benchmarks/bench_contact.py [--faces 75000 300000] [--repeat 3] [--no-accuracy]
+
+Prints, per pair size, the time of each stage of the ``contact`` kernel (best of
+``--repeat`` runs, seconds) and the contact area against the analytic truth; then the
+accuracy tables of ``docs/contact.md``: convergence of the clipped and the
+per-triangle area with the mesh spacing, the effect of scan noise, and the paper's
+Table 3 (contact fraction against denoising passes). Writes everything to
+``benchmarks/results/contact.txt``. The machine is shared: the
+load average is printed with the figures; rerun when it is low. The paper reports
+0.63 s for its contact stage on a 2.13 GHz Core 2 (Table 1, smaller meshes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+from pathlib import Path
+
+from bench_thickness import best_of  # benchmarks/ is on sys.path when run as a script
+
+from cartpipe.context import KernelContext
+from cartpipe.meshio import read_mesh
+from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.values import Mesh
+from kernels.contact import EdgeFacts, OpposingSurface, contact, measure_contact
+from kernels.denoise import denoise
+from kernels.distance import closest_on_boundary
+
+RESULTS = Path(__file__).resolve().parent / "results" / "contact.txt"
+
+
+def stage_rows(a, b, repeat):
+    """(stage, seconds) of one A-against-B contact, split as the kernel runs it."""
+    rows = []
+    t, edges = best_of(repeat, lambda: EdgeFacts.of(b.faces, b.n_vertices))
+    rows.append(("edge facts of B (border, winding; integer keys)", t))
+    t, surface = best_of(repeat, lambda: OpposingSurface(b.vertices, b.faces, edges))
+    rows.append(("closest-point index of B (TriangleMeshIndex)", t))
+    t, found = best_of(repeat, lambda: surface.index.exact(a.vertices))
+    rows.append(("  exact closest points of A's vertices (TriangleMeshIndex.exact)", t))
+    t, _ = best_of(repeat, lambda: closest_on_boundary(surface.faces, len(surface.vertices), found.face,
+                                                         found.barycentric))
+    rows.append(("  closest point on B's border? (distance.closest_on_boundary)", t))
+    try:
+        import igl  # the bench extra: a compiled AABB tree, for comparison only
+    except ImportError:
+        rows.append(("  libigl AABB closest points (not installed: pip install libigl)", float("nan")))
+    else:
+        tree = igl.AABB()
+        t_build, _ = best_of(repeat, lambda: tree.init(b.vertices, b.faces))
+        t_query, _ = best_of(repeat, lambda: tree.squared_distance(b.vertices, b.faces, a.vertices))
+        rows.append(("  for comparison: libigl AABB build", t_build))
+        rows.append(("  for comparison: libigl AABB closest points of A's vertices", t_query))
+    results = [measure_contact(a.vertices, a.faces, surface) for _ in range(repeat)]
+    for stage in ("signed_gap", "classify_and_clip"):
+        rows.append((f"measure_contact: {stage}", min(r.seconds[stage] for r in results)))
+    t_tri = min(measure_contact(a.vertices, a.faces, surface, method="triangle").seconds["classify_and_clip"]
+                for _ in range(repeat))
+    rows.append(("measure_contact: classify, per-triangle rule (paper)", t_tri))
+    ctx = KernelContext(step="bench", pipeline_dir=Path("."), quiet=True)
+    params = {p.name: p.default for p in contact.kernel_spec.params}
+    t_kernel, pushed = best_of(repeat, lambda: contact(ctx, a, b, **params))
+    rows.append(("contact kernel, everything (A against B)", t_kernel))
+    return rows, pushed
+
+
+def specimen(folder, **options):
+    generate_specimen(SpecimenParams.create("contact", **options), folder)
+    truth = load_truth(folder)
+    return truth, *(Mesh.from_arrays(*read_mesh(Path(folder) / f"{name}.ply"), label=name)
+                    for name in ("surface_a", "surface_b"))
+
+
+def relative_error(area, truth_area):
+    return 100.0 * (area / truth_area - 1.0)
+
+
+def convergence_table(say, seeds=(0, 1, 2), faces=(2500, 10000, 40000, 160000)):
+    say("convergence (eps1 0.01, eps2 1 mm): |error| in % of the true contact area; the mesh spacing halves "
+        "from column to column")
+    say(f"{'method':<10} {'seed':>4} " + " ".join(f"{n:>10}" for n in faces) + "   ratios (error(h) / error(h/2))")
+    for seed in seeds:
+        errors = {"clip": [], "triangle": []}
+        for n in faces:
+            with tempfile.TemporaryDirectory() as folder:
+                truth, a, b = specimen(folder, faces=n, seed=seed)
+            surface = OpposingSurface(b.vertices, b.faces)
+            for method in errors:
+                area = measure_contact(a.vertices, a.faces, surface, method=method).region.area
+                errors[method].append(abs(relative_error(area, truth["contact_area"])))
+        for method, values in errors.items():
+            ratios = [values[i] / values[i + 1] for i in range(len(values) - 1)]
+            say(f"{method:<10} {seed:>4} " + " ".join(f"{v:10.4f}" for v in values) + "   "
+                + " ".join(f"{r:5.1f}" for r in ratios))
+
+
+def noise_table(say, rows=((5000, 0.0), (20000, 0.0), (80000, 0.0), (8000, 0.01), (20000, 0.01),
+                           (20000, 0.02), (20000, 0.03))):
+    eps = ((0.01, 1.0), (0.2, 1.0), (0.5, 0.1))
+    say("accuracy: error of contact_area in % of the truth (seed 4), and of A's total area (roughness)")
+    say(f"{'faces':>7} {'noise mm':>8} " + " ".join(f"{f'eps {e1:g}/{e2:g}':>13}" for e1, e2 in eps)
+        + f" {'A area':>8} {'fraction pp':>11}")
+    for n, noise in rows:
+        with tempfile.TemporaryDirectory() as folder:
+            truth, a, b = specimen(folder, faces=n, seed=4, noise_mm=noise)
+        surface = OpposingSurface(b.vertices, b.faces)
+        errors = []
+        for eps1, eps2 in eps:
+            region = measure_contact(a.vertices, a.faces, surface, eps1=eps1, eps2=eps2).region
+            errors.append(relative_error(region.area, truth.contact_truth(eps1, eps2)["contact_area"]))
+        fraction = 100.0 * measure_contact(a.vertices, a.faces, surface).region.area / a.tm.area
+        area_error = relative_error(a.tm.area, truth["surface_a_area"])
+        say(f"{n:>7} {noise:>8.2f} " + " ".join(f"{e:+13.3f}" for e in errors)
+            + f" {area_error:+8.3f} {fraction - truth['contact_fraction']:+11.3f}")
+
+
+def table3(say, faces=20000, noise=0.02, iterations=(0, 1, 2, 3, 4, 5, 7, 10)):
+    with tempfile.TemporaryDirectory() as folder:
+        truth, a, b = specimen(folder, faces=faces, seed=6, noise_mm=noise)
+    ctx = KernelContext(step="bench", pipeline_dir=Path("."), quiet=True)
+    fractions = []
+    for count in iterations:
+        smoothed = [denoise(ctx, m, iterations=count, sigma_c_mm=0.0, sigma_s_mm=0.03, preserve_volume=False)[0]
+                    for m in (a, b)]
+        region = measure_contact(smoothed[0].vertices, smoothed[0].faces,
+                                 OpposingSurface(smoothed[1].vertices, smoothed[1].faces)).region
+        fractions.append(100.0 * region.area / smoothed[0].tm.area)
+    say(f"Table 3 (Grabner): contact fraction (% of A) after denoising passes, {faces} faces, noise {noise} mm, "
+        f"truth {truth['contact_fraction']:.2f} %")
+    say("passes            " + " ".join(f"{c:>6}" for c in iterations))
+    say("contact fraction  " + " ".join(f"{f:6.2f}" for f in fractions))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--faces", type=int, nargs="+", default=[75_000, 300_000])
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--no-accuracy", action="store_true", help="timings only")
+    args = parser.parse_args()
+    lines = []
+
+    def say(text=""):
+        print(text, flush=True)
+        lines.append(text)
+
+    say(f"bench_contact: synthetic contact pairs (cartpipe synth contact), {args.repeat} runs, best time")
+    say(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    for faces in args.faces:
+        with tempfile.TemporaryDirectory() as folder:
+            truth, a, b = specimen(folder, faces=faces, seed=0)
+        say()
+        say(f"pair: A {a.n_faces} faces ({a.n_vertices} vertices), B {b.n_faces} faces")
+        say(f"{'stage':<62} {'seconds':>8}")
+        rows, pushed = stage_rows(a, b, args.repeat)
+        for name, seconds in rows:
+            say(f"{name:<62} {seconds:8.3f}")
+        area = pushed[2]
+        say(f"contact_area {area:.4f} mm^2, truth {truth['contact_area']:.4f} mm^2 "
+            f"({relative_error(area, truth['contact_area']):+.4f} %); contact_fraction {pushed[3]:.4f} %, "
+            f"truth {truth['contact_fraction']:.4f} %")
+    say()
+    say(f"load average after the timings: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if not args.no_accuracy:
+        for table in (convergence_table, noise_table, table3):
+            say()
+            table(say)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

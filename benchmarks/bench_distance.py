@@ -1,0 +1,217 @@
+"""Benchmark of the ``distance`` kernel (issue 4): ``exact`` and ``paper`` against Open3D and libigl.
+
+Run by hand (not collected by pytest)::
+
+    pip install open3d-cpu libigl      # comparison only (the ``bench`` extra)
+    python benchmarks/bench_distance.py [--faces 300000] [--repeats 3]
+
+Generates synthetic specimens with ``cartpipe.synth``, then times, in this one process and
+interleaved round by round (the machine is shared, so loads drift), the distance from
+every vertex of each surface to the other surface, both directions:
+
+* ``exact`` / ``paper``: :class:`kernels._closest_point.TriangleMeshIndex` (index build
+  included), as the ``distance`` kernel runs them (one thread), and ``exact`` with two;
+* Open3D ``RaycastingScene.compute_distance`` (scene build included; float32);
+* libigl ``point_mesh_squared_distance`` (AABB tree build included; float64).
+
+It also reports how often and by how much ``paper`` overestimates the ``exact`` distance
+on several specimens, the agreement with the peers, and the peak memory of a process that
+runs the ``distance`` kernel alone. The table is printed and written to
+``benchmarks/results/distance.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from cartpipe.synth import SpecimenParams, generate_specimen  # noqa: E402
+from kernels._closest_point import TriangleMeshIndex  # noqa: E402
+
+PAPER_ERROR_MM = 1e-9
+SPECIMENS = {
+    # name: (kind, scan options, file names)
+    "layer (clean)": ("layer", {}, ("cartilage", "bone")),
+    "layer (scanned)": ("layer", {"noise_mm": 0.02, "holes": 2, "overhang_mm": 1.0, "tissue_mm": 0.5},
+                        ("cartilage", "bone")),
+    "contact": ("contact", {}, ("surface_a", "surface_b")),
+    "sphere-shell": ("sphere-shell", {}, ("cartilage", "bone")),
+}
+TIMED = "layer (scanned)"
+
+
+def load_pair(folder, names):
+    meshes = []
+    for name in names:
+        tm = trimesh.load(folder / f"{name}.ply", process=False)
+        meshes.append((np.asarray(tm.vertices, dtype=np.float64), np.asarray(tm.faces, dtype=np.int64)))
+    return meshes
+
+
+def ours(pair, method, threads=1):
+    """Both directions as the kernel computes them; returns (distances per direction, paper per direction)."""
+    (va, fa), (vb, fb) = pair
+    distances, papers = [], []
+    for points, (vertices, faces) in ((va, (vb, fb)), (vb, (va, fa))):
+        index = TriangleMeshIndex(vertices, faces, threads=threads)
+        paper = index.paper(points)
+        found = index.exact(points, start=paper) if method == "exact" else paper
+        distances.append(found.distance)
+        papers.append(paper.distance)
+    return distances, papers
+
+
+def open3d_both(pair):
+    import open3d as o3d
+
+    (va, fa), (vb, fb) = pair
+    result = []
+    for points, (vertices, faces) in ((va, (vb, fb)), (vb, (va, fa))):
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+        result.append(scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy().astype(np.float64))
+    return result
+
+
+def igl_both(pair):
+    import igl
+
+    (va, fa), (vb, fb) = pair
+    return [np.sqrt(igl.point_mesh_squared_distance(points, vertices, faces)[0])
+            for points, (vertices, faces) in ((va, (vb, fb)), (vb, (va, fa)))]
+
+
+def available(module):
+    try:
+        __import__(module)
+        return True
+    except ImportError as exc:
+        print(f"note: {module} unavailable ({exc}); skipped", file=sys.stderr)
+        return False
+
+
+def timed(function):
+    load = os.getloadavg()[0]
+    started = time.perf_counter()
+    result = function()
+    return result, time.perf_counter() - started, load
+
+
+def peak_memory_mb(folder, names):
+    """Peak RSS of a fresh process that loads the pair and runs the ``distance`` kernel (exact, both).
+
+    Read from VmHWM (Linux): ``ru_maxrss`` would carry over the parent's peak across exec.
+    """
+    code = f"""
+import re, sys
+from pathlib import Path
+sys.path.insert(0, {str(REPO)!r})
+import trimesh
+from cartpipe.context import KernelContext
+from cartpipe.values import Mesh
+from kernels.distance import distance
+meshes = []
+for name in {list(names)!r}:
+    tm = trimesh.load(Path({str(folder)!r}) / (name + ".ply"), process=False)
+    meshes.append(Mesh.from_arrays(tm.vertices, tm.faces, label=name))
+def peak():
+    return int(re.search(r"VmHWM:\\s+(\\d+)", Path("/proc/self/status").read_text()).group(1)) / 1024
+before = peak()
+distance(KernelContext(step="bench", pipeline_dir=Path("."), quiet=True), *meshes, method="exact", both=True)
+print(before, peak())
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    return float(out[0]), float(out[1])
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--faces", type=int, default=300_000, help="triangles per surface (default 300000)")
+    parser.add_argument("--repeats", type=int, default=3, help="timing rounds (default 3)")
+    parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "distance.txt")
+    args = parser.parse_args(argv)
+
+    lines = []
+
+    def say(text=""):
+        print(text, flush=True)
+        lines.append(text)
+
+    say(f"# distance benchmark: {args.faces} faces per surface, {args.repeats} interleaved rounds")
+    say(f"# {platform.platform()}, Python {platform.python_version()}, numpy {np.__version__}, "
+        f"{os.cpu_count()} CPUs; load average at start {os.getloadavg()[0]:.2f}")
+    with tempfile.TemporaryDirectory() as tmp:
+        pairs, folders = {}, {}
+        for name, (kind, scan, names) in SPECIMENS.items():
+            params = SpecimenParams.create(kind, faces=args.faces, seed=1, **scan)
+            folders[name] = generate_specimen(params, Path(tmp) / kind / name.replace(" ", "_").strip("()"))
+            pairs[name] = load_pair(folders[name], names)
+        (va, fa), (vb, fb) = pairs[TIMED]
+        say(f"# timed specimen: {TIMED}, {len(fa)} + {len(fb)} faces, {len(va)} + {len(vb)} vertices")
+
+        runners = {"exact (ours)": lambda: ours(pairs[TIMED], "exact")[0],
+                   "exact (ours, 2 threads)": lambda: ours(pairs[TIMED], "exact", threads=2)[0],
+                   "paper (ours)": lambda: ours(pairs[TIMED], "paper")[0]}
+        if available("open3d"):
+            runners["Open3D compute_distance"] = lambda: open3d_both(pairs[TIMED])
+        if available("igl"):
+            runners["libigl point_mesh_squared_distance"] = lambda: igl_both(pairs[TIMED])
+        times = {name: [] for name in runners}
+        loads = {name: [] for name in runners}
+        results = {}
+        for _ in range(args.repeats):
+            for name, run in runners.items():
+                results[name], seconds, load = timed(run)
+                times[name].append(seconds)
+                loads[name].append(load)
+
+        say()
+        say("## Time for both directions (s; index/scene/tree build included)")
+        say(f"{'method':38s} {'min':>7s} {'median':>7s}  {'load (1-min avg) per round':s}")
+        for name in runners:
+            say(f"{name:38s} {min(times[name]):7.2f} {statistics.median(times[name]):7.2f}  "
+                + " ".join(f"{x:.1f}" for x in loads[name]))
+        exact = results["exact (ours)"]
+        say()
+        say("## Agreement of exact with the peers (max |difference|, mm, per direction)")
+        for name in runners:
+            if name != "exact (ours)":
+                say(f"{name:38s} " + "  ".join(f"{np.abs(e - r).max():.2e}" for e, r in zip(exact, results[name])))
+
+        say()
+        say("## paper vs exact: vertices where paper overestimates by > 1e-9 mm")
+        say(f"{'specimen, direction':44s} {'vertices':>9s} {'wrong':>7s} {'%':>6s} {'max mm':>9s} {'mean mm':>9s}")
+        for name, (kind, _, names) in SPECIMENS.items():
+            exact_distances, paper_distances = ours(pairs[name], "exact")
+            for (source, target), e, p in zip(((names[0], names[1]), (names[1], names[0])),
+                                              exact_distances, paper_distances):
+                excess = p - e
+                wrong = excess > PAPER_ERROR_MM
+                mean = excess[wrong].mean() if wrong.any() else 0.0
+                say(f"{name + ', ' + source + ' -> ' + target:44s} {len(e):9d} {wrong.sum():7d} "
+                    f"{100 * wrong.mean():6.2f} {excess.max():9.2e} {mean:9.2e}")
+
+        before, peak = peak_memory_mb(folders[TIMED], SPECIMENS[TIMED][2])
+        say()
+        say(f"## Peak RSS of a process running the distance kernel (exact, both) on the timed pair: "
+            f"{peak:.0f} MB (after loading the meshes: {before:.0f} MB)")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("\n".join(lines) + "\n")
+    print(f"written to {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,134 @@
+"""Thickness rays, nearest-point thickness and map rendering on a 300k-face synthetic layer.
+
+Run by hand from the repository root::
+
+    python benchmarks/bench_thickness.py [--faces 300000] [--repeat 3]
+
+Prints a table (best of ``--repeat`` runs, seconds) and writes it to
+``benchmarks/results/thickness.txt``. The machine is shared: the load average is
+printed with the figures; rerun when it is low.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from cartpipe.context import KernelContext
+from cartpipe.meshio import read_mesh
+from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.values import Mesh
+from kernels._raycast import RayCaster
+from kernels.render_map import render_view, write_map_png
+from kernels.denoise import vertex_areas, vertex_normals
+from kernels.thickness import nearest_thickness, thickness
+from kernels.thickness_stats import field_statistics
+
+RESULTS = Path(__file__).resolve().parent / "results" / "thickness.txt"
+PURE_PYTHON_SAMPLE = 2000
+
+
+def best_of(repeat, function):
+    times, result = [], None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        result = function()
+        times.append(time.perf_counter() - start)
+    return min(times), result
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--faces", type=int, default=300_000)
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    lines = []
+
+    def say(text=""):
+        print(text, flush=True)
+        lines.append(text)
+
+    with tempfile.TemporaryDirectory() as folder:
+        generate_specimen(SpecimenParams.create("layer", faces=args.faces, seed=0), folder)
+        truth = load_truth(folder)
+        cartilage = Mesh.from_arrays(*read_mesh(Path(folder) / "cartilage.ply"), label="cartilage")
+        bone = Mesh.from_arrays(*read_mesh(Path(folder) / "bone.ply"), label="bone")
+        true_thickness = truth.thickness_at(bone.vertices)
+    say(f"bench_thickness: synthetic layer, cartilage {cartilage.n_faces} faces, bone {bone.n_faces} faces "
+        f"({bone.n_vertices} vertices)")
+    say(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    say()
+    rows = []
+
+    build, caster = best_of(args.repeat, lambda: RayCaster(cartilage.vertices, cartilage.faces))
+    rows.append(("Embree BVH build (cartilage)", build, cartilage.n_faces, "faces"))
+    normals = vertex_normals(bone.vertices, bone.faces)
+    rays, (distance, _) = best_of(args.repeat, lambda: caster.first_hit(bone.vertices, normals, 10.0))
+    rows.append(("rays from bone vertices", rays, bone.n_vertices, "rays"))
+    a, b, c = (bone.vertices[bone.faces[:, i]] for i in range(3))
+    centroids = (a + b + c) / 3.0
+    face_normals = np.cross(b - a, c - a)
+    face_normals /= np.linalg.norm(face_normals, axis=1)[:, None]
+    rays_300k, _ = best_of(args.repeat, lambda: caster.first_hit(centroids, face_normals, 10.0))
+    rows.append(("rays from bone face centroids", rays_300k, len(centroids), "rays"))
+    ctx = KernelContext(step="bench", pipeline_dir=Path("."), quiet=True)
+    params = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"}
+    kernel_time, pushed = best_of(args.repeat, lambda: thickness(ctx, cartilage, bone, **params))
+    rows.append(("thickness kernel, ray (all steps)", kernel_time, bone.n_vertices, "vertices"))
+
+    reference = trimesh.Trimesh(cartilage.vertices, cartilage.faces, process=False)
+    trimesh_embree, _ = best_of(1, lambda: reference.ray.intersects_location(
+        bone.vertices, normals, multiple_hits=False))
+    rows.append(("trimesh.ray (embree) intersects_location", trimesh_embree, bone.n_vertices, "rays"))
+    sample = np.random.default_rng(0).choice(bone.n_vertices, PURE_PYTHON_SAMPLE, replace=False)
+    pure = trimesh.ray.ray_triangle.RayMeshIntersector(reference)
+    pure_time, _ = best_of(1, lambda: pure.intersects_first(bone.vertices[sample], normals[sample]))
+    rows.append((f"trimesh pure-Python intersector, {PURE_PYTHON_SAMPLE} rays -> extrapolated",
+                 pure_time * bone.n_vertices / PURE_PYTHON_SAMPLE, bone.n_vertices, "rays"))
+
+    nearest_time, _ = best_of(1, lambda: nearest_thickness(bone.vertices, cartilage.vertices, cartilage.faces))
+    rows.append(("nearest-point thickness (exact closest point)", nearest_time, bone.n_vertices, "points"))
+
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize
+
+    values = pushed[1].vertex_fields["thickness"]
+    cmap, norm = colormaps["viridis"], Normalize(0.0, float(np.nanmax(values)))
+    render, image = best_of(args.repeat, lambda: render_view(bone.vertices, bone.faces, values, normals, "top",
+                                                             800, cmap, norm))
+    rows.append(("render_map: one 800 px view (z-buffer)", render, bone.n_faces, "faces"))
+    with tempfile.TemporaryDirectory() as folder:
+        png, _ = best_of(args.repeat, lambda: write_map_png(Path(folder) / "map.png", [image], ["top"], cmap=cmap,
+                                                             norm=norm, field_label="thickness (mm)", title="bench"))
+    rows.append(("render_map: PNG with colour bar (matplotlib)", png, 1, "image"))
+
+    width = max(len(r[0]) for r in rows)
+    say(f"{'step':<{width}}  {'seconds':>8}  {'items':>8}  per second")
+    for name, seconds, count, unit in rows:
+        say(f"{name:<{width}}  {seconds:8.3f}  {count:8d}  {count / seconds:12,.0f} {unit}/s")
+    interior = np.isfinite(true_thickness) & np.isfinite(distance)
+    error = np.abs(distance[interior] - true_thickness[interior])
+    say()
+    say(f"accuracy of the rays vs the analytic thickness ({interior.sum()} vertices with both): "
+        f"median {np.median(error):.2e} mm, p99 {np.percentile(error, 99):.2e} mm, max {error.max():.2e} mm")
+    say(f"misses: {pushed[2]:.3f} % of {pushed[3]:.0f} rays")
+    stats = field_statistics(values, vertex_areas(bone.vertices, bone.faces))
+    for ours, theirs in (("area_weighted_mean", "mean_normal_thickness_area_weighted"), ("cov", "thickness_cov"),
+                         ("min", "thickness_min"), ("max", "thickness_max")):
+        say(f"thickness_{ours}: {stats[ours]:.5f}, truth {truth[theirs]:.5f} "
+            f"({100 * (stats[ours] / truth[theirs] - 1):+.3f} %)")
+    say(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

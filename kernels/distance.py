@@ -1,0 +1,201 @@
+"""``distance``: per-vertex distance from each surface to the other (Grabner et al. 2007, Section 3.4)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cartpipe import Input, KernelError, Output, Param, kernel
+from kernels._closest_point import ClosestPoints, TriangleMeshIndex
+from kernels._topology import boundary_edge_mask, boundary_vertex_mask
+
+FIELDS = ("distance", "closest_point", "closest_face", "nearest_vertex", "closest_on_boundary")
+METHODS = ("exact", "paper")
+# Barycentric tolerance for "the closest point lies on a boundary edge or vertex".
+BOUNDARY_TOLERANCE = 1e-9
+# The paper method counts as wrong for a vertex when it is this much (mm) above the exact distance.
+PAPER_ERROR_MM = 1e-9
+
+
+def nearest_vertices(points, vertices):
+    """Nearest vertex of ``vertices`` to every point (k-d tree, all CPU threads).
+
+    Parameters
+    ----------
+    points : (n, 3) float ndarray
+    vertices : (m, 3) float ndarray
+
+    Returns
+    -------
+    distance : (n,) float ndarray
+    index : (n,) int ndarray
+        Row of ``vertices`` nearest to each point.
+
+    Examples
+    --------
+    >>> nearest_vertices(np.array([[0.9, 0, 0]]), np.array([[0., 0, 0], [1, 0, 0]]))
+    (array([0.1]), array([1]))
+    """
+    distance, index = cKDTree(np.asarray(vertices, dtype=np.float64)).query(
+        np.asarray(points, dtype=np.float64), workers=-1)
+    return distance, index
+
+
+def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPoints:
+    """Closest point on a triangle mesh to every point.
+
+    Parameters
+    ----------
+    points : (n, 3) float ndarray
+    vertices : (v, 3) float ndarray
+    faces : (m, 3) int ndarray
+        At least one face.
+    method : {"exact", "paper"}
+        ``"exact"``: the true minimum over all triangles (certified search, see
+        :meth:`kernels._closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
+        al.'s nearest vertex, then the triangles around it; can overestimate (their Fig. 5).
+
+    Returns
+    -------
+    ClosestPoints
+        ``distance``, ``point``, ``face``, ``barycentric`` and ``nearest_vertex`` per point.
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [4, 0, 0], [0, 4, 0]])
+    >>> found = closest_points_on_mesh(np.array([[1., 1, 3]]), v, np.array([[0, 1, 2]]))
+    >>> found.distance, found.point
+    (array([3.]), array([[1., 1., 0.]]))
+    """
+    return TriangleMeshIndex(vertices, faces).closest_points(points, method)
+
+
+def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=BOUNDARY_TOLERANCE):
+    """Whether each closest point lies on the boundary (an open border or hole rim) of its mesh.
+
+    A closest point is on the boundary when it is on a boundary edge of its face (the
+    barycentric weight of the opposite corner is at most ``tolerance``) or at a boundary
+    vertex (that corner's weight is at least ``1 - tolerance``); the vertex test catches
+    points at a boundary vertex reported on a face whose own edges there are interior.
+
+    Parameters
+    ----------
+    faces : (m, 3) int ndarray
+        The mesh the closest points lie on.
+    n_vertices : int
+    closest_face : (n,) int ndarray
+    barycentric : (n, 3) float ndarray
+        Weights of the closest points with respect to their faces' corners.
+    tolerance : float
+        Relative (barycentric) tolerance.
+
+    Returns
+    -------
+    (n,) bool ndarray
+
+    Examples
+    --------
+    >>> closest_on_boundary(np.array([[0, 1, 2]]), 3, np.array([0, 0]),
+    ...                     np.array([[0.2, 0.3, 0.5], [0.5, 0.5, 0.0]]))
+    array([False,  True])
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    # directed_edges order: edges (0,1), (1,2), (2,0) of every face, i.e. opposite corners 2, 0, 1.
+    edge_on_boundary = boundary_edge_mask(faces).reshape(3, -1)[:, closest_face].T
+    opposite = barycentric[:, [2, 0, 1]] <= tolerance
+    corner_on_boundary = boundary_vertex_mask(faces, n_vertices)[faces[closest_face]]
+    at_corner = barycentric >= 1.0 - tolerance
+    return (edge_on_boundary & opposite).any(axis=1) | (corner_on_boundary & at_corner).any(axis=1)
+
+
+def _distance_fields(points, mesh, method):
+    """The per-vertex fields for ``points`` measured against ``mesh``, plus report facts."""
+    started = time.perf_counter()
+    index = TriangleMeshIndex(mesh.vertices, mesh.faces)
+    paper = index.paper(points)
+    found = index.exact(points, start=paper) if method == "exact" else paper
+    fields = {
+        "distance": found.distance,
+        "closest_point": found.point,
+        "closest_face": found.face,
+        "nearest_vertex": found.nearest_vertex,
+        "closest_on_boundary": closest_on_boundary(mesh.faces, mesh.n_vertices, found.face, found.barycentric),
+    }
+    facts = {
+        "to": mesh.label,
+        "vertices": int(len(points)),
+        "distance_max_mm": float(found.distance.max()),
+        "distance_mean_mm": float(found.distance.mean()),
+        "closest_on_boundary": int(fields["closest_on_boundary"].sum()),
+    }
+    if method == "exact":
+        excess = paper.distance - found.distance
+        facts["paper_overestimates"] = int(np.count_nonzero(excess > PAPER_ERROR_MM))
+        facts["paper_max_excess_mm"] = float(excess.max())
+    facts["seconds"] = round(time.perf_counter() - started, 3)
+    return fields, facts
+
+
+@kernel(
+    "distance",
+    pops=[
+        Input("surface", description="mesh whose vertices are measured (e.g. cartilage)"),
+        Input("reference", description="mesh measured against (e.g. bone); top of the stack"),
+    ],
+    pushes=[
+        Output("surface", like="surface", adds_fields=FIELDS,
+               description="surface with per-vertex distance fields to the reference"),
+        Output("reference", like="reference", adds_fields=FIELDS,
+               description="reference with per-vertex distance fields to the surface (when both)"),
+    ],
+    params=[
+        Param("method", str, "exact", choices=METHODS,
+              description="exact: true point-to-triangle minimum; paper: nearest vertex then its "
+                          "triangles (Grabner 3.4, may overestimate)"),
+        Param("both", bool, True,
+              description="also measure the reference's vertices against the surface; false: only "
+                          "the surface's vertices, the reference comes back unchanged"),
+    ],
+)
+def distance(ctx, surface, reference, *, method, both):
+    """Distance from every vertex of each mesh to the other mesh, as per-vertex fields.
+
+    For every vertex of ``surface`` (and, with ``both``, of ``reference``) this finds
+    the closest point on the other mesh and stores:
+
+    - ``distance`` (mm): unsigned distance to that closest point;
+    - ``closest_point`` ((n, 3), mm) and ``closest_face`` (face index in the other mesh);
+    - ``nearest_vertex``: index of the nearest *vertex* of the other mesh (the paper's
+      vertex-to-vertex neighbour, used to find corresponding surfaces);
+    - ``closest_on_boundary``: the closest point lies on a boundary edge or vertex of the
+      other mesh (barycentric tolerance 1e-9): the vertex overhangs the other mesh.
+
+    ``method: paper`` is Grabner et al. (2007) Section 3.4: the nearest vertex, then the
+    triangles and edges around it. As their Fig. 5 shows, a triangle passing close by
+    with all its corners farther away is missed, so distances can be too large.
+    ``method: exact`` (default) starts from that answer and certifies it against every
+    triangle that could be closer, returning the true minimum; the step report then
+    counts how many vertices the paper method got wrong (``paper_overestimates``) and by
+    how much at most (``paper_max_excess_mm``).
+
+    Both meshes are pushed back in the order they were popped (surface, then reference).
+    """
+    for mesh in (surface, reference):
+        if mesh.n_faces == 0:
+            raise KernelError(f"mesh {mesh.label!r} has no faces: there is nothing to measure against",
+                              hint="check the input file and the steps before distance")
+    report = []
+
+    def measure(measured, other):
+        fields, facts = _distance_fields(measured.vertices, other, method)
+        report.append({"from": measured.label, **facts})
+        ctx.log(f"{measured.describe()} to {other.label}: max {facts['distance_max_mm']:.3f} mm "
+                f"({facts['seconds']:.2f} s)")
+        return measured.with_fields(vertex=fields, step=f"distance to {other.label} ({method})")
+
+    measured_surface = measure(surface, reference)
+    measured_reference = measure(reference, surface) if both else reference
+    ctx.note(method=method, directions=report)
+    return measured_surface, measured_reference

@@ -1,0 +1,416 @@
+"""``stitch``: close the gap between a cartilage and a bone surface (Grabner et al. 2007, 3.6)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import manifold3d
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cartpipe import Input, KernelError, Mesh, Output, kernel
+from kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths, unpinched_faces
+from kernels._topology import edge_report
+from kernels.area import triangle_areas
+from kernels.volume import enclosed_volume
+
+# Below this |cos| between the two surfaces' vector areas, their relative orientation is
+# not decidable from the borders (e.g. two patches meeting at a right angle).
+MIN_ORIENTATION_COSINE = 0.5
+
+
+def recursive_stitch(points_p: np.ndarray, points_r: np.ndarray) -> np.ndarray:
+    """Triangulate the strip between two closed polygons by recursive subdivision (Algorithm 1).
+
+    Both polygons are cut open at their closest vertex pair, then the larger segment
+    (in vertices) is split at its middle vertex and the smaller one at its vertex
+    closest to that middle, recursively, until the larger segment is a single edge:
+    one triangle if the smaller is a single vertex, two (over the shorter diagonal) if
+    it is an edge. Unlike greedy stitching (always taking the shorter next rung), a
+    vertex that is close to many vertices of the other polygon cannot capture them all
+    (Fig. 7). The cut pair is never chosen as a split again, so the strip cannot wrap
+    over the cut (one vertex taking the whole other polygon). The recursion runs level by level over all segments at once, so it is
+    vectorized and has no depth limit; the larger segment at least halves each level,
+    so there are at most ``~2.5 log2(n + m)`` levels.
+
+    Parameters
+    ----------
+    points_p : (n, 3) float ndarray
+        First polygon, n >= 3.
+    points_r : (m, 3) float ndarray
+        Second polygon, m >= 3, running around in the same sense as the first.
+
+    Returns
+    -------
+    (n + m, 3) int ndarray
+        Triangles indexing the stacked polygons (``0..n-1``: P, ``n..n+m-1``: R). Every
+        edge of P is used once, walked backwards (``P[i+1] -> P[i]``), every edge of R
+        once, walked forwards, so the strip continues, with consistent winding, a surface
+        whose border runs along P forwards and along R backwards.
+
+    Examples
+    --------
+    >>> square = np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    >>> recursive_stitch(square + [0, 0, 1], square).tolist()
+    [[1, 0, 4], [3, 2, 6], [2, 1, 5], [0, 3, 7], [4, 5, 1], [6, 7, 3], [5, 6, 2], [7, 4, 0]]
+    """
+    points_p = np.asarray(points_p, dtype=np.float64)
+    points_r = np.asarray(points_r, dtype=np.float64)
+    n, m = len(points_p), len(points_r)
+    if min(n, m) < 3:
+        raise ValueError(f"each polygon needs at least 3 vertices, got {n} and {m}")
+    gap, nearest = cKDTree(points_r).query(points_p)
+    start_p = int(np.argmin(gap))
+    start_r = int(nearest[start_p])
+    # Unrolled polygons: position k is vertex (start + k) % size, positions 0 and size coincide.
+    label_p = (start_p + np.arange(n + 1)) % n
+    label_r = (start_r + np.arange(m + 1)) % m
+    unrolled_p, unrolled_r = points_p[label_p], points_r[label_r]
+
+    lo_p, hi_p = np.array([0]), np.array([n])
+    lo_r, hi_r = np.array([0]), np.array([m])
+    triangles = []
+    while len(lo_p):
+        size_p, size_r = hi_p - lo_p, hi_r - lo_r
+        split_p = (size_p > size_r) & (size_p >= 2)
+        split_r = (size_p <= size_r) & (size_r >= 2)
+        leaf = ~(split_p | split_r)
+        triangles.append(_leaf_triangles(lo_p[leaf], hi_p[leaf], lo_r[leaf], hi_r[leaf],
+                                         unrolled_p, unrolled_r, n))
+        mid_p = (lo_p + hi_p) // 2
+        mid_r = (lo_r + hi_r) // 2
+        # Never split again at the cut (positions 0 and n are both P's start vertex): a
+        # rung from there would let one vertex take the whole other polygon and the strip
+        # would run over the cut a second time.
+        mid_r[split_p] = _closest_in_range(unrolled_p[mid_p[split_p]], unrolled_r,
+                                           np.maximum(lo_r[split_p], 1), np.minimum(hi_r[split_p], m - 1))
+        mid_p[split_r] = _closest_in_range(unrolled_r[mid_r[split_r]], unrolled_p,
+                                           np.maximum(lo_p[split_r], 1), np.minimum(hi_p[split_r], n - 1))
+        split = ~leaf
+        lo_p, hi_p = np.r_[lo_p[split], mid_p[split]], np.r_[mid_p[split], hi_p[split]]
+        lo_r, hi_r = np.r_[lo_r[split], mid_r[split]], np.r_[mid_r[split], hi_r[split]]
+    strip = np.concatenate(triangles)
+    # Back from unrolled positions (R's n + 1 after P's) to polygon indices (R stacked after P).
+    stacked = np.r_[label_p, n + label_r]
+    return stacked[strip]
+
+
+def _closest_in_range(targets, points, lo, hi):
+    """For each target, the index in ``lo[i]..hi[i]`` (inclusive) of the closest of ``points``.
+
+    Ties go to the lowest index. One segmented reduction over all ranges at once.
+    """
+    if len(lo) == 0:
+        return lo
+    lengths = hi - lo + 1
+    owner = np.repeat(np.arange(len(lo)), lengths)
+    first = np.cumsum(lengths) - lengths
+    index = lo[owner] + np.arange(lengths.sum()) - first[owner]
+    d2 = np.sum((points[index] - targets[owner]) ** 2, axis=1)
+    best = np.minimum.reduceat(d2, first)
+    hits = np.flatnonzero(d2 == best[owner])
+    first_hit = hits[np.r_[True, owner[hits][1:] != owner[hits][:-1]]]
+    return index[first_hit]
+
+
+def _leaf_triangles(lo_p, hi_p, lo_r, hi_r, unrolled_p, unrolled_r, n):
+    """Triangles of the segments whose larger side is one edge, in unrolled positions (R after P)."""
+    r_lo, r_hi = n + 1 + lo_r, n + 1 + hi_r
+    edge_p = hi_p > lo_p
+    edge_r = hi_r > lo_r
+    both = edge_p & edge_r
+    only_p = edge_p & ~edge_r
+    only_r = edge_r & ~edge_p
+    # Quad P[lo] P[hi] R[hi] R[lo]: cut along the shorter diagonal.
+    diagonal_lo_hi = (np.sum((unrolled_p[lo_p] - unrolled_r[hi_r]) ** 2, axis=1)
+                      < np.sum((unrolled_p[hi_p] - unrolled_r[lo_r]) ** 2, axis=1))
+    a = both & diagonal_lo_hi
+    b = both & ~diagonal_lo_hi
+    return np.concatenate([
+        np.c_[hi_p[only_p], lo_p[only_p], r_lo[only_p]],
+        np.c_[r_lo[only_r], r_hi[only_r], lo_p[only_r]],
+        np.c_[hi_p[a], lo_p[a], r_hi[a]], np.c_[r_lo[a], r_hi[a], lo_p[a]],
+        np.c_[hi_p[b], lo_p[b], r_lo[b]], np.c_[r_lo[b], r_hi[b], hi_p[b]],
+    ]).astype(np.int64)
+
+
+def vector_area(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Sum of the area-weighted face normals; for an open surface it depends only on its border.
+
+    Examples
+    --------
+    >>> vector_area(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])).tolist()
+    [0.0, 0.0, 0.5]
+    """
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    return 0.5 * np.cross(b - a, c - a).sum(axis=0)
+
+
+def loop_vector_area(points: np.ndarray) -> np.ndarray:
+    """Vector area ``1/2 sum x_i x x_(i+1)`` of a closed polygon.
+
+    By Stokes' theorem it equals :func:`vector_area` of any surface the polygon bounds
+    (wound the same way), so it gives the mean orientation of a disk from its border
+    alone, without touching its faces.
+
+    Examples
+    --------
+    >>> loop_vector_area(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])).tolist()
+    [0.0, 0.0, 0.5]
+    """
+    return 0.5 * np.cross(points, np.roll(points, -1, axis=0)).sum(axis=0)
+
+
+@dataclass(frozen=True)
+class StitchedSurface:
+    """A closed surface made of two open surfaces and the strip between their borders.
+
+    Attributes
+    ----------
+    vertices : (n1 + n2, 3) float ndarray
+        Vertices of surface 1, then of surface 2.
+    faces : (m1 + m2 + k1 + k2, 3) int ndarray
+        Faces of surface 1, of surface 2, then the strip; outward normals.
+    part : (len(faces),) int ndarray
+        0 for faces of surface 1, 1 for surface 2, 2 for the strip.
+    second_flipped : bool
+        Whether surface 2 was flipped (the two surfaces were oriented the same way).
+    inverted : bool
+        Whether all faces were reversed at the end to make the normals point outwards.
+    volume : float
+        Enclosed volume (positive).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    part: np.ndarray
+    second_flipped: bool
+    inverted: bool
+    volume: float
+
+
+def stitch_surfaces(vertices_1, faces_1, loop_1, vertices_2, faces_2, loop_2) -> StitchedSurface:
+    """Close two facing open surfaces into one surface, with a strip between their borders.
+
+    The orientation is detected, not assumed: when the two surfaces' vector areas
+    (:func:`loop_vector_area` of their borders) point the same way (cartilage normals away from the bone, bone normals towards
+    the cartilage), surface 2 is flipped; when they point opposite ways it is kept.
+    The strip (:func:`recursive_stitch`) is wound to match, and if the closed surface
+    then has a negative volume every face is reversed.
+
+    Parameters
+    ----------
+    vertices_1, vertices_2 : (n_i, 3) float ndarray
+    faces_1, faces_2 : (m_i, 3) int ndarray
+    loop_1, loop_2 : (k_i,) int ndarray
+        The border of each surface, ordered along its face winding (:func:`boundary_loops`).
+
+    Returns
+    -------
+    StitchedSurface
+
+    Raises
+    ------
+    ValueError
+        When the relative orientation of the two surfaces cannot be decided (their
+        vector areas are nearly perpendicular or zero).
+
+    Examples
+    --------
+    Two unit squares one above the other close into a unit cube:
+
+    >>> square = np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    >>> faces = np.array([[0, 1, 2], [0, 2, 3]])
+    >>> loop = np.array([0, 1, 2, 3])
+    >>> cube = stitch_surfaces(square + [0, 0, 1], faces, loop, square, faces, loop)
+    >>> round(cube.volume, 12), cube.second_flipped, len(cube.faces)
+    (1.0, True, 12)
+    """
+    vertices_1 = np.asarray(vertices_1, dtype=np.float64)
+    vertices_2 = np.asarray(vertices_2, dtype=np.float64)
+    faces_1 = np.asarray(faces_1, dtype=np.int64)
+    faces_2 = np.asarray(faces_2, dtype=np.int64)
+    # Relative to the loop's first vertex, so that a far-away origin costs no digits.
+    area_1 = loop_vector_area(vertices_1[loop_1] - vertices_1[loop_1[0]])
+    area_2 = loop_vector_area(vertices_2[loop_2] - vertices_2[loop_2[0]])
+    norms = np.linalg.norm(area_1) * np.linalg.norm(area_2)
+    cosine = float(area_1 @ area_2 / norms) if norms > 0 else 0.0
+    if abs(cosine) < MIN_ORIENTATION_COSINE:
+        raise ValueError(
+            f"cannot tell how the two surfaces face each other: their mean normals are "
+            f"{np.degrees(np.arccos(np.clip(cosine, -1, 1))):.0f} degrees apart")
+    second_flipped = cosine > 0
+    # The strip walks surface 1's border backwards; it must walk surface 2's border (as
+    # wound in the closed surface) backwards too, which is the original loop if flipped.
+    loop_r = np.asarray(loop_2) if second_flipped else np.asarray(loop_2)[::-1]
+    n_1 = len(vertices_1)
+    strip = np.r_[loop_1, n_1 + loop_r][recursive_stitch(vertices_1[loop_1], vertices_2[loop_r])]
+    faces = np.concatenate([faces_1, (faces_2[:, ::-1] if second_flipped else faces_2) + n_1, strip])
+    vertices = np.concatenate([vertices_1, vertices_2])
+    volume = enclosed_volume(vertices, faces)
+    inverted = volume < 0
+    if inverted:
+        faces = faces[:, ::-1]
+    part = np.repeat([0, 1, 2], [len(faces_1), len(faces_2), len(strip)])
+    return StitchedSurface(vertices, np.ascontiguousarray(faces), part, bool(second_flipped),
+                           bool(inverted), abs(volume))
+
+
+def manifold_status(vertices: np.ndarray, faces: np.ndarray):
+    """Whether manifold3d accepts a mesh as a closed oriented 2-manifold, and its genus.
+
+    The mesh is handed over in float64 (``Mesh64``) with its own vertex indices, so
+    nothing is merged or rounded: the check is on exactly this topology.
+
+    Returns
+    -------
+    problem : str or None
+        manifold3d's error status when it refuses the mesh, else None.
+    genus : int
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> manifold_status(v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+    (None, 0)
+    >>> manifold_status(v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2]]))
+    ('manifold3d status NotManifold', 0)
+    """
+    solid = manifold3d.Manifold(manifold3d.Mesh64(
+        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+        tri_verts=np.ascontiguousarray(faces, dtype=np.uint32)))
+    status = solid.status()
+    if status != manifold3d.Error.NoError or solid.is_empty():
+        return f"manifold3d status {status.name}", 0
+    return None, int(solid.genus())
+
+
+def _borders(mesh: Mesh) -> list:
+    try:
+        return boundary_loops(mesh.faces)
+    except ValueError as exc:
+        raise KernelError(f"{mesh.label}: {exc}", hint="repair the mesh orientation first") from None
+
+
+def _single_border(ctx, mesh: Mesh):
+    """The mesh reduced to the piece bounded by its longest border, and that border.
+
+    Returns
+    -------
+    piece : Mesh
+    loop : (k,) int ndarray
+        Border of ``piece``, along its winding.
+    facts : dict
+        What was dropped, for the step report.
+    """
+    loops = _borders(mesh)
+    if not loops:
+        raise KernelError(f"{mesh.label} is closed: there is no border to stitch",
+                          hint="stitch joins two open surfaces (a cartilage scan and the bone under it)")
+    facts = {"pinch_faces_dropped": 0}
+    border_vertices = np.concatenate(loops)
+    if len(np.unique(border_vertices)) < len(border_vertices):
+        # A border touching itself at a vertex would make that vertex non-manifold once closed.
+        unpinched = unpinched_faces(mesh.faces)
+        facts["pinch_faces_dropped"] = int(np.count_nonzero(~unpinched))
+        mesh = mesh.submesh(unpinched, step="stitch: faces hanging on by one border vertex dropped")
+        loops = _borders(mesh)
+    if len(loops) > 1:
+        lengths = loop_lengths(mesh.vertices, loops)
+        longest = loops[int(np.argmax(lengths))]
+        faces = mesh.faces
+        # The face walking the border's first edge lies in the piece the border encloses.
+        walks = np.any((faces == longest[0]) & (np.roll(faces, -1, axis=1) == longest[1]), axis=1)
+        labels = edge_connected_face_labels(faces)
+        keep = labels == labels[np.flatnonzero(walks)[0]]
+        facts.update(borders=len(loops), longest_border_mm=float(lengths.max()))
+        if not keep.all():
+            dropped = int(np.count_nonzero(~keep))
+            dropped_area = float(triangle_areas(mesh.vertices, faces[~keep]).sum())
+            pieces = len(np.unique(labels[~keep]))
+            ctx.warn(f"{mesh.label} has {len(loops)} borders: stitching the longest "
+                     f"({lengths.max():.1f} mm) and dropping {pieces} separate piece(s) of "
+                     f"{dropped} faces ({dropped_area:.3g} mm^2)")
+            facts.update(pieces_dropped=pieces, faces_dropped=dropped, area_dropped_mm2=dropped_area)
+            mesh = mesh.submesh(keep, step="stitch: piece inside the longest border")
+            loops = _borders(mesh)
+    if len(loops) > 1:
+        raise KernelError(
+            f"{mesh.label} has {len(loops) - 1} hole(s) inside its border: the stitched surface "
+            "would not be closed",
+            hint="fill the holes first (fill_holes, before trim_correspondence)")
+    return mesh, loops[0], facts
+
+
+@kernel(
+    "stitch",
+    pops=[
+        Input("cartilage", description="open cartilage surface, normals pointing away from the bone"),
+        Input("bone", description="open bone surface under it, normals towards the cartilage (top)"),
+    ],
+    pushes=[
+        Output("closed", description="closed surface: cartilage, flipped bone and the strip between"),
+        Output("cartilage_area", unit="mm^2", description="area of the cartilage surface as stitched"),
+        Output("bone_area", unit="mm^2", description="area of the bone surface as stitched"),
+    ],
+)
+def stitch(ctx, cartilage, bone):
+    """Join a cartilage and a bone surface into one closed surface (Grabner et al. 2007, 3.6).
+
+    The closed surface is the cartilage surface, the bone surface flipped, and a strip
+    of triangles between their borders made by recursive subdivision (Algorithm 1): the
+    borders are cut at their closest vertex pair, the one with more vertices is split in
+    the middle and the other at its vertex closest to that point, recursively. This
+    stays correct where greedy stitching gets stuck on one vertex (Fig. 7). Run
+    ``trim_correspondence`` first, so that the two borders run side by side.
+
+    Each surface must be a disk: one border. Faces hanging on by a single border vertex
+    (where the border touches itself) are dropped. When a surface has several borders
+    the longest is used and separate pieces are dropped, with a warning; holes inside
+    the border are refused, since the result would not be closed (fill them first).
+    The orientation is checked rather than assumed: the bone is flipped only if both
+    surfaces face the same way, and all normals are reversed if the volume comes out
+    negative (both with a warning). The result must be a closed, consistently oriented
+    2-manifold with positive volume (checked by edge counts and by manifold3d) or the
+    step fails. Its face field ``part`` is 0 on cartilage, 1 on bone, 2 on the strip.
+
+    Also pushes the areas of the two surfaces as stitched: ``A1`` and ``A2`` of the
+    mean thickness ``2V / (A1 + A2)`` (``mean_thickness``).
+    """
+    (cartilage, cartilage_loop, cartilage_facts), (bone, bone_loop, bone_facts) = (
+        _single_border(ctx, cartilage), _single_border(ctx, bone))
+    try:
+        closed = stitch_surfaces(cartilage.vertices, cartilage.faces, cartilage_loop,
+                                 bone.vertices, bone.faces, bone_loop)
+    except ValueError as exc:
+        raise KernelError(f"{cartilage.label} and {bone.label}: {exc}",
+                          hint="stitch needs two roughly parallel open surfaces") from None
+    if not closed.second_flipped:
+        ctx.warn(f"{cartilage.label} and {bone.label} face opposite ways: "
+                 f"kept {bone.label} unflipped to close the surface")
+    if closed.inverted:
+        ctx.warn("the stitched surface had inward normals (orientation opposite to the convention); "
+                 "reversed all faces")
+    report = edge_report(closed.faces)
+    problems = [report.problems()] if not report.is_closed_oriented_manifold else []
+    problem, genus = manifold_status(closed.vertices, closed.faces)
+    problems += [problem] if problem else []
+    problems += ["zero volume"] if closed.volume <= 0 else []
+    if problems:
+        raise KernelError(f"stitching {cartilage.label} and {bone.label} did not give a closed, "
+                          f"oriented 2-manifold: {'; '.join(problems)}",
+                          hint="check that both surfaces are clean disks (largest_component, fill_holes, "
+                               "trim_correspondence)")
+    if genus != 0:
+        ctx.warn(f"the stitched surface has genus {genus}, not 0 (a sphere-like closed surface)")
+    ctx.note(cartilage_border_vertices=len(cartilage_loop), bone_border_vertices=len(bone_loop),
+             strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus,
+             bone_flipped=closed.second_flipped,
+             **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
+             **{f"bone_{k}": v for k, v in bone_facts.items()})
+    mesh = Mesh.from_arrays(closed.vertices, closed.faces, label="closed",
+                            face_fields={"part": closed.part},
+                            history=(f"stitch({cartilage.label}, {bone.label})",))
+    cartilage_area = float(triangle_areas(cartilage.vertices, cartilage.faces).sum())
+    bone_area = float(triangle_areas(bone.vertices, bone.faces).sum())
+    return mesh, cartilage_area, bone_area

@@ -1,0 +1,175 @@
+"""``transform``: move a mesh by a 4x4 matrix read from a file (Grabner et al. 2007, Section 3.8).
+
+Contact area needs the two relaxed cartilage scans in their loaded relative position:
+the rigid motion measured under load (photo targets on the bones) is written to a
+matrix file and applied here. A measured motion is rigid, so anything else (a scale,
+a shear, a mirror) is refused unless asked for: it would change areas silently.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from cartpipe import Input, KernelError, Output, Param, kernel
+
+# Largest entry of |R^T R - I| and largest |det R - 1| accepted as rigid. A rotation
+# printed with 6 decimals is off by up to ~3e-6; 1e-5 distorts a 100 mm joint by 1 um.
+RIGID_TOLERANCE = 1e-5
+
+
+def read_matrix(path) -> np.ndarray:
+    """Read a 4x4 homogeneous matrix from a text file.
+
+    Four rows of four numbers separated by spaces, tabs, commas or semicolons; blank
+    lines and lines starting with ``#`` are ignored.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    (4, 4) float ndarray
+
+    Raises
+    ------
+    KernelError
+        Missing or unreadable file, not 4x4, non-finite entries, or a bottom row that
+        is not ``0 0 0 1`` (with a hint when the matrix looks transposed).
+
+    Examples
+    --------
+    >>> read_matrix("pose.txt")   # doctest: +SKIP
+    array([[ 1.,  0.,  0.,  5.],
+           [ 0.,  1.,  0.,  0.],
+           [ 0.,  0.,  1.,  0.],
+           [ 0.,  0.,  0.,  1.]])
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise KernelError(f"cannot read the matrix file {path}: {exc}",
+                          hint="give a text file with 4 rows of 4 numbers") from None
+    rows = []
+    for line in text.splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = line.replace(",", " ").replace(";", " ").split()
+        try:
+            rows.append([float(x) for x in fields])
+        except ValueError:
+            raise KernelError(f"{path}: not a row of numbers: {line!r}",
+                              hint="4 rows of 4 numbers separated by spaces or commas") from None
+    if len(rows) != 4 or any(len(row) != 4 for row in rows):
+        shape = f"{len(rows)} rows of {sorted({len(r) for r in rows})} numbers" if rows else "no numbers"
+        raise KernelError(f"{path}: a 4x4 matrix is needed, found {shape}",
+                          hint="write the homogeneous matrix [R t; 0 0 0 1] as 4 rows of 4 numbers")
+    matrix = np.array(rows)
+    if not np.isfinite(matrix).all():
+        raise KernelError(f"{path}: the matrix holds NaN or infinite entries")
+    if not np.allclose(matrix[3], [0, 0, 0, 1], rtol=0, atol=RIGID_TOLERANCE):
+        transposed = np.allclose(matrix[:, 3], [0, 0, 0, 1], rtol=0, atol=RIGID_TOLERANCE)
+        raise KernelError(f"{path}: the bottom row is {matrix[3].tolist()}, not [0, 0, 0, 1]",
+                          hint="the matrix looks transposed (row-vector convention): transpose it"
+                          if transposed else "write the homogeneous matrix [R t; 0 0 0 1]")
+    return matrix
+
+
+def rigidity_error(linear: np.ndarray) -> float:
+    """How far a 3x3 matrix is from a proper rotation: max of |R^T R - I| and |det R - 1|.
+
+    Examples
+    --------
+    >>> rigidity_error(np.eye(3)), round(rigidity_error(2 * np.eye(3)), 9)
+    (0.0, 7.0)
+    """
+    orthonormality = np.abs(linear.T @ linear - np.eye(3)).max()
+    return float(max(orthonormality, abs(np.linalg.det(linear) - 1.0)))
+
+
+def apply_transform(vertices: np.ndarray, faces: np.ndarray, matrix: np.ndarray):
+    """Move vertices by a homogeneous matrix (column vectors: ``x' = R x + t``).
+
+    A mirror (negative determinant) would turn every face inside out, so the winding
+    is reversed with it: normals keep pointing to the same side of the surface.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+    matrix : (4, 4) float ndarray
+
+    Returns
+    -------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Examples
+    --------
+    >>> m = np.eye(4); m[:3, 3] = [1, 2, 3]
+    >>> apply_transform(np.zeros((1, 3)), np.zeros((0, 3), int), m)[0].tolist()
+    [[1.0, 2.0, 3.0]]
+    """
+    linear, translation = matrix[:3, :3], matrix[:3, 3]
+    moved = vertices @ linear.T + translation
+    return moved, (faces[:, ::-1] if np.linalg.det(linear) < 0 else faces)
+
+
+@kernel(
+    "transform",
+    pops=[Input("mesh", description="mesh to move")],
+    pushes=[Output("mesh", like="mesh", description="the mesh in the target frame (same label and fields)")],
+    params=[
+        Param("matrix", str, "", description="file with the 4x4 matrix [R t; 0 0 0 1] (t in mm); "
+              "empty: identity"),
+        Param("allow_scale", bool, False, description="accept a non-rigid matrix (scale, shear, mirror)"),
+    ],
+)
+def transform(ctx, mesh, *, matrix, allow_scale):
+    """Move a mesh rigidly by a 4x4 homogeneous matrix read from a text file.
+
+    The file holds 4 rows of 4 numbers (spaces or commas; ``#`` comments), the
+    matrix ``[R t; 0 0 0 1]`` that maps the mesh's coordinates to the target frame
+    as ``x' = R x + t`` (column vectors; a transposed matrix is detected and refused
+    with a hint). The mesh is in mm, so ``t`` must be in mm. An empty ``matrix``
+    leaves the mesh where it is, so a pipeline can make the transform optional.
+
+    Rigid means ``R`` is a proper rotation: every entry of ``R^T R - I`` and
+    ``det R - 1`` within 1e-5 in magnitude (a rotation printed with 6 decimals
+    passes; a 0.01 % scale does not). Other matrices change areas and are refused
+    unless ``allow_scale: true``; then the area scale factor is warned about, and a
+    mirror reverses the face winding so normals keep pointing to the same side.
+
+    Vertex fields are carried unchanged: scalar fields (gap, thickness) do not
+    depend on the frame, but direction fields would need rotating.
+    """
+    if not matrix:
+        ctx.note(matrix="identity")
+        return mesh
+    homogeneous = read_matrix(matrix)
+    linear = homogeneous[:3, :3]
+    error = rigidity_error(linear)
+    determinant = float(np.linalg.det(linear))
+    if error > RIGID_TOLERANCE:
+        if not allow_scale:
+            raise KernelError(
+                f"{matrix}: the matrix is not rigid (|R^T R - I| or |det R - 1| is {error:.3g}, "
+                f"det R = {determinant:.6g}; tolerance {RIGID_TOLERANCE:g})",
+                hint="a loaded pose is a rigid motion; fix the matrix, or set allow_scale: true "
+                     "if scaling is intended")
+        if abs(determinant) < 1e-12:
+            raise KernelError(f"{matrix}: the matrix is singular (det R = {determinant:.3g})")
+        ctx.warn(f"non-rigid transform: areas scale by about {abs(determinant) ** (2 / 3):.6g}"
+                 + (" and the mesh is mirrored (winding reversed)" if determinant < 0 else ""))
+    vertices, faces = apply_transform(mesh.vertices, mesh.faces, homogeneous)
+    cosine = np.clip((np.trace(linear) - 1.0) / 2.0, -1.0, 1.0)
+    ctx.note(matrix=str(matrix), rigidity_error=error, determinant=determinant,
+             rotation_deg=float(np.degrees(np.arccos(cosine))) if error <= RIGID_TOLERANCE else None,
+             translation_mm=homogeneous[:3, 3].tolist())
+    moved = trimesh.Trimesh(vertices, faces, process=False, validate=False)
+    return mesh.replace(tm=moved, step=f"transform ({Path(matrix).name})")

@@ -1,0 +1,578 @@
+"""``trim_correspondence``: remove the parts of two facing surfaces that do not correspond.
+
+Grabner et al. (2007), Section 3.5 and Fig. 6: (a) where one surface extends past
+the other's border, and (b) where tissue left at the border makes the layer look
+thicker than a maximum thickness ``d0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import bmat, coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from cartpipe import Input, KernelError, Output, Param, kernel
+from kernels._boundary import edge_table, unpinched_faces
+from kernels.distance import BOUNDARY_TOLERANCE, closest_points_on_mesh
+from kernels.area import triangle_areas
+
+CORRESPONDENCE_FIELDS = ("distance", "nearest_vertex", "closest_face", "closest_point")
+# Criterion (b) removing more than this fraction of a surface's faces earns a warning.
+THICK_WARNING_FRACTION = 0.1
+# Nearest vertices tried for an alive one before searching the alive vertices only.
+_NEAREST_TRIES = 16
+
+
+@dataclass
+class Correspondence:
+    """Per-vertex facts about the other surface, as written by the ``distance`` kernel.
+
+    Attributes
+    ----------
+    distance : (n,) float ndarray
+        Distance of each vertex to the other surface (mm).
+    nearest_vertex : (n,) int ndarray
+        Nearest vertex of the other surface (the paper's nearest neighbour).
+    closest_face : (n,) int ndarray
+        Face of the other surface holding the closest point.
+    closest_point : (n, 3) float ndarray
+        The closest point itself.
+    """
+
+    distance: np.ndarray
+    nearest_vertex: np.ndarray
+    closest_face: np.ndarray
+    closest_point: np.ndarray
+
+    def copy(self) -> "Correspondence":
+        return Correspondence(*(np.array(x) for x in (self.distance, self.nearest_vertex,
+                                                      self.closest_face, self.closest_point)))
+
+
+# Why a face was removed, in TrimResult.removed_by.
+KEPT, EXTENT, THICK, PINCH = 0, 1, 2, 3
+CRITERIA = {EXTENT: "extent", THICK: "d0", PINCH: "pinch"}
+PAIRS = ((0, 1), (1, 0))
+
+
+@dataclass
+class TrimResult:
+    """What :func:`trim_correspondence` keeps and removes, for surfaces 1 and 2.
+
+    Attributes
+    ----------
+    removed_by : tuple of two (m_i,) int8 ndarrays
+        Per face: ``KEPT``, or the criterion that removed it: ``EXTENT`` (a, hanging
+        over the other border), ``THICK`` (b, border thicker than d0) or ``PINCH``
+        (hanging on by one border vertex at the end).
+    correspondence : tuple of two Correspondence
+        Facts about the other *trimmed* surface, for every vertex (indices still refer
+        to the untrimmed other surface; meaningful on kept vertices).
+    passes : int
+        Passes of criterion (b) over both surfaces, the last one removing nothing.
+    recomputed : tuple of two ints
+        Vertices whose facts were recomputed because their nearest vertex or closest face was removed.
+    closest_on_border : tuple of two (n_i,) bool ndarrays
+        Whether each vertex's closest point lies on the border of the other trimmed surface.
+    """
+
+    removed_by: tuple
+    correspondence: tuple
+    passes: int
+    recomputed: tuple
+    closest_on_border: tuple
+
+    @property
+    def keep(self) -> tuple:
+        """Faces kept on each surface, (m_i,) bool ndarrays."""
+        return tuple(r == KEPT for r in self.removed_by)
+
+    def removed(self, criterion) -> tuple:
+        """Faces removed from each surface by ``criterion`` (``EXTENT``, ``THICK`` or ``PINCH``)."""
+        return tuple(int(np.count_nonzero(r == criterion)) for r in self.removed_by)
+
+
+_VANISHED = {
+    EXTENT: ("trimming removed all of {name}: its faces all hang over the border of the other "
+             "surface, so the two surfaces do not overlap"),
+    THICK: ("d0 = {d0:g} mm is too small for this specimen: shrinking {name} until its border "
+            "is within d0 of the other surface removed all of it"),
+}
+
+
+class SurfacesVanished(ValueError):
+    """Trimming removed every face of surface ``index`` (0 or 1) by ``criterion`` (EXTENT or THICK)."""
+
+    def __init__(self, criterion, index, d0):
+        super().__init__(_VANISHED[criterion].format(name=f"surface {index + 1}", d0=d0))
+        self.criterion, self.index, self.d0 = criterion, index, d0
+
+    def message_for(self, name):
+        return _VANISHED[self.criterion].format(name=name, d0=self.d0)
+
+
+class _TrimmedSurface:
+    """One surface during trimming: which faces are left, and facts about the other surface.
+
+    Face removal only updates use counts of edges and vertices, so the boundary of
+    the current surface is always one vectorized pass away, without rebuilding the mesh.
+    """
+
+    def __init__(self, vertices, faces, correspondence: Correspondence):
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        self.facts = correspondence.copy()
+        n_vertices, n_faces = len(self.vertices), len(self.faces)
+        self.edge_of, self.edges = edge_table(self.faces, n_vertices)
+        self.face_edges = self.edge_of.reshape(3, n_faces).T
+        self.edge_use = np.bincount(self.edge_of, minlength=len(self.edges))
+        self.vertex_use = np.bincount(self.faces.ravel(), minlength=n_vertices)
+        self.face_alive = np.ones(n_faces, dtype=bool)
+        self.removed_by = np.full(n_faces, KEPT, dtype=np.int8)
+        self._longest_edge = None
+        self._vertex_tree = None
+        self._border = None
+
+    @property
+    def vertex_alive(self):
+        return self.vertex_use > 0
+
+    @property
+    def n_faces_alive(self):
+        return int(np.count_nonzero(self.face_alive))
+
+    def boundary_vertex_mask(self):
+        if self._border is None:
+            self._border = np.zeros(len(self.vertices), dtype=bool)
+            self._border[self.edges[self.edge_use == 1].ravel()] = True
+        return self._border
+
+    def remove(self, mask, reason):
+        """Remove the faces in ``mask`` (alive ones only) for ``reason``; returns how many."""
+        mask = mask & self.face_alive
+        count = int(np.count_nonzero(mask))
+        if count:
+            self.removed_by[mask] = reason
+            self.face_alive &= ~mask
+            self.edge_use -= np.bincount(self.face_edges[mask].ravel(), minlength=len(self.edges))
+            self.vertex_use -= np.bincount(self.faces[mask].ravel(), minlength=len(self.vertices))
+            self._border = None
+        return count
+
+    def faces_possibly_within(self, points, reach):
+        """Alive faces that may come within ``reach[i]`` of ``points[i]`` for some i (a superset).
+
+        Every point of a triangle is within its longest edge of each corner, so a face
+        is a candidate when a corner is within ``reach + longest edge`` of a point.
+        """
+        if self._longest_edge is None:
+            span = self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]
+            self._longest_edge = float(np.sqrt(np.einsum("ij,ij->i", span, span).max()))
+        tree = self._all_vertex_tree()
+        radius = reach + self._longest_edge
+        near = np.zeros(len(self.vertices), dtype=bool)
+        # Listing each point's ball costs their total size; when that exceeds the surface,
+        # ask instead which vertices are within the largest radius of any point.
+        if tree.query_ball_point(points, radius, return_length=True).sum() > len(self.vertices):
+            gap, _ = cKDTree(points).query(self.vertices, distance_upper_bound=radius.max())
+            near = np.isfinite(gap)
+        else:
+            near[np.concatenate([np.asarray(n, dtype=np.int64) for n in
+                                 tree.query_ball_point(points, radius, return_sorted=False)])] = True
+        return np.flatnonzero(self.face_alive & near[self.faces].any(axis=1))
+
+    def _all_vertex_tree(self):
+        if self._vertex_tree is None:
+            self._vertex_tree = cKDTree(self.vertices)
+        return self._vertex_tree
+
+    def nearest_alive_distance(self, points):
+        """Distance from each point to the nearest vertex still used by an alive face."""
+        k = min(_NEAREST_TRIES, len(self.vertices))
+        distance, index = self._all_vertex_tree().query(points, k=k)
+        distance, index = distance.reshape(len(points), k), index.reshape(len(points), k)
+        alive = self.vertex_alive[index]
+        found = alive.any(axis=1)
+        bound = distance[np.arange(len(points)), np.argmax(alive, axis=1)]
+        if not found.all():
+            # Deep inside a removed region: search the alive vertices themselves.
+            alive_tree = cKDTree(self.vertices[self.vertex_alive])
+            bound[~found] = alive_tree.query(points[~found])[0]
+        return bound
+
+
+def _closest_on(other: _TrimmedSurface, points):
+    """Exact closest points on what is left of ``other``, searched on a small patch.
+
+    The nearest alive vertex bounds the distance; only alive faces that can come that
+    close are indexed, so the search is exact without indexing the whole surface.
+    """
+    bound = other.nearest_alive_distance(points)
+    candidates = other.faces_possibly_within(points, bound)
+    found = closest_points_on_mesh(points, other.vertices, other.faces[candidates], method="exact")
+    return found, candidates[found.face]
+
+
+def _refresh(side: _TrimmedSurface, other: _TrimmedSurface) -> int:
+    """Recompute the facts of ``side``'s vertices whose nearest vertex or closest face was removed.
+
+    Every other fact is still exact: the nearest vertex (closest point) over all of
+    the other surface is also the nearest over what is left of it, as long as it is left.
+    """
+    facts = side.facts
+    stale = side.vertex_alive & ~(other.vertex_alive[facts.nearest_vertex]
+                                  & other.face_alive[facts.closest_face])
+    stale = np.flatnonzero(stale)
+    if len(stale) == 0:
+        return 0
+    found, face = _closest_on(other, side.vertices[stale])
+    facts.distance[stale] = found.distance
+    facts.closest_point[stale] = found.point
+    facts.closest_face[stale] = face
+    facts.nearest_vertex[stale] = found.nearest_vertex
+    return len(stale)
+
+
+def _on_border(other: _TrimmedSurface, point, face) -> np.ndarray:
+    """Whether points lying on faces ``face`` of ``other`` lie on its (current) border.
+
+    The rule of :func:`kernels.distance.closest_on_boundary` (on a border edge of its
+    face, or at a border vertex, by barycentric weights), with the border read from the
+    live edge use counts instead of recomputed from the faces.
+    """
+    result = np.zeros(len(face), dtype=bool)
+    # Only faces with a corner on the border can hold a border point.
+    touching = np.flatnonzero(other.boundary_vertex_mask()[other.faces[face]].any(axis=1))
+    point, face = point[touching], face[touching]
+    corners = other.vertices[other.faces[face]]
+    ab, ac = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    ap = point - corners[:, 0]
+    ab_ab, ab_ac, ac_ac = (np.einsum("ij,ij->i", x, y) for x, y in ((ab, ab), (ab, ac), (ac, ac)))
+    ab_ap, ac_ap = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    gram = ab_ab * ac_ac - ab_ac ** 2
+    inverse = np.divide(1.0, gram, out=np.zeros_like(gram), where=gram > 0)
+    v = (ac_ac * ab_ap - ab_ac * ac_ap) * inverse
+    w = (ab_ab * ac_ap - ab_ac * ab_ap) * inverse
+    on_edge_of = np.abs(np.c_[1.0 - v - w, v, w]) <= BOUNDARY_TOLERANCE
+    # Corner i's weight vanishes on the edge opposite it, which leaves corner i + 1.
+    border_edge = (other.edge_use == 1)[other.face_edges[face]]
+    opposite_border = border_edge[:, [1, 2, 0]]
+    at_corner = on_edge_of.sum(axis=1) == 2
+    corner = np.argmin(on_edge_of, axis=1)
+    border_vertex = other.boundary_vertex_mask()[other.faces[face, corner]]
+    result[touching] = np.where(at_corner, border_vertex, np.any(on_edge_of & opposite_border, axis=1))
+    return result
+
+
+def _extent_faces(side: _TrimmedSurface, other: _TrimmedSurface):
+    """Criterion (a): faces hanging over the other surface's border.
+
+    The paper's test: all three vertices have their nearest neighbour on the other
+    surface's border. Near that border it also holds for faces straddling it, up to
+    about half an edge inside, which would pull the trimmed border inwards (and take
+    the corner triangles of two matching borders); so a face passing it is removed only
+    if its centroid, too, has its closest point on the border: it lies beyond it.
+    """
+    on_border = other.boundary_vertex_mask()
+    hanging = np.flatnonzero(side.face_alive & on_border[side.facts.nearest_vertex[side.faces]].all(axis=1))
+    mask = np.zeros(len(side.faces), dtype=bool)
+    if len(hanging) == 0:
+        return mask
+    # Faces whose three vertices lie beyond the border by more than the face's longest
+    # edge are beyond it whole; only those nearer the border need their centroid projected.
+    corners = side.faces[hanging]
+    facts = side.facts
+    offset = side.vertices[corners] - facts.closest_point[corners]
+    normal = _unit_normals(other.vertices, other.faces[facts.closest_face[corners]])
+    lateral = np.linalg.norm(offset - np.sum(offset * normal, axis=2, keepdims=True) * normal, axis=2)
+    size = np.linalg.norm(side.vertices[corners] - side.vertices[np.roll(corners, 1, axis=1)], axis=2).max(axis=1)
+    on_border = _on_border(other, facts.closest_point[corners.ravel()], facts.closest_face[corners.ravel()])
+    clear = (on_border.reshape(-1, 3) & (lateral > size[:, None])).all(axis=1)
+    mask[hanging[clear]] = True
+    near = hanging[~clear]
+    if len(near):
+        found, face = _closest_on(other, side.vertices[side.faces[near]].mean(axis=1))
+        mask[near] = _on_border(other, found.point, face)
+    return _reaching_border(side, mask)
+
+
+def _unit_normals(vertices, faces):
+    """Unit normals of faces given as an (..., 3) index array (zero for degenerate faces)."""
+    a, b, c = (vertices[faces[..., i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    length = np.linalg.norm(normal, axis=-1, keepdims=True)
+    return np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
+
+
+def _reaching_border(side: _TrimmedSurface, mask):
+    """The faces of ``mask`` in pieces (vertex-connected within ``mask``) that touch the border.
+
+    So that criterion (a), like (b), shrinks a surface from its border: a patch that
+    qualifies in the middle (over a hole of the other surface) is left alone rather than
+    punched out as a hole that nothing would close.
+    """
+    chosen = np.flatnonzero(mask)
+    if len(chosen) == 0:
+        return mask
+    corners = side.faces[chosen]
+    vertices, local = np.unique(corners, return_inverse=True)
+    incidence = coo_matrix((np.ones(corners.size, dtype=np.int8),
+                            (np.repeat(np.arange(len(chosen)), 3), local.ravel())),
+                           shape=(len(chosen), len(vertices)))
+    _, label = connected_components(bmat([[None, incidence], [incidence.T, None]]), directed=False)
+    on_border = side.boundary_vertex_mask()[vertices]
+    reaching = np.isin(label[:len(chosen)], label[len(chosen):][on_border])
+    result = np.zeros_like(mask)
+    result[chosen[reaching]] = True
+    return result
+
+
+def _thick_border_faces(side: _TrimmedSurface, d0: float):
+    """Criterion (b): what peeling boundary vertices farther than ``d0`` from the other surface removes.
+
+    Peeling the faces around a far boundary vertex turns its neighbours into boundary
+    vertices, so one pass of repeated peeling removes exactly the faces around every far
+    vertex connected, through far vertices, to a far boundary vertex: one
+    connected-components call instead of one iteration per ring.
+    """
+    far = side.vertex_alive & (side.facts.distance > d0)
+    seeds = far & side.boundary_vertex_mask()
+    if not seeds.any():
+        return np.zeros(len(side.faces), dtype=bool)
+    far_index = np.flatnonzero(far)
+    local = np.full(len(far), -1, dtype=np.int64)
+    local[far_index] = np.arange(len(far_index))
+    edges = side.edges[side.edge_use > 0]
+    edges = local[edges[far[edges].all(axis=1)]]
+    graph = coo_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])),
+                       shape=(len(far_index), len(far_index)))
+    _, label = connected_components(graph, directed=False)
+    peeled = np.zeros(len(far), dtype=bool)
+    peeled[far_index] = np.isin(label, label[local[seeds]])
+    return side.face_alive & peeled[side.faces].any(axis=1)
+
+
+def _closest_on_border(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
+    """Whether each vertex's closest point lies on the border of the (trimmed) other surface."""
+    return _on_border(other, side.facts.closest_point, side.facts.closest_face)
+
+
+def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
+                        vertices_2, faces_2, correspondence_2: Correspondence,
+                        d0: float = 2.0) -> TrimResult:
+    """Remove the non-corresponding parts of two facing surfaces (Grabner et al. 2007, 3.5).
+
+    (a) *Different extents* (Fig. 6a): a triangle of one surface whose three vertices
+    all have their nearest neighbour on the boundary of the other surface hangs over
+    that border and is removed, provided its centroid's closest point is on that border
+    too (faces straddling a border that already matches stay). Both directions are
+    judged on the untrimmed surfaces, in one pass: judged again against a border that
+    trimming has just moved, a layer that thins towards its rim at an angle loses
+    another rim of faces on each pass, the two surfaces eroding each other away.
+    (b) *Diverging borders* (Fig. 6b): both surfaces are shrunk from their boundaries
+    until no boundary vertex is farther than ``d0`` from the other surface (as trimmed
+    so far); the interior, however thick, is untouched as long as a closed ring of
+    vertices within ``d0`` separates it from the border. Neither criterion punches holes:
+    only pieces reaching the border are removed.
+
+    Finally, faces left hanging on by a single border vertex are removed (the border
+    must be a simple loop for stitching; see :func:`kernels._boundary.unpinched_faces`).
+
+    After each removal, the facts of the vertices whose nearest vertex or closest face
+    on the other surface was removed are recomputed (exactly) on what is left; all
+    other facts stay exact. The boundary is recomputed from edge use counts each time.
+
+    Parameters
+    ----------
+    vertices_1, vertices_2 : (n_i, 3) float ndarray
+    faces_1, faces_2 : (m_i, 3) int ndarray
+    correspondence_1, correspondence_2 : Correspondence
+        For each vertex of one surface, the facts about the other (``distance`` kernel).
+    d0 : float
+        Maximum thickness at the border, in the units of the vertices (mm).
+
+    Returns
+    -------
+    TrimResult
+
+    Raises
+    ------
+    SurfacesVanished
+        When a surface loses all its faces: by (a), the surfaces do not overlap;
+        by (b), no closed ring within ``d0`` exists and d0 is too small for the specimen.
+
+    Examples
+    --------
+    Two parallel 0.1 mm grids 0.3 mm apart; the second is 1.5 mm long, the first 1 mm:
+
+    >>> def plate(columns, z):
+    ...     x, y = np.meshgrid(np.arange(columns + 1) * 0.1, np.arange(11) * 0.1, indexing="ij")
+    ...     v = np.c_[x.ravel(), y.ravel(), np.full(x.size, z)]
+    ...     a = (np.arange(columns)[:, None] * 11 + np.arange(10)).ravel()
+    ...     return v, np.r_[np.c_[a, a + 11, a + 12], np.c_[a, a + 12, a + 1]]
+    >>> (v1, f1), (v2, f2) = plate(10, 0.3), plate(15, 0.0)
+    >>> def facts(found):
+    ...     return Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
+    >>> result = trim_correspondence(v1, f1, facts(closest_points_on_mesh(v1, v2, f2)),
+    ...                              v2, f2, facts(closest_points_on_mesh(v2, v1, f1)))
+    >>> result.removed(EXTENT), result.removed(THICK)
+    ((0, 100), (0, 0))
+
+    Exactly the 100 faces of the overhang go.
+    """
+    surfaces = (_TrimmedSurface(vertices_1, faces_1, correspondence_1),
+                _TrimmedSurface(vertices_2, faces_2, correspondence_2))
+    recomputed = [0, 0]
+
+    def remove(s, mask, criterion):
+        count = surfaces[s].remove(mask, criterion)
+        if surfaces[s].n_faces_alive == 0:
+            raise SurfacesVanished(criterion, s, d0)
+        return count
+
+    hanging = [_extent_faces(surfaces[s], surfaces[o]) for s, o in PAIRS]
+    for s in (0, 1):
+        remove(s, hanging[s], EXTENT)
+    passes, changed = 0, True
+    while changed:
+        passes += 1
+        changed = False
+        for s, o in PAIRS:
+            recomputed[s] += _refresh(surfaces[s], surfaces[o])
+            changed |= remove(s, _thick_border_faces(surfaces[s], d0), THICK) > 0
+    # Trimming can leave a few faces hanging on by one border vertex; the stitched
+    # surface would be pinched there, so they go too.
+    for surface in surfaces:
+        surface.remove(~unpinched_faces(surface.faces, surface.face_alive, surface.edge_of), PINCH)
+    for s, o in PAIRS:
+        recomputed[s] += _refresh(surfaces[s], surfaces[o])
+    return TrimResult(
+        removed_by=tuple(s.removed_by for s in surfaces),
+        correspondence=tuple(s.facts for s in surfaces),
+        passes=passes,
+        recomputed=tuple(recomputed),
+        closest_on_border=(_closest_on_border(surfaces[0], surfaces[1]),
+                           _closest_on_border(surfaces[1], surfaces[0])),
+    )
+
+
+def _correspondence_of(mesh) -> Correspondence:
+    fields = mesh.vertex_fields
+    return Correspondence(np.asarray(fields["distance"], dtype=np.float64),
+                          np.asarray(fields["nearest_vertex"], dtype=np.int64),
+                          np.asarray(fields["closest_face"], dtype=np.int64),
+                          np.asarray(fields["closest_point"], dtype=np.float64))
+
+
+def _trimmed(mesh, keep, facts: Correspondence, on_border, other):
+    """``mesh`` reduced to ``keep``, its correspondence fields re-indexed to ``other`` trimmed.
+
+    ``other`` is ``(mesh, keep)`` of the other surface; :meth:`Mesh.submesh` keeps the
+    used vertices in their order, so new indices are running counts of what is kept.
+    """
+    trimmed, kept_vertices = mesh.submesh(keep, step="trim_correspondence", return_vertex_index=True)
+    other_mesh, other_keep = other
+    other_used = np.bincount(other_mesh.faces[other_keep].ravel(), minlength=other_mesh.n_vertices) > 0
+    other_vertex_index = np.cumsum(other_used) - 1
+    other_face_index = np.cumsum(other_keep) - 1
+    fields = {
+        "distance": facts.distance[kept_vertices],
+        "nearest_vertex": other_vertex_index[facts.nearest_vertex[kept_vertices]],
+        "closest_face": other_face_index[facts.closest_face[kept_vertices]],
+        "closest_point": facts.closest_point[kept_vertices],
+    }
+    if "closest_on_boundary" in mesh.vertex_fields:
+        fields["closest_on_boundary"] = on_border[kept_vertices]
+    return trimmed.with_fields(vertex=fields)
+
+
+@kernel(
+    "trim_correspondence",
+    pops=[
+        Input("surface", requires_fields=CORRESPONDENCE_FIELDS,
+              description="one of two facing surfaces (e.g. cartilage), with `distance` fields"),
+        Input("reference", requires_fields=CORRESPONDENCE_FIELDS,
+              description="the other surface (e.g. bone, top of the stack), with `distance` fields"),
+    ],
+    pushes=[
+        Output("surface", like="surface", adds_fields=CORRESPONDENCE_FIELDS,
+               description="trimmed; fields updated to the trimmed reference"),
+        Output("reference", like="reference", adds_fields=CORRESPONDENCE_FIELDS,
+               description="trimmed; fields updated to the trimmed surface"),
+        Output("faces_trimmed_extent", unit="count",
+               description="faces removed from both surfaces for hanging over the other's border"),
+        Output("faces_trimmed_d0", unit="count",
+               description="faces removed from both surfaces for a border thicker than d0"),
+    ],
+    params=[
+        Param("d0_mm", float, 2.0, description="maximum cartilage thickness at the border",
+              unit="mm", min=0.0, exclusive_min=True),
+    ],
+)
+def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm):
+    """Remove the parts of two facing surfaces that do not correspond (Grabner et al. 2007, 3.5).
+
+    Run after ``distance`` and before ``stitch``. Two criteria, on both surfaces:
+
+    (a) different extents (Fig. 6a): a triangle whose three vertices all have their
+    nearest vertex on the border of the other surface hangs over that border and is
+    removed (e.g. bone scanned beyond the cartilage rim), if its centre projects onto
+    that border too, so that faces straddling a border that already matches stay. Both
+    surfaces are judged as they came in, in one pass: judging again against the border
+    just trimmed would, where the layer thins to its rim at an angle, take one more rim
+    of faces from each surface per pass until both were gone;
+
+    (b) diverging borders (Fig. 6b): then each surface is shrunk from its border until
+    no border vertex is farther than ``d0_mm`` from the other surface as trimmed (tissue
+    left at the rim makes the layer look thick there), repeated over both until nothing
+    changes. The interior is untouched as long as a closed ring within ``d0_mm`` exists;
+    if a surface vanishes, d0 is too small for the specimen and the step fails; if it
+    takes more than a tenth of a surface, a warning says d0 is probably too small.
+
+    Neither criterion punches holes: only pieces reaching the border are removed.
+
+    After each removal the nearest vertex and closest point are recomputed, exactly,
+    for the vertices whose nearest vertex or closest face was removed (the others stay
+    exact), so the ``distance`` fields of both outputs describe the trimmed partner
+    (``nearest_vertex`` and ``closest_face`` index it, ``closest_on_boundary`` refers to
+    its new border). A few faces left hanging on by one border vertex are removed at
+    the end, so that each border is a simple loop for ``stitch``. The report gives the
+    faces each criterion removed and the area removed, per surface.
+    """
+    result = _run_trimming(surface, reference, d0_mm)
+    meshes = (surface, reference)
+    outputs = [_trimmed(meshes[s], result.keep[s], result.correspondence[s], result.closest_on_border[s],
+                        (meshes[o], result.keep[o])) for s, o in PAIRS]
+    for mesh, removed_by, recomputed in zip(meshes, result.removed_by, result.recomputed):
+        removed = np.flatnonzero(removed_by != KEPT)
+        areas = np.bincount(removed_by[removed], weights=triangle_areas(mesh.vertices, mesh.faces[removed]),
+                            minlength=len(CRITERIA) + 1)
+        counts = np.bincount(removed_by, minlength=len(CRITERIA) + 1)
+        facts = {"vertices_recomputed": recomputed}
+        for code, name in CRITERIA.items():
+            facts[f"faces_trimmed_{name}"] = int(counts[code])
+            facts[f"area_trimmed_{name}_mm2"] = float(areas[code])
+        ctx.note(**{f"{mesh.label}_{key}": value for key, value in facts.items()})
+        if counts[THICK] > THICK_WARNING_FRACTION * mesh.n_faces:
+            ctx.warn(f"{mesh.label}: criterion d0 removed {100 * counts[THICK] / mesh.n_faces:.0f} % of its "
+                     f"faces: d0 = {d0_mm:g} mm is likely below this specimen's thickness near its border")
+        if len(removed):
+            ctx.log(f"{mesh.label}: removed " + ", ".join(
+                f"{areas[code]:.3g} mm^2 by {name}" for code, name in CRITERIA.items()))
+    ctx.note(d0_passes=result.passes)
+    return (*outputs, sum(result.removed(EXTENT)), sum(result.removed(THICK)))
+
+
+def _run_trimming(surface, reference, d0_mm):
+    try:
+        return trim_correspondence(surface.vertices, surface.faces, _correspondence_of(surface),
+                                   reference.vertices, reference.faces, _correspondence_of(reference),
+                                   d0=d0_mm)
+    except SurfacesVanished as exc:
+        hint = ("raise d0_mm above the border thickness of this specimen (the thickness the "
+                "surfaces have at their rim)" if exc.criterion == THICK
+                else "check that both surfaces are in the same frame and units (registration)")
+        raise KernelError(exc.message_for(repr((surface, reference)[exc.index].label)), hint=hint) from None

@@ -1,0 +1,30 @@
+name: contact
+description: >
+  Contact area between two opposing cartilage surfaces (Grabner et al. 2007,
+  Section 3.8): both relaxed surfaces are moved into their loaded relative pose
+  (optional rigid 4x4 matrices), and the area of A that overlaps B by less than
+  eps2 or lies within eps1 of it (inside B's border) is the contact area under
+  load, measured with sub-triangle accuracy. Saves A with its gap map and a PNG of
+  the overlap map (like the paper's Fig. 12). Closed solids (MRI/CT segmentations)
+  are measured on the side facing the other surface.
+inputs:
+  surface_a: {description: "cartilage surface A (the one the contact is measured on)", glob: "*surface_a*"}
+  surface_b: {description: "opposing cartilage surface B", glob: "*surface_b*"}
+params:
+  units: {default: mm, description: "units of the input files (mm, or m to scale to mm)"}
+  transform_a: {default: "", description: "4x4 matrix file [R t; 0 0 0 1] (t in mm) placing A in the loaded pose; empty: as scanned"}
+  transform_b: {default: "", description: "4x4 matrix file placing B in the loaded pose; empty: as scanned"}
+  eps1_mm: {default: 0.01, description: "largest gap still in contact (Grabner: 0.01 mm)"}
+  eps2_mm: {default: 1.0, description: "largest overlap depth still in contact (Grabner: 1 mm)"}
+steps:
+  - load: {path: "${surface_a}", units: "${units}", label: surface_a}
+  - largest_component
+  - transform: {matrix: "${transform_a}"}
+  - load: {path: "${surface_b}", units: "${units}", label: surface_b}
+  - largest_component
+  - transform: {matrix: "${transform_b}"}
+  - contact: {eps1_mm: "${eps1_mm}", eps2_mm: "${eps2_mm}"}
+  - render_map: {field: overlap, path: overlap_map.png, colormap: turbo, views: [auto], unit: mm}
+  - save: {path: surface_a_gap.ply}
+results: [contact_area, contact_fraction, max_overlap, mean_overlap, contact_centroid_x, contact_centroid_y,
+          contact_centroid_z]

@@ -1,0 +1,53 @@
+name: denoise-study
+description: >
+  How much bilateral denoising changes area and volume (Grabner et al. 2007,
+  5.2, Table 2): the volume pipeline with a denoise step on each surface. Both
+  scans are cleaned (largest component, holes filled), trimmed where they do
+  not correspond, denoised with `iterations` passes, stitched into one closed
+  surface and measured; each denoise step's time is in the result document.
+  Run it once per iteration count and compare with iterations=0 (the loop is
+  in docs/clean.md).
+inputs:
+  cartilage: {description: "articular cartilage surface scan (open, normals away from the bone)", glob: "*cart*"}
+  bone: {description: "subchondral bone surface scan under it (open, normals towards the cartilage)", glob: "*bone*"}
+params:
+  units: {default: mm, description: "units of the input files (mm, or m to scale to mm)"}
+  iterations: {default: 0, description: "bilateral denoising passes on each surface"}
+  sigma_c_mm: {default: 0.0, description: "closeness scale (mm); 0 = each surface's mean edge length"}
+  sigma_s_mm: {default: 0.03, description: "similarity scale (mm); Grabner 5.2 uses 0.03"}
+  preserve_volume: {default: false, description: "cancel each pass's net swept volume (not in the paper)"}
+  d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border (Grabner 3.5)"}
+steps:
+  - load: {path: "${cartilage}", units: "${units}"}
+  - largest_component
+  - fill_holes: {as: {holes_filled: cartilage_holes_filled, hole_area_added: cartilage_hole_area,
+                      holes_fallback: cartilage_holes_fallback}}
+  - load: {path: "${bone}", units: "${units}"}
+  - largest_component
+  - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area,
+                      holes_fallback: bone_holes_fallback}}
+  - distance
+  - trim_correspondence: {d0_mm: "${d0_mm}"}
+  # Denoise after trimming, so every iteration count stitches the same trimmed surfaces
+  # (the trimming rules react to vertex motion at the rim); bone is on top.
+  - denoise:
+      iterations: "${iterations}"
+      sigma_c_mm: "${sigma_c_mm}"
+      sigma_s_mm: "${sigma_s_mm}"
+      preserve_volume: "${preserve_volume}"
+      as: {denoise_area_change: bone_area_change, denoise_swept_volume: bone_swept_volume,
+           denoise_volume_change: bone_volume_change}
+  - swap
+  - denoise:
+      iterations: "${iterations}"
+      sigma_c_mm: "${sigma_c_mm}"
+      sigma_s_mm: "${sigma_s_mm}"
+      preserve_volume: "${preserve_volume}"
+      as: {denoise_area_change: cartilage_area_change, denoise_swept_volume: cartilage_swept_volume,
+           denoise_volume_change: cartilage_volume_change}
+  - swap
+  - stitch
+  - volume
+results: [cartilage_area, bone_area, volume, cartilage_area_change, bone_area_change,
+          cartilage_swept_volume, bone_swept_volume, cartilage_holes_filled, bone_holes_filled,
+          faces_trimmed_extent, faces_trimmed_d0]

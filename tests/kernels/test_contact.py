@@ -1,0 +1,360 @@
+"""Contact area (Grabner et al. 2007, 3.8, Fig. 9): clipping, the three steps, synth truth, the hip."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from cartpipe.cli import main
+from cartpipe.errors import KernelError
+from cartpipe.meshio import read_mesh
+from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.values import Mesh
+from kernels._contact_clip import ConvexPolygons
+from kernels._topology import boundary_edge_mask, directed_edges, edge_report
+from kernels.area import triangle_areas
+from kernels.contact import OpposingSurface, contact, contact_region, facing_faces, measure_contact
+from kernels.denoise import denoise
+from tests.conftest import REPO
+
+PIPELINE = REPO / "pipelines" / "contact.yaml"
+EPS1, EPS2 = 0.01, 1.0
+# Quadrature rays of the synth truth: relative error ~4e-7, four times faster than the default.
+TRUTH_RESOLUTION = 4096
+
+
+def rect_patch(x0, x1, y0, y1, nx, ny, height=lambda x, y: 0.0 * x, facing_down=False, label="patch"):
+    """A structured rectangular patch z = height(x, y); normals +z, or -z when ``facing_down``."""
+    x, y = np.meshgrid(np.linspace(x0, x1, nx + 1), np.linspace(y0, y1, ny + 1), indexing="ij")
+    vertices = np.column_stack([x.ravel(), y.ravel(), height(x, y).ravel()])
+    idx = np.arange((nx + 1) * (ny + 1)).reshape(nx + 1, ny + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return Mesh.from_arrays(vertices, faces[:, ::-1] if facing_down else faces, label=label)
+
+
+def surface_a(n=20):
+    """A: the 10 x 10 mm square at z = 0, normals +z (towards B)."""
+    return rect_patch(0, 10, 0, 10, n, n, label="surface_a")
+
+
+def plane_b(height, x1=12.0, nx=23):
+    """B: a patch over [-2, x1] x [-2, 12] at z = height(x, y), normals -z (towards A), another grid than A's."""
+    return rect_patch(-2, x1, -2, 12, nx, 19, height, facing_down=True, label="surface_b")
+
+
+def run(ctx, a, b, **params):
+    defaults = {p.name: p.default for p in contact.kernel_spec.params}
+    pushed = contact(ctx, a, b, **{**defaults, **params})
+    names = [o.name for o in contact.kernel_spec.pushes]
+    return dict(zip(names, pushed))
+
+
+def measure(a, b, **kwargs):
+    return measure_contact(a.vertices, a.faces, OpposingSurface(b.vertices, b.faces), **kwargs)
+
+
+# Clipping ----------------------------------------------------------------------------
+
+
+def test_clipping_splits_a_triangle_into_parts_that_add_up():
+    rng = np.random.default_rng(3)
+    corners = rng.normal(size=(500, 3, 3))
+    values = rng.normal(size=(500, 3, 1))
+    polygons = ConvexPolygons.from_triangles(corners, values)
+    kept, rest = polygons.clip(polygons.feature(3)), polygons.clip(-polygons.feature(3))
+    area = triangle_areas(corners.reshape(-1, 3), np.arange(1500).reshape(-1, 3))
+    assert np.allclose(kept.areas() + rest.areas(), area, rtol=1e-10, atol=1e-12)
+    assert np.all(kept.max_feature(3)[kept.count > 0] >= 0)
+    # A linear feature integrates to area x mean of the corners over the whole triangle.
+    assert np.allclose(kept.integrals(3) + rest.integrals(3), area * values[:, :, 0].mean(axis=1), atol=1e-10)
+
+
+def test_clipping_a_strip_between_two_iso_lines_is_exact():
+    corners = np.array([[[0.0, 0, 0], [4, 0, 0], [0, 4, 0]]])
+    polygons = ConvexPolygons.from_triangles(corners)
+    right = polygons.clip(polygons.feature(0) - 1.0)
+    strip = right.clip(3.0 - right.feature(0))
+    # 1 <= x <= 3 under the hypotenuse x + y = 4: trapezoid with heights 3 and 1.
+    assert strip.areas()[0] == pytest.approx(4.0, rel=1e-12)
+    # Its centroid: the integral of x (4 - x) over [1, 3] is 22/3, divided by the area 4.
+    assert strip.integrals(0)[0] / strip.areas()[0] == pytest.approx(11 / 6, rel=1e-12)
+
+
+# Fig. 9, step by step, on hand-built geometry ------------------------------------------
+
+
+@pytest.mark.parametrize("height, expected", [
+    (EPS1 * 1.001, 0.0),      # a gap just above eps1 is out
+    (EPS1 * 0.999, 100.0),    # a gap just below eps1 is in
+    (-EPS2 * 0.999, 100.0),   # an overlap just below eps2 is in
+    (-EPS2 * 1.001, 0.0),     # an overlap just beyond eps2 is out
+])
+def test_step1_eps1_and_eps2_bound_the_contact(ctx, height, expected):
+    out = run(ctx, surface_a(), plane_b(lambda x, y: height + 0 * x))
+    assert out["contact_area"] == pytest.approx(expected, abs=1e-9)
+    a = out["surface_a"]
+    assert (a.vertex_fields["in_contact"] == (expected > 0)).all()
+    assert np.allclose(a.vertex_fields["gap"], height, atol=1e-12)
+    if expected:
+        assert out["contact_fraction"] == pytest.approx(100.0)
+        assert out["max_overlap"] == pytest.approx(max(-height, 0.0)) == pytest.approx(out["mean_overlap"])
+    if height < -EPS2:
+        assert any("overlap the other surface by eps2" in w for w in ctx.warnings)
+
+
+def test_step2_the_side_is_read_off_a_normal(ctx):
+    b = plane_b(lambda x, y: 0.5 + 0 * x)  # 0.5 mm ahead of A along +z: a gap, not in contact
+    assert run(ctx, surface_a(), b)["contact_area"] == 0.0
+    flipped = surface_a()
+    flipped = Mesh.from_arrays(flipped.vertices, flipped.faces[:, ::-1], label="surface_a")
+    out = run(ctx, flipped, b)  # A's normal now points away: B lies behind it, an overlap of 0.5 mm
+    assert out["contact_area"] == pytest.approx(100.0)
+    assert np.allclose(out["surface_a"].vertex_fields["gap"], -0.5)
+    assert any("normals point the same way" in w for w in ctx.warnings)
+
+
+def test_step3_a_region_past_b_border_is_out_with_the_border_cut_inside_triangles(ctx):
+    # B ends at x = 5.3, which is no grid line of A (0.5 mm spacing): the border cuts triangles.
+    out = run(ctx, surface_a(), plane_b(lambda x, y: 0.005 + 0 * x, x1=5.3, nx=11))
+    assert out["contact_area"] == pytest.approx(53.0, rel=1e-9)
+    a = out["surface_a"]
+    past = a.vertices[:, 0] > 5.3
+    assert not a.vertex_fields["in_contact"][past].any() and np.isnan(a.vertex_fields["gap"][past]).all()
+    assert a.vertex_fields["in_contact"][~past].all()
+    assert out["contact_centroid_x"] == pytest.approx(2.65, rel=1e-9)
+    assert ctx.report["surface_a_vertices_past_border"] == past.sum()
+
+
+def test_per_triangle_rule_counts_the_cut_triangles_whole(ctx):
+    out = run(ctx, surface_a(), plane_b(lambda x, y: 0.005 + 0 * x, x1=5.3, nx=11), method="triangle")
+    # Triangles with a corner at x <= 5.3 (columns up to x = 5.5) count whole: 5.5 x 10.
+    assert out["contact_area"] == pytest.approx(55.0, rel=1e-9)
+
+
+def test_clipping_is_exact_for_a_linear_gap():
+    # B crosses A along x = 3 with slope 0.1: gap (0.3 - 0.1 x) / sqrt(1.01) on A.
+    a, b = surface_a(), plane_b(lambda x, y: 0.3 - 0.1 * x)
+    eps1, eps2 = 0.01, 0.5
+    region = measure(a, b, eps1=eps1, eps2=eps2).region
+    scale = np.sqrt(1.01)
+    low, high = 3.0 - 10 * eps1 * scale, 3.0 + 10 * eps2 * scale
+    assert region.area == pytest.approx(10 * (high - low), rel=1e-9)
+    assert region.centroid == pytest.approx([(low + high) / 2, 5.0, 0.0], abs=1e-9)
+    assert region.max_overlap == pytest.approx(eps2, rel=1e-9)
+    overlap_integral = 10 * 0.1 / scale * (high - 3.0) ** 2 / 2
+    assert region.mean_overlap == pytest.approx(overlap_integral / region.area, rel=1e-9)
+
+
+def test_contact_region_keeps_only_the_masked_faces():
+    a = surface_a()
+    mask = a.vertices[a.faces].mean(axis=1)[:, 0] < 5.0
+    region = contact_region(a.vertices, a.faces, np.zeros(a.n_vertices), eps1=EPS1, eps2=EPS2, face_mask=mask)
+    assert region.area == pytest.approx(50.0) and region.full_faces == mask.sum()
+
+
+# Closed solids: the facing rule --------------------------------------------------------
+
+
+def box(extents, center, max_edge=0.5, label="box"):
+    tm = trimesh.creation.box(extents=extents)
+    vertices, faces = trimesh.remesh.subdivide_to_size(tm.vertices, tm.faces, max_edge=max_edge)
+    tm = trimesh.Trimesh(vertices + center, faces)  # merges the subdivision's duplicate vertices
+    return Mesh.from_arrays(tm.vertices, tm.faces, label=label)
+
+
+def slab(bottom, thickness, half_size=8.0, n=40, label="surface_b"):
+    """Closed solid between z = bottom(x, y) and bottom + thickness over a square, with side walls."""
+    lower = rect_patch(-half_size, half_size, -half_size, half_size, n, n, bottom, facing_down=True)
+    upper = rect_patch(-half_size, half_size, -half_size, half_size, n, n, lambda x, y: bottom(x, y) + thickness)
+    k = lower.n_vertices
+    # Walls along the upper patch's border: its border edges a -> b run anticlockwise seen from above.
+    rim = directed_edges(upper.faces)[boundary_edge_mask(upper.faces)] + k
+    a, b = rim[:, 0], rim[:, 1]
+    wall = np.concatenate([np.column_stack([b, a, a - k]), np.column_stack([b, a - k, b - k])])
+    faces = np.concatenate([lower.faces, upper.faces + k, wall])
+    solid = Mesh.from_arrays(np.vstack([lower.vertices, upper.vertices]), faces, label=label)
+    assert edge_report(solid.faces).is_closed_oriented_manifold and solid.tm.volume > 0
+    return solid
+
+
+def overlapped_thin_slab():
+    """A box A (top z = 0) pressed 0.3 mm into a 0.5 mm slab B whose underside is z = -0.3 + 0.02 r^2.
+
+    From the middle of A's top, B's far side (0.2 mm ahead) is closer than its underside
+    (0.3 mm behind): only the facing rule reads the overlap. Contact where the gap is
+    below 0.01 mm: r^2 < 0.31 / 0.02, area 15.5 pi; overlap 0.3 - 0.02 r^2 for r^2 < 15.
+    """
+    a = box((10, 10, 1), (0, 0, -0.5), max_edge=0.4, label="surface_a")
+    b = slab(lambda x, y: -0.3 + 0.02 * (x * x + y * y), 0.5)
+    return a, b
+
+
+def test_closed_solids_are_measured_on_their_facing_sides(ctx):
+    a, b = overlapped_thin_slab()
+    out = run(ctx, a, b, both=True)
+    expected_area = 15.5 * np.pi
+    assert out["contact_area"] == pytest.approx(expected_area, rel=0.01)
+    assert out["max_overlap"] == pytest.approx(0.3, abs=1e-4)
+    assert out["mean_overlap"] == pytest.approx(2 * np.pi * 1.125 / expected_area, rel=0.02)
+    assert out["contact_area_b"] == pytest.approx(expected_area, rel=0.02)
+    assert out["contact_centroid_x"] == pytest.approx(0.0, abs=0.02)
+    # The fraction stays relative to the whole closed surface, as given.
+    assert out["contact_fraction"] == pytest.approx(100 * out["contact_area"] / a.tm.area)
+    assert ctx.report["surface_a_facing_area_mm2"] == pytest.approx(100.0)
+    assert "in_contact" in out["surface_b"].vertex_fields
+
+
+def test_facing_faces_keep_the_underside_and_reject_a_ray_leaving_the_other_solid():
+    a, b = overlapped_thin_slab()
+    facing = facing_faces(b.vertices, b.faces, a.vertices, a.faces, behind=1.0, max_gap=2.0)
+    normal_z = b.tm.face_normals[:, 2]
+    centroid = b.vertices[b.faces].mean(axis=1)
+    over_a = (np.abs(centroid[:, :2]) < 4.6).all(axis=1)
+    # The top's backed-off rays start inside A and leave it through A's top: same direction, rejected.
+    assert facing[(normal_z < -0.5) & over_a].all() and not facing[normal_z > -0.5].any()
+    a_facing = facing_faces(a.vertices, a.faces, b.vertices, b.faces, behind=1.0, max_gap=2.0)
+    assert np.all(a.tm.face_normals[a_facing, 2] > 0.99)
+
+
+# Kernel behaviour ------------------------------------------------------------------------
+
+
+def test_without_both_the_b_results_are_nan_and_b_is_unchanged(ctx):
+    b = plane_b(lambda x, y: 0.005 + 0 * x)
+    out = run(ctx, surface_a(), b)
+    assert np.isnan(out["contact_area_b"]) and np.isnan(out["contact_fraction_b"])
+    assert out["surface_b"] is b
+    assert set(out["surface_a"].vertex_fields) == {"gap", "in_contact", "overlap"}
+
+
+def test_no_contact_is_warned_about_and_reported_as_nan_where_undefined(ctx):
+    out = run(ctx, surface_a(), plane_b(lambda x, y: 3.0 + 0 * x))
+    assert out["contact_area"] == 0.0 and out["max_overlap"] == 0.0
+    assert np.isnan(out["mean_overlap"]) and np.isnan(out["contact_centroid_x"])
+    assert any("no contact found" in w for w in ctx.warnings)
+    assert ctx.report["surface_a_smallest_abs_gap_mm"] == pytest.approx(3.0)
+
+
+def test_inconsistent_winding_is_refused(ctx):
+    a = surface_a()
+    faces = a.faces.copy()
+    faces[0] = faces[0, ::-1]
+    with pytest.raises(KernelError, match="inconsistent winding"):
+        run(ctx, Mesh.from_arrays(a.vertices, faces), plane_b(lambda x, y: 0.0 * x))
+
+
+# Synthetic specimens with analytic truth --------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def specimen(tmp_path_factory):
+    made = {}
+
+    def make(faces, seed=0, noise=0.0):
+        key = (faces, seed, noise)
+        if key not in made:
+            folder = tmp_path_factory.mktemp(f"contact_{faces}_{seed}_{noise}")
+            params = SpecimenParams.create("contact", faces=faces, seed=seed, noise_mm=noise)
+            generate_specimen(params, folder, resolution=TRUTH_RESOLUTION)
+            meshes = [Mesh.from_arrays(*read_mesh(folder / f"{name}.ply"), label=name)
+                      for name in ("surface_a", "surface_b")]
+            made[key] = (load_truth(folder), *meshes, folder)
+        return made[key]
+
+    return make
+
+
+@pytest.mark.parametrize("faces, seed, noise", [(5000, 1, 0.0), (20000, 2, 0.0), (8000, 3, 0.01), (20000, 4, 0.01)])
+def test_synth_contact_area_within_two_percent_of_truth(specimen, faces, seed, noise):
+    truth, a, b, _ = specimen(faces, seed, noise)
+    surface = OpposingSurface(b.vertices, b.faces)
+    for eps1, eps2 in ((EPS1, EPS2), (0.2, 1.0), (0.5, 0.1)):
+        expected = truth.contact_truth(eps1, eps2)["contact_area"]
+        result = measure_contact(a.vertices, a.faces, surface, eps1=eps1, eps2=eps2)
+        assert result.region.area == pytest.approx(expected, rel=0.02), (eps1, eps2)
+    # With eps2 = 0.1 below the 0.3 mm overlap the region ends on the iso-line overlap = eps2.
+    assert result.region.max_overlap == pytest.approx(0.1, abs=1e-9)
+    # The specimen is symmetric about the xz plane.
+    assert abs(result.region.centroid[1]) < 0.05
+    clean = measure_contact(a.vertices, a.faces, surface)
+    assert clean.region.max_overlap == pytest.approx(truth["max_overlap_depth"], abs=0.01 + 3 * noise)
+
+
+def test_clipping_converges_at_second_order_and_per_triangle_does_not(specimen):
+    errors = {"clip": [], "triangle": []}
+    for faces in (2500, 10000, 40000):  # the mesh spacing halves at each step
+        truth, a, b, _ = specimen(faces, seed=5)
+        surface = OpposingSurface(b.vertices, b.faces)
+        for method in errors:
+            area = measure_contact(a.vertices, a.faces, surface, method=method).region.area
+            errors[method].append(abs(area / truth["contact_area"] - 1))
+    clip, triangle = np.array(errors["clip"]), np.array(errors["triangle"])
+    assert np.all(clip[1:] <= clip[:-1] / 2), clip  # the issue's criterion; measured: 3.5x to 20x
+    assert np.all(triangle[1:] > triangle[:-1] / 3), triangle  # first order: about 2x
+    assert np.all(triangle > 5 * clip)
+
+
+def test_table3_denoising_barely_moves_the_contact_fraction(specimen, ctx):
+    truth, a, b, _ = specimen(20000, seed=6, noise=0.02)
+
+    def fraction(iterations):
+        meshes = [denoise(ctx, m, iterations=iterations, sigma_c_mm=0.0, sigma_s_mm=0.03,
+                          preserve_volume=False)[0] for m in (a, b)]
+        region = measure(*meshes).region
+        return 100 * region.area / meshes[0].tm.area
+
+    raw, smoothed = fraction(0), fraction(5)
+    assert abs(smoothed - raw) < 0.5
+    assert raw == pytest.approx(truth["contact_fraction"], abs=0.5)
+
+
+# Pipeline ---------------------------------------------------------------------------------
+
+
+def test_pipeline_validates(capsys):
+    assert main(["validate", str(PIPELINE)]) == 0
+    assert "ok" in capsys.readouterr().out
+
+
+def test_pipeline_places_b_by_its_matrix_and_saves_the_maps(specimen, cli, tmp_path):
+    truth, a, b, folder = specimen(5000, seed=1)
+    rotation, _ = np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))
+    rotation *= np.sign(np.linalg.det(rotation))
+    moved = np.eye(4)
+    moved[:3, :3], moved[:3, 3] = rotation, [40.0, -3.0, 12.5]
+    trimesh.Trimesh(b.vertices @ rotation.T + moved[:3, 3], b.faces, process=False).export(tmp_path / "moved_b.ply")
+    np.savetxt(tmp_path / "pose_b.txt", np.linalg.inv(moved), delimiter=",", header="moved_b back into A's frame")
+    out = tmp_path / "out"
+    document = cli("run", PIPELINE, folder / "surface_a.ply", tmp_path / "moved_b.ply", "--set",
+                   f"transform_b={tmp_path / 'pose_b.txt'}", "--out", out, "--json", check_json=True)
+    results = document["results"]
+    direct = measure(a, b).region
+    assert results["contact_area"] == {"value": pytest.approx(direct.area, rel=1e-5), "unit": "mm^2"}
+    assert results["contact_fraction"]["value"] == pytest.approx(truth["contact_fraction"], rel=0.02)
+    assert results["max_overlap"]["unit"] == "mm" and results["contact_centroid_z"]["unit"] == "mm"
+    assert (out / "overlap_map.png").stat().st_size > 10000
+    saved = trimesh.load(out / "surface_a_gap.ply", process=False)
+    assert "gap" in saved.metadata["_ply_raw"]["vertex"]["data"].dtype.names
+
+
+def test_real_hip_contact_grows_with_eps1(real_data, cli, ctx, tmp_path):
+    folder = real_data / "hip-libhip-m3"
+    areas = {}
+    for tag in ("w_gap", "wo_gap"):
+        a, b = (Mesh.from_arrays(*read_mesh(folder / f"m3_cg_jnt_rhip_{part}_{tag}.stl"), label=part)
+                for part in ("fc", "ac"))
+        areas[tag] = [run(ctx, a, b, eps1_mm=eps1)["contact_area"] for eps1 in (0.01, 0.1, 0.2, 0.5)]
+        assert np.all(np.diff(areas[tag]) > 0), areas
+    # With a gap of at least 0.057 mm nothing touches at eps1 = 0.01; without it the surfaces coincide.
+    assert areas["w_gap"][0] == 0.0 and 300 < areas["wo_gap"][0] < 1000
+    assert 200 < areas["w_gap"][2] < 800 and areas["w_gap"][3] < 2000
+    document = cli("run", PIPELINE, folder / "m3_cg_jnt_rhip_fc_w_gap.stl", folder / "m3_cg_jnt_rhip_ac_w_gap.stl",
+                   "--set", "eps1_mm=0.2", "--out", tmp_path / "hip", "--json", check_json=True)
+    assert document["results"]["contact_area"]["value"] == pytest.approx(areas["w_gap"][2], rel=1e-9)
+    contact_step = next(s for s in document["steps"] if s["kernel"] == "contact")
+    assert contact_step["report"]["surface_a_closed"] and contact_step["report"]["surface_b_closed"]
+    json.dumps(document)  # the result document is plain JSON

@@ -1,0 +1,185 @@
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from cartpipe.executor import run_pipeline
+from cartpipe.pipeline import load_pipeline
+from cartpipe.registry import default_registry
+from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.values import Mesh
+from kernels.area import triangle_areas
+from kernels.denoise import (
+    bilateral_denoise,
+    border_vertex_mask,
+    denoise,
+    mean_edge_length,
+    shape_change,
+    vertex_areas,
+    vertex_normals,
+)
+from kernels.volume import enclosed_volume
+from tests.conftest import REPO, grid_patch, icosphere_mesh
+
+KERNEL_DEFAULTS = {p.name: p.default for p in denoise.kernel_spec.params}
+PAPER_ITERATIONS = 5
+
+
+def run_kernel(ctx, mesh, **params):
+    return denoise(ctx, mesh, **{**KERNEL_DEFAULTS, **params})
+
+
+def load_mesh(truth, which):
+    tm = trimesh.load(truth.path(which), process=False)
+    return Mesh.from_arrays(tm.vertices, tm.faces, label=which)
+
+
+@pytest.fixture(scope="module")
+def noisy_shell(tmp_path_factory):
+    """Concentric caps with 0.02 mm normal noise at the paper's vertex spacing (~0.18 mm)."""
+    params = SpecimenParams.create("sphere-shell", faces=14000, cap_half_angle_deg=20.0, noise_mm=0.02, seed=4)
+    return load_truth(generate_specimen(params, tmp_path_factory.mktemp("noisy_shell")))
+
+
+@pytest.fixture(scope="module")
+def noisy_layer(tmp_path_factory):
+    """A small `layer` (strongly domed cartilage) with 0.02 mm noise at ~0.18 mm spacing."""
+    params = SpecimenParams.create("layer", faces=20000, region_radii=(0.45, 0.35), noise_mm=0.02, seed=11)
+    return load_truth(generate_specimen(params, tmp_path_factory.mktemp("noisy_layer")))
+
+
+def study(truth, **overrides):
+    """Results of pipelines/denoise-study.yaml (fill, denoise, stitch, volume) on a specimen."""
+    pipeline = load_pipeline(REPO / "pipelines" / "denoise-study.yaml")
+    bindings = {"cartilage": truth.path("cartilage"), "bone": truth.path("bone")}
+    document = run_pipeline(pipeline, default_registry(), bindings, overrides=overrides, quiet=True)
+    return {name: value["value"] for name, value in document["results"].items()}
+
+
+def test_paper_parameters_remove_noise_without_biasing_area(ctx, noisy_shell):
+    mesh = load_mesh(noisy_shell, "cartilage")
+    assert mean_edge_length(mesh.vertices, mesh.faces) == pytest.approx(0.18, abs=0.01)
+    denoised, area_change, volume_change, swept = run_kernel(ctx, mesh, iterations=PAPER_ITERATIONS)
+    before = noisy_shell.distance_to_true_surface(mesh.vertices, "cartilage")
+    after = noisy_shell.distance_to_true_surface(denoised.vertices, "cartilage")
+    assert np.sqrt(np.mean(after**2)) <= 0.6 * np.sqrt(np.mean(before**2))
+    truth_area = noisy_shell["cartilage_area"]
+    # Noise of 0.02 mm on 0.18 mm edges inflates the area by ~3 %; denoising removes
+    # that (the reported change) and lands on the true area.
+    assert triangle_areas(mesh.vertices, mesh.faces).sum() > 1.02 * truth_area
+    assert triangle_areas(denoised.vertices, denoised.faces).sum() == pytest.approx(truth_area, rel=0.005)
+    assert area_change == pytest.approx(100 * (denoised.tm.area / mesh.tm.area - 1), rel=1e-9)
+    assert math.isnan(volume_change) and swept < 0
+    assert ctx.report["mean_neighbours"] == pytest.approx(15, abs=3)  # Grabner 5.2: "an average of 15"
+
+
+def test_closed_volume_changes_by_less_than_a_tenth_of_a_percent(noisy_shell):
+    # The shell is 2 mm thick up to its rim: d0 must exceed that, or trimming eats it.
+    before = study(noisy_shell, iterations=0, d0_mm=3.0)
+    after = study(noisy_shell, iterations=PAPER_ITERATIONS, d0_mm=3.0)
+    assert abs(after["volume"] / before["volume"] - 1) < 0.001
+    # With fixed borders the swept volumes are exact: the bone's normals point into the solid.
+    swept = after["cartilage_swept_volume"] - after["bone_swept_volume"]
+    assert after["volume"] - before["volume"] == pytest.approx(swept, rel=1e-6)
+
+
+def test_volume_preservation_cancels_the_shrinkage_of_a_strongly_curved_layer(noisy_layer):
+    before = study(noisy_layer, iterations=0)
+    plain = study(noisy_layer, iterations=PAPER_ITERATIONS)
+    preserved = study(noisy_layer, iterations=PAPER_ITERATIONS, preserve_volume=True)
+    # The plain filter pulls the domed cartilage in by ~0.5 % of this thin layer's volume.
+    assert plain["volume"] < 0.997 * before["volume"]
+    assert abs(preserved["volume"] / before["volume"] - 1) < 0.001
+    assert abs(preserved["cartilage_area"] / noisy_layer["cartilage_area"] - 1) < 0.005
+
+
+def test_zero_iterations_is_the_identity(ctx):
+    sphere = icosphere_mesh(subdivisions=2)
+    same, area_change, volume_change, swept = run_kernel(ctx, sphere, iterations=0)
+    assert same is sphere and (area_change, volume_change, swept) == (0.0, 0.0, 0.0)
+    patch = grid_patch(n=4)
+    same, _, volume_change, _ = run_kernel(ctx, patch, iterations=0)
+    assert same is patch and math.isnan(volume_change)
+
+
+@pytest.mark.parametrize("sigma_s", [1e-12, 1e-300])
+def test_vanishing_similarity_scale_moves_nothing(sigma_s):
+    noisy = icosphere_mesh(subdivisions=3)
+    rng = np.random.default_rng(5)
+    vertices = noisy.vertices + rng.normal(0, 0.05, noisy.vertices.shape)
+    moved = bilateral_denoise(vertices, noisy.faces, sigma_c=1.0, sigma_s=sigma_s, iterations=3)
+    assert np.array_equal(moved, vertices)
+
+
+def test_border_vertices_stay_fixed_and_the_interior_is_smoothed(ctx):
+    patch = grid_patch(n=20, size=4.0)
+    rng = np.random.default_rng(6)
+    noisy = patch.replace(tm=trimesh.Trimesh(patch.vertices + np.outer(rng.normal(0, 0.02, patch.n_vertices),
+                                                                         [0, 0, 1]), patch.faces, process=False))
+    denoised, *_ = run_kernel(ctx, noisy, iterations=3)
+    border = border_vertex_mask(patch.faces, patch.n_vertices)
+    assert border.sum() == 80 and ctx.report["boundary_vertices_fixed"] == 80
+    assert np.array_equal(denoised.vertices[border], noisy.vertices[border])
+    assert np.std(denoised.vertices[~border, 2]) < 0.6 * np.std(noisy.vertices[~border, 2])
+
+
+def test_closed_mesh_reports_its_enclosed_volume_change(ctx):
+    sphere = icosphere_mesh(radius=10.0, subdivisions=4)
+    rng = np.random.default_rng(7)
+    radial = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True)
+    noisy = sphere.replace(tm=trimesh.Trimesh(sphere.vertices + radial * rng.normal(0, 0.05, (sphere.n_vertices, 1)),
+                                              sphere.faces, process=False))
+    denoised, _, volume_change, swept = run_kernel(ctx, noisy, iterations=2, sigma_s_mm=0.1)
+    v0, v1 = (enclosed_volume(m.vertices, m.faces) for m in (noisy, denoised))
+    assert volume_change == pytest.approx(100 * (v1 - v0) / v0, rel=1e-9)
+    assert swept == pytest.approx(v1 - v0, rel=1e-9) and ctx.report["closed"] is True
+
+
+def test_a_crease_much_higher_than_sigma_s_is_kept():
+    # A roof: two planes meeting at 90 degrees along y = 0.
+    patch = grid_patch(n=20, size=4.0)
+    vertices = patch.vertices - [2.0, 2.0, 0.0]
+    vertices[:, 2] = -np.abs(vertices[:, 0])
+    ridge = np.abs(vertices[:, 0]) < 1e-9
+    fixed = border_vertex_mask(patch.faces, patch.n_vertices)
+    bilateral = bilateral_denoise(vertices, patch.faces, sigma_c=0.2, sigma_s=0.03, iterations=5, fixed=fixed)
+    wide = bilateral_denoise(vertices, patch.faces, sigma_c=0.2, sigma_s=10.0, iterations=5, fixed=fixed)
+    ridge_drop = np.abs(bilateral[ridge & ~fixed, 2]).max()
+    assert ridge_drop < 0.01 < np.abs(wide[ridge & ~fixed, 2]).max()
+
+
+def test_shape_change_of_an_open_surface_is_the_swept_volume():
+    patch = grid_patch(n=6, size=6.0)
+    lifted = patch.vertices.copy()
+    interior = ~border_vertex_mask(patch.faces, patch.n_vertices)
+    lifted[interior, 2] += 0.5
+    change = shape_change(patch.vertices, lifted, patch.faces, closed=False)
+    # The volume between the plates: the flat one reversed and the lifted one form a closed surface.
+    both = np.vstack([patch.vertices, lifted])
+    closed = np.vstack([patch.faces[:, ::-1], patch.faces + patch.n_vertices])
+    assert change.swept_volume == pytest.approx(enclosed_volume(both, closed), rel=1e-12)
+    # A plateau of height 0.5 over the 4 x 4 interior square, with a one-cell ramp around it.
+    assert 0.5 * 16 < change.swept_volume < 0.5 * 36
+    assert math.isnan(change.volume_change_percent) and change.area_change_percent > 0
+
+
+def test_volume_preservation_leaves_no_net_swept_volume():
+    sphere = icosphere_mesh(radius=10.0, subdivisions=4)
+    cap = sphere.submesh(sphere.tm.triangles_center[:, 2] > 5.0)
+    rng = np.random.default_rng(8)
+    noisy = cap.vertices + rng.normal(0, 0.02, cap.vertices.shape)
+    fixed = border_vertex_mask(cap.faces, cap.n_vertices)
+    kept = bilateral_denoise(noisy, cap.faces, sigma_c=0.5, sigma_s=0.05, iterations=3, fixed=fixed,
+                             preserve_volume=True)
+    plain = bilateral_denoise(noisy, cap.faces, sigma_c=0.5, sigma_s=0.05, iterations=3, fixed=fixed)
+    area = vertex_areas(noisy, cap.faces).sum()
+    assert shape_change(noisy, plain, cap.faces, closed=False).swept_volume < -1e-3 * area
+    assert abs(shape_change(noisy, kept, cap.faces, closed=False).swept_volume) < 1e-4 * area
+
+
+def test_vertex_normals_point_out_of_a_sphere():
+    sphere = icosphere_mesh(subdivisions=3)
+    normals = vertex_normals(sphere.vertices, sphere.faces)
+    radial = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True)
+    assert np.einsum("ij,ij->i", normals, radial).min() > 0.999

@@ -1,0 +1,266 @@
+"""Tests of the ``distance`` kernel and the closest-point helpers it is built on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from cartpipe.errors import KernelError
+from cartpipe.synth import SpecimenParams, generate_specimen
+from cartpipe.values import Mesh
+from kernels._closest_point import TriangleMeshIndex, closest_point_on_triangles
+from kernels.distance import (FIELDS, closest_on_boundary, closest_points_on_mesh, distance,
+                              nearest_vertices)
+from tests.conftest import grid_patch
+
+ACCURACY_MM = 1e-9
+
+
+@pytest.fixture(scope="module")
+def layer(tmp_path_factory):
+    """A synthetic cartilage-on-bone layer with scan noise, holes and a bone overhang."""
+    params = SpecimenParams.create("layer", faces=12000, seed=3, noise_mm=0.03, holes=2, overhang_mm=1.0)
+    folder = generate_specimen(params, tmp_path_factory.mktemp("layer"))
+    meshes = {}
+    for name in ("cartilage", "bone"):
+        tm = trimesh.load(folder / f"{name}.ply", process=False)
+        meshes[name] = Mesh.from_arrays(tm.vertices, tm.faces, label=name)
+    return meshes["cartilage"], meshes["bone"]
+
+
+def brute_force_distance(points, vertices, faces, chunk=16):
+    """Distance to the nearest triangle, by a formulation independent of Ericson's regions.
+
+    Project onto each triangle's plane; if the projection is inside (barycentric
+    coordinates from the 2x2 normal equations), the distance is the height, otherwise the
+    nearest of the three edges.
+    """
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    e0, e1 = b - a, c - a
+    g00, g01, g11 = (np.einsum("ij,ij->i", x, y) for x, y in ((e0, e0), (e0, e1), (e1, e1)))
+    det = g00 * g11 - g01 ** 2
+    normal = np.cross(e0, e1)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    result = np.empty(len(points))
+    for lo in range(0, len(points), chunk):
+        p = points[lo:lo + chunk, None, :]
+        ap = p - a
+        r0, r1 = np.einsum("pfi,fi->pf", ap, e0), np.einsum("pfi,fi->pf", ap, e1)
+        s, t = (g11 * r0 - g01 * r1) / det, (g00 * r1 - g01 * r0) / det
+        inside = (s >= 0) & (t >= 0) & (s + t <= 1)
+        height = np.abs(np.einsum("pfi,fi->pf", ap, normal))
+        edges = [segment_distance(p, start, end) for start, end in ((a, b), (b, c), (c, a))]
+        result[lo:lo + chunk] = np.where(inside, height, np.minimum.reduce(edges)).min(axis=1)
+    return result
+
+
+def segment_distance(p, start, end):
+    direction = end - start
+    t = np.clip(np.einsum("pfi,fi->pf", p - start, direction) / np.einsum("fi,fi->f", direction, direction), 0, 1)
+    return np.linalg.norm(p - (start + t[..., None] * direction), axis=2)
+
+
+# closest_point_on_triangles ---------------------------------------------------------------
+def test_closest_point_on_triangles_is_on_the_triangle_and_nearer_than_any_sample():
+    rng = np.random.default_rng(0)
+    n = 3000
+    a, b, c = (rng.normal(size=(n, 3)) for _ in range(3))
+    c[:300] = a[:300] + 0.3 * (b[:300] - a[:300])  # collinear corners
+    b[300:600] = a[300:600]  # two corners coincide
+    c[600:700] = a[600:700] = b[600:700]  # a single point
+    points = 2.0 * rng.normal(size=(n, 3))
+    closest, weights = closest_point_on_triangles(points, a, b, c)
+    assert np.all(weights >= -1e-12) and np.allclose(weights.sum(axis=1), 1.0)
+    assert np.allclose(closest, weights[:, :1] * a + weights[:, 1:2] * b + weights[:, 2:] * c)
+    found = np.linalg.norm(closest - points, axis=1)
+    samples = rng.dirichlet([1, 1, 1], size=400)
+    sampled = np.einsum("sk,nkj->nsj", samples, np.stack([a, b, c], axis=1))
+    nearest_sample = np.linalg.norm(sampled - points[:, None], axis=2).min(axis=1)
+    assert np.all(found <= nearest_sample + 1e-12)
+
+
+def test_closest_point_on_triangles_agrees_with_brute_force_on_proper_triangles():
+    rng = np.random.default_rng(1)
+    vertices = rng.normal(size=(60, 3))
+    faces = rng.choice(60, size=(20, 3), replace=False)
+    points = 3.0 * rng.normal(size=(200, 3))
+    pairs = np.repeat(points, len(faces), axis=0)
+    tiled = np.tile(faces, (len(points), 1))
+    closest, _ = closest_point_on_triangles(pairs, *(vertices[tiled[:, i]] for i in range(3)))
+    ours = np.linalg.norm(closest - pairs, axis=1).reshape(len(points), -1).min(axis=1)
+    assert np.abs(ours - brute_force_distance(points, vertices, faces)).max() < 1e-12
+
+
+# closest_points_on_mesh -----------------------------------------------------------------
+@pytest.mark.parametrize("direction", ["cartilage_to_bone", "bone_to_cartilage"])
+def test_exact_agrees_with_brute_force_on_500_vertices(layer, direction):
+    cartilage, bone = layer
+    measured, other = (cartilage, bone) if direction == "cartilage_to_bone" else (bone, cartilage)
+    found = closest_points_on_mesh(measured.vertices, other.vertices, other.faces, method="exact")
+    sample = np.random.default_rng(7).choice(measured.n_vertices, 500, replace=False)
+    brute = brute_force_distance(measured.vertices[sample], other.vertices, other.faces)
+    assert np.abs(found.distance[sample] - brute).max() <= ACCURACY_MM
+    # The reported point and face are consistent with the distance.
+    on_face = np.einsum("nk,nkj->nj", found.barycentric, other.vertices[other.faces[found.face]])
+    assert np.allclose(on_face, found.point, atol=1e-12)
+    assert np.allclose(np.linalg.norm(found.point - measured.vertices, axis=1), found.distance, atol=1e-12)
+
+
+def test_exact_never_exceeds_paper_and_paper_is_sometimes_wrong_on_a_noisy_layer(layer):
+    cartilage, bone = layer
+    index = TriangleMeshIndex(bone.vertices, bone.faces)
+    paper = index.paper(cartilage.vertices)
+    exact = index.exact(cartilage.vertices, start=paper)
+    assert np.all(exact.distance <= paper.distance)
+    assert np.count_nonzero(paper.distance - exact.distance > ACCURACY_MM) > 0
+    assert np.array_equal(exact.nearest_vertex, paper.nearest_vertex)
+
+
+def test_threads_give_the_same_answer(layer):
+    cartilage, bone = layer
+    one = TriangleMeshIndex(bone.vertices, bone.faces).exact(cartilage.vertices)
+    two = TriangleMeshIndex(bone.vertices, bone.faces, threads=2).exact(cartilage.vertices)
+    assert np.array_equal(one.distance, two.distance) and np.array_equal(one.face, two.face)
+
+
+def test_nearest_vertex_is_the_true_nearest_vertex(layer):
+    cartilage, bone = layer
+    found = closest_points_on_mesh(cartilage.vertices, bone.vertices, bone.faces)
+    sample = np.random.default_rng(2).choice(cartilage.n_vertices, 300, replace=False)
+    gaps = np.linalg.norm(cartilage.vertices[sample, None] - bone.vertices[None], axis=2)
+    chosen = gaps[np.arange(len(sample)), found.nearest_vertex[sample]]
+    assert np.array_equal(chosen, gaps.min(axis=1))
+    distance_to_vertex, index = nearest_vertices(cartilage.vertices[sample], bone.vertices)
+    assert np.array_equal(distance_to_vertex, gaps.min(axis=1)) and np.array_equal(index, gaps.argmin(axis=1))
+
+
+def fig5_mesh():
+    """Grabner et al. Fig. 5: a big triangle passes under v0 while its corners are far away.
+
+    The query point v0 = (0, 0, 1) is 1 mm above the big triangle (corners ~10 mm off),
+    but its nearest vertex v1 = (0, 0, 2.2) belongs to a small triangle rising away from it
+    (nearest point 1.2 mm away, at v1).
+    """
+    vertices = np.array([[-10.0, -5, 0], [10, -5, 0], [0, 10, 0],
+                         [0.0, 0, 2.2], [1, 0, 3], [0, 1, 3]])
+    return vertices, np.array([[0, 1, 2], [3, 4, 5]])
+
+
+def test_fig5_paper_misses_the_true_minimum_and_exact_finds_it():
+    vertices, faces = fig5_mesh()
+    query = np.array([[0.0, 0.0, 1.0]])
+    paper = closest_points_on_mesh(query, vertices, faces, method="paper")
+    exact = closest_points_on_mesh(query, vertices, faces, method="exact")
+    assert paper.nearest_vertex.tolist() == exact.nearest_vertex.tolist() == [3]
+    assert paper.distance[0] == pytest.approx(1.2) and paper.face.tolist() == [1]
+    assert exact.distance[0] == pytest.approx(1.0) and exact.face.tolist() == [0]
+    assert np.allclose(exact.point, [[0.0, 0.0, 0.0]])
+
+
+def test_far_points_and_a_mesh_of_big_and_small_triangles_are_exact():
+    # Radius bands and repeated certification rounds: a fine patch with a few huge triangles
+    # next to it, queried from near and far.
+    patch = grid_patch(n=40, size=10.0)
+    big = np.array([[-200.0, -200, 5], [200, -200, 5], [0, 300, 5]])
+    vertices = np.vstack([patch.vertices, big])
+    faces = np.vstack([patch.faces, [[len(patch.vertices), len(patch.vertices) + 1, len(patch.vertices) + 2]]])
+    rng = np.random.default_rng(4)
+    points = np.vstack([rng.uniform(-5, 15, (300, 3)), rng.uniform(-300, 300, (100, 3))])
+    found = closest_points_on_mesh(points, vertices, faces)
+    assert np.abs(found.distance - brute_force_distance(points, vertices, faces)).max() <= ACCURACY_MM
+
+
+# closest_on_boundary --------------------------------------------------------------------
+def test_closest_on_boundary_on_an_open_patch():
+    patch = grid_patch(n=4, size=4.0)  # 1 mm squares over [0, 4]^2 in z = 0
+    points = np.array([
+        [2.0, 2.0, 1.0],  # above an interior vertex
+        [1.5, 1.3, 0.5],  # above an interior face
+        [5.0, 1.5, 0.3],  # past the edge x = 4
+        [6.0, 7.0, 1.0],  # past the corner (4, 4)
+        [2.5, -3.0, 0.0],  # past the edge y = 0, in the patch's plane
+        [0.0, 2.0, 2.0],  # above a boundary vertex
+    ])
+    found = closest_points_on_mesh(points, patch.vertices, patch.faces)
+    on_boundary = closest_on_boundary(patch.faces, patch.n_vertices, found.face, found.barycentric)
+    assert on_boundary.tolist() == [False, False, True, True, True, True]
+    assert np.allclose(found.point[[2, 3, 4]], [[4.0, 1.5, 0.0], [4.0, 4.0, 0.0], [2.5, 0.0, 0.0]])
+
+
+# The kernel -----------------------------------------------------------------------------
+def test_kernel_adds_all_fields_to_both_meshes(ctx, layer):
+    cartilage, bone = layer
+    out_cartilage, out_bone = distance(ctx, cartilage, bone, method="exact", both=True)
+    for mesh, other in ((out_cartilage, bone), (out_bone, cartilage)):
+        f = mesh.vertex_fields
+        n = mesh.n_vertices
+        assert set(FIELDS) <= set(f)
+        assert f["distance"].shape == (n,) and f["distance"].dtype == np.float64
+        assert f["closest_point"].shape == (n, 3) and f["closest_point"].dtype == np.float64
+        assert f["closest_face"].shape == (n,) and np.issubdtype(f["closest_face"].dtype, np.integer)
+        assert f["nearest_vertex"].shape == (n,) and np.issubdtype(f["nearest_vertex"].dtype, np.integer)
+        assert f["closest_on_boundary"].shape == (n,) and f["closest_on_boundary"].dtype == bool
+        assert f["closest_face"].max() < other.n_faces and f["nearest_vertex"].max() < other.n_vertices
+        assert np.all(f["distance"] >= 0)
+    assert np.array_equal(out_cartilage.vertices, cartilage.vertices) and out_cartilage.label == "cartilage"
+    # The bone overhangs the cartilage: those bone vertices find the cartilage rim.
+    assert out_bone.vertex_fields["closest_on_boundary"].sum() > 0
+    report = {d["from"]: d for d in ctx.report["directions"]}
+    assert set(report) == {"cartilage", "bone"} and ctx.report["method"] == "exact"
+    assert report["cartilage"]["to"] == "bone" and report["cartilage"]["paper_overestimates"] > 0
+    assert report["cartilage"]["paper_max_excess_mm"] > 0
+    assert not cartilage.vertex_fields and not bone.vertex_fields  # inputs untouched
+
+
+def test_kernel_paper_method_and_one_direction(ctx, layer):
+    cartilage, bone = layer
+    out_cartilage, out_bone = distance(ctx, cartilage, bone, method="paper", both=False)
+    assert out_bone is bone
+    paper = closest_points_on_mesh(cartilage.vertices, bone.vertices, bone.faces, method="paper")
+    assert np.array_equal(out_cartilage.vertex_fields["distance"], paper.distance)
+    assert [d["from"] for d in ctx.report["directions"]] == ["cartilage"]
+    assert "paper_overestimates" not in ctx.report["directions"][0]
+
+
+def test_kernel_refuses_a_mesh_without_faces(ctx):
+    patch = grid_patch(n=2)
+    empty = Mesh.from_arrays(np.zeros((3, 3)), np.zeros((0, 3), dtype=np.int64), label="empty")
+    with pytest.raises(KernelError, match="no faces"):
+        distance(ctx, patch, empty, method="exact", both=True)
+
+
+def test_kernel_through_the_command_line(tmp_path):
+    from tests.conftest import run_cli
+
+    params = SpecimenParams.create("layer", faces=3000, seed=1)
+    folder = generate_specimen(params, tmp_path / "layer")
+    pipeline = tmp_path / "distance.yaml"
+    pipeline.write_text(
+        "name: distance\n"
+        "inputs:\n"
+        "  cartilage: {description: cartilage scan, glob: 'cartilage.ply'}\n"
+        "  bone: {description: bone scan, glob: 'bone.ply'}\n"
+        "steps:\n"
+        "  - load: {path: '${cartilage}'}\n"
+        "  - load: {path: '${bone}'}\n"
+        "  - distance: {method: exact}\n"
+    )
+    completed = run_cli("run", pipeline, folder, "--json")
+    assert completed.returncode == 0, completed.stderr
+    assert "distance" in completed.stdout and "paper_overestimates" in completed.stdout
+
+
+def test_patellar_cartilage_over_bone_on_real_data(real_data, ctx):
+    folder = real_data / "knee-lenhart2015"
+    meshes = []
+    for name in ("lenhart2015-R-patella-cartilage.stl", "lenhart2015-R-patella-bone.stl"):
+        tm = trimesh.load(folder / name, process=False)
+        meshes.append(Mesh.from_arrays(1000.0 * tm.vertices, tm.faces, label=name.split("-")[3]))
+    cartilage, _ = distance(ctx, *meshes, method="exact", both=False)
+    thickness = cartilage.vertex_fields["distance"]
+    # README: ~2.0 mm median, 4.1 mm max over the patella bone.
+    assert np.median(thickness) == pytest.approx(2.0, abs=0.3) and thickness.max() == pytest.approx(4.1, abs=0.3)
+    sample = np.random.default_rng(0).choice(cartilage.n_vertices, 200, replace=False)
+    brute = brute_force_distance(cartilage.vertices[sample], meshes[1].vertices, meshes[1].faces)
+    assert np.abs(thickness[sample] - brute).max() <= ACCURACY_MM

@@ -1,0 +1,262 @@
+"""Estimators of Ateshian et al. (1991), eqs. (10) to (15), against the paper's tables and known noise."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from cartpipe.errors import KernelError
+from cartpipe.precision_synth import random_rigid_motion
+from kernels.precision_stats import (
+    check_point_errors,
+    coverage_factor,
+    expanded_uncertainty,
+    node_precision,
+    pairwise_precision,
+    pooled_sd,
+    precision_dof,
+    precision_index,
+    surface_deviation,
+    surface_deviation_kernel,
+    thickness_precision,
+    welch_satterthwaite,
+)
+from tests.conftest import grid_patch
+
+# Ateshian et al. 1991, Tables 1 and 2: sigma_1 and sigma_3 of the six sets (micrometres;
+# the sigma_2 column did not survive the scan of the paper) and their RMS rows.
+TABLE1_SIGMA1, TABLE1_SIGMA3 = [33, 29, 36, 33, 34, 33], [48, 48, 42, 48, 41, 45]
+TABLE2_SIGMA1, TABLE2_SIGMA3 = [32, 30, 26, 31, 24, 28], [31, 48, 36, 39, 31, 39]
+
+
+def test_coverage_factor_is_the_two_tailed_student_t():
+    assert coverage_factor(27) == pytest.approx(2.0518, abs=1e-4)
+    assert coverage_factor(135) == pytest.approx(1.9776, abs=1e-4)
+    assert coverage_factor(np.inf) == pytest.approx(1.95996, abs=1e-5)
+    assert coverage_factor(10, coverage=0.99) == pytest.approx(3.1693, abs=1e-4)
+    assert np.allclose(coverage_factor(np.array([27.0, 1e9])), [coverage_factor(27), coverage_factor(np.inf)])
+    for bad in ({"dof": 0}, {"dof": np.nan}, {"dof": 5, "coverage": 1.0}):
+        with pytest.raises(ValueError):
+            coverage_factor(**bad)
+
+
+def test_table3_is_twice_the_rms_sigmas():
+    # The paper substitutes the RMS rows into eq. (11) with t rounded to 2.
+    vertical, k = expanded_uncertainty([33, 34, 45], 162, factor=2)
+    horizontal, _ = expanded_uncertainty([29, 26, 38], 162, factor=2)
+    assert k == 2 and vertical.tolist() == [66, 68, 90] and horizontal.tolist() == [58, 52, 76]
+    exact, t = expanded_uncertainty([33.0], 162)
+    assert t == pytest.approx(1.9747, abs=1e-4) and exact[0] == pytest.approx(65.17, abs=0.01)
+
+
+def test_pooled_sd_reproduces_the_rms_rows_of_tables_1_and_2():
+    sets = np.column_stack([TABLE1_SIGMA1, TABLE1_SIGMA3])
+    sd, dof = pooled_sd(sets, [27] * 6)
+    assert np.round(sd).tolist() == [33, 45] and dof == 6 * 27
+    sd, _ = pooled_sd(np.column_stack([TABLE2_SIGMA1, TABLE2_SIGMA3]), [27] * 6)
+    assert np.round(sd).tolist() == [29, 38]
+
+
+def test_pooled_sd_weights_sets_by_their_degrees_of_freedom():
+    sd, dof = pooled_sd([[1.0], [2.0]], [1, 3])
+    assert sd[0] == pytest.approx(np.sqrt((1 + 3 * 4) / 4)) and dof == 4
+    with pytest.raises(ValueError):
+        pooled_sd([[1.0], [2.0]], [1])
+
+
+def test_check_point_errors_remove_the_misplacement_and_keep_the_noise():
+    rng = np.random.default_rng(3)
+    calibrated = rng.uniform(-30, 30, (28, 3))
+    noise = rng.normal(0, 0.03, calibrated.shape)
+    results = []
+    for seed in range(3):
+        rotation, translation = random_rigid_motion(np.random.default_rng(seed), 20.0, 50.0, np.zeros(3))
+        results.append(check_point_errors((calibrated + noise) @ rotation.T + translation, calibrated))
+    for result in results:
+        assert result.dof == 27
+        assert np.abs(result.mean).max() < 1e-12
+        assert np.allclose(result.sd, results[0].sd, atol=1e-12)
+        assert np.allclose(result.sd, np.std(result.errors, axis=0, ddof=1))
+    with pytest.raises(ValueError):
+        check_point_errors(calibrated[:2], calibrated[:2])
+
+
+def test_check_point_variance_is_biased_low_by_the_six_fitted_parameters():
+    # Documented in check_point_errors: E[sigma_i^2] = s^2 (n - 2) / (n - 1) for n points.
+    rng = np.random.default_rng(8)
+    calibrated = rng.uniform(-30, 30, (28, 3))
+    ratios = [check_point_errors(calibrated + rng.normal(0, 0.03, calibrated.shape), calibrated).sd ** 2 / 0.03 ** 2
+              for _ in range(1000)]
+    assert np.mean(ratios) == pytest.approx(26 / 27, rel=0.02)
+
+
+def _two_way_residual_sd(measurements):
+    """Residual mean square of a points x sets analysis of variance, per component."""
+    residual = (measurements - measurements.mean(axis=0, keepdims=True) - measurements.mean(axis=1, keepdims=True)
+                + measurements.mean(axis=(0, 1), keepdims=True))
+    n_sets, n_points = measurements.shape[:2]
+    return np.sqrt(np.sum(residual ** 2, axis=(0, 1)) / ((n_sets - 1) * (n_points - 1)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(n_sets=st.integers(2, 7), n_points=st.integers(3, 30), seed=st.integers(0, 2 ** 31))
+def test_pairwise_precision_is_the_two_way_residual_sd(n_sets, n_points, seed):
+    rng = np.random.default_rng(seed)
+    measurements = rng.normal(size=(n_sets, n_points, 3)) * rng.uniform(0.1, 2.0, 3)
+    measurements += rng.normal(size=(n_sets, 1, 3)) * 5.0  # whole-set offsets are not imprecision
+    result = pairwise_precision(measurements)
+    assert np.allclose(result.index, _two_way_residual_sd(measurements), rtol=1e-10)
+    assert result.dof == (n_points - 1) * (n_sets - 1)
+    assert result.pairs.shape == (n_sets * (n_sets - 1) // 2, 2)
+
+
+def test_pairwise_precision_recovers_the_noise_of_one_measurement():
+    rng = np.random.default_rng(11)
+    truth = rng.uniform(-20, 20, (2000, 3))
+    sigma = np.array([0.01, 0.02, 0.04])
+    result = pairwise_precision(truth + rng.normal(size=(6, 2000, 3)) * sigma)
+    assert np.allclose(result.index, sigma, rtol=0.03)
+    # Each pair's differences carry both measurements' noise.
+    assert np.allclose(result.pair_sd, np.sqrt(2) * sigma, rtol=0.08)
+
+
+def test_precision_index_needs_every_pair():
+    assert precision_index([[8.0, 2.0]], 2).tolist() == [2.0, 1.0]
+    with pytest.raises(ValueError):
+        precision_index([[1.0], [1.0]], 3)
+    assert precision_dof(387, 6) == 1930
+
+
+def test_welch_satterthwaite_limits():
+    assert welch_satterthwaite([1.0, 1.0], [10, 10]) == pytest.approx(20.0)
+    assert welch_satterthwaite([3.0, 0.0], [10, 99]) == pytest.approx(10.0)
+    assert welch_satterthwaite([0.0, 0.0], [10, 10]) == np.inf
+    per_component = welch_satterthwaite(np.array([[1.0, 3.0], [1.0, 0.0]]), [10, 20])
+    assert np.allclose(per_component, [4 / 0.15, 10.0])
+
+
+def test_thickness_precision_reproduces_table_5():
+    # Table 4 Type II indices (micrometres) of the patella bone and cartilage; their
+    # degrees of freedom are the nu_b and nu_c of Table 5.
+    result = thickness_precision([11, 6, 34], 1930, [27, 23, 58], 1910)
+    assert np.round(result.index).tolist() == [29, 24, 67]
+    assert np.round(result.dof[:2]).tolist() == [2528, 2169]
+    assert result.dof[2] == pytest.approx(3081, rel=0.003)  # Table 5 computed it from unrounded indices
+    assert 2 * result.index[2] == pytest.approx(134, abs=1)  # "134 um (95 % coverage)"
+    with pytest.raises(ValueError):
+        thickness_precision([1.0, 2.0], 10, [1.0], 10)
+
+
+def _flat(n=20, size=10.0, z=0.0):
+    patch = grid_patch(n=n, size=size, z=z)
+    return patch.vertices, patch.faces
+
+
+@pytest.mark.parametrize("method", ["ray", "closest"])
+def test_surface_deviation_between_parallel_patches(method):
+    vertices, faces = _flat()
+    inner = (vertices[:, 0] > 1) & (vertices[:, 0] < 9) & (vertices[:, 1] > 1) & (vertices[:, 1] < 9)
+    for offset in (0.07, -0.07):
+        target = vertices + [0.013, 0.029, offset]  # shifted so the tips fall inside triangles
+        found = surface_deviation(vertices, faces, target, faces, method=method, max_distance=0.5)
+        assert np.allclose(found.distance[inner], offset, atol=1e-9)
+        assert np.allclose(found.vector[inner], [0, 0, offset], atol=1e-9)
+        assert np.all((found.corner_weight_square[inner] > 1 / 3 - 1e-9) & (found.corner_weight_square[inner] < 1))
+    far = surface_deviation(vertices, faces, vertices + [0.013, 0.029, 0.7], faces, method=method, max_distance=0.5)
+    assert not far.valid.any() and far.excluded_far > 0
+    assert far.excluded_far + far.excluded_rim == len(vertices)
+
+
+def test_surface_deviation_corner_weights_are_1_on_target_vertices_and_a_third_at_centroids():
+    vertices, faces = _flat()
+    on_vertices = surface_deviation(vertices, faces, vertices + [0, 0, 0.05], faces, method="closest")
+    # Tips on the target's rim vertices count as non-overlap; the 19 x 19 interior ones remain.
+    assert np.count_nonzero(on_vertices.valid) == 19 * 19
+    assert np.allclose(on_vertices.corner_weight_square[on_vertices.valid], 1.0)
+    centroids = vertices[faces].mean(axis=1)
+    points = np.concatenate([vertices, centroids])
+    source_faces = np.concatenate([faces, len(vertices) + np.arange(len(centroids))[:, None].repeat(3, 1)])
+    at_centroids = surface_deviation(points, source_faces, vertices + [0, 0, 0.05], faces, method="closest")
+    assert np.allclose(at_centroids.corner_weight_square[len(vertices):], 1 / 3)
+
+
+def test_closest_deviation_leaves_out_vertices_past_the_target_rim():
+    vertices, faces = _flat(n=20, size=10.0)
+    target_vertices, target_faces = _flat(n=10, size=5.0)
+    shift = np.array([0.013, 0.029, 0.05])
+    target_vertices = target_vertices + shift
+    inside = np.all((vertices[:, :2] > shift[:2]) & (vertices[:, :2] < 5 + shift[:2]), axis=1)
+    found = surface_deviation(vertices, faces, target_vertices, target_faces, method="closest")
+    assert np.array_equal(found.valid, inside)
+    assert found.excluded_rim == np.count_nonzero(~inside) and found.excluded_far == 0
+    ray = surface_deviation(vertices, faces, target_vertices, target_faces, method="ray")
+    assert np.array_equal(ray.valid, inside) and ray.excluded_far == np.count_nonzero(~inside)
+
+
+def test_surface_deviation_rejects_unknown_methods():
+    vertices, faces = _flat(n=2)
+    with pytest.raises(ValueError):
+        surface_deviation(vertices, faces, vertices, faces, method="normal")
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.5, 1.0])
+def test_node_precision_recovers_vertex_noise_for_any_corner_correlation(rho):
+    # d = e_k - sum w e_l with corners correlated by rho: Var = s^2 (1 + rho) + s^2 (1 - rho) g.
+    rng = np.random.default_rng(int(rho * 10))
+    sigma = 0.05
+    deviations, weights = [], []
+    for _ in range(6):
+        w = rng.dirichlet(np.ones(3), 20000)
+        g = np.sum(w ** 2, axis=1)
+        shared = rng.normal(0, sigma, (len(w), 1))
+        corners = np.sqrt(rho) * shared + np.sqrt(1 - rho) * rng.normal(0, sigma, (len(w), 3))
+        deviations.append(rng.normal(0, sigma, len(w)) - np.sum(w * corners, axis=1) + rng.normal())
+        weights.append(g)
+    node = node_precision(deviations, weights)
+    assert node.index == pytest.approx(sigma, rel=0.03)
+    assert node.mean_corner_weight_square == pytest.approx(0.5, abs=0.01)
+    paper = precision_index([[np.var(d, ddof=1)] for d in deviations[:1]], 2)[0]
+    assert paper == pytest.approx(sigma * np.sqrt((1 + rho + (1 - rho) * 0.5) / 2), rel=0.03)
+
+
+def test_node_precision_of_scans_sharing_their_vertices_is_half_the_mean_square():
+    rng = np.random.default_rng(5)
+    deviation = rng.normal(0, 0.1, 5000)
+    node = node_precision([deviation], [np.ones(5000)])
+    assert node.index == pytest.approx(np.sqrt(np.var(deviation, ddof=1) / 2), rel=1e-9)
+    with pytest.raises(ValueError):
+        node_precision([], [])
+
+
+def test_surface_deviation_kernel_maps_one_pair(ctx):
+    scan = grid_patch(n=20, size=10.0, label="scan")
+    reference = scan.replace(tm=trimesh.Trimesh(scan.vertices + [0.013, 0.029, 0.05], scan.faces, process=False),
+                             label="reference")
+    measured, kept, mean, sd, overlap = surface_deviation_kernel(ctx, scan, reference, method="ray", max_mm=1.0)
+    assert kept is reference and measured.label == "scan"
+    deviation = measured.vertex_fields["deviation"]
+    assert np.allclose(deviation[np.isfinite(deviation)], 0.05) and mean == pytest.approx(0.05) and sd < 1e-9
+    assert overlap == pytest.approx(100.0 * np.isfinite(deviation).sum() / scan.n_vertices) and 80 < overlap < 100
+    with pytest.raises(KernelError, match="overlap"):
+        surface_deviation_kernel(ctx, scan, reference, method="closest", max_mm=0.01)
+
+
+def test_surface_deviation_kernel_in_a_pipeline(tmp_path, capsys):
+    from cartpipe.cli import main
+
+    scan = grid_patch(n=20, size=10.0)
+    scan.tm.export(tmp_path / "scan.ply")
+    trimesh.Trimesh(scan.vertices + [0.013, 0.029, -0.02], scan.faces).export(tmp_path / "reference.ply")
+    (tmp_path / "deviation.yaml").write_text(
+        "name: deviation\ninputs:\n  scan: {}\n  reference: {}\nsteps:\n"
+        "  - load: {path: '${scan}'}\n  - load: {path: '${reference}'}\n"
+        "  - surface_deviation: {method: closest}\n  - drop\n  - save: {path: deviation.ply}\n"
+        "results: [deviation_mean, deviation_sd, deviation_overlap]\n")
+    assert main(["run", str(tmp_path / "deviation.yaml"), str(tmp_path / "scan.ply"), str(tmp_path / "reference.ply"),
+                 "--out", str(tmp_path / "out"), "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)["results"]
+    assert results["deviation_mean"] == {"value": pytest.approx(-0.02), "unit": "mm"}
+    assert (tmp_path / "out" / "deviation.ply").is_file()

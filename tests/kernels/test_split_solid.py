@@ -1,0 +1,123 @@
+import numpy as np
+import pytest
+import trimesh
+
+from cartpipe.errors import KernelError
+from cartpipe.meshio import read_mesh
+from cartpipe.values import Mesh
+from kernels._topology import boundary_edge_mask, directed_edges, edge_report
+from kernels.split_solid import bone_facing_faces, split_solid
+from kernels.denoise import vertex_normals
+from kernels.thickness import thickness
+from tests.conftest import icosphere_mesh
+
+BONE_RADIUS = 20.0
+
+
+def cartilage_thickness(points):
+    """1.5 mm at the pole, 0.5 mm at the rim (z = 12 on the 20 mm sphere)."""
+    z = points[:, 2] / np.linalg.norm(points, axis=1)
+    return 0.5 + (z - 0.6) / 0.4
+
+
+def layer_solid(gap=0.0):
+    """Closed cartilage solid on a sphere cap of the bone: inner cap, outer offset cap, rim wall.
+
+    Returns the solid and the number of its inner (bone-facing) faces, which come first.
+    """
+    bone = icosphere_mesh(radius=BONE_RADIUS, subdivisions=4, label="bone")
+    cap = bone.submesh(bone.vertices[bone.faces].mean(axis=1)[:, 2] > 0.6 * BONE_RADIUS)
+    radial = cap.vertices / np.linalg.norm(cap.vertices, axis=1)[:, None]
+    inner = cap.vertices + gap * radial
+    outer = cap.vertices + (gap + cartilage_thickness(cap.vertices))[:, None] * radial
+    n = cap.n_vertices
+    edges = directed_edges(cap.faces)[boundary_edge_mask(cap.faces)]  # a -> b on the outer cap
+    a, b = edges[:, 0] + n, edges[:, 1] + n
+    wall = np.concatenate([np.column_stack([b, a, a - n]), np.column_stack([b, a - n, b - n])])
+    faces = np.concatenate([cap.faces[:, ::-1], cap.faces + n, wall])
+    solid = Mesh.from_arrays(np.vstack([inner, outer]), faces, label="solid")
+    assert edge_report(solid.faces).is_closed_oriented_manifold
+    return solid, bone, cap.n_faces
+
+
+def test_bone_facing_faces_are_exactly_the_inner_cap():
+    solid, bone, n_inner = layer_solid()
+    facing = bone_facing_faces(solid.vertices, solid.faces, bone.vertices, bone.faces)
+    assert facing[:n_inner].all() and not facing[n_inner:].any()
+
+
+def test_a_gap_below_max_gap_is_still_bone_facing():
+    solid, bone, n_inner = layer_solid(gap=0.3)
+    facing = bone_facing_faces(solid.vertices, solid.faces, bone.vertices, bone.faces, tolerance=0.1, max_gap=0.5)
+    assert facing[:n_inner].all() and not facing[n_inner:].any()
+    too_far = bone_facing_faces(solid.vertices, solid.faces, bone.vertices, bone.faces, tolerance=0.1, max_gap=0.1)
+    assert not too_far.any()
+
+
+def test_split_feeds_thickness_with_the_true_thickness(ctx):
+    solid, bone, n_inner = layer_solid()
+    cartilage, subchondral = split_solid(ctx, solid, bone, tolerance_mm=0.1, max_gap_mm=0.5)
+    assert cartilage.label == "cartilage" and subchondral.label == "bone"
+    assert subchondral.n_faces == n_inner and cartilage.n_faces == solid.n_faces - n_inner
+    assert edge_report(cartilage.faces).boundary_edges > 0  # open articular surface
+    # The bone-facing surface now points out of the bone, towards the cartilage.
+    normals = vertex_normals(subchondral.vertices, subchondral.faces)
+    assert ((normals * subchondral.vertices).sum(axis=1) > 0).all()
+    assert ctx.report["bone_facing_components"] == 1 and ctx.report["articular_components"] == 1
+    _, measured, miss_percent, _ = thickness(ctx, cartilage, subchondral, **{
+        "from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"})
+    values = measured.vertex_fields["thickness"]
+    interior = subchondral.vertices[:, 2] > 0.65 * BONE_RADIUS
+    assert np.allclose(values[interior], cartilage_thickness(subchondral.vertices[interior]), atol=0.02)
+    assert miss_percent < 5
+
+
+def test_an_inside_out_solid_is_reoriented(ctx):
+    solid, bone, n_inner = layer_solid()
+    inverted = solid.replace(tm=trimesh.Trimesh(solid.vertices, solid.faces[:, ::-1], process=False))
+    cartilage, subchondral = split_solid(ctx, inverted, bone, tolerance_mm=0.1, max_gap_mm=0.5)
+    assert subchondral.n_faces == n_inner and ctx.report["solid_reoriented"] is True
+
+
+def test_open_or_unrelated_meshes_are_refused(ctx):
+    solid, bone, _ = layer_solid()
+    with pytest.raises(KernelError, match="not a closed"):
+        split_solid(ctx, solid.submesh(np.arange(solid.n_faces) > 0), bone, tolerance_mm=0.1, max_gap_mm=0.5)
+    far = solid.replace(tm=trimesh.Trimesh(solid.vertices + [100.0, 0, 0], solid.faces, process=False))
+    with pytest.raises(KernelError, match="no face of 'solid'"):
+        split_solid(ctx, far, bone, tolerance_mm=0.1, max_gap_mm=0.5)
+
+
+def test_real_hip_cartilage_splits_in_two_halves(real_data, ctx):
+    folder = real_data / "hip-libhip-m3"
+    solid = Mesh.from_arrays(*read_mesh(folder / "m3_cg_jnt_rhip_fc_wo_gap.stl"), label="solid")
+    femur = Mesh.from_arrays(*read_mesh(folder / "m3_rfemur_mm.stl"), label="bone")
+    cartilage, subchondral = split_solid(ctx, solid, femur, tolerance_mm=0.1, max_gap_mm=0.5)
+    report = dict(ctx.report)
+    assert 0.4 < report["bone_facing_area_mm2"] / (report["bone_facing_area_mm2"] + report["articular_area_mm2"]) < 0.6
+    assert report["bone_facing_components"] == 1 and report["articular_components"] == 1
+    _, measured, miss_percent, _ = thickness(ctx, cartilage, subchondral, **{
+        "from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"})
+    assert 0.5 < np.nanmedian(measured.vertex_fields["thickness"]) < 1.5 and miss_percent < 5
+
+
+def test_mri_style_pipeline_end_to_end(tmp_path, cli):
+    solid, bone, _ = layer_solid()
+    trimesh.Trimesh(solid.vertices, solid.faces).export(tmp_path / "cartilage_solid.ply")
+    trimesh.Trimesh(bone.vertices, bone.faces).export(tmp_path / "bone.ply")
+    pipeline = tmp_path / "mri-thickness.yaml"
+    pipeline.write_text(
+        "name: mri-thickness-test\ndescription: split a closed solid, then map its thickness\n"
+        "inputs:\n  cartilage: {description: closed solid, glob: '*cart*'}\n  bone: {description: bone, glob: '*bone*'}\n"
+        "steps:\n  - load: {path: '${cartilage}'}\n  - load: {path: '${bone}'}\n  - split_solid\n  - thickness\n"
+        "  - thickness_stats\n  - render_map: {path: thickness.png}\n  - save: {path: bone_thickness.ply}\n"
+        "results: [thickness_median, thickness_max, thickness_miss_fraction]\n")
+    out = tmp_path / "out"
+    document = cli("run", pipeline, tmp_path / "cartilage_solid.ply", tmp_path / "bone.ply", "--out", out, "--json",
+                   check_json=True)
+    results = document["results"]
+    assert results["thickness_max"]["value"] == pytest.approx(1.5, abs=0.05)
+    assert results["thickness_miss_fraction"]["value"] < 5
+    assert (out / "thickness.png").stat().st_size > 10_000
+    header = (out / "bone_thickness.ply").read_bytes()[:2000]
+    assert b"property double thickness" in header

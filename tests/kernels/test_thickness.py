@@ -1,0 +1,249 @@
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from cartpipe.errors import KernelError
+from cartpipe.meshio import read_mesh
+from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.values import Mesh
+from kernels._raycast import ORIGIN_BACKOFF_MM, RayCaster
+from kernels._topology import boundary_vertex_mask
+from kernels.denoise import vertex_areas, vertex_normals
+from kernels.thickness import (
+    nearest_thickness,
+    normal_ray_thickness,
+    repeated_directed_edges,
+    thickness,
+)
+from kernels.thickness_stats import field_statistics
+from tests.conftest import grid_patch, icosphere_mesh
+
+DEFAULTS = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"}
+
+
+def run(ctx, cartilage, bone, **params):
+    return thickness(ctx, cartilage, bone, **{**DEFAULTS, **params})
+
+
+def flipped(mesh, face_mask=None):
+    faces = mesh.faces.copy()
+    mask = np.ones(len(faces), dtype=bool) if face_mask is None else face_mask
+    faces[mask] = faces[mask, ::-1]
+    return mesh.replace(tm=trimesh.Trimesh(mesh.vertices, faces, process=False, validate=False))
+
+
+def cartilage_over(size, z, n=6):
+    """A flat cartilage patch at height z reaching 1 mm past [0, size]^2 (rays never graze its border)."""
+    patch = grid_patch(n=n, size=size + 2.0, z=z, label="cartilage")
+    return patch.replace(tm=trimesh.Trimesh(patch.vertices - [1.0, 1.0, 0.0], patch.faces, process=False))
+
+
+def sphere_cap(radius, min_z_fraction=0.5, subdivisions=4, label="cap"):
+    sphere = icosphere_mesh(radius=radius, subdivisions=subdivisions)
+    keep = sphere.vertices[sphere.faces].mean(axis=1)[:, 2] > min_z_fraction * radius
+    return sphere.submesh(keep).replace(label=label)
+
+
+@pytest.fixture(scope="module")
+def layer(tmp_path_factory):
+    """A synthetic layer specimen with its analytic thickness field."""
+    folder = generate_specimen(SpecimenParams.create("layer", faces=60000, seed=3),
+                               tmp_path_factory.mktemp("layer"))
+    cartilage = Mesh.from_arrays(*read_mesh(folder / "cartilage.ply"), label="cartilage")
+    bone = Mesh.from_arrays(*read_mesh(folder / "bone.ply"), label="bone")
+    return cartilage, bone, load_truth(folder)
+
+
+def test_area_weighted_normals_of_a_sphere_are_radial():
+    sphere = icosphere_mesh(radius=5, subdivisions=3)
+    normals = vertex_normals(sphere.vertices, sphere.faces)
+    radial = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1)[:, None]
+    assert np.allclose(np.linalg.norm(normals, axis=1), 1.0)
+    assert np.degrees(np.arccos(np.clip((normals * radial).sum(axis=1), -1, 1))).max() < 1.0
+
+
+def test_flat_layer_gives_the_offset_everywhere(ctx):
+    bone = grid_patch(n=8, size=10.0, z=0.0, label="bone")
+    cartilage = cartilage_over(10.0, 2.5, n=5)
+    cartilage_out, bone_out, miss_percent, rays = run(ctx, cartilage, bone)
+    assert cartilage_out is cartilage and "thickness" not in cartilage_out.vertex_fields
+    assert np.allclose(bone_out.vertex_fields["thickness"], 2.5, atol=1e-12)
+    assert miss_percent == 0.0 and rays == bone.n_vertices
+
+
+def test_normal_ray_thickness_matches_the_analytic_layer_away_from_the_rim(layer):
+    cartilage, bone, truth = layer
+    result = normal_ray_thickness(bone.vertices, bone.faces, cartilage.vertices, cartilage.faces)
+    true = truth.thickness_at(bone.vertices)
+    rim = cartilage.vertices[boundary_vertex_mask(cartilage.faces, cartilage.n_vertices)]
+    interior = np.isfinite(true) & (cKDTree(rim).query(bone.vertices)[0] > 1.0)
+    error = np.abs(result.thickness[interior] - true[interior])
+    assert np.isfinite(error).all()
+    assert np.median(error) < 0.01 and np.percentile(error, 99) < 0.05
+
+
+def test_layer_statistics_match_the_truth_within_one_percent(layer, ctx):
+    cartilage, bone, truth = layer
+    _, measured, miss_percent, _ = run(ctx, cartilage, bone)
+    stats = field_statistics(measured.vertex_fields["thickness"], vertex_areas(bone.vertices, bone.faces))
+    assert stats["area_weighted_mean"] == pytest.approx(truth["mean_normal_thickness_area_weighted"], rel=0.01)
+    assert stats["min"] == pytest.approx(truth["thickness_min"], rel=0.01)
+    assert stats["max"] == pytest.approx(truth["thickness_max"], rel=0.01)
+    assert stats["cov"] == pytest.approx(truth["thickness_cov"], rel=0.01)
+    assert miss_percent < 1.0
+
+
+def test_misses_are_nan_and_counted_never_zero(ctx):
+    # The bone extends 5 mm past the cartilage on one side: those vertices have nothing above them.
+    bone = grid_patch(n=15, size=15.0, z=0.0, label="bone")
+    cartilage = cartilage_over(9.5, 1.0, n=10)
+    _, measured, miss_percent, rays = run(ctx, cartilage, bone)
+    values = measured.vertex_fields["thickness"]
+    outside = (bone.vertices[:, :2] > 10.5).any(axis=1)
+    assert np.isnan(values[outside]).all() and np.allclose(values[~outside], 1.0)
+    assert miss_percent == pytest.approx(100.0 * outside.sum() / rays)
+    assert ctx.report["misses"] == outside.sum()
+    stats = field_statistics(values, vertex_areas(bone.vertices, bone.faces))
+    assert stats["min"] == pytest.approx(1.0) and stats["n_nan"] == outside.sum()
+
+
+def test_rays_passing_through_the_bone_itself_are_misses(ctx):
+    # A bone shelf at z = 1 over part of the bone at z = 0, cartilage at z = 2: rays from under
+    # the shelf would cross bone before reaching cartilage.
+    lower = grid_patch(n=10, size=10.0, label="bone")
+    shelf = grid_patch(n=2, size=3.0, label="bone")
+    vertices = np.vstack([lower.vertices, shelf.vertices + [3.5, 3.5, 1.0]])
+    bone = Mesh.from_arrays(vertices, np.vstack([lower.faces, shelf.faces + lower.n_vertices]), label="bone")
+    _, measured, _, _ = run(ctx, cartilage_over(10.0, 2.0), bone)
+    values = measured.vertex_fields["thickness"]
+    on_lower = np.arange(bone.n_vertices) < lower.n_vertices
+    under = on_lower & (np.abs(vertices[:, :2] - 5.0) < 1.5 - 1e-9).all(axis=1)
+    assert np.isnan(values[under]).all() and ctx.report["occluded"] == under.sum()
+    assert np.allclose(values[~on_lower], 1.0) and np.allclose(values[on_lower & ~under], 2.0)
+
+
+def test_hits_beyond_max_mm_are_misses(ctx):
+    bone, cartilage = grid_patch(n=4, label="bone"), cartilage_over(10.0, 3.0)
+    with pytest.raises(KernelError, match="no ray from the bone reached"):
+        run(ctx, cartilage, bone, max_mm=2.9)
+    _, measured, miss_percent, _ = run(ctx, cartilage, bone, max_mm=3.1)
+    assert miss_percent == 0 and np.allclose(measured.vertex_fields["thickness"], 3.0)
+
+
+def test_inverted_bone_is_refused_not_guessed(ctx):
+    bone, cartilage = grid_patch(n=6, label="bone"), cartilage_over(10.0, 1.5)
+    with pytest.raises(KernelError, match="normals pointing away from the other surface") as error:
+        run(ctx, cartilage, flipped(bone))
+    assert "normals: flip" in error.value.hint
+    _, measured, _, _ = run(ctx, cartilage, flipped(bone), normals="flip")
+    assert np.allclose(measured.vertex_fields["thickness"], 1.5)
+
+
+def test_auto_reverses_only_the_inverted_component(ctx):
+    left = grid_patch(n=4, size=4.0, label="bone")
+    right = grid_patch(n=4, size=4.0, label="bone")
+    right_inverted = flipped(right)
+    shifted = right_inverted.vertices + [6.0, 0, 0]
+    vertices = np.vstack([left.vertices, shifted])
+    faces = np.vstack([left.faces, right_inverted.faces + left.n_vertices])
+    bone = Mesh.from_arrays(vertices, faces, label="bone")
+    cartilage = cartilage_over(10.0, 0.8)
+    _, measured, miss_percent, _ = run(ctx, cartilage, bone, normals="auto")
+    assert np.allclose(measured.vertex_fields["thickness"], 0.8) and miss_percent == 0
+    assert ctx.report["components_reversed"] == 1
+    assert any("1 of 2 components" in w for w in ctx.warnings)
+
+
+def test_from_cartilage_follows_the_inverted_cartilage_normal(ctx):
+    bone = sphere_cap(20.0, label="bone")
+    cartilage = sphere_cap(22.0, min_z_fraction=0.6, label="cartilage")
+    cartilage_out, bone_out, miss_percent, rays = run(ctx, cartilage, bone, **{"from": "cartilage"})
+    assert "thickness" not in bone_out.vertex_fields and rays == cartilage.n_vertices
+    # Radial rays between concentric spheres: 2 mm up to the chord sag of the bone facets.
+    assert np.allclose(cartilage_out.vertex_fields["thickness"], 2.0, atol=0.05) and miss_percent == 0
+
+
+def test_nearest_is_never_longer_than_the_ray(ctx):
+    bone = grid_patch(n=10, size=10.0, label="bone")
+    tilted = grid_patch(n=10, size=10.0, label="cartilage")
+    vertices = tilted.vertices.copy()
+    vertices[:, 2] = 1.0 + 0.3 * vertices[:, 0]
+    cartilage = tilted.replace(tm=trimesh.Trimesh(vertices, tilted.faces, process=False))
+    _, ray, _, _ = run(ctx, cartilage, bone)
+    _, nearest, _, _ = run(ctx, cartilage, bone, method="nearest")
+    ray_values, nearest_values = ray.vertex_fields["thickness"], nearest.vertex_fields["thickness"]
+    both = np.isfinite(ray_values) & np.isfinite(nearest_values)
+    assert both.sum() > 50 and (nearest_values[both] <= ray_values[both] + 1e-9).all()
+    # On a plane tilted by atan(0.3), the nearest distance is the ray length times its cosine.
+    interior = both & (bone.vertices[:, 0] > 2) & (bone.vertices[:, 0] < 8)
+    assert np.allclose(nearest_values[interior], ray_values[interior] / np.sqrt(1 + 0.3**2), atol=1e-9)
+    assert ctx.report["method"] == "nearest"
+
+
+def test_nearest_thickness_respects_max_distance():
+    patch = grid_patch(n=2, size=1.0)
+    distance, face = nearest_thickness(np.array([[0.5, 0.5, 1.0], [0.5, 0.5, 5.0]]), patch.vertices, patch.faces,
+                                       max_distance=2.0)
+    assert distance[0] == pytest.approx(1.0) and np.isnan(distance[1]) and face[1] == -1 and face[0] >= 0
+
+
+def test_inconsistent_winding_is_refused(ctx):
+    bone = grid_patch(n=6, label="bone")
+    mask = np.zeros(bone.n_faces, dtype=bool)
+    mask[:3] = True
+    assert repeated_directed_edges(flipped(bone, mask).faces, bone.n_vertices) > 0
+    assert repeated_directed_edges(bone.faces, bone.n_vertices) == 0
+    with pytest.raises(KernelError, match="inconsistent winding"):
+        run(ctx, cartilage_over(10.0, 1.0), flipped(bone, mask))
+
+
+def test_ray_distances_are_exact_far_from_the_origin():
+    offset = np.array([850.0, -850.0, -850.0])
+    target = grid_patch(n=3, size=30.0, z=0.123456789)
+    caster = RayCaster(target.vertices + offset, target.faces)
+    origins = np.array([[10.1, 13.7, 0.0], [3.3, 28.9, 0.0]]) + offset
+    distance, face = caster.first_hit(origins, np.tile([0.0, 0.0, 1.0], (2, 1)))
+    assert np.abs(distance - 0.123456789).max() < 1e-9 and (face >= 0).all()
+
+
+def test_a_surface_through_the_ray_origin_is_hit_at_zero():
+    target = grid_patch(n=2, size=2.0)
+    caster = RayCaster(target.vertices, target.faces)
+    distance, _ = caster.first_hit(np.array([[0.5, 0.7, 0.0], [0.5, 0.7, 0.5 * ORIGIN_BACKOFF_MM]]),
+                                   np.tile([0.0, 0.0, 1.0], (2, 1)))
+    assert distance.tolist() == [0.0, 0.0]
+
+
+def test_pipeline_run_end_to_end(layer, tmp_path, cli):
+    cartilage, bone, truth = layer
+    pipeline = tmp_path / "thickness.yaml"
+    pipeline.write_text(
+        "name: thickness-test\ndescription: thickness map of a synthetic layer\n"
+        "inputs:\n  cartilage: {description: cartilage, glob: '*cart*'}\n  bone: {description: bone, glob: '*bone*'}\n"
+        "steps:\n  - load: {path: '${cartilage}'}\n  - load: {path: '${bone}'}\n  - thickness\n"
+        "  - thickness_stats\n"
+        "results: [thickness_area_weighted_mean, thickness_miss_fraction, thickness_rays]\n")
+    document = cli("run", pipeline, truth.path("cartilage"), truth.path("bone"), "--json", check_json=True)
+    results = document["results"]
+    assert results["thickness_area_weighted_mean"]["value"] == pytest.approx(
+        truth["mean_normal_thickness_area_weighted"], rel=0.01)
+    assert results["thickness_rays"] == {"value": bone.n_vertices, "unit": "count"}
+    assert results["thickness_miss_fraction"]["unit"] == "%"
+
+
+def test_real_patella_median_thickness_is_about_two_mm(real_data, ctx):
+    folder = real_data / "knee-lenhart2015"
+
+    def load(name, label):
+        vertices, faces = read_mesh(folder / name)
+        return Mesh.from_arrays(vertices * 1000.0, faces, label=label)
+
+    cartilage = load("lenhart2015-R-patella-cartilage.stl", "cartilage")
+    bone = load("lenhart2015-R-patella-bone.stl", "bone")
+    _, from_bone, bone_misses, _ = run(ctx, cartilage, bone)
+    measured, _, cartilage_misses, _ = run(ctx, cartilage, bone, **{"from": "cartilage"})
+    for mesh in (from_bone, measured):
+        assert 1.8 < np.nanmedian(mesh.vertex_fields["thickness"]) < 2.4
+    # The closed patella has no cartilage over its anterior side; the cartilage is all over bone.
+    assert bone_misses > 50 and cartilage_misses < 5

@@ -1,0 +1,108 @@
+import numpy as np
+import pytest
+
+from cartpipe.errors import KernelError
+from cartpipe.values import Mesh
+from kernels.area import triangle_areas
+from kernels.thickness import vertex_normals
+from kernels.transform import RIGID_TOLERANCE, read_matrix, transform
+from tests.conftest import grid_patch
+
+
+def rigid_matrix(seed=0, translation=(12.5, -3.0, 840.0)):
+    rotation, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    rotation *= np.sign(np.linalg.det(rotation))
+    matrix = np.eye(4)
+    matrix[:3, :3], matrix[:3, 3] = rotation, translation
+    return matrix
+
+
+def write(path, matrix, delimiter=" ", header=""):
+    np.savetxt(path, matrix, delimiter=delimiter, header=header, fmt="%.17g")
+    return str(path)
+
+
+def test_empty_matrix_is_the_identity(ctx):
+    mesh = grid_patch(n=3)
+    assert transform(ctx, mesh, matrix="", allow_scale=False) is mesh
+    assert ctx.report["matrix"] == "identity"
+
+
+@pytest.mark.parametrize("delimiter", [" ", ",", "\t", ";"])
+def test_a_rigid_matrix_moves_vertices_and_keeps_label_fields_and_areas(ctx, tmp_path, delimiter):
+    mesh = grid_patch(n=4, label="surface_b").with_fields(vertex={"gap": np.arange(25.0)})
+    matrix = rigid_matrix()
+    moved = transform(ctx, mesh, matrix=write(tmp_path / "pose.txt", matrix, delimiter, "loaded pose"),
+                      allow_scale=False)
+    assert np.allclose(moved.vertices, mesh.vertices @ matrix[:3, :3].T + matrix[:3, 3], atol=1e-12)
+    assert moved.label == "surface_b" and np.array_equal(moved.vertex_fields["gap"], np.arange(25.0))
+    assert np.allclose(triangle_areas(moved.vertices, moved.faces), triangle_areas(mesh.vertices, mesh.faces))
+    # Normals turn with the mesh.
+    assert np.allclose(vertex_normals(moved.vertices, moved.faces), vertex_normals(mesh.vertices, mesh.faces)
+                       @ matrix[:3, :3].T)
+    assert ctx.report["translation_mm"] == pytest.approx([12.5, -3.0, 840.0])
+    assert "transform (pose.txt)" in moved.history
+
+
+def test_a_rotation_printed_with_six_decimals_passes(ctx, tmp_path):
+    path = tmp_path / "pose.csv"
+    np.savetxt(path, rigid_matrix(3), delimiter=",", fmt="%.6f")
+    transform(ctx, grid_patch(n=2), matrix=str(path), allow_scale=False)
+    assert ctx.report["rigidity_error"] < RIGID_TOLERANCE
+
+
+def test_a_scale_is_refused_unless_allowed(ctx, tmp_path):
+    matrix = rigid_matrix()
+    matrix[:3, :3] *= 1.001
+    path = write(tmp_path / "scaled.txt", matrix)
+    mesh = grid_patch(n=2)
+    with pytest.raises(KernelError, match="not rigid"):
+        transform(ctx, mesh, matrix=path, allow_scale=False)
+    scaled = transform(ctx, mesh, matrix=path, allow_scale=True)
+    assert scaled.tm.area == pytest.approx(mesh.tm.area * 1.001 ** 2)
+    assert any("areas scale by about 1.002" in w for w in ctx.warnings)
+
+
+def test_an_allowed_mirror_keeps_the_normals_on_the_same_side(ctx, tmp_path):
+    mirror = np.diag([1.0, 1.0, -1.0, 1.0])
+    mesh = grid_patch(n=3, z=5.0)  # normals +z
+    mirrored = transform(ctx, mesh, matrix=write(tmp_path / "mirror.txt", mirror), allow_scale=True)
+    # The surface now lies at z = -5 and its normals are the mirror image of +z (away from z = 0);
+    # with the winding kept they would have turned to +z, towards the other side.
+    assert np.allclose(mirrored.vertices[:, 2], -5.0)
+    assert np.allclose(vertex_normals(mirrored.vertices, mirrored.faces), [0.0, 0.0, -1.0])
+
+
+@pytest.mark.parametrize("text, message", [
+    ("1 0 0\n0 1 0\n0 0 1\n", "a 4x4 matrix is needed"),
+    ("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n0 0 0 1\n", "a 4x4 matrix is needed"),
+    ("1 0 0 0\n0 1 0 0\n0 0 1 0\n5 0 0 1\n", "looks transposed"),
+    ("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 1 1\n", "bottom row"),
+    ("1 0 0 x\n0 1 0 0\n0 0 1 0\n0 0 0 1\n", "not a row of numbers"),
+    ("1 0 0 nan\n0 1 0 0\n0 0 1 0\n0 0 0 1\n", "NaN"),
+    ("", "no numbers"),
+])
+def test_malformed_matrix_files_are_refused_with_the_reason(tmp_path, text, message):
+    path = tmp_path / "bad.txt"
+    path.write_text(text)
+    with pytest.raises(KernelError, match=message):
+        read_matrix(path)
+
+
+def test_a_missing_file_is_a_kernel_error(tmp_path):
+    with pytest.raises(KernelError, match="cannot read the matrix file"):
+        read_matrix(tmp_path / "missing.txt")
+
+
+def test_comments_and_blank_lines_are_ignored(tmp_path):
+    path = tmp_path / "pose.txt"
+    path.write_text("# from the photo targets\n\n1 0 0 5\n0 1 0 0\n\n0 0 1 0\n0 0 0 1\n")
+    assert read_matrix(path)[:3, 3].tolist() == [5.0, 0.0, 0.0]
+
+
+def test_a_transformed_mesh_is_a_new_object(ctx, tmp_path):
+    mesh = grid_patch(n=2)
+    before = mesh.vertices.copy()
+    moved = transform(ctx, mesh, matrix=write(tmp_path / "pose.txt", rigid_matrix()), allow_scale=False)
+    assert isinstance(moved, Mesh) and moved is not mesh
+    assert np.array_equal(mesh.vertices, before)

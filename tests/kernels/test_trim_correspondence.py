@@ -1,0 +1,173 @@
+import numpy as np
+import pytest
+
+from cartpipe.errors import KernelError
+from cartpipe.stack import Stack, StackError
+from cartpipe.values import Mesh
+from kernels._boundary import boundary_loops
+from kernels.area import triangle_areas
+from kernels.distance import distance
+from kernels.trim_correspondence import trim_correspondence_kernel
+from tests.conftest import grid_patch
+
+
+def measured(ctx, surface, reference):
+    """Both meshes with the `distance` kernel's fields (exact, both directions)."""
+    return distance(ctx, surface, reference, method="exact", both=True)
+
+
+def area(mesh):
+    return float(triangle_areas(mesh.vertices, mesh.faces).sum())
+
+
+def moved(mesh, offset=(0.0, 0.0, 0.0), height=None, label=None):
+    vertices = mesh.vertices + offset
+    if height is not None:
+        vertices[:, 2] = height(vertices)
+    return Mesh.from_arrays(vertices, mesh.faces, label=label or mesh.label)
+
+
+def test_bone_overhang_is_removed_exactly(ctx):
+    cartilage = grid_patch(n=20, size=10.0, z=1.0, label="cartilage")
+    bone = grid_patch(n=30, size=15.0, label="bone")  # same 0.5 mm grid, 5 mm longer in x and y
+    cartilage_out, bone_out, extent, thick = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone),
+                                                                        d0_mm=2.0)
+    assert cartilage_out.n_faces == cartilage.n_faces
+    assert bone_out.n_faces == 800 and bone_out.vertices[:, :2].max() == pytest.approx(10.0)
+    assert (extent, thick) == (bone.n_faces - 800, 0)
+    assert ctx.report["bone_faces_trimmed_extent"] == bone.n_faces - 800
+    assert ctx.report["bone_area_trimmed_extent_mm2"] == pytest.approx(225.0 - 100.0)
+
+
+def test_borders_of_different_meshes_meet_without_eroding_each_other(ctx):
+    # Bone finer, rotated grid and 3 mm wider: the trimmed bone border must end within
+    # about half an edge of the cartilage border, on average, and the cartilage must
+    # not lose faces to the back-and-forth repetition of criterion (a).
+    cartilage = grid_patch(n=20, size=10.0, z=0.8, label="cartilage")
+    fine = grid_patch(n=48, size=16.0, label="bone")
+    turn = np.radians(7.0)
+    rotation = np.array([[np.cos(turn), -np.sin(turn), 0], [np.sin(turn), np.cos(turn), 0], [0, 0, 1]])
+    bone = Mesh.from_arrays((fine.vertices - [8.0, 8.0, 0]) @ rotation.T + [5.0, 5.0, 0], fine.faces, label="bone")
+    cartilage_out, bone_out, _, _ = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)
+    assert cartilage_out.n_faces == cartilage.n_faces
+    edge = 16.0 / 48
+    assert abs(area(bone_out) - 100.0) < 40.0 * edge * 0.25  # perimeter x a quarter edge
+    assert len(boundary_loops(bone_out.faces)) == 1
+
+
+def test_thick_border_is_peeled_back_to_d0_and_the_thick_interior_stays(ctx):
+    # Cartilage 0.5 mm over the bone, a 3 mm tissue lip on its outer 1 mm and a 3.5 mm
+    # dome in the middle: a ring within d0 = 2 mm separates the dome from the border.
+    bone = grid_patch(n=40, size=12.0, label="bone")
+
+    def height(v):
+        to_border = np.minimum.reduce([v[:, 0] - 1, 11 - v[:, 0], v[:, 1] - 1, 11 - v[:, 1]])
+        lip = 3.0 * np.clip(1.0 - to_border, 0, 1)
+        dome = 3.0 * np.clip(1.0 - np.hypot(v[:, 0] - 6, v[:, 1] - 6) / 2.0, 0, 1)
+        return 0.5 + lip + dome
+
+    cartilage = moved(grid_patch(n=50, size=10.0), offset=(1.0, 1.0, 0.0), height=height, label="cartilage")
+    cartilage_out, bone_out, _, thick = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)
+    assert thick > 0 and ctx.report["cartilage_faces_trimmed_d0"] > 0
+    border = np.unique(np.concatenate(boundary_loops(cartilage_out.faces)))
+    assert cartilage_out.vertex_fields["distance"][border].max() <= 2.0
+    assert cartilage_out.vertex_fields["distance"].max() == pytest.approx(3.5, abs=0.05)  # dome kept
+    # Only the lip went: every removed face lies in the outer 1 mm.
+    kept = {tuple(np.round(c, 9)) for c in cartilage_out.vertices[cartilage_out.faces].mean(axis=1)}
+    centre = cartilage.vertices[cartilage.faces].mean(axis=1)
+    removed = np.array([tuple(np.round(c, 9)) not in kept for c in centre])
+    to_border = np.minimum.reduce([centre[:, 0] - 1, 11 - centre[:, 0], centre[:, 1] - 1, 11 - centre[:, 1]])
+    assert removed.any() and to_border[removed].max() < 1.0
+
+
+def test_d0_too_small_for_the_specimen_fails_clearly(ctx):
+    cartilage = grid_patch(n=10, size=5.0, z=1.0, label="cartilage")
+    bone = grid_patch(n=10, size=5.0, label="bone")
+    with pytest.raises(KernelError, match=r"d0 = 0.5 mm is too small for this specimen") as error:
+        trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=0.5)
+    assert "raise d0_mm" in error.value.hint
+
+
+def test_surfaces_side_by_side_do_not_overlap(ctx):
+    cartilage = moved(grid_patch(n=10, size=5.0, z=1.0), offset=(20.0, 0.0, 0.0), label="cartilage")
+    bone = grid_patch(n=10, size=5.0, label="bone")
+    with pytest.raises(KernelError, match="do not overlap"):
+        trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)
+
+
+def test_a_hole_in_one_surface_is_not_copied_into_the_other(ctx):
+    # Cartilage over a bone with a 2 mm hole: the cartilage faces over the hole have
+    # their nearest neighbours on the hole's rim but do not reach the cartilage border.
+    bone = grid_patch(n=30, size=10.0, label="bone")
+    centre = bone.vertices[bone.faces].mean(axis=1)
+    bone = bone.submesh(np.hypot(centre[:, 0] - 5, centre[:, 1] - 5) > 1.0)
+    cartilage = grid_patch(n=25, size=10.0, z=0.3, label="cartilage")
+    cartilage_out, bone_out, extent, _ = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)
+    assert extent == 0 and cartilage_out.n_faces == cartilage.n_faces and bone_out.n_faces == bone.n_faces
+
+
+def test_fields_describe_the_trimmed_partner(ctx):
+    cartilage = moved(grid_patch(n=24, size=10.0), offset=(0, 0, 0.7),
+                      height=lambda v: 0.7 + 0.05 * v[:, 0], label="cartilage")
+    bone = moved(grid_patch(n=33, size=14.0), offset=(-2.0, -1.0, 0.0), label="bone")
+    trimmed = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)[:2]
+    assert ctx.report["cartilage_vertices_recomputed"] > 0
+    fresh = measured(ctx, trimmed[0].replace(vertex_fields={}), trimmed[1].replace(vertex_fields={}))
+    for got, want in zip(trimmed, fresh):
+        other = fresh[1] if got.label == "cartilage" else fresh[0]
+        np.testing.assert_allclose(got.vertex_fields["distance"], want.vertex_fields["distance"], atol=1e-12)
+        np.testing.assert_allclose(got.vertex_fields["closest_point"], want.vertex_fields["closest_point"],
+                                   atol=1e-9)
+        assert np.array_equal(got.vertex_fields["closest_on_boundary"], want.vertex_fields["closest_on_boundary"])
+        # Indices point into the trimmed partner (ties may pick another vertex at the same distance).
+        nearest = np.linalg.norm(got.vertices - other.vertices[got.vertex_fields["nearest_vertex"]], axis=1)
+        wanted = np.linalg.norm(got.vertices - other.vertices[want.vertex_fields["nearest_vertex"]], axis=1)
+        np.testing.assert_allclose(nearest, wanted, atol=1e-12)
+        assert got.vertex_fields["closest_face"].max() < other.n_faces
+
+
+def test_declaration_needs_distance_fields_and_a_positive_d0():
+    spec = trim_correspondence_kernel.kernel_spec
+    stack = Stack()
+    stack.push(grid_patch(label="cartilage"))
+    stack.push(grid_patch(label="bone"))
+    with pytest.raises(StackError, match="distance"):
+        stack.take(spec)
+    with pytest.raises(ValueError):
+        spec.param("d0_mm").check(0.0)
+    assert [o.unit for o in spec.pushes[2:]] == ["count", "count"]
+
+
+def border_distance(v, size=10.0):
+    return np.minimum.reduce([v[:, 0], size - v[:, 0], v[:, 1], size - v[:, 1]])
+
+
+def test_layer_thinning_to_its_rim_at_an_angle_keeps_its_border(ctx):
+    # 0.3 mm at the rim, thickening by 0.54 mm per mm inwards, over the same grid: seen
+    # from the bone, the cartilage's closest points lie outwards by half the thickness,
+    # so criterion (a) takes at most the bone's outer row. Judged again against borders
+    # it has just moved, it would eat the rims of both surfaces one after the other
+    # until nothing was left.
+    bone = grid_patch(n=30, size=10.0, label="bone")
+    cartilage = moved(grid_patch(n=30, size=10.0), height=lambda v: 0.3 + 0.54 * border_distance(v),
+                      label="cartilage")
+    cartilage_out, bone_out, extent, thick = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone),
+                                                                        d0_mm=2.0)
+    assert cartilage_out.n_faces == cartilage.n_faces
+    outer_row = 4 * 10.0 * (10.0 / 30)
+    assert area(bone) - outer_row <= area(bone_out) < area(bone) and thick == 0
+
+
+def test_d0_below_the_thickness_near_the_border_warns(ctx):
+    # 1.5 mm at the border, 0.5 mm 2 mm inside, 3 mm in the middle: d0 = 1 mm peels the
+    # outer millimetre, a third of the area.
+    bone = grid_patch(n=30, size=10.0, label="bone")
+
+    def height(v):
+        d = border_distance(v)
+        return np.where(d < 2.0, 1.5 - 0.5 * d, 0.5 + 2.5 * (d - 2.0) / 3.0)
+
+    cartilage = moved(grid_patch(n=30, size=10.0), height=height, label="cartilage")
+    trimmed = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=1.0)[0]
+    assert 0.55 < area(trimmed) / area(cartilage) < 0.75
+    assert any("criterion d0 removed" in w and "likely below" in w for w in ctx.warnings)

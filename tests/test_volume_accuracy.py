@@ -1,0 +1,75 @@
+"""Volume, areas and mean thickness of synthetic layers against their analytic truth.
+
+The whole chain a user runs (``cartpipe run pipelines/volume.yaml``): load, largest
+component, hole filling, exact distances, trimming (Grabner 3.5), stitching (3.6),
+volume and 2V / (A1 + A2) (3.7), on ``cartpipe synth layer`` specimens of about 100k
+faces per surface, and on a real knee.
+"""
+
+from __future__ import annotations
+
+
+from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from tests.conftest import REPO
+
+VOLUME = REPO / "pipelines" / "volume.yaml"
+
+FACES = 100_000
+
+
+def specimen(tmp_path, faces=FACES, **options):
+    folder = generate_specimen(SpecimenParams.create("layer", faces=faces, **options), tmp_path / "specimen")
+    return folder, load_truth(folder)
+
+
+def measure(cli, folder, d0_mm=2.0):
+    document = cli("run", VOLUME, folder / "cartilage.ply", folder / "bone.ply", "--set", f"d0_mm={d0_mm}",
+                   "--json", check_json=True)
+    return {name: value["value"] for name, value in document["results"].items()}
+
+
+def relative_error(value, truth):
+    return abs(value / truth - 1.0)
+
+
+def test_clean_layer_with_overhanging_bone(cli, tmp_path):
+    folder, truth = specimen(tmp_path, overhang_mm=1.5, seed=11)
+    results = measure(cli, folder)
+    assert results["faces_trimmed_extent"] > 0.1 * FACES  # the 1.5 mm bone overhang went
+    assert relative_error(results["volume"], truth["cartilage_volume"]) < 0.005
+    assert relative_error(results["cartilage_area"], truth["cartilage_area"]) < 0.002
+    assert relative_error(results["bone_area"], truth["bone_area"]) < 0.002
+    assert relative_error(results["mean_thickness"], truth["mean_thickness_2v"]) < 0.005
+
+
+def test_tissue_lip_at_the_rim_is_trimmed_back_to_the_volume(cli, tmp_path):
+    # Other tissue lifts the rim by 6 mm within 0.3 mm of it: the meshes diverge at the
+    # border (Fig. 6b), which appears 6.05 mm thick, and the volume 5 % too large.
+    # Trimming to d0 = 2 mm leaves the lip's lowest 2 mm (of 0.3 mm width at most).
+    # Half the faces of the other cases (two runs); 100k gives the same errors.
+    folder, truth = specimen(tmp_path, faces=FACES // 2, tissue_mm=6.0, tissue_band_mm=0.3, seed=12)
+    untrimmed = measure(cli, folder, d0_mm=100.0)
+    results = measure(cli, folder)
+    assert untrimmed["faces_trimmed_d0"] == 0 and results["faces_trimmed_d0"] > 0
+    assert relative_error(untrimmed["volume"], truth["cartilage_volume"]) > 0.03
+    assert relative_error(results["volume"], truth["cartilage_volume"]) < 0.01
+
+
+def test_real_knee_needs_d0_above_its_border_thickness(cli, real_data):
+    # Lenhart 2015 femoral cartilage (the largest piece of the combined file) over the
+    # femur's subchondral bone, in metres. Its border is up to ~3 mm thick: with d0 = 4 mm
+    # criterion (b) removes nothing (so any larger d0 gives the same result); the default
+    # 2 mm peels most of the cartilage away, and says so.
+    knee = real_data / "knee-lenhart2015"
+
+    def run(d0_mm):
+        return cli("run", VOLUME, knee / "combined_tibia_femur_cartilage.stl",
+                   knee / "lenhart2015-R-femur-subchondral-bone.stl", "--set", "units=m",
+                   "--set", f"d0_mm={d0_mm}", "--json", check_json=True)
+
+    wide, default = run(4.0), run(2.0)
+    assert wide["results"]["faces_trimmed_d0"]["value"] == 0
+    assert not any("criterion d0" in w for w in wide["warnings"])
+    assert 1.5 < wide["results"]["mean_thickness"]["value"] < 2.5
+    assert default["results"]["volume"]["value"] < 0.5 * wide["results"]["volume"]["value"]
+    assert any("likely below this specimen's thickness" in w for w in default["warnings"])
