@@ -44,7 +44,8 @@ from cartpipe.values import Mesh  # noqa: E402
 from kernels._boundary import boundary_loops  # noqa: E402
 from kernels.area import triangle_areas  # noqa: E402
 from kernels.contact import contact  # noqa: E402
-from kernels.denoise import bilateral_denoise, border_vertex_mask, mean_edge_length, neighbour_pairs  # noqa: E402
+from kernels._geometry import mean_edge_length  # noqa: E402
+from kernels.denoise import bilateral_denoise, border_vertex_mask, neighbour_pairs  # noqa: E402
 from kernels.fill_holes import fill_holes, triangle_min_angles  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "clean.txt"

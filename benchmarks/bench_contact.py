@@ -28,7 +28,8 @@ from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from kernels.contact import EdgeFacts, OpposingSurface, contact, measure_contact
+from kernels._topology import edge_report
+from kernels.contact import OpposingSurface, contact, measure_contact
 from kernels.denoise import denoise
 from kernels.distance import closest_on_boundary
 
@@ -38,7 +39,7 @@ RESULTS = Path(__file__).resolve().parent / "results" / "contact.txt"
 def stage_rows(a, b, repeat):
     """(stage, seconds) of one A-against-B contact, split as the kernel runs it."""
     rows = []
-    t, edges = best_of(repeat, lambda: EdgeFacts.of(b.faces, b.n_vertices))
+    t, edges = best_of(repeat, lambda: edge_report(b.faces))
     rows.append(("edge facts of B (border, winding; integer keys)", t))
     t, surface = best_of(repeat, lambda: OpposingSurface(b.vertices, b.faces, edges))
     rows.append(("closest-point index of B (TriangleMeshIndex)", t))

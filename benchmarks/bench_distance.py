@@ -133,8 +133,11 @@ before = peak()
 distance(KernelContext(step="bench", pipeline_dir=Path("."), quiet=True), *meshes, method="exact", both=True)
 print(before, peak())
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    return float(out[0]), float(out[1])
+    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if completed.returncode != 0:
+        raise RuntimeError(f"memory probe failed:\n{completed.stderr}")
+    before, peak = completed.stdout.split()
+    return float(before), float(peak)
 
 
 def main(argv=None):
@@ -155,9 +158,9 @@ def main(argv=None):
         f"{os.cpu_count()} CPUs; load average at start {os.getloadavg()[0]:.2f}")
     with tempfile.TemporaryDirectory() as tmp:
         pairs, folders = {}, {}
-        for name, (kind, scan, names) in SPECIMENS.items():
+        for number, (name, (kind, scan, names)) in enumerate(SPECIMENS.items()):
             params = SpecimenParams.create(kind, faces=args.faces, seed=1, **scan)
-            folders[name] = generate_specimen(params, Path(tmp) / kind / name.replace(" ", "_").strip("()"))
+            folders[name] = generate_specimen(params, Path(tmp) / f"specimen{number}")
             pairs[name] = load_pair(folders[name], names)
         (va, fa), (vb, fb) = pairs[TIMED]
         say(f"# timed specimen: {TIMED}, {len(fa)} + {len(fb)} faces, {len(va)} + {len(vb)} vertices")
@@ -184,6 +187,10 @@ def main(argv=None):
         for name in runners:
             say(f"{name:38s} {min(times[name]):7.2f} {statistics.median(times[name]):7.2f}  "
                 + " ".join(f"{x:.1f}" for x in loads[name]))
+        if "Open3D compute_distance" in times:
+            ratio = min(times["exact (ours)"]) / min(times["Open3D compute_distance"])
+            verdict = "met" if ratio <= 1.0 else "NOT met"
+            say(f"target 'exact both ways no slower than Open3D': {verdict} (exact / Open3D = {ratio:.1f}x, best times)")
         exact = results["exact (ours)"]
         say()
         say("## Agreement of exact with the peers (max |difference|, mm, per direction)")

@@ -27,7 +27,7 @@ from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from kernels._raycast import RayCaster
 from kernels.render_map import render_view, write_map_png
-from kernels.denoise import vertex_areas, vertex_normals
+from kernels._geometry import vertex_areas, vertex_normals
 from kernels.thickness import nearest_thickness, thickness
 from kernels.thickness_stats import field_statistics
 

@@ -15,6 +15,7 @@ Examples
 ...     registry=Registry(),
 ... )
 ... def scaled_area(ctx, mesh, *, factor):
+...     'Area times a factor.'
 ...     return mesh.tm.area * factor
 """
 

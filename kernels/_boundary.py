@@ -12,42 +12,7 @@ import numpy as np
 from scipy.sparse import bmat, coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from kernels._topology import directed_edges
-
-
-def edge_table(faces: np.ndarray, n_vertices: int | None = None):
-    """Undirected edges of a face array, found through integer keys (no row-wise ``unique``).
-
-    Parameters
-    ----------
-    faces : (m, 3) int ndarray
-    n_vertices : int, optional
-        Number of vertices; defaults to ``faces.max() + 1``.
-
-    Returns
-    -------
-    edge_of : (3m,) int ndarray
-        For every directed edge of :func:`kernels._topology.directed_edges` (row
-        ``c * m + f`` is the edge leaving corner ``c`` of face ``f``), its undirected edge.
-    edges : (E, 2) int ndarray
-        Undirected edges, smaller vertex first, sorted.
-
-    Examples
-    --------
-    >>> edge_of, edges = edge_table(np.array([[0, 1, 2], [2, 1, 3]]))
-    >>> edges.tolist()
-    [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
-    >>> np.bincount(edge_of).tolist()
-    [1, 1, 2, 1, 1]
-    """
-    directed = directed_edges(faces)
-    if n_vertices is None:
-        n_vertices = int(directed.max()) + 1 if len(directed) else 0
-    low = directed.min(axis=1)
-    high = directed.max(axis=1)
-    unique_keys, edge_of = np.unique(low * n_vertices + high, return_inverse=True)
-    edges = np.stack([unique_keys // n_vertices, unique_keys % n_vertices], axis=1)
-    return edge_of.ravel(), edges
+from kernels._topology import directed_edges, edge_table
 
 
 def boundary_loops(faces: np.ndarray) -> list:

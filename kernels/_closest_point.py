@@ -40,6 +40,9 @@ _SLIVER_SIN2 = 1e-12
 _BOUND_SLACK = 1e-9
 # Neighbours per certified query in the first round; uncertified points retry with x4.
 _FIRST_K = 16
+# Groups of at most this many triangles (on average, per level) get boxes fitted to the
+# triangles themselves; above, fitting to the children's boxes builds 3x faster at 300k faces.
+_EXACT_BOX_FACES = 1024
 # Points per leaf of the vertex k-d tree: queries from a few mm off a dense surface visit
 # many leaves, and larger leaves cut the traversal (2.2 s -> 0.8 s for 150k points at 16 -> 128).
 _VERTEX_LEAF_SIZE = 128
@@ -281,6 +284,14 @@ class _Level:
     def radius(self):
         return self.table[15]
 
+    def box_corners(self):
+        """The 8 corners of every box, as a tuple of 8 (K, 3) arrays."""
+        t = self.table
+        half_axes = [(t[3 + 3 * j:6 + 3 * j] * t[12 + j]).T for j in range(3)]
+        center = t[0:3].T
+        return tuple(center + sx * half_axes[0] + sy * half_axes[1] + sz * half_axes[2]
+                     for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1))
+
     def lower_bound(self, p, group):
         """Distance from points ``p`` ((3,) + group.shape) to the box of their group.
 
@@ -427,9 +438,11 @@ class TriangleMeshIndex:
         """Octree levels over the sorted codes; ``levels[0]`` groups triangles, ``levels[j]`` groups ``levels[j-1]``.
 
         A voxel twice as wide (1 bit per axis) is a run of equal leading code bits; a
-        fan-out of about 4 on a surface cost 25% less in queries than 16 (4 times as wide). Every
-        box is fitted to the corners of its triangles (fitting it to the children's boxes
-        would be cheaper but looser, and cost more in queries than it saves here).
+        fan-out of about 4 on a surface cost 25% less in queries than 16 (4 times as wide).
+        Boxes of groups of up to _EXACT_BOX_FACES triangles are fitted to the triangles'
+        corners; larger groups' boxes to their children's box corners (a box holding those
+        corners holds the children's boxes, being convex, and so their triangles), which is
+        looser but much cheaper to build and barely matters at that size.
         """
         levels = []
         child_face_start = np.arange(len(code))
@@ -440,8 +453,12 @@ class TriangleMeshIndex:
                 continue  # nothing merges at this width
             child_start = np.searchsorted(child_face_start, face_start)
             child_count = np.diff(np.append(child_start, len(child_face_start)))
-            face_count = np.diff(np.append(face_start, len(code)))
-            table = _box_table(corners, face_start, face_count, np.add.reduceat(normal, face_start))
+            normal_sum = np.add.reduceat(normal, face_start)
+            if not levels or len(code) <= _EXACT_BOX_FACES * len(face_start):
+                face_count = np.diff(np.append(face_start, len(code)))
+                table = _box_table(corners, face_start, face_count, normal_sum)
+            else:
+                table = _box_table(levels[-1].box_corners(), child_start, child_count, normal_sum)
             levels.append(_Level(table, child_start, child_count))
             child_face_start = face_start
             if len(face_start) == 1:
@@ -678,9 +695,10 @@ def _corners(vertices, faces):
 
 
 def _box_table(corners, run_start, run_count, normal_sum):
-    """The :class:`_Level` table of oriented boxes holding the triangles of each run of faces.
+    """The :class:`_Level` table of oriented boxes holding the convex hull of each run of items.
 
-    ``corners`` are the faces' corner arrays (curve order). Each box is aligned with the
+    ``corners`` are the items' corner arrays ((items, 3) each: triangle corners, or the
+    corners of boxes), items in curve order, runs contiguous. Each box is aligned with the
     run's summed normal; its other two axes are fixed by that normal alone (any
     orthonormal axes give a valid box, these give a thin one on a smooth surface). Works
     corner by corner and axis by axis to keep the temporaries at one (m,) or (m, 3) array.

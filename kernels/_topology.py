@@ -19,11 +19,18 @@ class EdgeReport:
         Undirected edges used by three or more faces.
     inconsistent_edges : int
         Interior edges whose two faces traverse them in the same direction (flipped winding).
+    boundary_edge : (3m,) bool ndarray
+        Which directed edges of :func:`directed_edges` lie on the boundary.
     """
 
     boundary_edges: int
     nonmanifold_edges: int
     inconsistent_edges: int
+    boundary_edge: np.ndarray
+
+    @property
+    def closed(self) -> bool:
+        return self.boundary_edges == 0
 
     @property
     def is_closed_oriented_manifold(self) -> bool:
@@ -46,16 +53,40 @@ def directed_edges(faces: np.ndarray) -> np.ndarray:
     return np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
 
 
-def _undirected_edge_ids(faces: np.ndarray):
-    """For every directed edge, an id of its undirected edge, plus how often each id occurs.
+def edge_table(faces: np.ndarray, n_vertices: int | None = None):
+    """Undirected edges of a face array, found through integer keys (no row-wise ``unique``).
 
-    One int64 key per edge and a 1-D sort: ~30x faster than ``np.unique(axis=0)`` on 300k faces.
+    Parameters
+    ----------
+    faces : (m, 3) int ndarray
+    n_vertices : int, optional
+        Number of vertices; defaults to ``faces.max() + 1``.
+
+    Returns
+    -------
+    edge_of : (3m,) int ndarray
+        For every directed edge of :func:`directed_edges` (row
+        ``c * m + f`` is the edge leaving corner ``c`` of face ``f``), its undirected edge.
+    edges : (E, 2) int ndarray
+        Undirected edges, smaller vertex first, sorted.
+
+    Examples
+    --------
+    >>> edge_of, edges = edge_table(np.array([[0, 1, 2], [2, 1, 3]]))
+    >>> edges.tolist()
+    [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
+    >>> np.bincount(edge_of).tolist()
+    [1, 1, 2, 1, 1]
     """
     directed = directed_edges(faces)
-    low, high = directed.min(axis=1), directed.max(axis=1)
-    keys = low * (np.int64(high.max()) + 1 if len(high) else 1) + high
-    _, ids, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    return directed, ids.ravel(), counts
+    if n_vertices is None:
+        n_vertices = int(directed.max()) + 1 if len(directed) else 0
+    low = directed.min(axis=1)
+    high = directed.max(axis=1)
+    unique_keys, edge_of = np.unique(low * n_vertices + high, return_inverse=True)
+    edges = np.stack([unique_keys // n_vertices, unique_keys % n_vertices], axis=1)
+    return edge_of.ravel(), edges
+
 
 
 def edge_report(faces: np.ndarray) -> EdgeReport:
@@ -74,7 +105,9 @@ def edge_report(faces: np.ndarray) -> EdgeReport:
     >>> edge_report(np.array([[0, 1, 2]])).boundary_edges
     3
     """
-    directed, ids, counts = _undirected_edge_ids(faces)
+    directed = directed_edges(faces)
+    ids, _ = edge_table(faces)
+    counts = np.bincount(ids) if len(ids) else np.zeros(0, dtype=np.int64)
     # +1 when the edge is walked low->high, -1 otherwise: a consistently wound
     # interior edge sums to 0 over its two faces.
     direction = np.where(directed[:, 0] < directed[:, 1], 1, -1)
@@ -83,13 +116,13 @@ def edge_report(faces: np.ndarray) -> EdgeReport:
         boundary_edges=int(np.count_nonzero(counts == 1)),
         nonmanifold_edges=int(np.count_nonzero(counts > 2)),
         inconsistent_edges=int(np.count_nonzero((counts == 2) & (direction_sum != 0))),
+        boundary_edge=counts[ids] == 1,
     )
 
 
 def boundary_edge_mask(faces: np.ndarray) -> np.ndarray:
     """(3m,) bool: which directed edges of :func:`directed_edges` lie on the boundary."""
-    _, ids, counts = _undirected_edge_ids(faces)
-    return counts[ids] == 1
+    return edge_report(faces).boundary_edge
 
 
 def boundary_vertex_mask(faces: np.ndarray, n_vertices: int) -> np.ndarray:

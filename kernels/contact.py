@@ -17,14 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe import Input, KernelError, Mesh, Output, Param, kernel
-from kernels._boundary import edge_table
 from kernels._closest_point import ClosestPoints, TriangleMeshIndex
 from kernels._contact_clip import ConvexPolygons
 from kernels._raycast import RayCaster
-from kernels._topology import directed_edges
+from kernels._topology import EdgeReport, directed_edges, edge_report
 from kernels.area import triangle_areas
 from kernels.distance import closest_on_boundary
-from kernels.thickness import vertex_normals
+from kernels._geometry import vertex_normals
 from kernels.volume import enclosed_volume
 
 #: Grabner et al. 2007, Section 3.8: "We used eps1 = 0.01 mm and eps2 = 1 mm".
@@ -37,41 +36,6 @@ METHODS = ("clip", "triangle")
 _DEPTH, _MARGIN = 3, 4
 
 
-@dataclass(frozen=True)
-class EdgeFacts:
-    """Edge topology of a triangle mesh, from integer edge keys (fast at 300k faces).
-
-    Attributes
-    ----------
-    border_edge : (m, 3) bool ndarray
-        Whether edge 01, 12, 20 of every face is used by that face alone.
-    inconsistent_edges : int
-        Edges of two faces that both walk it the same way (flipped winding).
-    nonmanifold_edges : int
-        Edges of three or more faces.
-    """
-
-    border_edge: np.ndarray
-    inconsistent_edges: int
-    nonmanifold_edges: int
-
-    @classmethod
-    def of(cls, faces: np.ndarray, n_vertices: int) -> "EdgeFacts":
-        """Edge facts of ``faces`` (over ``n_vertices`` vertices)."""
-        edge_of, _ = edge_table(faces, n_vertices)
-        uses = np.bincount(edge_of)
-        directed = directed_edges(faces)
-        # +1 walked low -> high, -1 otherwise: a consistently wound edge of two faces sums to 0.
-        walk = np.bincount(edge_of, weights=np.where(directed[:, 0] < directed[:, 1], 1.0, -1.0))
-        border = uses[edge_of] == 1
-        return cls(border.reshape(3, len(faces)).T, int(np.count_nonzero((uses == 2) & (walk != 0))),
-                   int(np.count_nonzero(uses > 2)))
-
-    @property
-    def closed(self) -> bool:
-        return not self.border_edge.any()
-
-
 class OpposingSurface:
     """Surface B prepared for contact queries: closest points, border, face normals.
 
@@ -82,15 +46,15 @@ class OpposingSurface:
     ----------
     vertices : (p, 3) float ndarray
     faces : (q, 3) int ndarray
-    edges : EdgeFacts, optional
+    edges : kernels._topology.EdgeReport, optional
         Precomputed edge facts of ``faces``.
     """
 
-    def __init__(self, vertices, faces, edges: EdgeFacts | None = None):
+    def __init__(self, vertices, faces, edges: EdgeReport | None = None):
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         self.index = TriangleMeshIndex(self.vertices, self.faces)
-        self.edges = edges or EdgeFacts.of(self.faces, len(self.vertices))
+        self.edges = edges or edge_report(self.faces)
         a, b, c = (self.vertices[self.faces[:, i]] for i in range(3))
         self.face_normals = np.cross(b - a, c - a)
         self._border_index = None
@@ -98,7 +62,7 @@ class OpposingSurface:
     def border_index(self) -> TriangleMeshIndex:
         """Closest-point index of the border polyline (its segments as degenerate triangles)."""
         if self._border_index is None:
-            segments = directed_edges(self.faces)[self.edges.border_edge.T.ravel()]
+            segments = directed_edges(self.faces)[self.edges.boundary_edge]
             self._border_index = TriangleMeshIndex(self.vertices, np.column_stack([segments, segments[:, 1]]))
         return self._border_index
 
@@ -512,12 +476,12 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     )
 
 
-def _prepare(ctx, mesh: Mesh, role: str) -> tuple[np.ndarray, EdgeFacts]:
+def _prepare(ctx, mesh: Mesh, role: str) -> tuple[np.ndarray, EdgeReport]:
     """Faces of ``mesh`` wound so that normals point out of a closed solid, and its edge facts.
 
     The side a point overlaps from is read off the normals, so they must be consistent.
     """
-    edges = EdgeFacts.of(mesh.faces, mesh.n_vertices)
+    edges = edge_report(mesh.faces)
     if edges.inconsistent_edges:
         raise KernelError(
             f"{role} {mesh.label!r} has {edges.inconsistent_edges} edges with inconsistent winding: "

@@ -128,7 +128,7 @@ def _distance_fields(points, mesh, method):
         "vertices": int(len(points)),
         "distance_max_mm": float(found.distance.max()),
         "distance_mean_mm": float(found.distance.mean()),
-        "closest_on_boundary": int(fields["closest_on_boundary"].sum()),
+        "vertices_closest_on_boundary": int(fields["closest_on_boundary"].sum()),
     }
     if method == "exact":
         excess = paper.distance - found.distance

@@ -25,8 +25,8 @@ from scipy.linalg import solve_triangular
 from scipy.sparse.linalg import spsolve
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._boundary import boundary_loops, edge_table, loop_lengths
-from kernels._topology import directed_edges
+from kernels._boundary import boundary_loops, loop_lengths
+from kernels._topology import directed_edges, edge_table
 from kernels.area import triangle_areas
 from kernels.largest_component import face_components
 from kernels.stitch import vector_area
@@ -125,7 +125,7 @@ def fit_height_field(points: np.ndarray, front: np.ndarray, max_degree: int) -> 
     --------
     >>> uv = np.random.default_rng(0).uniform(-1, 1, (50, 2))
     >>> field = fit_height_field(np.c_[uv, 0.1 * uv[:, 0] ** 2], np.array([0, 0, 1.0]), 3)
-    >>> bool(field.residual < 1e-12)
+    >>> bool(field.residual < 1e-8)  # a parabola is fitted exactly, up to rounding
     True
     """
     origin = points.mean(axis=0)

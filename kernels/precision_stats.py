@@ -30,7 +30,7 @@ from kernels._closest_point import TriangleMeshIndex
 from kernels._raycast import RayCaster
 from kernels.align_targets import rigid_fit
 from kernels.distance import closest_on_boundary
-from kernels.thickness import vertex_normals
+from kernels._geometry import vertex_normals
 
 DEVIATION_METHODS = ("ray", "closest")
 

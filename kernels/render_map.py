@@ -12,7 +12,7 @@ import numpy as np
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.meshio import atomic_write
 from kernels._raster import NAMED_VIEWS, project, rasterize, view_axes
-from kernels.denoise import vertex_normals
+from kernels._geometry import vertex_normals
 from kernels.thickness_stats import vertex_scalar_field
 
 NO_VALUE_RGB = np.array([0.78, 0.78, 0.78])

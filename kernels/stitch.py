@@ -29,9 +29,10 @@ def recursive_stitch(points_p: np.ndarray, points_r: np.ndarray) -> np.ndarray:
     it is an edge. Unlike greedy stitching (always taking the shorter next rung), a
     vertex that is close to many vertices of the other polygon cannot capture them all
     (Fig. 7). The cut pair is never chosen as a split again, so the strip cannot wrap
-    over the cut (one vertex taking the whole other polygon). The recursion runs level by level over all segments at once, so it is
-    vectorized and has no depth limit; the larger segment at least halves each level,
-    so there are at most ``~2.5 log2(n + m)`` levels.
+    over the cut (one vertex taking the whole other polygon). The recursion runs level
+    by level over all segments at once, so it is vectorized and has no depth limit; the
+    larger segment at least halves each level, so there are at most ``~2.5 log2(n + m)``
+    levels.
 
     Parameters
     ----------
@@ -193,8 +194,9 @@ def stitch_surfaces(vertices_1, faces_1, loop_1, vertices_2, faces_2, loop_2) ->
     """Close two facing open surfaces into one surface, with a strip between their borders.
 
     The orientation is detected, not assumed: when the two surfaces' vector areas
-    (:func:`loop_vector_area` of their borders) point the same way (cartilage normals away from the bone, bone normals towards
-    the cartilage), surface 2 is flipped; when they point opposite ways it is kept.
+    (:func:`loop_vector_area` of their borders) point the same way (cartilage normals
+    away from the bone, bone normals towards the cartilage), surface 2 is flipped; when
+    they point opposite ways it is kept.
     The strip (:func:`recursive_stitch`) is wound to match, and if the closed surface
     then has a negative volume every face is reversed.
 

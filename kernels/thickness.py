@@ -16,7 +16,7 @@ import numpy as np
 from cartpipe import Input, KernelError, Output, Param, kernel
 from kernels._raycast import RayCaster
 from kernels._topology import directed_edges
-from kernels.denoise import vertex_normals  # area-weighted unit normals, shared
+from kernels._geometry import vertex_normals
 from kernels.distance import closest_points_on_mesh
 from kernels.largest_component import face_components
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels.denoise import vertex_areas  # a third of each adjacent face's area, shared
+from kernels._geometry import vertex_areas
 
 PERCENTILES = (5, 25, 50, 75, 95)
 STAT_NAMES = ("mean", "sd", "min", "max", "cov", "area_weighted_mean",

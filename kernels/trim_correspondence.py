@@ -15,9 +15,10 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._boundary import edge_table, unpinched_faces
-from kernels.distance import BOUNDARY_TOLERANCE, closest_points_on_mesh
+from kernels._boundary import unpinched_faces
+from kernels._topology import edge_table
 from kernels.area import triangle_areas
+from kernels.distance import BOUNDARY_TOLERANCE, closest_points_on_mesh
 
 CORRESPONDENCE_FIELDS = ("distance", "nearest_vertex", "closest_face", "closest_point")
 # Criterion (b) removing more than this fraction of a surface's faces earns a warning.
@@ -216,24 +217,25 @@ def _closest_on(other: _TrimmedSurface, points):
     return found, candidates[found.face]
 
 
-def _refresh(side: _TrimmedSurface, other: _TrimmedSurface) -> int:
+def _refresh(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
     """Recompute the facts of ``side``'s vertices whose nearest vertex or closest face was removed.
 
     Every other fact is still exact: the nearest vertex (closest point) over all of
     the other surface is also the nearest over what is left of it, as long as it is left.
+    Returns the indices of the recomputed vertices.
     """
     facts = side.facts
     stale = side.vertex_alive & ~(other.vertex_alive[facts.nearest_vertex]
                                   & other.face_alive[facts.closest_face])
     stale = np.flatnonzero(stale)
     if len(stale) == 0:
-        return 0
+        return stale
     found, face = _closest_on(other, side.vertices[stale])
     facts.distance[stale] = found.distance
     facts.closest_point[stale] = found.point
     facts.closest_face[stale] = face
     facts.nearest_vertex[stale] = found.nearest_vertex
-    return len(stale)
+    return stale
 
 
 def _on_border(other: _TrimmedSurface, point, face) -> np.ndarray:
@@ -267,8 +269,8 @@ def _on_border(other: _TrimmedSurface, point, face) -> np.ndarray:
     return result
 
 
-def _extent_faces(side: _TrimmedSurface, other: _TrimmedSurface):
-    """Criterion (a): faces hanging over the other surface's border.
+def _extent_faces(side: _TrimmedSurface, other: _TrimmedSurface, candidates=None):
+    """Criterion (a): faces hanging over the other surface's border (among ``candidates``, if given).
 
     The paper's test: all three vertices have their nearest neighbour on the other
     surface's border. Near that border it also holds for faces straddling it, up to
@@ -277,7 +279,8 @@ def _extent_faces(side: _TrimmedSurface, other: _TrimmedSurface):
     if its centroid, too, has its closest point on the border: it lies beyond it.
     """
     on_border = other.boundary_vertex_mask()
-    hanging = np.flatnonzero(side.face_alive & on_border[side.facts.nearest_vertex[side.faces]].all(axis=1))
+    considered = side.face_alive if candidates is None else side.face_alive & candidates
+    hanging = np.flatnonzero(considered & on_border[side.facts.nearest_vertex[side.faces]].all(axis=1))
     mask = np.zeros(len(side.faces), dtype=bool)
     if len(hanging) == 0:
         return mask
@@ -436,19 +439,41 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     hanging = [_extent_faces(surfaces[s], surfaces[o]) for s, o in PAIRS]
     for s in (0, 1):
         remove(s, hanging[s], EXTENT)
+    for s, o in PAIRS:
+        recomputed[s] += len(_refresh(surfaces[s], surfaces[o]))
     passes, changed = 0, True
     while changed:
         passes += 1
-        changed = False
+        border_before = [side.boundary_vertex_mask().copy() for side in surfaces]
+        uncovered = [np.zeros(len(side.vertices), dtype=bool) for side in surfaces]
+
+        def refresh(s, o):
+            stale = _refresh(surfaces[s], surfaces[o])
+            recomputed[s] += len(stale)
+            uncovered[s][stale] = True
+
+        thick_removed = 0
         for s, o in PAIRS:
-            recomputed[s] += _refresh(surfaces[s], surfaces[o])
-            changed |= remove(s, _thick_border_faces(surfaces[s], d0), THICK) > 0
+            refresh(s, o)
+            thick_removed += remove(s, _thick_border_faces(surfaces[s], d0), THICK)
+        changed = thick_removed > 0
+        if not changed:
+            break
+        for s, o in PAIRS:
+            refresh(s, o)
+            # Criterion (d0) can uncover an overhang that a thick rim hid from (a): re-judge
+            # (a), but only for faces facing the border d0 has just moved (their counterpart
+            # was trimmed away or became border), so borders that already matched are not
+            # eroded again.
+            moved_border = surfaces[o].boundary_vertex_mask() & ~border_before[o]
+            facing = uncovered[s] | moved_border[surfaces[s].facts.nearest_vertex]
+            remove(s, _extent_faces(surfaces[s], surfaces[o], facing[surfaces[s].faces].all(axis=1)), EXTENT)
     # Trimming can leave a few faces hanging on by one border vertex; the stitched
     # surface would be pinched there, so they go too.
     for surface in surfaces:
         surface.remove(~unpinched_faces(surface.faces, surface.face_alive, surface.edge_of), PINCH)
     for s, o in PAIRS:
-        recomputed[s] += _refresh(surfaces[s], surfaces[o])
+        recomputed[s] += len(_refresh(surfaces[s], surfaces[o]))
     return TrimResult(
         removed_by=tuple(s.removed_by for s in surfaces),
         correspondence=tuple(s.facts for s in surfaces),

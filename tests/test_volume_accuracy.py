@@ -8,7 +8,6 @@ faces per surface, and on a real knee.
 
 from __future__ import annotations
 
-
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from tests.conftest import REPO
 

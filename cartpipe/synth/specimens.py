@@ -100,7 +100,9 @@ class ScanOptions:
     tissue_mm : float
         Extra lift of the cartilage surface at its rim by other tissue (layer kinds).
     tissue_band_mm : float
-        Width of the rim band the tissue lift fades over (quadratically, to zero).
+        Width of the rim band the tissue lift fades over (quadratically, to zero). The
+        default 0.3 mm is a thin flap at the border, as in Grabner's Fig. 6b; a wider band
+        tapers below d0 and the paper's trimming cannot remove that part (see docs).
     hole_radius_range_mm, fragment_radius_range_mm, fragment_distance_range_mm : (float, float)
         Uniform ranges of the hole semi-axis, fragment radius and fragment distance off the surface.
     """
@@ -112,7 +114,7 @@ class ScanOptions:
     fragments: int = 0
     overhang_mm: float = 0.0
     tissue_mm: float = 0.0
-    tissue_band_mm: float = 2.0
+    tissue_band_mm: float = 0.3
     hole_radius_range_mm: tuple = (0.5, 1.5)
     fragment_radius_range_mm: tuple = (0.6, 2.0)
     fragment_distance_range_mm: tuple = (0.5, 3.0)

@@ -7,7 +7,7 @@ from matplotlib.image import imread
 from cartpipe.context import KernelContext
 from cartpipe.errors import KernelError
 from kernels._raster import project, rasterize, view_axes
-from kernels.denoise import vertex_normals
+from kernels._geometry import vertex_normals
 from kernels.render_map import NO_VALUE_RGB, auto_view, render_map, render_view
 from tests.conftest import grid_patch, icosphere_mesh
 

@@ -7,7 +7,7 @@ from cartpipe.meshio import read_mesh
 from cartpipe.values import Mesh
 from kernels._topology import boundary_edge_mask, directed_edges, edge_report
 from kernels.split_solid import bone_facing_faces, split_solid
-from kernels.denoise import vertex_normals
+from kernels._geometry import vertex_normals
 from kernels.thickness import thickness
 from tests.conftest import icosphere_mesh
 

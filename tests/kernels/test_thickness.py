@@ -9,7 +9,7 @@ from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from kernels._raycast import ORIGIN_BACKOFF_MM, RayCaster
 from kernels._topology import boundary_vertex_mask
-from kernels.denoise import vertex_areas, vertex_normals
+from kernels._geometry import vertex_areas, vertex_normals
 from kernels.thickness import (
     nearest_thickness,
     normal_ray_thickness,

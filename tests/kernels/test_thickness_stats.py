@@ -6,7 +6,7 @@ from hypothesis.extra.numpy import arrays
 
 from cartpipe.errors import KernelError
 from kernels.area import triangle_areas
-from kernels.denoise import vertex_areas
+from kernels._geometry import vertex_areas
 from kernels.thickness_stats import (
     STAT_NAMES,
     field_statistics,

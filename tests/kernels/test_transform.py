@@ -4,7 +4,7 @@ import pytest
 from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
 from kernels.area import triangle_areas
-from kernels.thickness import vertex_normals
+from kernels._geometry import vertex_normals
 from kernels.transform import RIGID_TOLERANCE, read_matrix, transform
 from tests.conftest import grid_patch
 

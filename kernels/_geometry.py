@@ -1,0 +1,64 @@
+"""Per-vertex geometry shared by several kernels: normals, barycentric areas, edge length."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kernels._topology import directed_edges
+from kernels.area import triangle_areas
+
+
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit vertex normals: the area-weighted mean of the adjacent face normals.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Returns
+    -------
+    (n, 3) float ndarray
+        Zero rows for vertices without faces (or whose faces cancel out).
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+    >>> vertex_normals(v, np.array([[0, 1, 2]]))[0].tolist()
+    [0.0, 0.0, 1.0]
+    """
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    # |cross| is twice the face area, so summing raw cross products weights by area.
+    face_normals = np.cross(b - a, c - a)
+    corner_vertex = faces.ravel()
+    normals = np.stack([np.bincount(corner_vertex, weights=np.repeat(face_normals[:, axis], 3),
+                                    minlength=len(vertices)) for axis in range(3)], axis=1)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+
+
+def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """A third of the area of every face, given to each of its vertices (barycentric areas).
+
+    Examples
+    --------
+    >>> vertex_areas(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])).round(6).tolist()
+    [0.166667, 0.166667, 0.166667]
+    """
+    return np.bincount(faces.ravel(), weights=np.repeat(triangle_areas(vertices, faces) / 3.0, 3),
+                       minlength=len(vertices))
+
+
+def mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Mean edge length over the three edges of every face (the paper's "average vertex distance").
+
+    Interior edges count once per face, so they weigh twice as much as border edges:
+    the same spacing estimate without finding the unique edges.
+
+    Examples
+    --------
+    >>> mean_edge_length(np.array([[0., 0, 0], [3, 0, 0], [0, 4, 0]]), np.array([[0, 1, 2]]))
+    4.0
+    """
+    edges = directed_edges(faces)
+    return float(np.linalg.norm(vertices[edges[:, 1]] - vertices[edges[:, 0]], axis=1).mean())
