@@ -16,7 +16,7 @@ The method of Ateshian et al. (1991), "Calibration", "Accuracy of measurement" a
   rescans    write N synthetic re-scans of one specimen with targets, to try it all
 
 Each study writes OUT/<study>[-LABEL].json (lengths in mm, with the inputs' SHA-256)
-and OUT/<study>[-LABEL].txt, the table it prints (micrometres). docs/precision.md has a
+and OUT/<study>[-LABEL].txt, the table it prints (micrometres). The README section "Precision and accuracy" has a
 worked example.
 """
 
@@ -228,7 +228,7 @@ def study_type2(args) -> int:
     point); it would be zero for a perfect system. Its components x, y, z and its signed
     length ("normal") give the paper's precision index. The node index is the scanner's
     per-vertex noise along the normal, corrected for the interpolation on scan l (see
-    docs/precision.md). Vertices without overlap (rim, misses, beyond --max-mm) are left out.
+    README, "Choices and caveats"). Vertices without overlap (rim, misses, beyond --max-mm) are left out.
     """
     from kernels import precision_stats as stats
 

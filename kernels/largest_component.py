@@ -6,7 +6,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from cartpipe import Input, Output, kernel
+from cartpipe import Input, KernelError, Output, kernel
 
 
 def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -47,16 +47,56 @@ def largest_component_mask(faces: np.ndarray, n_vertices: int):
     return labels == int(np.argmax(counts)), int(np.count_nonzero(counts))
 
 
+def components_joined_by_coincident_vertices(vertices: np.ndarray, faces: np.ndarray) -> int:
+    """How many vertices sit exactly on a vertex of another component.
+
+    An unmerged export (every face with its own corners) is one surface split into
+    as many components as faces; keeping the largest would keep a single triangle.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Returns
+    -------
+    int
+        Vertices whose position is shared with a vertex of a different component.
+
+    Examples
+    --------
+    >>> V = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+    >>> components_joined_by_coincident_vertices(V, np.array([[0, 1, 2], [3, 5, 4]]))
+    2
+    """
+    vertex_label = np.full(len(vertices), -1)
+    vertex_label[faces.ravel()] = np.repeat(face_components(faces, len(vertices)), 3)
+    _, position = np.unique(vertices, axis=0, return_inverse=True)
+    smallest = np.full(position.max() + 1, np.iinfo(np.int64).max)
+    np.minimum.at(smallest, position, np.where(vertex_label >= 0, vertex_label, smallest.max()))
+    used = vertex_label >= 0
+    return int(np.count_nonzero(used & (smallest[position] != vertex_label)))
+
+
 @kernel("largest_component", pops=[Input("mesh")], pushes=[Output("mesh", like="mesh")])
 def largest_component(ctx, mesh):
     """Keep only the largest connected component (by face count); drop loose fragments.
 
     Scanners return the surface of interest plus loose pieces (other tissue,
     reflections). Components are vertex-connected. The step report says how many
-    components and faces were dropped.
+    components and faces were dropped. Components that touch only through
+    duplicate vertices (an unmerged export) are refused: run ``repair`` first.
     """
     mask, n_components = largest_component_mask(mesh.faces, mesh.n_vertices)
     dropped_faces = int(mesh.n_faces - mask.sum())
+    if dropped_faces:
+        coincident = components_joined_by_coincident_vertices(mesh.vertices, mesh.faces)
+        if coincident:
+            raise KernelError(
+                f"mesh {mesh.label!r} falls apart into {n_components} components that touch through "
+                f"{coincident} duplicate vertices (an unmerged export: faces do not share their corners); "
+                f"keeping the largest would keep {int(mask.sum())} of {mesh.n_faces} faces",
+                hint="add a `repair` step before largest_component (it merges duplicate vertices)")
     ctx.note(components=n_components, components_dropped=n_components - 1, faces_dropped=dropped_faces)
     if dropped_faces:
         ctx.log(f"{mesh.label}: dropped {n_components - 1} components ({dropped_faces} faces)")

@@ -6,7 +6,7 @@ description: >
   not correspond, denoised with `iterations` passes, stitched into one closed
   surface and measured; each denoise step's time is in the result document.
   Run it once per iteration count and compare with iterations=0 (the loop is
-  in docs/clean.md).
+  in the README, "Cleaning a scan").
 inputs:
   cartilage: {description: "articular cartilage surface scan (open, normals away from the bone)", glob: "*cart*"}
   bone: {description: "subchondral bone surface scan under it (open, normals towards the cartilage)", glob: "*bone*"}

@@ -3,7 +3,7 @@
 A specimen folder holds two independently triangulated scans (binary PLY) and
 ``truth.json`` with the exact volume, areas, thickness statistics or contact area of the
 clean surfaces, computed by converged quadrature of the parametric surfaces, never from a
-mesh. See ``docs/synth.md`` for the kinds, options and truth fields.
+mesh. See the README section "Synthetic specimens" for the kinds, options and truth fields.
 
 Examples
 --------

@@ -1,0 +1,27 @@
+name: thickness-multipart
+description: >
+  Cartilage thickness map (Ateshian et al. 1991) for a joint surface in several parts
+  (e.g. the medial and lateral tibial plateau): every component is kept. Fill holes of
+  each scan, trim the parts that do not correspond (Grabner 3.5), then
+  at every bone vertex the distance along the bone normal to the cartilage surface;
+  Table-6 statistics, a PNG map, and the bone mesh with its thickness field.
+inputs:
+  cartilage: {description: "articular cartilage surface (open scan, normals away from the bone)", glob: "*cart*"}
+  bone: {description: "bone surface under it (open or closed, normals out of the bone)", glob: "*bone*"}
+params:
+  units: {default: mm, description: "units of the input files (mm, or m to scale to mm)"}
+  d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border, for trimming"}
+  max_mm: {default: 10.0, description: "rays that hit farther than this count as misses"}
+steps:
+  - load: {path: "${cartilage}", units: "${units}"}
+  - fill_holes
+  - load: {path: "${bone}", units: "${units}"}
+  - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area_added, holes_fallback: bone_holes_fallback}}
+  - distance
+  - trim_correspondence: {d0_mm: "${d0_mm}"}
+  - thickness: {max_mm: "${max_mm}"}
+  - thickness_stats
+  - render_map: {path: thickness_map.png, views: [auto]}
+  - save: {path: bone_thickness.ply}
+results: [thickness_mean, thickness_sd, thickness_min, thickness_max, thickness_cov,
+          thickness_area_weighted_mean, thickness_median, thickness_p95, thickness_miss_fraction, thickness_rays]
