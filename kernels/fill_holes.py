@@ -25,10 +25,9 @@ from scipy.linalg import solve_triangular
 from scipy.sparse.linalg import spsolve
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._boundary import boundary_loops, loop_lengths
+from kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths
 from kernels._topology import directed_edges, edge_table
 from kernels.area import triangle_areas
-from kernels.largest_component import face_components
 from kernels.stitch import vector_area
 
 PLANE_FIT = "plane-fit"
@@ -398,20 +397,32 @@ def _open_loop_reasons(faces, n_vertices, loops, perimeters, keep_border, max_pe
     """Why each loop stays open ('' when it is a hole to fill)."""
     reasons = [""] * len(loops)
     if keep_border and loops:
-        vertex_component = np.empty(n_vertices, dtype=np.int64)
-        vertex_component[faces.ravel()] = np.repeat(face_components(faces, n_vertices), 3)
+        # Edge-connected pieces, found through the face that walks each loop's first edge:
+        # a piece hanging on by a single vertex has its own outer border, which is not a
+        # hole of the piece it touches (and a pinch vertex belongs to both).
+        face_label = edge_connected_face_labels(faces)
+        directed = directed_edges(faces)
+        keys = directed[:, 0] * np.int64(n_vertices) + directed[:, 1]
+        order = np.argsort(keys)
+        first_edges = np.array([loop[0] * np.int64(n_vertices) + loop[1] for loop in loops])
+        owner = order[np.searchsorted(keys, first_edges, sorter=order)] % len(faces)
         longest = {}
         for i, (loop, perimeter) in enumerate(zip(loops, perimeters)):
-            label = int(vertex_component[loop[0]])
+            label = int(face_label[owner[i]])
             if label not in longest or perimeter > perimeters[longest[label]]:
                 longest[label] = i
         for i in longest.values():
             reasons[i] = "outer border (longest loop of its component)"
+    loop_count = np.bincount(np.concatenate([np.unique(loop) for loop in loops]), minlength=n_vertices) \
+        if loops else np.zeros(n_vertices, dtype=np.int64)
     for i, (loop, perimeter) in enumerate(zip(loops, perimeters)):
         if reasons[i]:
             continue
         if len(np.unique(loop)) < len(loop):
             reasons[i] = "the loop passes a pinch vertex twice (a patch would make it non-manifold)"
+        elif (loop_count[loop] > 1).any():
+            reasons[i] = ("the loop touches another border at a pinch vertex (a patch could overlap "
+                          "the piece hanging there)")
         elif max_perimeter_mm > 0 and perimeter > max_perimeter_mm:
             reasons[i] = f"perimeter {perimeter:.3f} mm > max_perimeter_mm"
         elif max_edges > 0 and len(loop) > max_edges:

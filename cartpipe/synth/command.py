@@ -113,7 +113,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         metavar="MM",
         help="other tissue lifts the cartilage rim by up to MM (layer kinds)",
     )
-    geometry = parser.add_argument_group("geometry (defaults: see README, "Synthetic specimens")")
+    geometry = parser.add_argument_group("geometry (defaults: see README, 'Synthetic specimens')")
     geometry.add_argument(
         "--thickness-mm", type=float, metavar="MM", help="layer: centre thickness; sphere-shell: thickness"
     )
