@@ -265,15 +265,16 @@ def edge_connected_face_labels(faces: np.ndarray) -> np.ndarray:
     [0, 0, 1]
     """
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    edge_of, edges = edge_table(faces)
-    face_of = np.arange(len(edge_of)) % len(faces)
-    graph = coo_matrix((np.ones(len(edge_of), dtype=np.int8), (face_of, edge_of)),
-                       shape=(len(faces), len(edges)))
-    # Faces and edges as one bipartite graph: faces sharing an edge end up together.
-    bipartite = bmat([[None, graph], [graph.T, None]])
-    _, labels = connected_components(bipartite, directed=False)
-    _, face_labels = np.unique(labels[:len(faces)], return_inverse=True)
-    return face_labels.ravel()
+    n_faces = len(faces)
+    edge_of, _ = edge_table(faces)
+    # Faces that use the same edge are neighbours: sort the directed edges by their
+    # undirected edge and link each face to the next one on the same edge.
+    order = np.argsort(edge_of, kind="stable")
+    same_edge = edge_of[order[1:]] == edge_of[order[:-1]]
+    first, second = order[:-1][same_edge] % n_faces, order[1:][same_edge] % n_faces
+    graph = coo_matrix((np.ones(len(first), dtype=np.int8), (first, second)), shape=(n_faces, n_faces))
+    _, labels = connected_components(graph, directed=False)
+    return labels
 
 
 def loop_lengths(vertices: np.ndarray, loops: list) -> np.ndarray:

@@ -6,9 +6,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from kernels._boundary import edge_connected_face_labels
 from kernels._topology import boundary_edge_mask, directed_edges, edge_report
 from kernels.area import triangle_areas
-from kernels.largest_component import face_components
 from kernels.volume import enclosed_volume
 
 METRE_SUSPICION_EXTENT = 1.0
@@ -55,7 +55,7 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
     duplicate_faces = len(faces) - len(np.unique(np.sort(faces, axis=1), axis=0))
     duplicate_vertices = n - len(np.unique(vertices, axis=0))
     unreferenced = n - len(np.unique(faces))
-    components = len(np.unique(face_components(faces, n)))
+    components = len(np.unique(edge_connected_face_labels(faces)))  # as largest_component counts them
     d = directed_edges(faces)
     report = {
         "vertices": n,

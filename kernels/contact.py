@@ -486,7 +486,7 @@ def _prepare(ctx, mesh: Mesh, role: str) -> tuple[np.ndarray, EdgeReport]:
         raise KernelError(
             f"{role} {mesh.label!r} has {edges.inconsistent_edges} edges with inconsistent winding: "
             "the side of a gap (overlap or not) is read off the normals",
-            hint="repair the mesh so that its faces are consistently oriented")
+            hint="add a `repair` step after its `load` (it orients the faces consistently)")
     if edges.nonmanifold_edges:
         ctx.warn(f"{role} {mesh.label!r} has {edges.nonmanifold_edges} non-manifold edges")
     faces = mesh.faces
@@ -530,7 +530,12 @@ def _one_side(ctx, role, mesh, faces, mask, other, other_faces, other_mask, othe
     total_area = float(triangle_areas(mesh.vertices, faces).sum())
     fraction = 100.0 * region.area / total_area
     finite = np.isfinite(result.gap)
-    smallest_gap = float(np.min(np.abs(result.gap[finite]), initial=np.inf))
+    if not finite.any():
+        raise KernelError(
+            f"{role} {mesh.label!r} and {other.label!r} do not overlap: no point of one lies over the other "
+            "(inside its border), so there is no gap to measure",
+            hint="check that both surfaces are in the same frame, units and loaded pose (transform_a/transform_b)")
+    smallest_gap = float(np.min(np.abs(result.gap), initial=np.inf, where=finite))
     ctx.note(**{
         f"{role}_area_mm2": total_area,
         f"{role}_vertices_in_contact": int(result.in_contact.sum()),

@@ -13,6 +13,8 @@ from cartpipe.values import Mesh
 SCALE_TO_MM = {"mm": 1.0, "m": 1000.0}
 # A joint surface in mm spans tens of mm; the same surface in metres spans hundredths.
 METRE_SUSPICION_EXTENT = 1.0
+# A tetrahedron is the smallest closed surface; fewer faces cannot be a scan of a joint.
+MIN_SURFACE_FACES = 4
 
 
 @kernel(
@@ -29,9 +31,14 @@ def load(ctx, *, path, units, label):
 
     A file whose bounding box is smaller than 1 unit in every direction is taken
     to be in metres and refused unless ``units: m`` is given: a knee in metres read
-    as mm would give areas a million times too small, silently.
+    as mm would give areas a million times too small, silently. A file with fewer
+    than 4 triangles is refused: it cannot be a scanned surface.
     """
     vertices, faces = read_mesh(path)
+    if len(faces) < MIN_SURFACE_FACES:
+        raise KernelError(f"{path}: the mesh has only {len(faces)} triangle{'s' if len(faces) > 1 else ''}; "
+                          f"a scanned surface has at least {MIN_SURFACE_FACES}",
+                          hint="check that the file is the full export, not a fragment or a placeholder")
     extent = float(np.ptp(vertices, axis=0).max())
     if units == "mm" and extent < METRE_SUSPICION_EXTENT:
         raise KernelError(

@@ -7,6 +7,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from cartpipe import Input, KernelError, Output, kernel
+from kernels._boundary import edge_connected_face_labels
 
 
 def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -35,14 +36,17 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 
 
 def largest_component_mask(faces: np.ndarray, n_vertices: int):
-    """Faces of the component with the most faces (the first such on a tie).
+    """Faces of the edge-connected component with the most faces (the first such on a tie).
+
+    Faces are connected when they share an edge, so a piece touching the surface at a
+    single vertex (a non-manifold vertex: debris, a flap) is a component of its own.
 
     Returns
     -------
     mask : (m,) bool ndarray
     n_components : int
     """
-    labels = face_components(faces, n_vertices)
+    labels = edge_connected_face_labels(faces)
     counts = np.bincount(labels)
     return labels == int(np.argmax(counts)), int(np.count_nonzero(counts))
 
@@ -83,13 +87,15 @@ def largest_component(ctx, mesh):
     """Keep only the largest connected component (by face count); drop loose fragments.
 
     Scanners return the surface of interest plus loose pieces (other tissue,
-    reflections). Components are vertex-connected. The step report says how many
-    components and faces were dropped. Components that touch only through
-    duplicate vertices (an unmerged export) are refused: run ``repair`` first.
+    reflections). Components are edge-connected: a piece that touches the surface
+    at a single vertex is dropped like any other fragment. The step report says how many
+    components and faces were dropped. If most faces would be dropped and the
+    components touch through duplicate vertices (an unmerged export), the mesh is
+    refused: run ``repair`` first.
     """
     mask, n_components = largest_component_mask(mesh.faces, mesh.n_vertices)
     dropped_faces = int(mesh.n_faces - mask.sum())
-    if dropped_faces:
+    if dropped_faces > mesh.n_faces / 2:
         coincident = components_joined_by_coincident_vertices(mesh.vertices, mesh.faces)
         if coincident:
             raise KernelError(

@@ -12,7 +12,8 @@ REPAIR_COUNTS = ("duplicate_vertices", "degenerate_faces", "duplicate_faces", "n
 
 
 def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: float = 1e-6):
-    """Merge close vertices, drop zero-area/duplicate faces and non-manifold edges, orient coherently.
+    """Merge close vertices, drop zero-area/duplicate faces and non-manifold edges, split non-manifold
+    vertices, orient coherently.
 
     Uses MeshLab's filters (pymeshlab). The orientation of the result follows the
     majority of the input's faces (and is outward for a closed surface), so a
@@ -39,6 +40,8 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
     meshset.meshing_remove_duplicate_faces()
     meshset.meshing_remove_null_faces()
     meshset.meshing_repair_non_manifold_edges(method="Remove Faces")
+    # a vertex where two surface pieces touch is split, so largest_component can tell the pieces apart
+    meshset.meshing_repair_non_manifold_vertices(vertdispratio=0)
     meshset.meshing_remove_unreferenced_vertices()
     before = meshset.current_mesh().face_matrix().copy()
     if len(before) == 0:

@@ -391,8 +391,10 @@ def stitch(ctx, cartilage, bone):
         ctx.warn(f"{cartilage.label} and {bone.label} face opposite ways: "
                  f"kept {bone.label} unflipped to close the surface")
     if closed.inverted:
-        ctx.warn("the stitched surface had inward normals (orientation opposite to the convention); "
-                 "reversed all faces")
+        ctx.warn(f"the stitched surface had inward normals: {cartilage.label} lies under {bone.label} as their "
+                 f"normals read; either the two files are swapped (then the areas of {cartilage.label} and "
+                 f"{bone.label} are exchanged; volume and mean thickness are not affected) or both scans are "
+                 "oriented opposite to the convention; reversed all faces")
     report = edge_report(closed.faces)
     problems = [report.problems()] if not report.is_closed_oriented_manifold else []
     problem, genus = manifold_status(closed.vertices, closed.faces)

@@ -301,6 +301,8 @@ def _ray_thickness(ctx, source_name, measured, target, max_mm, normals):
                    f"({int(flipped.sum())} vertices) have normals pointing away from the other surface: "
                    f"{int(result.hit_behind[flipped].sum())} of their rays hit it backwards, "
                    f"{int(np.isfinite(result.thickness[flipped]).sum())} forwards")
+        if len(inverted) == components.max() + 1:
+            message += "; all of it points away: check that the cartilage and bone input files are not swapped"
         if normals == "flip":
             raise KernelError(message, hint="with `normals: flip` these point the wrong way: use `normals: as_is` "
                                             "or `normals: auto`")

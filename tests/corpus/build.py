@@ -70,11 +70,18 @@ def _break_file(kind: str, good: Path, target: Path):
         # every face gets its own corners, as an unmerged STL export would have
         _export(trimesh.Trimesh(vertices[faces.ravel()], np.arange(faces.size).reshape(-1, 3), process=False), target)
     elif kind == "nonmanifold_edges":
-        a, b = faces[0, 0], faces[0, 1]
-        apex = len(vertices)
-        fin = np.array([[a, b, apex]])
+        # a fin on an interior edge: that edge then has three faces
+        a, b = mesh.face_adjacency_edges[len(mesh.face_adjacency_edges) // 2]
+        fin = np.array([[a, b, len(vertices)]])
         _export(trimesh.Trimesh(np.vstack([vertices, vertices[a] + [0, 0, 3.0]]), np.vstack([faces, fin]),
                                 process=False), target)
+    elif kind == "nonmanifold_vertex":
+        # a small tent that touches the surface at one interior vertex only
+        apex = mesh.face_adjacency_edges[len(mesh.face_adjacency_edges) // 2][0]
+        tent = vertices[apex] + np.array([[2.0, 0, 3], [0, 2, 3], [-2, 0, 3]])
+        n = len(vertices)
+        _export(trimesh.Trimesh(np.vstack([vertices, tent]),
+                                np.vstack([faces, [[apex, n, n + 1], [apex, n + 1, n + 2]]]), process=False), target)
     elif kind == "flipped_patch":
         centre = vertices[faces].mean(axis=1)
         near = np.linalg.norm(centre - centre.mean(axis=0), axis=1).argsort()[: len(faces) // 20]
@@ -91,17 +98,19 @@ def _break_file(kind: str, good: Path, target: Path):
 
 SINGLE_FILE_CASES = ("empty", "zero_faces", "text_named_ply", "truncated_binary", "nan", "inf",
                      "index_out_of_range", "degenerate_and_duplicate_faces", "duplicate_vertices",
-                     "nonmanifold_edges", "flipped_patch", "metres", "one_triangle")
+                     "nonmanifold_edges", "nonmanifold_vertex", "flipped_patch", "metres", "one_triangle")
 PAIR_CASES = ("no_overlap", "swapped")
 
 
 def build_case(case: str, pair: tuple, folder: Path) -> Path:
-    """Write one corpus case (its first file broken, or the pair arranged wrongly) into ``folder``."""
+    """Write one corpus case (its first file broken, both for ``metres``, or the pair arranged wrongly)."""
     first, second = pair
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copy(second, folder / second.name)
     if case in SINGLE_FILE_CASES:
         _break_file(case, first, folder / first.name)
+        if case == "metres":  # a scanner set to metres exports every file in metres
+            _break_file(case, second, folder / second.name)
     elif case == "no_overlap":
         mesh = _load(first)
         _export(trimesh.Trimesh(np.asarray(mesh.vertices) + [500.0, 0, 0], mesh.faces, process=False),
@@ -115,11 +124,10 @@ def build_case(case: str, pair: tuple, folder: Path) -> Path:
 
 
 def write_large_mesh(path: Path, faces=2_000_000) -> Path:
-    """A ~2M-face closed surface (memory sanity): a finely subdivided sphere, binary PLY."""
-    sphere = trimesh.creation.icosphere(subdivisions=1, radius=20.0)
-    while len(sphere.faces) < faces:
-        sphere = sphere.subdivide()
-    sphere.vertices = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True) * 20.0
+    """A ~2M-face closed surface (memory sanity): a fine latitude-longitude sphere of radius 20 mm, binary PLY."""
+    # (icosphere subdivision jumps from 1.3M to 5.2M faces, so a UV sphere hits the size asked for)
+    rings = int(np.ceil(np.sqrt(faces / 4))) + 1  # a count x count UV sphere has about 4 count^2 faces
+    sphere = trimesh.creation.uv_sphere(radius=20.0, count=[rings, rings])
     path.write_bytes(sphere.export(file_type="ply"))
     return path
 
