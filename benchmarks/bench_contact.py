@@ -22,7 +22,7 @@ import platform
 import tempfile
 from pathlib import Path
 
-from bench_thickness import best_of  # benchmarks/ is on sys.path when run as a script
+from _common import best_of  # benchmarks/ is on sys.path when run as a script
 
 from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh

@@ -15,12 +15,12 @@ import argparse
 import os
 import platform
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from _common import best_of  # benchmarks/ is on sys.path when run as a script
 from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
@@ -33,15 +33,6 @@ from kernels.thickness_stats import field_statistics
 
 RESULTS = Path(__file__).resolve().parent / "results" / "thickness.txt"
 PURE_PYTHON_SAMPLE = 2000
-
-
-def best_of(repeat, function):
-    times, result = [], None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - start)
-    return min(times), result
 
 
 def main():

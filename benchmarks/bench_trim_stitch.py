@@ -15,11 +15,11 @@ import argparse
 import os
 import platform
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 
+from _common import best_of  # benchmarks/ is on sys.path when run as a script
 from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
@@ -32,15 +32,6 @@ from kernels.trim_correspondence import trim_correspondence_kernel
 from kernels.volume import volume
 
 RESULTS = Path(__file__).resolve().parent / "results" / "trim_stitch.txt"
-
-
-def best_of(repeat, function):
-    times, value = [], None
-    for _ in range(repeat):
-        start = time.perf_counter()
-        value = function()
-        times.append(time.perf_counter() - start)
-    return min(times), value
 
 
 def load_specimen(folder):

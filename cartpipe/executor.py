@@ -139,6 +139,8 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
     warnings = []
     started = time.perf_counter()
     total = len(result.steps)
+    # Each step resets the kernel's high-water mark, so the run's peak is the largest step peak.
+    process_peak_mb = _peak_rss_mb()
     for resolved in result.steps:
         step, spec = resolved.step, resolved.spec
         ctx = KernelContext(step=step.title, pipeline_dir=pipeline.path.parent, staging_dir=staging,
@@ -155,6 +157,7 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
             except UserError as exc:
                 raise exc.located(file=pipeline.path, line=step.line, step=step.title)
         seconds = time.perf_counter() - t0
+        process_peak_mb = max(process_peak_mb, memory.peak_mb)
         scalars = [v for v in produced if isinstance(v, Scalar)]
         for scalar in scalars:
             pushed[scalar.name] = scalar
@@ -184,7 +187,7 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
         "steps": step_records,
         "warnings": warnings,
         "seconds_total": round(time.perf_counter() - started, 6),
-        "peak_memory_mb": round(_peak_rss_mb(), 1),
+        "peak_memory_mb": round(max(process_peak_mb, _peak_rss_mb()), 1),
         "platform": {"python": platform.python_version(), "machine": platform.machine(),
                      "numpy": np.__version__},
     }

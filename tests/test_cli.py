@@ -152,3 +152,8 @@ def test_internal_errors_exit_1_without_traceback(cli, tmp_path, closed_stl):
     assert completed.returncode == 1 and "internal error" in completed.stderr and "Traceback" not in completed.stderr
     debug = cli("--debug", "run", pipeline, closed_stl, "--kernels", kernels, "--quiet")
     assert "Traceback" in debug.stderr
+
+
+def test_peak_memory_is_the_largest_step_peak(cli, closed_stl):
+    document = cli("run", SOLID, closed_stl, "--json", check_json=True)
+    assert document["peak_memory_mb"] >= max(step["peak_memory_mb"] for step in document["steps"])
