@@ -22,7 +22,7 @@ import platform
 import tempfile
 from pathlib import Path
 
-from _common import best_of  # benchmarks/ is on sys.path when run as a script
+from _common import Report, best_of  # benchmarks/ is on sys.path when run as a script
 
 from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
@@ -144,11 +144,7 @@ def main():
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--no-accuracy", action="store_true", help="timings only")
     args = parser.parse_args()
-    lines = []
-
-    def say(text=""):
-        print(text, flush=True)
-        lines.append(text)
+    say = Report()
 
     say(f"bench_contact: synthetic contact pairs (cartpipe synth contact), {args.repeat} runs, best time")
     say(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -173,7 +169,7 @@ def main():
             say()
             table(say)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text("\n".join(lines) + "\n")
+    say.save(RESULTS)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,7 @@ import trimesh
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from _common import Report  # benchmarks/ is on sys.path when run as a script
 from cartpipe.synth import SpecimenParams, generate_specimen  # noqa: E402
 from kernels._closest_point import TriangleMeshIndex  # noqa: E402
 
@@ -147,11 +148,7 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "distance.txt")
     args = parser.parse_args(argv)
 
-    lines = []
-
-    def say(text=""):
-        print(text, flush=True)
-        lines.append(text)
+    say = Report()
 
     say(f"# distance benchmark: {args.faces} faces per surface, {args.repeats} interleaved rounds")
     say(f"# {platform.platform()}, Python {platform.python_version()}, numpy {np.__version__}, "
@@ -216,7 +213,7 @@ def main(argv=None):
         say(f"## Peak RSS of a process running the distance kernel (exact, both) on the timed pair: "
             f"{peak:.0f} MB (after loading the meshes: {before:.0f} MB)")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
+    say.save(args.out)
     print(f"written to {args.out}")
 
 
