@@ -9,9 +9,9 @@ from scipy.sparse.csgraph import connected_components
 from kernels._boundary import edge_connected_face_labels
 from kernels._topology import boundary_edge_mask, directed_edges, edge_report
 from kernels.area import triangle_areas
+from kernels.io import METRE_SUSPICION_EXTENT
 from kernels.volume import enclosed_volume
 
-METRE_SUSPICION_EXTENT = 1.0
 
 
 def count_boundary_loops(faces: np.ndarray, n_vertices: int) -> int:
