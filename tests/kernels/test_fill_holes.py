@@ -10,6 +10,7 @@ from cartpipe.values import Mesh
 from kernels._boundary import boundary_loops
 from kernels._topology import edge_report
 from kernels.area import triangle_areas
+from kernels.distance import closest_points_on_mesh
 from kernels.fill_holes import (
     PLANE_FIT,
     corner_angles,
@@ -261,5 +262,5 @@ def test_holes_punched_into_a_real_patella_cartilage_are_restored(real_data):
     assert len(result.holes) == 3 and all(h["method"] == PLANE_FIT for h in result.holes)
     area = triangle_areas(result.vertices, result.faces).sum()
     assert area == pytest.approx(original.tm.area, rel=0.002)
-    _, distance, _ = trimesh.proximity.closest_point(original.tm, result.vertices[opened.n_vertices:])
-    assert np.sqrt(np.mean(distance**2)) < 0.05
+    found = closest_points_on_mesh(result.vertices[opened.n_vertices:], original.vertices, original.faces)
+    assert np.sqrt(np.mean(found.distance**2)) < 0.05
