@@ -51,7 +51,7 @@ def neighbour_pairs(vertices: np.ndarray, radius: float) -> np.ndarray:
 
 
 def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=None, pairs=None,
-                      preserve_volume=False):
+                      preserve_volume=True):
     """Fleishman, Drori & Cohen-Or (2003) bilateral denoising, all vertices at once per pass.
 
     For vertex ``v`` with unit normal ``n`` and each neighbour ``q`` within
@@ -83,7 +83,7 @@ def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=No
         normals so that the pass sweeps no net volume (to first order). This is the
         open-surface form of Desbrun et al.'s (1999) volume-preserving rescaling: it
         cancels the filter's overall shrinkage on curved surfaces, not its local
-        variation with curvature. Off in Fleishman's and Grabner's method.
+        variation with curvature. False gives Fleishman's and Grabner's filter exactly.
 
     Returns
     -------
@@ -206,8 +206,9 @@ def _signed_cone_volume(points, faces):
               description="closeness scale; neighbours within 2 sigma_c; 0 = the mean edge length"),
         Param("sigma_s_mm", float, PAPER_SIGMA_S_MM, unit="mm", min=0, exclusive_min=True,
               description="similarity scale, about the noise amplitude (Grabner 5.2: 0.03 mm)"),
-        Param("preserve_volume", bool, False,
-              description="cancel each pass's net swept volume by a uniform normal shift (not in the paper)"),
+        Param("preserve_volume", bool, True,
+              description="cancel each pass's net swept volume by a uniform normal shift; false: the "
+                          "paper's filter, which shrinks curved surfaces"),
     ],
 )
 def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
@@ -220,12 +221,15 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
     normal; the vertex itself counts with weight 1. Defaults follow Grabner 5.2:
     ``sigma_c`` = the mean edge length (0.18 mm on their scans), ``sigma_s`` = 0.03 mm.
 
-    The filter shrinks curved surfaces a little every pass (the mean height of
-    a neighbourhood on a convex surface lies below its tangent plane).
-    ``preserve_volume: true`` adds, after each pass, one common shift along the
-    normals that cancels the pass's net swept volume (the open-surface form of
-    Desbrun et al. 1999, which Grabner 2.5 cites); it is off by default, as in
-    the paper.
+    The paper's filter shrinks curved surfaces a little every pass (the mean
+    height of a neighbourhood on a convex surface lies below its tangent plane):
+    on a strongly domed layer, 5 passes take 0.19 % off the cartilage volume,
+    more than the noise itself biases it. So by default (``preserve_volume:
+    true``) each pass is followed by one common shift along the normals that
+    cancels the pass's net swept volume (the open-surface form of Desbrun et al.
+    1999, which Grabner 2.5 cites); the noise is removed just as well (the shift
+    is under 1e-3 mm per pass). ``preserve_volume: false`` is the paper's filter
+    exactly, to reproduce its Table 2.
 
     Boundary vertices do not move. Their neighbourhood is one-sided, so any
     error in their normal tilts the mean height and would pull the border in or

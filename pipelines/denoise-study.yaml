@@ -15,7 +15,7 @@ params:
   iterations: {default: 0, description: "bilateral denoising passes on each surface"}
   sigma_c_mm: {default: 0.0, description: "closeness scale (mm); 0 = each surface's mean edge length"}
   sigma_s_mm: {default: 0.03, description: "similarity scale (mm); Grabner 5.2 uses 0.03"}
-  preserve_volume: {default: false, description: "cancel each pass's net swept volume (not in the paper)"}
+  preserve_volume: {default: true, description: "cancel each pass's net swept volume (false: the paper's filter, which shrinks curved surfaces)"}
   d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border (Grabner 3.5)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}

@@ -70,7 +70,10 @@ def test_paper_parameters_remove_noise_without_biasing_area(ctx, noisy_shell):
     assert triangle_areas(mesh.vertices, mesh.faces).sum() > 1.02 * truth_area
     assert triangle_areas(denoised.vertices, denoised.faces).sum() == pytest.approx(truth_area, rel=0.005)
     assert area_change == pytest.approx(100 * (denoised.tm.area / mesh.tm.area - 1), rel=1e-9)
-    assert math.isnan(volume_change) and swept < 0
+    # The paper's filter shrinks the cap; volume preservation (the default) cancels that
+    # to first order (the shift is computed from the vertex areas of each pass).
+    _, _, _, paper_swept = run_kernel(ctx, mesh, iterations=PAPER_ITERATIONS, preserve_volume=False)
+    assert math.isnan(volume_change) and paper_swept < 0 and abs(swept) < 0.05 * abs(paper_swept)
     assert ctx.report["mean_neighbours"] == pytest.approx(15, abs=3)  # Grabner 5.2: "an average of 15"
 
 
@@ -86,8 +89,8 @@ def test_closed_volume_changes_by_less_than_a_tenth_of_a_percent(noisy_shell):
 
 def test_volume_preservation_cancels_the_shrinkage_of_a_strongly_curved_layer(noisy_layer):
     before = study(noisy_layer, iterations=0)
-    plain = study(noisy_layer, iterations=PAPER_ITERATIONS)
-    preserved = study(noisy_layer, iterations=PAPER_ITERATIONS, preserve_volume=True)
+    plain = study(noisy_layer, iterations=PAPER_ITERATIONS, preserve_volume=False)
+    preserved = study(noisy_layer, iterations=PAPER_ITERATIONS)
     # The plain filter pulls the domed cartilage in by ~0.5 % of this thin layer's volume.
     assert plain["volume"] < 0.997 * before["volume"]
     assert abs(preserved["volume"] / before["volume"] - 1) < 0.001
@@ -170,9 +173,9 @@ def test_volume_preservation_leaves_no_net_swept_volume():
     rng = np.random.default_rng(8)
     noisy = cap.vertices + rng.normal(0, 0.02, cap.vertices.shape)
     fixed = border_vertex_mask(cap.faces, cap.n_vertices)
-    kept = bilateral_denoise(noisy, cap.faces, sigma_c=0.5, sigma_s=0.05, iterations=3, fixed=fixed,
-                             preserve_volume=True)
-    plain = bilateral_denoise(noisy, cap.faces, sigma_c=0.5, sigma_s=0.05, iterations=3, fixed=fixed)
+    kept = bilateral_denoise(noisy, cap.faces, sigma_c=0.5, sigma_s=0.05, iterations=3, fixed=fixed)
+    plain = bilateral_denoise(noisy, cap.faces, sigma_c=0.5, sigma_s=0.05, iterations=3, fixed=fixed,
+                              preserve_volume=False)
     area = vertex_areas(noisy, cap.faces).sum()
     assert shape_change(noisy, plain, cap.faces, closed=False).swept_volume < -1e-3 * area
     assert abs(shape_change(noisy, kept, cap.faces, closed=False).swept_volume) < 1e-4 * area
