@@ -2,7 +2,7 @@
 
 Run by hand (not collected by pytest)::
 
-    pip install open3d-cpu libigl      # comparison only (the ``bench`` extra)
+    pip install ".[bench]"      # Open3D, for comparison only
     python benchmarks/bench_distance.py [--faces 300000] [--repeats 3]
 
 Generates synthetic specimens with ``cartpipe.synth``, then times, in this one process and
@@ -10,9 +10,11 @@ interleaved round by round (the machine is shared, so loads drift), the distance
 every vertex of each surface to the other surface, both directions:
 
 * ``exact`` / ``paper``: :class:`kernels._closest_point.TriangleMeshIndex` (index build
-  included), as the ``distance`` kernel runs them (one thread), and ``exact`` with two;
+  included), as the ``distance`` kernel runs them (``exact`` is libigl's AABB tree with
+  queries in Morton order, plus the nearest vertex and barycentric weights);
 * Open3D ``RaycastingScene.compute_distance`` (scene build included; float32);
-* libigl ``point_mesh_squared_distance`` (AABB tree build included; float64).
+* libigl ``point_mesh_squared_distance`` called directly (AABB tree build included;
+  float64; points in file order): what the wrapper adds or saves.
 
 It also reports how often and by how much ``paper`` overestimates the ``exact`` distance
 on several specimens, the agreement with the peers, and the peak memory of a process that
@@ -62,17 +64,11 @@ def load_pair(folder, names):
     return meshes
 
 
-def ours(pair, method, threads=1):
-    """Both directions as the kernel computes them; returns (distances per direction, paper per direction)."""
+def ours(pair, method):
+    """Both directions as the kernel computes them: the distances per direction."""
     (va, fa), (vb, fb) = pair
-    distances, papers = [], []
-    for points, (vertices, faces) in ((va, (vb, fb)), (vb, (va, fa))):
-        index = TriangleMeshIndex(vertices, faces, threads=threads)
-        paper = index.paper(points)
-        found = index.exact(points, start=paper) if method == "exact" else paper
-        distances.append(found.distance)
-        papers.append(paper.distance)
-    return distances, papers
+    return [TriangleMeshIndex(vertices, faces).closest_points(points, method).distance
+            for points, (vertices, faces) in ((va, (vb, fb)), (vb, (va, fa)))]
 
 
 def open3d_both(pair):
@@ -162,9 +158,8 @@ def main(argv=None):
         (va, fa), (vb, fb) = pairs[TIMED]
         say(f"# timed specimen: {TIMED}, {len(fa)} + {len(fb)} faces, {len(va)} + {len(vb)} vertices")
 
-        runners = {"exact (ours)": lambda: ours(pairs[TIMED], "exact")[0],
-                   "exact (ours, 2 threads)": lambda: ours(pairs[TIMED], "exact", threads=2)[0],
-                   "paper (ours)": lambda: ours(pairs[TIMED], "paper")[0]}
+        runners = {"exact (ours)": lambda: ours(pairs[TIMED], "exact"),
+                   "paper (ours)": lambda: ours(pairs[TIMED], "paper")}
         if available("open3d"):
             runners["Open3D compute_distance"] = lambda: open3d_both(pairs[TIMED])
         if available("igl"):
@@ -199,7 +194,7 @@ def main(argv=None):
         say("## paper vs exact: vertices where paper overestimates by > 1e-9 mm")
         say(f"{'specimen, direction':44s} {'vertices':>9s} {'wrong':>7s} {'%':>6s} {'max mm':>9s} {'mean mm':>9s}")
         for name, (kind, _, names) in SPECIMENS.items():
-            exact_distances, paper_distances = ours(pairs[name], "exact")
+            exact_distances, paper_distances = ours(pairs[name], "exact"), ours(pairs[name], "paper")
             for (source, target), e, p in zip(((names[0], names[1]), (names[1], names[0])),
                                               exact_distances, paper_distances):
                 excess = p - e

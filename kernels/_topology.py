@@ -2,9 +2,36 @@
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+
+# Edge tables and reports of the most recently seen face arrays, by content digest. A
+# pipeline asks for the same mesh's edges in many steps (largest_component, fill_holes,
+# distance, trimming, stitch: 18 tables and 6 reports for the volume pipeline, 1.8 s at
+# 2 x 300k faces); four entries cover the two surfaces and their trimmed versions, about
+# 17 MB each at 300k faces.
+_REMEMBERED: OrderedDict = OrderedDict()
+_REMEMBERED_MESHES = 4
+
+
+def _remembered(faces: np.ndarray, what: str, compute):
+    """``compute(faces)``, or its result from an earlier call with the same face array contents."""
+    key = (hashlib.blake2b(faces.data, digest_size=20).digest(), faces.shape[0])
+    entry = _REMEMBERED.setdefault(key, {})
+    _REMEMBERED.move_to_end(key)
+    if len(_REMEMBERED) > _REMEMBERED_MESHES:
+        _REMEMBERED.popitem(last=False)
+    if what not in entry:
+        entry[what] = compute(faces)
+    return entry[what]
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
 
 
 @dataclass(frozen=True)
@@ -56,6 +83,9 @@ def directed_edges(faces: np.ndarray) -> np.ndarray:
 def edge_table(faces: np.ndarray, n_vertices: int | None = None):
     """Undirected edges of a face array, found through integer keys (no row-wise ``unique``).
 
+    Tables of recently seen face arrays are remembered by a digest of their contents, so
+    asking again for the same faces costs only the digest; the arrays returned are read-only.
+
     Parameters
     ----------
     faces : (m, 3) int ndarray
@@ -78,15 +108,20 @@ def edge_table(faces: np.ndarray, n_vertices: int | None = None):
     >>> np.bincount(edge_of).tolist()
     [1, 1, 2, 1, 1]
     """
-    directed = directed_edges(faces)
+    faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if n_vertices is None:
-        n_vertices = int(directed.max()) + 1 if len(directed) else 0
-    low = directed.min(axis=1)
-    high = directed.max(axis=1)
-    unique_keys, edge_of = np.unique(low * n_vertices + high, return_inverse=True)
-    edges = np.stack([unique_keys // n_vertices, unique_keys % n_vertices], axis=1)
-    return edge_of.ravel(), edges
+        n_vertices = int(faces.max()) + 1 if faces.size else 0
 
+    def compute(faces):
+        directed = directed_edges(faces)
+        low = directed.min(axis=1)
+        high = directed.max(axis=1)
+        unique_keys, edge_of = np.unique(low * n_vertices + high, return_inverse=True)
+        edges = np.stack([unique_keys // n_vertices, unique_keys % n_vertices], axis=1)
+        return _read_only(edge_of.ravel()), _read_only(edges)
+
+    # Any bound above the largest index orders the keys alike: the table depends on the faces only.
+    return _remembered(faces, "edge_table", compute)
 
 
 def edge_report(faces: np.ndarray) -> EdgeReport:
@@ -105,6 +140,11 @@ def edge_report(faces: np.ndarray) -> EdgeReport:
     >>> edge_report(np.array([[0, 1, 2]])).boundary_edges
     3
     """
+    faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
+    return _remembered(faces, "edge_report", _count_edges)
+
+
+def _count_edges(faces: np.ndarray) -> EdgeReport:
     directed = directed_edges(faces)
     ids, _ = edge_table(faces)
     counts = np.bincount(ids) if len(ids) else np.zeros(0, dtype=np.int64)
@@ -116,7 +156,7 @@ def edge_report(faces: np.ndarray) -> EdgeReport:
         boundary_edges=int(np.count_nonzero(counts == 1)),
         nonmanifold_edges=int(np.count_nonzero(counts > 2)),
         inconsistent_edges=int(np.count_nonzero((counts == 2) & (direction_sum != 0))),
-        boundary_edge=counts[ids] == 1,
+        boundary_edge=_read_only(counts[ids] == 1),
     )
 
 

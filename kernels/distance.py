@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from kernels._closest_point import ClosestPoints, TriangleMeshIndex
@@ -15,32 +14,6 @@ FIELDS = ("distance", "closest_point", "closest_face", "nearest_vertex", "closes
 METHODS = ("exact", "paper")
 # Barycentric tolerance for "the closest point lies on a boundary edge or vertex".
 BOUNDARY_TOLERANCE = 1e-9
-# The paper method counts as wrong for a vertex when it is this much (mm) above the exact distance.
-PAPER_ERROR_MM = 1e-9
-
-
-def nearest_vertices(points, vertices):
-    """Nearest vertex of ``vertices`` to every point (k-d tree, all CPU threads).
-
-    Parameters
-    ----------
-    points : (n, 3) float ndarray
-    vertices : (m, 3) float ndarray
-
-    Returns
-    -------
-    distance : (n,) float ndarray
-    index : (n,) int ndarray
-        Row of ``vertices`` nearest to each point.
-
-    Examples
-    --------
-    >>> nearest_vertices(np.array([[0.9, 0, 0]]), np.array([[0., 0, 0], [1, 0, 0]]))
-    (array([0.1]), array([1]))
-    """
-    distance, index = cKDTree(np.asarray(vertices, dtype=np.float64)).query(
-        np.asarray(points, dtype=np.float64), workers=-1)
-    return distance, index
 
 
 def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPoints:
@@ -53,7 +26,7 @@ def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPo
     faces : (m, 3) int ndarray
         At least one face.
     method : {"exact", "paper"}
-        ``"exact"``: the true minimum over all triangles (certified search, see
+        ``"exact"``: the true minimum over all triangles (libigl's AABB tree, see
         :meth:`kernels._closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
         al.'s nearest vertex, then the triangles around it; can overestimate (their Fig. 5).
 
@@ -113,9 +86,7 @@ def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=
 def _distance_fields(points, mesh, method):
     """The per-vertex fields for ``points`` measured against ``mesh``, plus report facts."""
     started = time.perf_counter()
-    index = TriangleMeshIndex(mesh.vertices, mesh.faces)
-    paper = index.paper(points)
-    found = index.exact(points, start=paper) if method == "exact" else paper
+    found = TriangleMeshIndex(mesh.vertices, mesh.faces).closest_points(points, method)
     fields = {
         "distance": found.distance,
         "closest_point": found.point,
@@ -130,10 +101,6 @@ def _distance_fields(points, mesh, method):
         "distance_mean_mm": float(found.distance.mean()),
         "vertices_closest_on_boundary": int(fields["closest_on_boundary"].sum()),
     }
-    if method == "exact":
-        excess = paper.distance - found.distance
-        facts["paper_overestimates"] = int(np.count_nonzero(excess > PAPER_ERROR_MM))
-        facts["paper_max_excess_mm"] = float(excess.max())
     facts["seconds"] = round(time.perf_counter() - started, 3)
     return fields, facts
 
@@ -175,10 +142,10 @@ def distance(ctx, surface, reference, *, method, both):
     ``method: paper`` is Grabner et al. (2007) Section 3.4: the nearest vertex, then the
     triangles and edges around it. As their Fig. 5 shows, a triangle passing close by
     with all its corners farther away is missed, so distances can be too large.
-    ``method: exact`` (default) starts from that answer and certifies it against every
-    triangle that could be closer, returning the true minimum; the step report then
-    counts how many vertices the paper method got wrong (``paper_overestimates``) and by
-    how much at most (``paper_max_excess_mm``).
+    ``method: exact`` (default) returns the true minimum over all triangles (libigl's
+    AABB tree search). ``benchmarks/bench_distance.py`` counts how often and by how much
+    the paper method is wrong on the synthetic specimens (0.5 to 1.4 % of the vertices,
+    by up to 0.02 mm).
 
     Both meshes are pushed back in the order they were popped (surface, then reference).
     """

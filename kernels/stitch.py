@@ -395,6 +395,8 @@ def stitch(ctx, cartilage, bone):
                  f"normals read; either the two files are swapped (then the areas of {cartilage.label} and "
                  f"{bone.label} are exchanged; volume and mean thickness are not affected) or both scans are "
                  "oriented opposite to the convention; reversed all faces")
+    # Both checks are needed: manifold3d pairs the four half-edges of an edge shared by
+    # four faces and accepts it (corpus case nonmanifold_edges), the edge counts do not.
     report = edge_report(closed.faces)
     problems = [report.problems()] if not report.is_closed_oriented_manifold else []
     problem, genus = manifold_status(closed.vertices, closed.faces)

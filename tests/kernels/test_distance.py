@@ -10,8 +10,7 @@ from cartpipe.errors import KernelError
 from cartpipe.synth import SpecimenParams, generate_specimen
 from cartpipe.values import Mesh
 from kernels._closest_point import TriangleMeshIndex, closest_point_on_triangles
-from kernels.distance import (FIELDS, closest_on_boundary, closest_points_on_mesh, distance,
-                              nearest_vertices)
+from kernels.distance import FIELDS, closest_on_boundary, closest_points_on_mesh, distance
 from tests.conftest import grid_patch
 
 ACCURACY_MM = 1e-9
@@ -111,17 +110,21 @@ def test_exact_never_exceeds_paper_and_paper_is_sometimes_wrong_on_a_noisy_layer
     cartilage, bone = layer
     index = TriangleMeshIndex(bone.vertices, bone.faces)
     paper = index.paper(cartilage.vertices)
-    exact = index.exact(cartilage.vertices, start=paper)
-    assert np.all(exact.distance <= paper.distance)
+    exact = index.exact(cartilage.vertices)
+    assert np.all(exact.distance <= paper.distance + ACCURACY_MM)
     assert np.count_nonzero(paper.distance - exact.distance > ACCURACY_MM) > 0
     assert np.array_equal(exact.nearest_vertex, paper.nearest_vertex)
 
 
-def test_threads_give_the_same_answer(layer):
+def test_results_come_back_in_the_callers_order(layer):
     cartilage, bone = layer
-    one = TriangleMeshIndex(bone.vertices, bone.faces).exact(cartilage.vertices)
-    two = TriangleMeshIndex(bone.vertices, bone.faces, threads=2).exact(cartilage.vertices)
-    assert np.array_equal(one.distance, two.distance) and np.array_equal(one.face, two.face)
+    index = TriangleMeshIndex(bone.vertices, bone.faces)
+    shuffle = np.random.default_rng(4).permutation(cartilage.n_vertices)
+    for method in ("exact", "paper"):
+        in_order = index.closest_points(cartilage.vertices, method)
+        shuffled = index.closest_points(cartilage.vertices[shuffle], method)
+        assert np.array_equal(shuffled.face, in_order.face[shuffle])
+        assert np.array_equal(shuffled.distance, in_order.distance[shuffle])
 
 
 def test_nearest_vertex_is_the_true_nearest_vertex(layer):
@@ -131,8 +134,9 @@ def test_nearest_vertex_is_the_true_nearest_vertex(layer):
     gaps = np.linalg.norm(cartilage.vertices[sample, None] - bone.vertices[None], axis=2)
     chosen = gaps[np.arange(len(sample)), found.nearest_vertex[sample]]
     assert np.array_equal(chosen, gaps.min(axis=1))
-    distance_to_vertex, index = nearest_vertices(cartilage.vertices[sample], bone.vertices)
-    assert np.array_equal(distance_to_vertex, gaps.min(axis=1)) and np.array_equal(index, gaps.argmin(axis=1))
+    distance_to_vertex, index = TriangleMeshIndex(bone.vertices, bone.faces).nearest_vertices(cartilage.vertices[sample])
+    assert np.allclose(distance_to_vertex, gaps.min(axis=1), rtol=0, atol=1e-12)
+    assert np.array_equal(index, gaps.argmin(axis=1))
 
 
 def fig5_mesh():
@@ -208,8 +212,8 @@ def test_kernel_adds_all_fields_to_both_meshes(ctx, layer):
     assert out_bone.vertex_fields["closest_on_boundary"].sum() > 0
     report = {d["from"]: d for d in ctx.report["directions"]}
     assert set(report) == {"cartilage", "bone"} and ctx.report["method"] == "exact"
-    assert report["cartilage"]["to"] == "bone" and report["cartilage"]["paper_overestimates"] > 0
-    assert report["cartilage"]["paper_max_excess_mm"] > 0
+    assert report["cartilage"]["to"] == "bone"
+    assert report["cartilage"]["distance_max_mm"] == pytest.approx(out_cartilage.vertex_fields["distance"].max())
     assert not cartilage.vertex_fields and not bone.vertex_fields  # inputs untouched
 
 
@@ -220,7 +224,6 @@ def test_kernel_paper_method_and_one_direction(ctx, layer):
     paper = closest_points_on_mesh(cartilage.vertices, bone.vertices, bone.faces, method="paper")
     assert np.array_equal(out_cartilage.vertex_fields["distance"], paper.distance)
     assert [d["from"] for d in ctx.report["directions"]] == ["cartilage"]
-    assert "paper_overestimates" not in ctx.report["directions"][0]
 
 
 def test_kernel_refuses_a_mesh_without_faces(ctx):
@@ -248,7 +251,7 @@ def test_kernel_through_the_command_line(tmp_path):
     )
     completed = run_cli("run", pipeline, folder, "--json")
     assert completed.returncode == 0, completed.stderr
-    assert "distance" in completed.stdout and "paper_overestimates" in completed.stdout
+    assert "distance" in completed.stdout and "vertices_closest_on_boundary" in completed.stdout
 
 
 def test_patellar_cartilage_over_bone_on_real_data(real_data, ctx):
