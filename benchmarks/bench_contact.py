@@ -44,20 +44,10 @@ def stage_rows(a, b, repeat):
     t, surface = best_of(repeat, lambda: OpposingSurface(b.vertices, b.faces, edges))
     rows.append(("closest-point index of B (TriangleMeshIndex)", t))
     t, found = best_of(repeat, lambda: surface.index.exact(a.vertices))
-    rows.append(("  exact closest points of A's vertices (TriangleMeshIndex.exact)", t))
+    rows.append(("  exact closest points of A's vertices (TriangleMeshIndex.exact: libigl AABB)", t))
     t, _ = best_of(repeat, lambda: closest_on_boundary(surface.faces, len(surface.vertices), found.face,
                                                          found.barycentric))
     rows.append(("  closest point on B's border? (distance.closest_on_boundary)", t))
-    try:
-        import igl  # the bench extra: a compiled AABB tree, for comparison only
-    except ImportError:
-        rows.append(("  libigl AABB closest points (not installed: pip install libigl)", float("nan")))
-    else:
-        tree = igl.AABB()
-        t_build, _ = best_of(repeat, lambda: tree.init(b.vertices, b.faces))
-        t_query, _ = best_of(repeat, lambda: tree.squared_distance(b.vertices, b.faces, a.vertices))
-        rows.append(("  for comparison: libigl AABB build", t_build))
-        rows.append(("  for comparison: libigl AABB closest points of A's vertices", t_query))
     results = [measure_contact(a.vertices, a.faces, surface) for _ in range(repeat)]
     for stage in ("signed_gap", "classify_and_clip"):
         rows.append((f"measure_contact: {stage}", min(r.seconds[stage] for r in results)))

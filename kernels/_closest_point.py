@@ -191,8 +191,9 @@ class ClosestPoints:
         Index of the mesh face holding it.
     barycentric : (n, 3) float ndarray
         Its weights with respect to that face's three corners.
-    nearest_vertex : (n,) int ndarray
-        Index of the mesh vertex nearest to the query point (vertex to vertex).
+    nearest_vertex : (n,) int ndarray or None
+        Index of the mesh vertex nearest to the query point (vertex to vertex); None
+        when the query did not ask for it.
     """
 
     distance: np.ndarray
@@ -203,8 +204,8 @@ class ClosestPoints:
 
     def take(self, rows) -> "ClosestPoints":
         """The results for the query points ``rows`` (an index array), in that order."""
-        return ClosestPoints(self.distance[rows], self.point[rows], self.face[rows],
-                             self.barycentric[rows], self.nearest_vertex[rows])
+        return ClosestPoints(self.distance[rows], self.point[rows], self.face[rows], self.barycentric[rows],
+                             None if self.nearest_vertex is None else self.nearest_vertex[rows])
 
 
 class _Best:
@@ -251,11 +252,12 @@ class TriangleMeshIndex:
     """Spatial indices over one triangle mesh for nearest-vertex and closest-point queries.
 
     Build once per mesh and query as often as needed: libigl's axis-aligned bounding-box
-    trees (``igl.AABB``, C++, multithreaded), one over the vertices for the nearest vertex
-    and the paper's method and, built on the first exact query, one over the triangles,
-    whose branch-and-bound search returns the true closest point over all triangles. Query points are processed in Morton (Z-curve) order, so consecutive
-    queries descend the same branches (25 % faster than file order at 300k points, 2.5x
-    faster than random order); results come back in the caller's order.
+    trees (``igl.AABB``, C++, multithreaded), each built on first use: one over the
+    vertices, for the nearest vertex and the paper's method, and one over the triangles,
+    whose branch-and-bound search returns the true closest point over all triangles.
+    Query points are processed in Morton (Z-curve) order, so consecutive queries descend
+    the same branches (25 % faster than file order at 300k points, 2.5x faster than
+    random order); results come back in the caller's order.
 
     Parameters
     ----------
@@ -277,13 +279,20 @@ class TriangleMeshIndex:
         self.faces = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).reshape(-1, 3))
         if len(self.faces) == 0:
             raise ValueError("a mesh without faces has no closest points")
+
+    @cached_property
+    def _used_vertices(self):
+        return np.unique(self.faces)
+
+    @cached_property
+    def _vertex_tree(self):
         # The vertices as point elements of a second AABB tree: from points a few mm off a
         # dense surface it finds the nearest vertex 4x faster than scipy's cKDTree (0.3 s
         # against 1.2 s for 150k points at 300k faces), whose leaves all lie in the surface.
-        self._used_vertices = np.unique(self.faces)
-        self._vertex_elements = np.ascontiguousarray(self._used_vertices[:, None])
-        self._vertex_tree = igl.AABB()
-        self._vertex_tree.init(self.vertices, self._vertex_elements)
+        elements = np.ascontiguousarray(self._used_vertices[:, None])
+        tree = igl.AABB()
+        tree.init(self.vertices, elements)
+        return tree, elements
 
     @cached_property
     def _face_tree(self):
@@ -314,9 +323,10 @@ class TriangleMeshIndex:
         """
         points = np.asarray(points, dtype=np.float64)
         order = _morton_order(points)
+        tree, elements = self._vertex_tree
         squared, element = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
-        squared[order], element[order], _ = self._vertex_tree.squared_distance(
-            self.vertices, self._vertex_elements, np.ascontiguousarray(points[order]))
+        squared[order], element[order], _ = tree.squared_distance(
+            self.vertices, elements, np.ascontiguousarray(points[order]))
         return np.sqrt(squared), self._used_vertices[element]
 
     def closest_points(self, points, method="exact") -> ClosestPoints:
@@ -363,7 +373,7 @@ class TriangleMeshIndex:
         barycentric = np.column_stack([1.0 - best.v - best.w, best.v, best.w])
         return _found(sorted_points, point, best.face, barycentric, nearest).take(np.argsort(order))
 
-    def exact(self, points) -> ClosestPoints:
+    def exact(self, points, with_nearest_vertex=True) -> ClosestPoints:
         """The true closest point over all triangles, for every point.
 
         libigl's AABB tree search (``igl.AABB.squared_distance``) finds the face; the
@@ -376,6 +386,9 @@ class TriangleMeshIndex:
         Parameters
         ----------
         points : (n, 3) float ndarray
+        with_nearest_vertex : bool
+            Also find the nearest vertex (a second tree search, 0.2 s per 150k points);
+            when false, ``nearest_vertex`` is None.
 
         Returns
         -------
@@ -385,7 +398,7 @@ class TriangleMeshIndex:
         order = _morton_order(points)
         sorted_points = np.ascontiguousarray(points[order])
         _, face, _ = self._face_tree.squared_distance(self.vertices, self.faces, sorted_points)
-        _, nearest = self.nearest_vertices(sorted_points)
+        nearest = self.nearest_vertices(sorted_points)[1] if with_nearest_vertex else None
         point, barycentric = closest_point_on_triangles(
             sorted_points, *(self.vertices[self.faces[face, i]] for i in range(3)))
         return _found(sorted_points, point, face, barycentric, nearest).take(np.argsort(order))

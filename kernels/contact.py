@@ -115,7 +115,7 @@ def signed_gap(points, normals, surface: OpposingSurface) -> SignedGap:
     normal by the factor ``cos`` of the angle between the normals (``1 - 2e-3`` at 4
     degrees), so the iso-lines ``gap = eps1`` hardly move.
     """
-    closest = surface.index.exact(points)
+    closest = surface.index.exact(points, with_nearest_vertex=False)
     ahead = np.einsum("ij,ij->i", closest.point - points, normals)
     gap = np.where(ahead < 0, -closest.distance, closest.distance)
     on_border = closest_on_boundary(surface.faces, len(surface.vertices), closest.face, closest.barycentric)
@@ -159,7 +159,7 @@ def across_border(points, normals, gap: SignedGap, surface: OpposingSurface):
     continued = np.array(gap.gap, dtype=np.float64)
     past = gap.past_border
     if (~past).any():
-        margin[~past] = surface.border_index().exact(gap.closest.point[~past]).distance
+        margin[~past] = surface.border_index().exact(gap.closest.point[~past], with_nearest_vertex=False).distance
     if past.any():
         normal = surface.face_normals[gap.closest.face[past]]
         normal = normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), np.finfo(float).tiny)

@@ -516,7 +516,7 @@ def _closest_tips(vertices, faces, target_vertices, target_faces, max_distance, 
     Returns tips, closest faces, distances signed by the target face normal, and the far / rim masks.
     """
     index = index or TriangleMeshIndex(target_vertices, target_faces)
-    found = index.exact(vertices)
+    found = index.exact(vertices, with_nearest_vertex=False)
     rim = closest_on_boundary(target_faces, len(target_vertices), found.face, found.barycentric)
     rim |= ~np.isin(np.arange(len(vertices)), faces)
     corners = target_vertices[target_faces[found.face]]
