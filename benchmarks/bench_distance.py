@@ -10,8 +10,10 @@ interleaved round by round (the machine is shared, so loads drift), the distance
 every vertex of each surface to the other surface, both directions:
 
 * ``exact`` / ``paper``: :class:`kernels._closest_point.TriangleMeshIndex` (index build
-  included), as the ``distance`` kernel runs them (``exact`` is libigl's AABB tree with
-  queries in Morton order, plus the nearest vertex and barycentric weights);
+  included). ``exact`` is libigl's AABB tree with queries in Morton order, giving the
+  distance, closest point, face and barycentric weights (what Open3D's call gives is the
+  distance alone); the ``distance`` kernel also finds the nearest vertex (a second tree),
+  timed as its own row;
 * Open3D ``RaycastingScene.compute_distance`` (scene build included; float32);
 * libigl ``point_mesh_squared_distance`` called directly (AABB tree build included;
   float64; points in file order): what the wrapper adds or saves.
@@ -64,11 +66,14 @@ def load_pair(folder, names):
     return meshes
 
 
-def ours(pair, method):
-    """Both directions as the kernel computes them: the distances per direction."""
+def ours(pair, method, with_nearest_vertex=True):
+    """Both directions, by default as the kernel computes them: the distances per direction."""
     (va, fa), (vb, fb) = pair
-    return [TriangleMeshIndex(vertices, faces).closest_points(points, method).distance
-            for points, (vertices, faces) in ((va, (vb, fb)), (vb, (va, fa)))]
+    directions = ((va, (vb, fb)), (vb, (va, fa)))
+    if method == "exact":
+        return [TriangleMeshIndex(vertices, faces).exact(points, with_nearest_vertex=with_nearest_vertex).distance
+                for points, (vertices, faces) in directions]
+    return [TriangleMeshIndex(vertices, faces).paper(points).distance for points, (vertices, faces) in directions]
 
 
 def open3d_both(pair):
@@ -158,7 +163,8 @@ def main(argv=None):
         (va, fa), (vb, fb) = pairs[TIMED]
         say(f"# timed specimen: {TIMED}, {len(fa)} + {len(fb)} faces, {len(va)} + {len(vb)} vertices")
 
-        runners = {"exact (ours)": lambda: ours(pairs[TIMED], "exact"),
+        runners = {"exact (ours)": lambda: ours(pairs[TIMED], "exact", with_nearest_vertex=False),
+                   "exact + nearest vertex (the kernel)": lambda: ours(pairs[TIMED], "exact"),
                    "paper (ours)": lambda: ours(pairs[TIMED], "paper")}
         if available("open3d"):
             runners["Open3D compute_distance"] = lambda: open3d_both(pairs[TIMED])

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.sparse import bmat, coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from kernels._topology import directed_edges, edge_table
+from kernels._topology import directed_edges, edge_table, remembered
 
 
 def boundary_loops(faces: np.ndarray) -> list:
@@ -257,14 +257,19 @@ def edge_connected_face_labels(faces: np.ndarray) -> np.ndarray:
     Returns
     -------
     (m,) int ndarray
-        Labels 0..k-1.
+        Labels 0..k-1 (read-only: remembered for these faces, see
+        :func:`kernels._topology.remembered`).
 
     Examples
     --------
     >>> edge_connected_face_labels(np.array([[0, 1, 2], [0, 2, 3], [0, 4, 5]])).tolist()
     [0, 0, 1]
     """
-    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    return remembered(np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3), "edge_connected_face_labels",
+                      _label_edge_connected_faces)
+
+
+def _label_edge_connected_faces(faces):
     n_faces = len(faces)
     edge_of, _ = edge_table(faces)
     # Faces that use the same edge are neighbours: sort the directed edges by their
@@ -274,6 +279,7 @@ def edge_connected_face_labels(faces: np.ndarray) -> np.ndarray:
     first, second = order[:-1][same_edge] % n_faces, order[1:][same_edge] % n_faces
     graph = coo_matrix((np.ones(len(first), dtype=np.int8), (first, second)), shape=(n_faces, n_faces))
     _, labels = connected_components(graph, directed=False)
+    labels.flags.writeable = False
     return labels
 
 

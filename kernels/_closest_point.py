@@ -323,10 +323,13 @@ class TriangleMeshIndex:
         """
         points = np.asarray(points, dtype=np.float64)
         order = _morton_order(points)
+        distance, index = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
+        distance[order], index[order] = self._nearest_vertices_in_order(np.ascontiguousarray(points[order]))
+        return distance, index
+
+    def _nearest_vertices_in_order(self, sorted_points):
         tree, elements = self._vertex_tree
-        squared, element = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
-        squared[order], element[order], _ = tree.squared_distance(
-            self.vertices, elements, np.ascontiguousarray(points[order]))
+        squared, element, _ = tree.squared_distance(self.vertices, elements, sorted_points)
         return np.sqrt(squared), self._used_vertices[element]
 
     def closest_points(self, points, method="exact") -> ClosestPoints:
@@ -355,8 +358,8 @@ class TriangleMeshIndex:
         """
         points = np.asarray(points, dtype=np.float64)
         order = _morton_order(points)
-        sorted_points = points[order]
-        _, nearest = self.nearest_vertices(sorted_points)
+        sorted_points = np.ascontiguousarray(points[order])
+        _, nearest = self._nearest_vertices_in_order(sorted_points)
         best = _Best(nearest)
         vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
         count = vertex_count[nearest]
@@ -398,7 +401,7 @@ class TriangleMeshIndex:
         order = _morton_order(points)
         sorted_points = np.ascontiguousarray(points[order])
         _, face, _ = self._face_tree.squared_distance(self.vertices, self.faces, sorted_points)
-        nearest = self.nearest_vertices(sorted_points)[1] if with_nearest_vertex else None
+        nearest = self._nearest_vertices_in_order(sorted_points)[1] if with_nearest_vertex else None
         point, barycentric = closest_point_on_triangles(
             sorted_points, *(self.vertices[self.faces[face, i]] for i in range(3)))
         return _found(sorted_points, point, face, barycentric, nearest).take(np.argsort(order))

@@ -8,17 +8,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Edge tables and reports of the most recently seen face arrays, by content digest. A
-# pipeline asks for the same mesh's edges in many steps (largest_component, fill_holes,
-# distance, trimming, stitch: 18 tables and 6 reports for the volume pipeline, 1.8 s at
-# 2 x 300k faces); four entries cover the two surfaces and their trimmed versions, about
-# 17 MB each at 300k faces.
+# Edge tables, edge reports and components of the most recently seen face arrays, by
+# content digest. A pipeline asks for the same mesh's edges in many steps
+# (largest_component, fill_holes, distance, trimming, stitch: 18 tables and 6 reports for
+# the volume pipeline, 1.8 s at 2 x 300k faces); four entries cover the two surfaces and
+# their trimmed versions, about 20 MB each at 300k faces.
 _REMEMBERED: OrderedDict = OrderedDict()
 _REMEMBERED_MESHES = 4
 
 
-def _remembered(faces: np.ndarray, what: str, compute):
-    """``compute(faces)``, or its result from an earlier call with the same face array contents."""
+def remembered(faces: np.ndarray, what: str, compute):
+    """``compute(faces)``, or its result from an earlier call with the same face array contents.
+
+    For facts that depend on the faces alone (``faces`` a C-contiguous int64 (m, 3) array);
+    ``what`` names the fact. Results are shared between callers: return read-only arrays.
+    """
     key = (hashlib.blake2b(faces.data, digest_size=20).digest(), faces.shape[0])
     entry = _REMEMBERED.setdefault(key, {})
     _REMEMBERED.move_to_end(key)
@@ -121,7 +125,7 @@ def edge_table(faces: np.ndarray, n_vertices: int | None = None):
         return _read_only(edge_of.ravel()), _read_only(edges)
 
     # Any bound above the largest index orders the keys alike: the table depends on the faces only.
-    return _remembered(faces, "edge_table", compute)
+    return remembered(faces, "edge_table", compute)
 
 
 def edge_report(faces: np.ndarray) -> EdgeReport:
@@ -141,7 +145,7 @@ def edge_report(faces: np.ndarray) -> EdgeReport:
     3
     """
     faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
-    return _remembered(faces, "edge_report", _count_edges)
+    return remembered(faces, "edge_report", _count_edges)
 
 
 def _count_edges(faces: np.ndarray) -> EdgeReport:

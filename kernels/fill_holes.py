@@ -26,7 +26,7 @@ from scipy.sparse.linalg import spsolve
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths
-from kernels._topology import directed_edges, edge_table
+from kernels._topology import directed_edges, edge_report
 from kernels.area import triangle_areas
 from kernels.stitch import vector_area
 
@@ -341,7 +341,7 @@ def fill_holes(vertices, faces, *, keep_border=True, max_perimeter_mm=0.0, max_e
     seam_face_of = _seam_face_lookup(faces, n_vertices)
     loops = boundary_loops(faces)
     perimeters = [float(length) for length in loop_lengths(vertices, loops)]
-    open_reasons = _open_loop_reasons(faces, n_vertices, loops, perimeters, keep_border,
+    open_reasons = _open_loop_reasons(faces, n_vertices, loops, perimeters, seam_face_of, keep_border,
                                       max_perimeter_mm, max_edges)
     vertex_faces = _VertexFaces(faces, n_vertices)
 
@@ -393,19 +393,16 @@ def fill_holes(vertices, faces, *, keep_border=True, max_perimeter_mm=0.0, max_e
     )
 
 
-def _open_loop_reasons(faces, n_vertices, loops, perimeters, keep_border, max_perimeter_mm, max_edges):
-    """Why each loop stays open ('' when it is a hole to fill)."""
+def _open_loop_reasons(faces, n_vertices, loops, perimeters, seam_face_of, keep_border, max_perimeter_mm,
+                       max_edges):
+    """Why each loop stays open ('' when it is a hole to fill); ``seam_face_of`` from :func:`_seam_face_lookup`."""
     reasons = [""] * len(loops)
     if keep_border and loops:
         # Edge-connected pieces, found through the face that walks each loop's first edge:
         # a piece hanging on by a single vertex has its own outer border, which is not a
         # hole of the piece it touches (and a pinch vertex belongs to both).
         face_label = edge_connected_face_labels(faces)
-        directed = directed_edges(faces)
-        keys = directed[:, 0] * np.int64(n_vertices) + directed[:, 1]
-        order = np.argsort(keys)
-        first_edges = np.array([loop[0] * np.int64(n_vertices) + loop[1] for loop in loops])
-        owner = order[np.searchsorted(keys, first_edges, sorter=order)] % len(faces)
+        owner = [seam_face_of(loop)[0] for loop in loops]
         longest = {}
         for i, (loop, perimeter) in enumerate(zip(loops, perimeters)):
             label = int(face_label[owner[i]])
@@ -435,23 +432,18 @@ def _seam_face_lookup(faces, n_vertices):
 
     Raises ``ValueError`` unless the mesh is an oriented edge-manifold.
     """
-    directed = directed_edges(faces)
-    edge_of, _ = edge_table(faces, n_vertices)
-    uses = np.bincount(edge_of)
-    keys = directed[:, 0] * n_vertices + directed[:, 1]
-    # Two faces walking one edge the same way: flipped winding, or three faces on the edge.
-    # (A sort is several times faster than np.unique's hashing on 10^6 keys.)
-    sorted_keys = np.sort(keys)
-    repeated_directed = int(np.count_nonzero(sorted_keys[1:] == sorted_keys[:-1]))
-    if np.any(uses > 2) or repeated_directed:
-        raise ValueError(f"{np.count_nonzero(uses > 2)} non-manifold edges and {repeated_directed} "
+    report = edge_report(faces)
+    if report.nonmanifold_edges or report.inconsistent_edges:
+        raise ValueError(f"{report.nonmanifold_edges} non-manifold edges and {report.inconsistent_edges} "
                          "edges with inconsistent winding")
-    on_boundary = np.flatnonzero(uses[edge_of] == 1)
-    order = np.argsort(keys[on_boundary])
-    boundary_keys, owner = keys[on_boundary][order], (on_boundary % len(faces))[order]
+    on_boundary = np.flatnonzero(report.boundary_edge)
+    directed = directed_edges(faces)[on_boundary]
+    keys = directed[:, 0] * np.int64(n_vertices) + directed[:, 1]
+    order = np.argsort(keys)
+    boundary_keys, owner = keys[order], (on_boundary % len(faces))[order]
 
     def lookup(loop):
-        return owner[np.searchsorted(boundary_keys, loop * n_vertices + np.roll(loop, -1))]
+        return owner[np.searchsorted(boundary_keys, loop * np.int64(n_vertices) + np.roll(loop, -1))]
 
     return lookup
 

@@ -40,8 +40,8 @@ WINDING_NEEDS_REPAIR = "edges with inconsistent winding"
 # (pipeline, case) -> message of the exit-2 error; cases not listed succeed (OK_TOLERANCE).
 ERRORS = {(pipeline, case): words for case, words in READ_ERRORS.items() for pipeline in PIPELINES}
 ERRORS.update({
-    ("volume", "degenerate_and_duplicate_faces"): "81 non-manifold edges and 151 edges with inconsistent winding",
-    ("thickness", "degenerate_and_duplicate_faces"): "81 non-manifold edges and 151 edges with inconsistent winding",
+    ("volume", "degenerate_and_duplicate_faces"): "81 non-manifold edges and 7 edges with inconsistent winding",
+    ("thickness", "degenerate_and_duplicate_faces"): "81 non-manifold edges and 7 edges with inconsistent winding",
     ("contact", "degenerate_and_duplicate_faces"): WINDING_NEEDS_REPAIR,
     ("volume", "nonmanifold_edges"): "1 non-manifold edges",
     ("thickness", "nonmanifold_edges"): "1 non-manifold edges",
