@@ -204,7 +204,7 @@ def simulate_step(stack: Stack, spec, params, outputs, step_index):
                 label = base.label
             else:
                 label = params.get("label") or port.name
-            fields = (base.fields if base is not None else frozenset()) | frozenset(port.adds_fields)
+            fields = (base.fields if base is not None else frozenset()) | port.fields_added(params)
             stack.push(MeshType(label, fields))
         else:
             stack.push(ScalarType(name, step_index))

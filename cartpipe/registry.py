@@ -170,6 +170,9 @@ class Output:
         label and fields (for the static check).
     adds_fields : tuple of str
         Per-vertex fields this output is guaranteed to carry.
+    fields_when : dict, optional
+        Parameter values under which ``adds_fields`` are added (all must hold), e.g.
+        ``{"both": True}``: the static check then knows exactly which mesh carries them.
     """
 
     name: str
@@ -178,6 +181,13 @@ class Output:
     unit: str = ""
     like: str | None = None
     adds_fields: tuple = ()
+    fields_when: dict = field(default_factory=dict)
+
+    def fields_added(self, params: dict) -> frozenset:
+        """The fields this output gains for these (resolved) parameter values."""
+        if all(params.get(name) == value for name, value in self.fields_when.items()):
+            return frozenset(self.adds_fields)
+        return frozenset()
 
     def __post_init__(self):
         if self.kind is None:
@@ -226,7 +236,9 @@ class KernelSpec:
             lines.append("Pushes:")
             for o in self.pushes:
                 unit = f" [{o.unit}]" if o.unit else ""
-                fields = f" [fields: {', '.join(o.adds_fields)}]" if o.adds_fields else ""
+                when = "".join(f", with {k}: {str(v).lower() if isinstance(v, bool) else v}"
+                               for k, v in o.fields_when.items())
+                fields = f" [fields: {', '.join(o.adds_fields)}{when}]" if o.adds_fields else ""
                 lines.append(f"  {o.name}: {o.kind.__name__}{unit}{fields}  {o.description}")
         if self.params:
             lines.append("Parameters:")

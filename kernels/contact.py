@@ -572,8 +572,8 @@ def _contact_fields(result: ContactResult) -> dict:
         Input("surface_b", description="opposing cartilage surface B in the same frame, normals towards A"),
     ],
     pushes=[
-        Output("surface_b", like="surface_b",
-               description="B; with both: true it carries the fields gap and in_contact against A"),
+        Output("surface_b", like="surface_b", adds_fields=("gap", "in_contact", "overlap"), fields_when={"both": True},
+               description="B; with both: true it carries the fields gap, in_contact and overlap against A"),
         Output("surface_a", like="surface_a", adds_fields=("gap", "in_contact", "overlap"),
                description="A with per-vertex gap (mm, NaN past B's border), in_contact (bool) and "
                            "overlap (-gap where in contact, else NaN: the Fig. 12 map)"),

@@ -114,7 +114,7 @@ def _distance_fields(points, mesh, method):
     pushes=[
         Output("surface", like="surface", adds_fields=FIELDS,
                description="surface with per-vertex distance fields to the reference"),
-        Output("reference", like="reference", adds_fields=FIELDS,
+        Output("reference", like="reference", adds_fields=FIELDS, fields_when={"both": True},
                description="reference with per-vertex distance fields to the surface (when both)"),
     ],
     params=[

@@ -201,11 +201,9 @@ def vertex_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
         Input("bone", description="subchondral bone surface, normals pointing towards the cartilage"),
     ],
     pushes=[
-        # Only the measured mesh gets the field, but the declaration cannot depend on `from`:
-        # both declare it, so the static check accepts either choice (see the docstring).
-        Output("cartilage", like="cartilage", adds_fields=("thickness",),
+        Output("cartilage", like="cartilage", adds_fields=("thickness",), fields_when={"from": "cartilage"},
                description="the cartilage; with from: cartilage it carries `thickness` (mm, NaN = miss)"),
-        Output("bone", like="bone", adds_fields=("thickness",),
+        Output("bone", like="bone", adds_fields=("thickness",), fields_when={"from": "bone"},
                description="the bone; with from: bone (default) it carries `thickness` (mm, NaN = miss)"),
         Output("thickness_miss_fraction", unit="%", description="share of the rays that found no surface"),
         Output("thickness_rays", unit="count", description="rays cast (vertices measured)"),

@@ -164,3 +164,24 @@ def test_shipped_pipelines_validate():
     for path in sorted((REPO / "pipelines").glob("*.yaml")):
         result = check(load_pipeline(path), default_registry())
         assert result.errors == [], f"{path.name}: {result.errors}"
+
+
+@pytest.mark.parametrize("both, errors_expected", [(True, 0), (False, 1)])
+def test_fields_a_parameter_turns_off_are_known_statically(tmp_path, both, errors_expected):
+    # distance with both: false leaves the reference without distance fields, which
+    # trim_correspondence needs on both meshes.
+    steps = ('  - load: {path: "${a}"}\n  - load: {path: "${b}"}\n'
+             f'  - distance: {{both: {str(both).lower()}}}\n  - trim_correspondence\n')
+    errors = errors_of(tmp_path, HEADER + steps)
+    assert len(errors) == errors_expected
+    assert all("no vertex field 'distance'" in str(e) and "trim_correspondence" in str(e) for e in errors)
+
+
+def test_thickness_fields_follow_the_measured_surface(tmp_path):
+    steps = ('  - load: {path: "${a}"}\n  - load: {path: "${b}"}\n'
+             '  - thickness: {from: cartilage}\n  - thickness_stats\n')
+    errors = errors_of(tmp_path, HEADER + steps)
+    # The bone is on top and has no thickness field: the cartilage carries it.
+    assert "no vertex field 'thickness'" in str(errors[0])
+    fixed = steps.replace("  - thickness_stats\n", "  - swap\n  - thickness_stats\n")
+    assert not errors_of(tmp_path, HEADER + fixed)
