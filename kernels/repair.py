@@ -6,6 +6,7 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from kernels._diagnose import diagnose
+from kernels._topology import edge_table
 
 REPAIR_COUNTS = ("duplicate_vertices", "degenerate_faces", "duplicate_faces", "nonmanifold_edges",
                  "inconsistent_edges", "unreferenced_vertices")
@@ -15,7 +16,8 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
     """Merge close vertices, drop zero-area/duplicate faces and non-manifold edges, split non-manifold
     vertices, orient coherently.
 
-    Uses MeshLab's filters (pymeshlab). The orientation of the result follows the
+    Uses MeshLab's filters (pymeshlab), except for non-manifold edges: every face on
+    one is removed (:func:`faces_on_nonmanifold_edges`). The orientation of the result follows the
     majority of the input's faces (and is outward for a closed surface), so a
     few flipped patches are corrected without turning the whole mesh over.
 
@@ -39,7 +41,11 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
         meshset.meshing_merge_close_vertices(threshold=pymeshlab.PureValue(merge_tolerance_mm))
     meshset.meshing_remove_duplicate_faces()
     meshset.meshing_remove_null_faces()
-    meshset.meshing_repair_non_manifold_edges(method="Remove Faces")
+    # MeshLab's own non-manifold edge repair keeps two of the faces on such an edge, and
+    # on a fin standing on a surface edge it kept the fin and removed the surface face.
+    merged = meshset.current_mesh()
+    faces_kept = merged.face_matrix()[~faces_on_nonmanifold_edges(merged.face_matrix())]
+    meshset.add_mesh(pymeshlab.Mesh(vertex_matrix=merged.vertex_matrix(), face_matrix=faces_kept))
     # a vertex where two surface pieces touch is split, so largest_component can tell the pieces apart
     meshset.meshing_repair_non_manifold_vertices(vertdispratio=0)
     meshset.meshing_remove_unreferenced_vertices()
@@ -63,6 +69,31 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
     return new_vertices, np.ascontiguousarray(new_faces)
 
 
+def faces_on_nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
+    """Faces with an edge that three or more faces share.
+
+    Removing all of them separates a fin or flap from the surface it stood on (then a
+    loose piece, which ``largest_component`` drops) and leaves in the surface a hole of
+    the faces around that edge only (which ``fill_holes`` closes).
+
+    Parameters
+    ----------
+    faces : (m, 3) int ndarray
+
+    Returns
+    -------
+    (m,) bool ndarray
+
+    Examples
+    --------
+    >>> faces_on_nonmanifold_edges(np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [2, 1, 5]])).tolist()
+    [True, True, True, False]
+    """
+    edge_of, _ = edge_table(faces)
+    uses = np.bincount(edge_of)
+    return (uses[edge_of] > 2).reshape(3, -1).any(axis=0)
+
+
 def _same_winding(before: np.ndarray, after: np.ndarray) -> float:
     """Fraction of faces (matched by vertex set, same order of rows) whose cyclic order is unchanged."""
     rotations = [after, np.roll(after, 1, axis=1), np.roll(after, 2, axis=1)]
@@ -82,7 +113,10 @@ def _same_winding(before: np.ndarray, after: np.ndarray) -> float:
 def repair(ctx, mesh, *, merge_tolerance_mm):
     """Clean a dirty scan: merge duplicate vertices, remove zero-area, duplicate and non-manifold faces, fix winding.
 
-    Put it right after ``load``. Every count it fixes is in the step report
+    Put it right after ``load``, before ``largest_component`` and ``fill_holes``: every
+    face on an edge shared by three or more faces is removed, which leaves a fin or flap
+    loose (``largest_component`` drops it) and a small hole in the surface under it
+    (``fill_holes`` closes it). Every count it fixes is in the step report
     (``before`` and ``after``), so a paper can state what was changed. Per-vertex
     fields do not survive (vertices are renumbered); run it before kernels that add fields.
     """

@@ -70,12 +70,10 @@ OK_TOLERANCE = {
 CASES = SINGLE_FILE_CASES + PAIR_CASES
 REPAIRED = ("degenerate_and_duplicate_faces", "duplicate_vertices", "nonmanifold_edges", "nonmanifold_vertex",
             "flipped_patch")
-# Relative tolerance of the main result after repair: duplicate faces and the fin leave the surface as it was;
+# Relative tolerance of the main result after repair: duplicate faces leave the surface as it was; the
+# fin goes with the two surface faces on its edge, whose hole fill_holes closes on the fitted surface;
 # the flipped patch is re-wound in place; the tent at the non-manifold vertex is split off and dropped.
 REPAIR_TOLERANCE = 1e-6
-# MeshLab's non-manifold-edge repair removes the two faces of the surface and keeps the fin: the hole it
-# leaves is filled, and the stitched surface is refused (not measured wrongly).
-REPAIR_FALLS_SHORT = {("volume", "nonmanifold_edges"): "did not give a closed, oriented 2-manifold: 1 non-manifold"}
 
 
 @pytest.fixture(scope="module")
@@ -164,10 +162,6 @@ def test_case_outcome(corpus, tmp_path, pipeline, case):
 @pytest.mark.parametrize("case", REPAIRED)
 def test_repair_step_gives_the_clean_result(corpus, tmp_path, pipeline, case):
     folder = corpus["folders"][PIPELINES[pipeline]][case]
-    if (pipeline, case) in REPAIR_FALLS_SHORT:
-        rc, _, stderr = run_in_process(with_repair(pipeline, tmp_path), folder)
-        assert rc == 2 and REPAIR_FALLS_SHORT[pipeline, case] in stderr, stderr
-        return
     document = run_pipeline(with_repair(pipeline, tmp_path), folder)
     assert relative_error(document, corpus["clean"], pipeline) <= REPAIR_TOLERANCE
     assert not any("genus" in w or "non-manifold" in w for w in document["warnings"]), document["warnings"]
