@@ -341,6 +341,17 @@ def test_pipeline_places_b_by_its_matrix_and_saves_the_maps(specimen, cli, tmp_p
     assert "gap" in saved.metadata["_ply_raw"]["vertex"]["data"].dtype.names
 
 
+@pytest.mark.parametrize("noise", [0.02, 0.03])
+def test_pipeline_denoising_removes_the_area_noise_adds(specimen, cli, noise):
+    # Noise above eps1 roughens A: its area, and the contact area with it, grow by
+    # 1.5 % (0.02 mm) to 3 % (0.03 mm) while the contact fraction stays right.
+    truth, _, _, folder = specimen(20000, seed=4, noise=noise)
+    area = {iterations: cli("run", PIPELINE, folder, "--set", f"denoise_iterations={iterations}", "--json",
+                            check_json=True)["results"]["contact_area"]["value"] / truth["contact_area"] - 1
+            for iterations in (0, 5)}
+    assert area[0] > 0.01 and abs(area[5]) < 0.002
+
+
 def test_real_hip_contact_grows_with_eps1(real_data, cli, ctx, tmp_path):
     folder = real_data / "hip-libhip-m3"
     areas = {}
