@@ -171,8 +171,9 @@ def make_rescans(options: RescanOptions, out_dir) -> dict:
 
     Examples
     --------
-    >>> manifest = make_rescans(RescanOptions(scans=3, faces=2000), "out/rescans")  # doctest: +SKIP
-    >>> manifest["expected"]["node_precision_index"]                               # doctest: +SKIP
+    >>> import tempfile
+    >>> manifest = make_rescans(RescanOptions(scans=3, faces=2000), tempfile.mkdtemp())
+    >>> manifest["expected"]["node_precision_index"]
     {'value': 0.05, 'unit': 'mm'}
     """
     options.validate()

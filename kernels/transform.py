@@ -42,11 +42,15 @@ def read_matrix(path) -> np.ndarray:
 
     Examples
     --------
-    >>> read_matrix("pose.txt")   # doctest: +SKIP
-    array([[ 1.,  0.,  0.,  5.],
-           [ 0.,  1.,  0.,  0.],
-           [ 0.,  0.,  1.,  0.],
-           [ 0.,  0.,  0.,  1.]])
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> pose = Path(tempfile.mkdtemp()) / "pose.txt"
+    >>> _ = pose.write_text("1 0 0 5\\n0 1 0 0\\n0 0 1 0\\n0 0 0 1")
+    >>> read_matrix(pose)
+    array([[1., 0., 0., 5.],
+           [0., 1., 0., 0.],
+           [0., 0., 1., 0.],
+           [0., 0., 0., 1.]])
     """
     path = Path(path)
     try:

@@ -7,10 +7,14 @@ mesh. See the README section "Synthetic specimens" for the kinds, options and tr
 
 Examples
 --------
->>> from cartpipe.synth import SpecimenParams, generate_specimen, load_truth   # doctest: +SKIP
->>> folder = generate_specimen(SpecimenParams.create("layer", faces=10000), "out/layer")  # doctest: +SKIP
->>> truth = load_truth(folder)                                                   # doctest: +SKIP
->>> truth["cartilage_volume"], truth.thickness_at(bone_vertices)                 # doctest: +SKIP
+>>> import tempfile
+>>> from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+>>> folder = generate_specimen(SpecimenParams.create("layer", faces=2000, seed=1), tempfile.mkdtemp())
+>>> sorted(path.name for path in folder.iterdir())
+['bone.ply', 'cartilage.ply', 'truth.json']
+>>> truth = load_truth(folder)
+>>> round(truth["cartilage_volume"], 2)
+1495.37
 """
 
 from cartpipe.synth.command import configure_parser, generate_specimen, params_from_args, run

@@ -47,8 +47,10 @@ def generate_specimen(params: SpecimenParams, out_dir, resolution: int | None = 
 
     Examples
     --------
-    >>> generate_specimen(SpecimenParams.create("layer", faces=10000, holes=2), "out/layer")  # doctest: +SKIP
-    PosixPath('out/layer')
+    >>> import tempfile
+    >>> out = Path(tempfile.mkdtemp())
+    >>> generate_specimen(SpecimenParams.create("layer", faces=2000, holes=2), out / "layer") == out / "layer"
+    True
     """
     model = build_model(params)
     model.validate()

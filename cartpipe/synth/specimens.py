@@ -773,9 +773,14 @@ class SpecimenTruth:
 
         Examples
         --------
-        >>> truth = load_truth("data/synthetic/layer-clean")              # doctest: +SKIP
-        >>> bone = trimesh.load(truth.path("bone"))                       # doctest: +SKIP
-        >>> error = thickness_map - truth.thickness_at(bone.vertices)    # doctest: +SKIP
+        >>> import tempfile, trimesh
+        >>> from cartpipe.synth import generate_specimen
+        >>> truth = load_truth(generate_specimen(SpecimenParams.create("layer", faces=2000, seed=1),
+        ...                                      tempfile.mkdtemp()))
+        >>> bone = trimesh.load(truth.path("bone"), process=False)
+        >>> thickness = truth.thickness_at(bone.vertices)  # compare a thickness map with this
+        >>> round(float(np.nanmax(thickness)), 3)
+        3.073
         """
         if self.kind == "contact":
             raise UserError("a contact specimen has no cartilage thickness", hint="use gap_at()")
@@ -799,10 +804,16 @@ class SpecimenTruth:
 
         Examples
         --------
-        >>> truth = load_truth("data/synthetic/layer-scan")                    # doctest: +SKIP
-        >>> cartilage = trimesh.load(truth.path("cartilage"))                  # doctest: +SKIP
-        >>> d = truth.distance_to_true_surface(cartilage.vertices, "cartilage")  # doctest: +SKIP
-        >>> rms = np.sqrt(np.mean(d**2))                                       # doctest: +SKIP
+        A scan with 0.02 mm noise along the normals is 0.02 mm (RMS) off its true surface:
+
+        >>> import tempfile, trimesh
+        >>> from cartpipe.synth import generate_specimen
+        >>> params = SpecimenParams.create("layer", faces=2000, seed=1, noise_mm=0.02)
+        >>> truth = load_truth(generate_specimen(params, tempfile.mkdtemp()))
+        >>> cartilage = trimesh.load(truth.path("cartilage"), process=False)
+        >>> d = truth.distance_to_true_surface(cartilage.vertices, "cartilage")
+        >>> round(float(np.sqrt(np.mean(d**2))), 3)
+        0.02
         """
         if which not in self.model.surface_names:
             raise UserError(
@@ -841,9 +852,11 @@ def load_truth(directory) -> SpecimenTruth:
 
     Examples
     --------
-    >>> truth = load_truth("data/synthetic/layer-clean")  # doctest: +SKIP
-    >>> truth["cartilage_volume"]                          # doctest: +SKIP
-    1495.373067312...
+    >>> import tempfile
+    >>> from cartpipe.synth import generate_specimen
+    >>> truth = load_truth(generate_specimen(SpecimenParams.create("layer", faces=2000), tempfile.mkdtemp()))
+    >>> round(truth["cartilage_volume"], 2)
+    1495.37
     """
     directory = Path(directory)
     path = directory / "truth.json"
