@@ -1,12 +1,16 @@
 """Timings of trimming, stitching and mean thickness on synthetic layers (run by hand).
 
-    python benchmarks/bench_trim_stitch.py [--faces 100000 300000] [--repeat 3]
+    python benchmarks/bench_trim_stitch.py [--faces 100000 300000] [--specimens overhang scan] [--repeat 3]
 
-For each size: a ``cartpipe synth layer`` specimen with a 1.5 mm bone overhang, exact
-distances (timed, but another kernel's cost), then ``trim_correspondence``, ``stitch``
-(with its manifold3d and edge checks timed apart), ``volume`` and ``mean_thickness``;
-best of ``--repeat`` runs, with the errors against the truth. Also Algorithm 1 alone on
-two 20k-vertex borders. Writes the table to ``benchmarks/results/trim_stitch.txt``.
+For each size and specimen (``SPECIMENS``: a ``cartpipe synth layer`` with a 1.5 mm bone
+overhang; and issue #4's scan, the same with a 2.5 mm tissue flap at the rim and noise,
+without the holes and fragments that other steps remove): exact distances (timed, but another kernel's cost), then
+``trim_correspondence``, ``stitch`` (with its manifold3d and edge checks timed apart),
+``volume`` and ``mean_thickness``; best of ``--repeat`` runs, with the errors against the
+truth. The scan's areas are expected below the truth by the cartilage hidden under the
+flap (0.3 mm of the rim) and above it by the noise (+1 % at 100k faces, +2.8 % at 300k).
+Also Algorithm 1 alone on two 20k-vertex borders. Writes the table to
+``benchmarks/results/trim_stitch.txt``.
 """
 
 from __future__ import annotations
@@ -32,6 +36,10 @@ from kernels.trim_correspondence import trim_correspondence_kernel
 from kernels.volume import volume
 
 RESULTS = Path(__file__).resolve().parent / "results" / "trim_stitch.txt"
+SPECIMENS = {
+    "overhang": dict(overhang_mm=1.5, seed=5),
+    "scan": dict(overhang_mm=1.5, tissue_mm=2.5, noise_mm=0.01, seed=7),
+}
 
 
 def load_specimen(folder):
@@ -42,9 +50,9 @@ def load_specimen(folder):
     return meshes
 
 
-def bench_size(faces, repeat, workdir):
-    folder = generate_specimen(SpecimenParams.create("layer", faces=faces, overhang_mm=1.5, seed=5),
-                               workdir / f"layer-{faces}")
+def bench_size(faces, specimen, repeat, workdir):
+    folder = generate_specimen(SpecimenParams.create("layer", faces=faces, **SPECIMENS[specimen]),
+                               workdir / f"layer-{specimen}-{faces}")
     truth = load_truth(folder)
     ctx = KernelContext(step="bench", pipeline_dir=workdir, quiet=True)
     cartilage, bone = load_specimen(folder)
@@ -62,6 +70,7 @@ def bench_size(faces, repeat, workdir):
         ("V", "cartilage_volume", enclosed), ("A1", "cartilage_area", cartilage_area),
         ("A2", "bone_area", bone_area), ("d", "mean_thickness_2v", thickness))}
     return {
+        "specimen": specimen,
         "faces": f"{cartilage.n_faces} + {bone.n_faces}",
         "distance": t_distance, "trim": t_trim, "stitch": t_stitch, "  of which manifold3d": t_manifold,
         "  of which edge_report": t_edges, "volume": t_volume, "mean_thickness": t_thickness,
@@ -81,15 +90,18 @@ def bench_algorithm_1(repeat):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--faces", type=int, nargs="+", default=[100_000, 300_000])
+    parser.add_argument("--specimens", nargs="+", choices=sorted(SPECIMENS), default=list(SPECIMENS))
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        columns = [bench_size(faces, args.repeat, Path(tmp)) for faces in args.faces]
+        columns = [bench_size(faces, specimen, args.repeat, Path(tmp))
+                   for faces in args.faces for specimen in args.specimens]
     lines = [
         f"trim_correspondence / stitch / mean_thickness, best of {args.repeat} (seconds)",
         f"machine: {platform.machine()}, {os.cpu_count()} CPUs, python {platform.python_version()}, "
         f"load average before/after: {LOAD_BEFORE} / {' '.join(f'{x:.2f}' for x in os.getloadavg())}",
-        "specimen: cartpipe synth layer --overhang 1.5 --seed 5 (faces per surface as given)",
+        "specimens: cartpipe synth layer --overhang 1.5 --seed 5 (overhang); --overhang 1.5 --tissue 2.5 "
+        "--noise 0.01 --seed 7 (scan); faces per surface as given",
         "",
     ]
     width = max(len(k) for k in columns[0])

@@ -2,7 +2,8 @@
 
 Grabner et al. (2007), Section 3.5 and Fig. 6: (a) where one surface extends past
 the other's border, and (b) where tissue left at the border makes the layer look
-thicker than a maximum thickness ``d0``.
+thicker than a maximum thickness ``d0``; and (c), the part of such tissue below ``d0``:
+a flap standing steeply on the other surface at the border.
 """
 
 from __future__ import annotations
@@ -25,6 +26,11 @@ CORRESPONDENCE_FIELDS = ("distance", "nearest_vertex", "closest_face", "closest_
 THICK_WARNING_FRACTION = 0.1
 # Nearest vertices tried for an alive one before searching the alive vertices only.
 _NEAREST_TRIES = 16
+# Faces whose longest edge exceeds this many times the median are searched apart.
+LONG_FACE_FACTOR = 2.0
+# Criterion (c): a layer's surface tilted by more than this from the other one thickens
+# (or thins) by more than 1 mm per mm; the tissue flaps of Fig. 6b stand at ~80-90 degrees.
+WALL_ANGLE_DEG = 45.0
 
 
 @dataclass
@@ -54,8 +60,8 @@ class Correspondence:
 
 
 # Why a face was removed, in TrimResult.removed_by.
-KEPT, EXTENT, THICK, PINCH = 0, 1, 2, 3
-CRITERIA = {EXTENT: "extent", THICK: "d0", PINCH: "pinch"}
+KEPT, EXTENT, THICK, PINCH, WALL = 0, 1, 2, 3, 4
+CRITERIA = {EXTENT: "extent", THICK: "d0", WALL: "wall", PINCH: "pinch"}
 PAIRS = ((0, 1), (1, 0))
 
 
@@ -67,13 +73,14 @@ class TrimResult:
     ----------
     removed_by : tuple of two (m_i,) int8 ndarrays
         Per face: ``KEPT``, or the criterion that removed it: ``EXTENT`` (a, hanging
-        over the other border), ``THICK`` (b, border thicker than d0) or ``PINCH``
+        over the other border), ``THICK`` (b, border thicker than d0), ``WALL`` (c, a
+        steep flap diverging from the other surface at the border) or ``PINCH``
         (hanging on by one border vertex at the end).
     correspondence : tuple of two Correspondence
         Facts about the other *trimmed* surface, for every vertex (indices still refer
         to the untrimmed other surface; meaningful on kept vertices).
     passes : int
-        Passes of criterion (b) over both surfaces, the last one removing nothing.
+        Passes of criteria (b) and (c) over both surfaces, the last one removing nothing.
     recomputed : tuple of two ints
         Vertices whose facts were recomputed because their nearest vertex or closest face was removed.
     closest_on_border : tuple of two (n_i,) bool ndarrays
@@ -92,7 +99,7 @@ class TrimResult:
         return tuple(r == KEPT for r in self.removed_by)
 
     def removed(self, criterion) -> tuple:
-        """Faces removed from each surface by ``criterion`` (``EXTENT``, ``THICK`` or ``PINCH``)."""
+        """Faces removed from each surface by ``criterion`` (``EXTENT``, ``THICK``, ``WALL`` or ``PINCH``)."""
         return tuple(int(np.count_nonzero(r == criterion)) for r in self.removed_by)
 
 
@@ -101,18 +108,20 @@ _VANISHED = {
              "surface, so the two surfaces do not overlap"),
     THICK: ("d0 = {d0:g} mm is too small for this specimen: shrinking {name} until its border "
             "is within d0 of the other surface removed all of it"),
+    WALL: ("trimming removed all of {name}: it stands at more than {angle:g} degrees to the other "
+           "surface, so the two surfaces do not face each other"),
 }
 
 
 class SurfacesVanished(ValueError):
-    """Trimming removed every face of surface ``index`` (0 or 1) by ``criterion`` (EXTENT or THICK)."""
+    """Trimming removed every face of surface ``index`` (0 or 1) by ``criterion`` (EXTENT, THICK or WALL)."""
 
-    def __init__(self, criterion, index, d0):
-        super().__init__(_VANISHED[criterion].format(name=f"surface {index + 1}", d0=d0))
-        self.criterion, self.index, self.d0 = criterion, index, d0
+    def __init__(self, criterion, index, d0, angle):
+        self.criterion, self.index, self.d0, self.angle = criterion, index, d0, angle
+        super().__init__(self.message_for(f"surface {index + 1}"))
 
     def message_for(self, name):
-        return _VANISHED[self.criterion].format(name=name, d0=self.d0)
+        return _VANISHED[self.criterion].format(name=name, d0=self.d0, angle=self.angle)
 
 
 class _TrimmedSurface:
@@ -133,9 +142,39 @@ class _TrimmedSurface:
         self.vertex_use = np.bincount(self.faces.ravel(), minlength=n_vertices)
         self.face_alive = np.ones(n_faces, dtype=bool)
         self.removed_by = np.full(n_faces, KEPT, dtype=np.int8)
-        self._longest_edge = None
+        self.face_normals = _unit_normals(self.vertices, self.faces)
+        # Faces around vertex v: _vertex_faces[_vertex_start[v]:][:_vertex_count[v]].
+        self._vertex_faces = np.argsort(self.faces.ravel(), kind="stable") // 3
+        self._vertex_count = self.vertex_use.copy()
+        self._vertex_start = np.cumsum(self._vertex_count) - self._vertex_count
+        self._counterpart_cos = None
+        self._changed = []
+        self._long_faces = None
         self._vertex_tree = None
         self._border = None
+
+    def faces_around(self, vertices):
+        """All faces (alive or not) with a corner in ``vertices`` (repeats possible)."""
+        count = self._vertex_count[vertices]
+        first = np.repeat(self._vertex_start[vertices] - np.cumsum(count) + count, count)
+        return self._vertex_faces[first + np.arange(count.sum())]
+
+    def counterpart_cos(self, other):
+        """(m, 3) |cos| of the angle between each face and the other surface's face at each corner's closest point.
+
+        Kept up to date for the faces around vertices whose facts were recomputed since.
+        """
+        if self._counterpart_cos is None:
+            faces = np.arange(len(self.faces))
+            self._counterpart_cos = np.empty((len(self.faces), 3))
+        elif self._changed:
+            faces = np.unique(self.faces_around(np.concatenate(self._changed)))
+        else:
+            return self._counterpart_cos
+        self._changed = []
+        counterpart = other.face_normals[self.facts.closest_face[self.faces[faces]]]
+        self._counterpart_cos[faces] = np.abs(np.einsum("ij,ikj->ik", self.face_normals[faces], counterpart))
+        return self._counterpart_cos
 
     @property
     def vertex_alive(self):
@@ -166,24 +205,27 @@ class _TrimmedSurface:
     def faces_possibly_within(self, points, reach):
         """Alive faces that may come within ``reach[i]`` of ``points[i]`` for some i (a superset).
 
-        Every point of a triangle is within its longest edge of each corner, so a face
-        is a candidate when a corner is within ``reach + longest edge`` of a point.
+        Every point of a triangle is within its longest edge of each corner, so a face is
+        a candidate when a corner is within ``reach`` plus that edge of a point. The few
+        faces much longer than the rest (a tissue wall sampled by a few rows of slivers)
+        are searched apart, by their own length, so that they do not widen the search
+        around every point.
         """
-        if self._longest_edge is None:
+        if self._long_faces is None:
             span = self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]
-            self._longest_edge = float(np.sqrt(np.einsum("ij,ij->i", span, span).max()))
-        tree = self._all_vertex_tree()
-        radius = reach + self._longest_edge
+            longest = np.sqrt(np.einsum("ij,ij->i", span, span))[self.face_edges].max(axis=1)
+            limit = LONG_FACE_FACTOR * float(np.median(longest))
+            self._long_faces = np.flatnonzero(longest > limit)
+            self._regular_edge = float(longest[longest <= limit].max(initial=0.0))
+            self._long_edge = float(longest[self._long_faces].max(initial=0.0))
+            self._long_face_tree = cKDTree(self.vertices[self.faces[self._long_faces, 0]])
         near = np.zeros(len(self.vertices), dtype=bool)
-        # Listing each point's ball costs their total size; when that exceeds the surface,
-        # ask instead which vertices are within the largest radius of any point.
-        if tree.query_ball_point(points, radius, return_length=True).sum() > len(self.vertices):
-            gap, _ = cKDTree(points).query(self.vertices, distance_upper_bound=radius.max())
-            near = np.isfinite(gap)
-        else:
-            near[np.concatenate([np.asarray(n, dtype=np.int64) for n in
-                                 tree.query_ball_point(points, radius, return_sorted=False)])] = True
-        return np.flatnonzero(self.face_alive & near[self.faces].any(axis=1))
+        near[_within(self._all_vertex_tree(), points, reach + self._regular_edge)] = True
+        candidate = near[self.faces].any(axis=1)
+        if len(self._long_faces):
+            candidate[self._long_faces] = False
+            candidate[self._long_faces[_within(self._long_face_tree, points, reach + self._long_edge)]] = True
+        return np.flatnonzero(self.face_alive & candidate)
 
     def _all_vertex_tree(self):
         if self._vertex_tree is None:
@@ -205,16 +247,32 @@ class _TrimmedSurface:
         return bound
 
 
+def _within(tree, points, radius):
+    """Indices of the tree's points within ``radius[i]`` of some ``points[i]`` (possibly more)."""
+    # Query points come in dense clusters (along a border just trimmed) whose balls
+    # overlap: the balls of the points in one cubic cell lie in the ball around the
+    # cell's centre of their largest radius plus half its diagonal, and far fewer cells
+    # than points need listing.
+    side = max(float(np.median(radius)), np.finfo(float).tiny)
+    cell, group = np.unique(np.floor(points / side).astype(np.int64), axis=0, return_inverse=True)
+    widest = np.zeros(len(cell))
+    np.maximum.at(widest, group.ravel(), radius)
+    balls = tree.query_ball_point((cell + 0.5) * side, widest + side * np.sqrt(3.0) / 2.0, return_sorted=False)
+    return np.concatenate([np.asarray(ball, dtype=np.int64) for ball in balls])
+
+
 def _closest_on(other: _TrimmedSurface, points):
     """Exact closest points on what is left of ``other``, searched on a small patch.
 
     The nearest alive vertex bounds the distance; only alive faces that can come that
     close are indexed, so the search is exact without indexing the whole surface.
+    Returns the closest points, and the face and nearest vertex of ``other`` of each.
     """
     bound = other.nearest_alive_distance(points)
     candidates = other.faces_possibly_within(points, bound)
-    found = closest_points_on_mesh(points, other.vertices, other.faces[candidates], method="exact")
-    return found, candidates[found.face]
+    used, local = np.unique(other.faces[candidates], return_inverse=True)
+    found = closest_points_on_mesh(points, other.vertices[used], local.reshape(-1, 3), method="exact")
+    return found, candidates[found.face], used[found.nearest_vertex]
 
 
 def _refresh(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
@@ -230,11 +288,12 @@ def _refresh(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
     stale = np.flatnonzero(stale)
     if len(stale) == 0:
         return stale
-    found, face = _closest_on(other, side.vertices[stale])
+    found, face, nearest = _closest_on(other, side.vertices[stale])
     facts.distance[stale] = found.distance
     facts.closest_point[stale] = found.point
     facts.closest_face[stale] = face
-    facts.nearest_vertex[stale] = found.nearest_vertex
+    facts.nearest_vertex[stale] = nearest
+    side._changed.append(stale)
     return stale
 
 
@@ -297,7 +356,7 @@ def _extent_faces(side: _TrimmedSurface, other: _TrimmedSurface, candidates=None
     mask[hanging[clear]] = True
     near = hanging[~clear]
     if len(near):
-        found, face = _closest_on(other, side.vertices[side.faces[near]].mean(axis=1))
+        found, face, _ = _closest_on(other, side.vertices[side.faces[near]].mean(axis=1))
         mask[near] = _on_border(other, found.point, face)
     return _reaching_border(side, mask)
 
@@ -310,6 +369,18 @@ def _unit_normals(vertices, faces):
     return np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
 
 
+def _pieces(side: _TrimmedSurface, mask):
+    """The faces of ``mask``, their vertices, and the piece (vertex-connected within ``mask``) of each."""
+    chosen = np.flatnonzero(mask)
+    corners = side.faces[chosen]
+    vertices, local = np.unique(corners, return_inverse=True)
+    incidence = coo_matrix((np.ones(corners.size, dtype=np.int8),
+                            (np.repeat(np.arange(len(chosen)), 3), local.ravel())),
+                           shape=(len(chosen), len(vertices)))
+    _, label = connected_components(bmat([[None, incidence], [incidence.T, None]]), directed=False)
+    return chosen, vertices, label[:len(chosen)], label[len(chosen):]
+
+
 def _reaching_border(side: _TrimmedSurface, mask):
     """The faces of ``mask`` in pieces (vertex-connected within ``mask``) that touch the border.
 
@@ -317,19 +388,42 @@ def _reaching_border(side: _TrimmedSurface, mask):
     qualifies in the middle (over a hole of the other surface) is left alone rather than
     punched out as a hole that nothing would close.
     """
-    chosen = np.flatnonzero(mask)
-    if len(chosen) == 0:
-        return mask
-    corners = side.faces[chosen]
-    vertices, local = np.unique(corners, return_inverse=True)
-    incidence = coo_matrix((np.ones(corners.size, dtype=np.int8),
-                            (np.repeat(np.arange(len(chosen)), 3), local.ravel())),
-                           shape=(len(chosen), len(vertices)))
-    _, label = connected_components(bmat([[None, incidence], [incidence.T, None]]), directed=False)
-    on_border = side.boundary_vertex_mask()[vertices]
-    reaching = np.isin(label[:len(chosen)], label[len(chosen):][on_border])
     result = np.zeros_like(mask)
-    result[chosen[reaching]] = True
+    if not mask.any():
+        return result
+    chosen, vertices, face_piece, vertex_piece = _pieces(side, mask)
+    on_border = side.boundary_vertex_mask()[vertices]
+    result[chosen[np.isin(face_piece, vertex_piece[on_border])]] = True
+    return result
+
+
+def _diverging_pieces(side: _TrimmedSurface, mask):
+    """The faces of ``mask`` in pieces that touch the border and grow apart from the other surface towards it.
+
+    A piece diverges when its vertices on the border are farther from the other surface,
+    on average, than those where it meets the rest of the surface (a flap standing up
+    at the rim); a layer that thins steeply to its rim converges and stays.
+    """
+    result = np.zeros_like(mask)
+    if not mask.any():
+        return result
+    chosen, vertices, face_piece, vertex_piece = _pieces(side, mask)
+    on_border = side.boundary_vertex_mask()[vertices]
+    # Vertices also used by faces outside the piece: where it meets the rest.
+    inner = side.vertex_use[vertices] > np.bincount(side.faces[chosen].ravel(), minlength=len(side.vertices))[vertices]
+    inner &= ~on_border
+    distance = side.facts.distance[vertices]
+    n_pieces = int(face_piece.max()) + 1
+
+    def mean_distance(where):
+        count = np.bincount(vertex_piece[where], minlength=n_pieces)
+        total = np.bincount(vertex_piece[where], weights=distance[where], minlength=n_pieces)
+        return count, np.divide(total, count, out=np.zeros(n_pieces), where=count > 0)
+
+    border_count, border_mean = mean_distance(on_border)
+    inner_count, inner_mean = mean_distance(inner)
+    diverging = (border_count > 0) & ((inner_count == 0) | (border_mean > inner_mean))
+    result[chosen[diverging[face_piece]]] = True
     return result
 
 
@@ -358,6 +452,17 @@ def _thick_border_faces(side: _TrimmedSurface, d0: float):
     return side.face_alive & peeled[side.faces].any(axis=1)
 
 
+def _wall_faces(side: _TrimmedSurface, other: _TrimmedSurface, cos_limit: float):
+    """Criterion (c): pieces of steep faces that diverge from the other surface at the border.
+
+    A face is steep when its normal makes more than ``arccos(cos_limit)`` with the other
+    surface's normal at the closest point of each of its three vertices (the normal of
+    the face holding it), in either orientation.
+    """
+    steep = side.face_alive & (side.counterpart_cos(other) < cos_limit).all(axis=1)
+    return _diverging_pieces(side, steep)
+
+
 def _closest_on_border(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
     """Whether each vertex's closest point lies on the border of the (trimmed) other surface."""
     return _on_border(other, side.facts.closest_point, side.facts.closest_face)
@@ -365,7 +470,7 @@ def _closest_on_border(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndar
 
 def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
                         vertices_2, faces_2, correspondence_2: Correspondence,
-                        d0: float = 2.0) -> TrimResult:
+                        d0: float = 2.0, wall_angle_deg: float = WALL_ANGLE_DEG) -> TrimResult:
     """Remove the non-corresponding parts of two facing surfaces (Grabner et al. 2007, 3.5).
 
     (a) *Different extents* (Fig. 6a): a triangle of one surface whose three vertices
@@ -378,8 +483,29 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     (b) *Diverging borders* (Fig. 6b): both surfaces are shrunk from their boundaries
     until no boundary vertex is farther than ``d0`` from the other surface (as trimmed
     so far); the interior, however thick, is untouched as long as a closed ring of
-    vertices within ``d0`` separates it from the border. Neither criterion punches holes:
-    only pieces reaching the border are removed.
+    vertices within ``d0`` separates it from the border.
+    (c) *Tissue walls* (Fig. 6b, below ``d0``): (b) leaves the lowest ``d0`` of a tissue
+    flap standing at the rim. The flap is a wall: its faces stand at nearly a right
+    angle to the other surface, while a layer's two surfaces are tilted to each other
+    only by its thickness gradient (45 degrees is a thickness change of 1 mm per mm). A
+    face is steep when its normal makes more than ``wall_angle_deg`` with the other
+    surface's normal at each of its vertices' closest points; a piece of steep faces
+    that reaches the border is removed if it *diverges*: its border vertices are
+    farther from the other surface, on average, than its vertices where it meets the
+    rest (a flap standing up at the rim). A layer thinning steeply to its rim
+    converges and stays. The same test removes the other surface's faces that face
+    such a wall (a bone overhang under the flap, whose closest points are on the flap
+    and not on the cartilage border, so (a) cannot see it), and with the flap gone (a)
+    is judged again and takes the rest of the overhang.
+
+    (b) and (c) are repeated, over both surfaces, until they remove nothing; after each
+    pass that removed something, (a) is judged again, for both surfaces from the same
+    state, but only for faces facing a border that (b) or (c) has just moved (their
+    counterpart was trimmed away or became border), so that borders that already
+    matched are not eroded. No criterion punches holes: only pieces reaching the border
+    are removed. What is under the flap is not measured: the cartilage it hides, and
+    the bone under that, go with it (the flap's width of both areas, but little volume,
+    as the layer is thin at its rim).
 
     Finally, faces left hanging on by a single border vertex are removed (the border
     must be a simple loop for stitching; see :func:`kernels._boundary.unpinched_faces`).
@@ -396,6 +522,9 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
         For each vertex of one surface, the facts about the other (``distance`` kernel).
     d0 : float
         Maximum thickness at the border, in the units of the vertices (mm).
+    wall_angle_deg : float
+        Criterion (c): faces steeper than this to the other surface are wall (90 turns
+        the criterion off).
 
     Returns
     -------
@@ -405,7 +534,8 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     ------
     SurfacesVanished
         When a surface loses all its faces: by (a), the surfaces do not overlap;
-        by (b), no closed ring within ``d0`` exists and d0 is too small for the specimen.
+        by (b), no closed ring within ``d0`` exists and d0 is too small for the specimen;
+        by (c), the surfaces stand across each other instead of facing each other.
 
     Examples
     --------
@@ -433,16 +563,20 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     def remove(s, mask, criterion):
         count = surfaces[s].remove(mask, criterion)
         if surfaces[s].n_faces_alive == 0:
-            raise SurfacesVanished(criterion, s, d0)
+            raise SurfacesVanished(criterion, s, d0, wall_angle_deg)
         return count
 
-    hanging = [_extent_faces(surfaces[s], surfaces[o]) for s, o in PAIRS]
-    for s in (0, 1):
-        remove(s, hanging[s], EXTENT)
+    def remove_both(masks, criterion):
+        # Both masks were judged from the same state before either surface changes.
+        return sum(remove(s, masks[s], criterion) for s in (0, 1))
+
+    remove_both([_extent_faces(surfaces[s], surfaces[o]) for s, o in PAIRS], EXTENT)
     for s, o in PAIRS:
         recomputed[s] += len(_refresh(surfaces[s], surfaces[o]))
-    passes, changed = 0, True
-    while changed:
+    # At 90 degrees nothing is steeper: (c) is off.
+    cos_limit = np.cos(np.radians(wall_angle_deg)) if wall_angle_deg < 90.0 else 0.0
+    passes = 0
+    while True:
         passes += 1
         border_before = [side.boundary_vertex_mask().copy() for side in surfaces]
         uncovered = [np.zeros(len(side.vertices), dtype=bool) for side in surfaces]
@@ -452,22 +586,31 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
             recomputed[s] += len(stale)
             uncovered[s][stale] = True
 
-        thick_removed = 0
+        removed = 0
         for s, o in PAIRS:
             refresh(s, o)
-            thick_removed += remove(s, _thick_border_faces(surfaces[s], d0), THICK)
-        changed = thick_removed > 0
-        if not changed:
+            removed += remove(s, _thick_border_faces(surfaces[s], d0), THICK)
+        for s, o in PAIRS:
+            refresh(s, o)
+        removed += remove_both([_wall_faces(surfaces[s], surfaces[o], cos_limit) for s, o in PAIRS], WALL)
+        if not removed:
             break
         for s, o in PAIRS:
             refresh(s, o)
-            # Criterion (d0) can uncover an overhang that a thick rim hid from (a): re-judge
-            # (a), but only for faces facing the border d0 has just moved (their counterpart
-            # was trimmed away or became border), so borders that already matched are not
-            # eroded again.
+        # d0 and the walls can uncover an overhang that a thick rim hid from (a) (the
+        # bone under a flap has its closest points on the flap): re-judge (a), but only
+        # for faces facing a border they have just moved (their counterpart was trimmed
+        # away or became border), so borders that already matched are not eroded again.
+        facing = []
+        for s, o in PAIRS:
             moved_border = surfaces[o].boundary_vertex_mask() & ~border_before[o]
-            facing = uncovered[s] | moved_border[surfaces[s].facts.nearest_vertex]
-            remove(s, _extent_faces(surfaces[s], surfaces[o], facing[surfaces[s].faces].all(axis=1)), EXTENT)
+            facing_vertex = uncovered[s] | moved_border[surfaces[s].facts.nearest_vertex]
+            facing.append(facing_vertex[surfaces[s].faces].all(axis=1))
+        remove_both([_extent_faces(surfaces[s], surfaces[o], facing[s]) for s, o in PAIRS], EXTENT)
+        # What (a) has just moved is caught up on, not counted as uncovered: (a) must not
+        # feed on itself.
+        for s, o in PAIRS:
+            recomputed[s] += len(_refresh(surfaces[s], surfaces[o]))
     # Trimming can leave a few faces hanging on by one border vertex; the stitched
     # surface would be pinched there, so they go too.
     for surface in surfaces:
@@ -535,12 +678,15 @@ def _trimmed(mesh, keep, facts: Correspondence, on_border, other):
     params=[
         Param("d0_mm", float, 2.0, description="maximum cartilage thickness at the border",
               unit="mm", min=0.0, exclusive_min=True),
+        Param("wall_angle_deg", float, WALL_ANGLE_DEG, unit="deg", min=0.0, max=90.0, exclusive_min=True,
+              description="faces at the border steeper than this to the other surface are a tissue wall "
+                          "(90: keep walls)"),
     ],
 )
-def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm):
+def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg=WALL_ANGLE_DEG):
     """Remove the parts of two facing surfaces that do not correspond (Grabner et al. 2007, 3.5).
 
-    Run after ``distance`` and before ``stitch``. Two criteria, on both surfaces:
+    Run after ``distance`` and before ``stitch``. Three criteria, on both surfaces:
 
     (a) different extents (Fig. 6a): a triangle whose three vertices all have their
     nearest vertex on the border of the other surface hangs over that border and is
@@ -555,9 +701,22 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm):
     left at the rim makes the layer look thick there), repeated over both until nothing
     changes. The interior is untouched as long as a closed ring within ``d0_mm`` exists;
     if a surface vanishes, d0 is too small for the specimen and the step fails; if it
-    takes more than a tenth of a surface, a warning says d0 is probably too small.
+    takes more than a tenth of a surface, a warning says d0 is probably too small;
 
-    Neither criterion punches holes: only pieces reaching the border are removed.
+    (c) tissue walls (Fig. 6b, the part of a flap below d0): what (b) leaves of a flap
+    stands on the other surface as a wall, while a layer's surfaces are tilted to each
+    other only by its thickness gradient. Faces steeper than ``wall_angle_deg`` (45:
+    1 mm of thickness per mm) to the other surface, at all three vertices' closest
+    points, are removed in pieces that reach the border and diverge there (their border
+    vertices farther from the other surface than where they meet the rest): the flap,
+    and the bone facing it (an overhang under a flap has its closest points on the flap,
+    not on the cartilage border, so (a) does not see it). A rim that thins steeply
+    converges and stays. Repeated with (b); after each pass that removed something, (a)
+    is judged again for the faces facing a border (b) or (c) has just moved, which takes
+    the rest of such an overhang. The cartilage hidden under a flap, and the bone under
+    it, go with the flap: about the flap's width of both areas, little volume.
+
+    No criterion punches holes: only pieces reaching the border are removed.
 
     After each removal the nearest vertex and closest point are recomputed, exactly,
     for the vertices whose nearest vertex or closest face was removed (the others stay
@@ -567,7 +726,7 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm):
     the end, so that each border is a simple loop for ``stitch``. The report gives the
     faces each criterion removed and the area removed, per surface.
     """
-    result = _run_trimming(surface, reference, d0_mm)
+    result = _run_trimming(surface, reference, d0_mm, wall_angle_deg)
     meshes = (surface, reference)
     outputs = [_trimmed(meshes[s], result.keep[s], result.correspondence[s], result.closest_on_border[s],
                         (meshes[o], result.keep[o])) for s, o in PAIRS]
@@ -591,11 +750,11 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm):
     return (*outputs, sum(result.removed(EXTENT)), sum(result.removed(THICK)))
 
 
-def _run_trimming(surface, reference, d0_mm):
+def _run_trimming(surface, reference, d0_mm, wall_angle_deg):
     try:
         return trim_correspondence(surface.vertices, surface.faces, _correspondence_of(surface),
                                    reference.vertices, reference.faces, _correspondence_of(reference),
-                                   d0=d0_mm)
+                                   d0=d0_mm, wall_angle_deg=wall_angle_deg)
     except SurfacesVanished as exc:
         hint = ("raise d0_mm above the border thickness of this specimen (the thickness the "
                 "surfaces have at their rim)" if exc.criterion == THICK

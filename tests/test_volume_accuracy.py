@@ -8,7 +8,11 @@ faces per surface, and on a real knee.
 
 from __future__ import annotations
 
+import numpy as np
+
+from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from kernels._boundary import boundary_loops
 from tests.conftest import REPO
 
 VOLUME = REPO / "pipelines" / "volume.yaml"
@@ -16,15 +20,31 @@ VOLUME = REPO / "pipelines" / "volume.yaml"
 FACES = 100_000
 
 
-def specimen(tmp_path, faces=FACES, **options):
-    folder = generate_specimen(SpecimenParams.create("layer", faces=faces, **options), tmp_path / "specimen")
+def specimen(tmp_path, faces=FACES, name="specimen", **options):
+    folder = generate_specimen(SpecimenParams.create("layer", faces=faces, **options), tmp_path / name)
     return folder, load_truth(folder)
 
 
-def measure(cli, folder, d0_mm=2.0):
-    document = cli("run", VOLUME, folder / "cartilage.ply", folder / "bone.ply", "--set", f"d0_mm={d0_mm}",
+def measure(cli, folder, d0_mm=2.0, pipeline=VOLUME):
+    document = cli("run", pipeline, folder / "cartilage.ply", folder / "bone.ply", "--set", f"d0_mm={d0_mm}",
                    "--json", check_json=True)
     return {name: value["value"] for name, value in document["results"].items()}
+
+
+def volume_pipeline_keeping_walls(tmp_path):
+    """pipelines/volume.yaml with trimming criterion (c), tissue walls, turned off."""
+    text = VOLUME.read_text()
+    step = 'trim_correspondence: {d0_mm: "${d0_mm}"}'
+    assert step in text
+    path = tmp_path / "volume-keeping-walls.yaml"
+    path.write_text(text.replace(step, 'trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: 90}'))
+    return path
+
+
+def rim_length(folder):
+    vertices, faces = read_mesh(folder / "cartilage.ply")
+    return max(np.linalg.norm(vertices[loop] - vertices[np.roll(loop, 1)], axis=1).sum()
+               for loop in boundary_loops(faces))
 
 
 def relative_error(value, truth):
@@ -44,14 +64,31 @@ def test_clean_layer_with_overhanging_bone(cli, tmp_path):
 def test_tissue_lip_at_the_rim_is_trimmed_back_to_the_volume(cli, tmp_path):
     # Other tissue lifts the rim by 6 mm within 0.3 mm of it: the meshes diverge at the
     # border (Fig. 6b), which appears 6.05 mm thick, and the volume 5 % too large.
-    # Trimming to d0 = 2 mm leaves the lip's lowest 2 mm (of 0.3 mm width at most).
+    # Trimming to d0 = 2 mm leaves the lip's lowest 2 mm, and the wall criterion that.
     # Half the faces of the other cases (two runs); 100k gives the same errors.
     folder, truth = specimen(tmp_path, faces=FACES // 2, tissue_mm=6.0, tissue_band_mm=0.3, seed=12)
-    untrimmed = measure(cli, folder, d0_mm=100.0)
+    untrimmed = measure(cli, folder, d0_mm=100.0, pipeline=volume_pipeline_keeping_walls(tmp_path))
     results = measure(cli, folder)
     assert untrimmed["faces_trimmed_d0"] == 0 and results["faces_trimmed_d0"] > 0
     assert relative_error(untrimmed["volume"], truth["cartilage_volume"]) > 0.03
     assert relative_error(results["volume"], truth["cartilage_volume"]) < 0.01
+
+
+def test_tissue_flap_over_an_overhanging_bone_goes_with_the_overhang(cli, tmp_path):
+    # Issue #4: a 2.5 mm flap within 0.3 mm of the rim over a bone scanned 1.5 mm past it.
+    # The bone's overhang has its closest points on the flap below d0, not on the
+    # cartilage border: without the wall criterion it stays (V +3 %, bone area +15 % at
+    # 100k faces). The scan cannot see the cartilage under the flap: trimming takes the
+    # flap's 0.3 mm width off both surfaces (3-4 % of their areas here), within about half
+    # an edge (0.1 mm at 50k faces, 1 % of the areas) at either border.
+    options = dict(faces=FACES // 2, overhang_mm=1.5, holes=4, fragments=3, seed=7)
+    folder, truth = specimen(tmp_path, tissue_mm=2.5, **options)
+    results = measure(cli, folder)
+    assert results["faces_trimmed_extent"] > 0.05 * (FACES // 2) and results["faces_trimmed_d0"] > 0
+    assert relative_error(results["volume"], truth["cartilage_volume"]) < 0.01
+    hidden = 0.3 * rim_length(specimen(tmp_path, name="without-tissue", **options)[0])
+    for name in ("cartilage_area", "bone_area"):
+        assert abs(results[name] - (truth[name] - hidden)) < 0.01 * truth[name]
 
 
 def test_real_knee_needs_d0_above_its_border_thickness(cli, real_data):

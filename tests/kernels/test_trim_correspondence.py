@@ -135,6 +135,10 @@ def test_declaration_needs_distance_fields_and_a_positive_d0():
         stack.take(spec)
     with pytest.raises(ValueError):
         spec.param("d0_mm").check(0.0)
+    for angle in (0.0, 91.0):
+        with pytest.raises(ValueError):
+            spec.param("wall_angle_deg").check(angle)
+    spec.param("wall_angle_deg").check(90.0)
     assert [o.unit for o in spec.pushes[2:]] == ["count", "count"]
 
 
@@ -171,3 +175,46 @@ def test_d0_below_the_thickness_near_the_border_warns(ctx):
     trimmed = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=1.0)[0]
     assert 0.55 < area(trimmed) / area(cartilage) < 0.75
     assert any("criterion d0 removed" in w and "likely below" in w for w in ctx.warnings)
+
+
+def flap(v, width=0.5, height=1.4, size=10.0):
+    """Tissue standing up within ``width`` of the cartilage border: (1 - d / width)^2 x height."""
+    return height * np.clip(1.0 - border_distance(v, size) / width, 0, 1) ** 2
+
+
+def test_tissue_wall_below_d0_goes_and_so_does_the_bone_overhang_under_it(ctx):
+    # Cartilage 0.5 mm over a bone 1.25 mm wider on each side, with a 1.4 mm flap on its
+    # outer 0.5 mm (1.9 mm thick at the border, below d0, so (b) sees nothing there): the
+    # bone's overhang has its closest points on the flap, not on the cartilage border,
+    # and (a) alone keeps it all.
+    bone = moved(grid_patch(n=50, size=12.5), offset=(-1.25, -1.25, 0.0), label="bone")
+    cartilage = moved(grid_patch(n=40, size=10.0), height=lambda v: 0.5 + flap(v), label="cartilage")
+    measured_pair = measured(ctx, cartilage, bone)
+    walls_kept = trim_correspondence_kernel(ctx, *measured_pair, d0_mm=2.0, wall_angle_deg=90.0)
+    assert area(walls_kept[1]) > 12.5 ** 2 - 2.0  # of the 56 mm^2 overhang, (a) takes a few corner faces
+    cartilage_out, bone_out, extent, _ = trim_correspondence_kernel(ctx, *measured_pair, d0_mm=2.0)
+    assert ctx.report["cartilage_faces_trimmed_d0"] == 0 and ctx.report["cartilage_faces_trimmed_wall"] > 0
+    assert ctx.report["bone_faces_trimmed_wall"] > 0 and extent > 0
+    # The flap's two rows of faces (both steeper than 45 degrees) go, and the flat 9 x 9 mm
+    # stays (but for a corner triangle or two).
+    assert area(cartilage_out) == pytest.approx(81.0, abs=0.1)
+    assert cartilage_out.vertex_fields["distance"].max() == pytest.approx(0.5)
+    # The bone ends within about one of its 0.25 mm rows of the cartilage's new border.
+    assert abs(area(bone_out) - 81.0) < 36.0 * 0.25
+    assert len(boundary_loops(bone_out.faces)) == 1
+
+
+def test_rim_thinning_steeply_to_the_bone_is_not_a_wall(ctx):
+    # 1 mm thick, thinning to 0.05 mm over the outer 0.4 mm (up to 78 degrees), over a
+    # bone 1.25 mm wider: the steep rim's border is nearer the bone than where it begins,
+    # so it converges and stays; the overhang goes by (a) as without criterion (c).
+    bone = moved(grid_patch(n=50, size=12.5), offset=(-1.25, -1.25, 0.0), label="bone")
+    cartilage = moved(grid_patch(n=40, size=10.0),
+                      height=lambda v: 1.0 - 0.95 * np.clip(1.0 - border_distance(v) / 0.4, 0, 1) ** 2,
+                      label="cartilage")
+    measured_pair = measured(ctx, cartilage, bone)
+    walls_off = trim_correspondence_kernel(ctx, *measured_pair, d0_mm=2.0, wall_angle_deg=90.0)
+    cartilage_out, bone_out, _, _ = trim_correspondence_kernel(ctx, *measured_pair, d0_mm=2.0)
+    assert ctx.report["cartilage_faces_trimmed_wall"] == 0 and ctx.report["bone_faces_trimmed_wall"] == 0
+    assert cartilage_out.n_faces == cartilage.n_faces
+    assert bone_out.n_faces == walls_off[1].n_faces and area(bone_out) < 100.0
