@@ -674,6 +674,8 @@ def _trimmed(mesh, keep, facts: Correspondence, on_border, other):
                description="faces removed from both surfaces for hanging over the other's border"),
         Output("faces_trimmed_d0", unit="count",
                description="faces removed from both surfaces for a border thicker than d0"),
+        Output("faces_trimmed_wall", unit="count",
+               description="faces removed from both surfaces as a tissue wall at the border, or facing one"),
     ],
     params=[
         Param("d0_mm", float, 2.0, description="maximum cartilage thickness at the border",
@@ -683,7 +685,7 @@ def _trimmed(mesh, keep, facts: Correspondence, on_border, other):
                           "(90: keep walls)"),
     ],
 )
-def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg=WALL_ANGLE_DEG):
+def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg):
     """Remove the parts of two facing surfaces that do not correspond (Grabner et al. 2007, 3.5).
 
     Run after ``distance`` and before ``stitch``. Three criteria, on both surfaces:
@@ -747,7 +749,7 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
             ctx.log(f"{mesh.label}: removed " + ", ".join(
                 f"{areas[code]:.3g} mm^2 by {name}" for code, name in CRITERIA.items()))
     ctx.note(d0_passes=result.passes)
-    return (*outputs, sum(result.removed(EXTENT)), sum(result.removed(THICK)))
+    return (*outputs, sum(result.removed(EXTENT)), sum(result.removed(THICK)), sum(result.removed(WALL)))
 
 
 def _run_trimming(surface, reference, d0_mm, wall_angle_deg):

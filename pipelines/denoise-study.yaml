@@ -17,6 +17,7 @@ params:
   sigma_s_mm: {default: 0.03, description: "similarity scale (mm); Grabner 5.2 uses 0.03"}
   preserve_volume: {default: true, description: "cancel each pass's net swept volume (false: the paper's filter, which shrinks curved surfaces)"}
   d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border (Grabner 3.5)"}
+  wall_angle_deg: {default: 45.0, description: "border faces steeper than this to the other surface are tissue wall (90: keep walls)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
   - largest_component
@@ -27,7 +28,7 @@ steps:
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area,
                       holes_fallback: bone_holes_fallback}}
   - distance
-  - trim_correspondence: {d0_mm: "${d0_mm}"}
+  - trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: "${wall_angle_deg}"}
   # Denoise after trimming, so every iteration count stitches the same trimmed surfaces
   # (the trimming rules react to vertex motion at the rim); bone is on top.
   - denoise:
@@ -50,4 +51,4 @@ steps:
   - volume
 results: [cartilage_area, bone_area, volume, cartilage_area_change, bone_area_change,
           cartilage_swept_volume, bone_swept_volume, cartilage_holes_filled, bone_holes_filled,
-          faces_trimmed_extent, faces_trimmed_d0]
+          faces_trimmed_extent, faces_trimmed_d0, faces_trimmed_wall]

@@ -11,6 +11,7 @@ inputs:
 params:
   units: {default: mm, description: "units of the input files (mm, or m to scale to mm)"}
   d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border (Grabner 3.5; 2 mm in the paper)"}
+  wall_angle_deg: {default: 45.0, description: "border faces steeper than this to the other surface are tissue wall (90: keep walls)"}
   distance_method: {default: exact, description: "exact point-to-triangle distances, or paper (nearest vertex + adjacent faces)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
@@ -20,10 +21,10 @@ steps:
   - largest_component
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area_added, holes_fallback: bone_holes_fallback}}
   - distance: {method: "${distance_method}"}
-  - trim_correspondence: {d0_mm: "${d0_mm}"}
+  - trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: "${wall_angle_deg}"}
   - stitch
   - volume
   - mean_thickness
   - save: {path: closed.ply}
-results: [volume, cartilage_area, bone_area, mean_thickness, faces_trimmed_extent, faces_trimmed_d0,
+results: [volume, cartilage_area, bone_area, mean_thickness, faces_trimmed_extent, faces_trimmed_d0, faces_trimmed_wall,
           cartilage_holes_filled, bone_holes_filled]

@@ -25,20 +25,11 @@ def specimen(tmp_path, faces=FACES, name="specimen", **options):
     return folder, load_truth(folder)
 
 
-def measure(cli, folder, d0_mm=2.0, pipeline=VOLUME):
-    document = cli("run", pipeline, folder / "cartilage.ply", folder / "bone.ply", "--set", f"d0_mm={d0_mm}",
-                   "--json", check_json=True)
+def measure(cli, folder, d0_mm=2.0, wall_angle_deg=45.0):
+    """The volume pipeline's results; ``wall_angle_deg=90`` turns trimming criterion (c) off."""
+    document = cli("run", VOLUME, folder / "cartilage.ply", folder / "bone.ply", "--set", f"d0_mm={d0_mm}",
+                   "--set", f"wall_angle_deg={wall_angle_deg}", "--json", check_json=True)
     return {name: value["value"] for name, value in document["results"].items()}
-
-
-def volume_pipeline_keeping_walls(tmp_path):
-    """pipelines/volume.yaml with trimming criterion (c), tissue walls, turned off."""
-    text = VOLUME.read_text()
-    step = 'trim_correspondence: {d0_mm: "${d0_mm}"}'
-    assert step in text
-    path = tmp_path / "volume-keeping-walls.yaml"
-    path.write_text(text.replace(step, 'trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: 90}'))
-    return path
 
 
 def rim_length(folder):
@@ -67,7 +58,7 @@ def test_tissue_lip_at_the_rim_is_trimmed_back_to_the_volume(cli, tmp_path):
     # Trimming to d0 = 2 mm leaves the lip's lowest 2 mm, and the wall criterion that.
     # Half the faces of the other cases (two runs); 100k gives the same errors.
     folder, truth = specimen(tmp_path, faces=FACES // 2, tissue_mm=6.0, tissue_band_mm=0.3, seed=12)
-    untrimmed = measure(cli, folder, d0_mm=100.0, pipeline=volume_pipeline_keeping_walls(tmp_path))
+    untrimmed = measure(cli, folder, d0_mm=100.0, wall_angle_deg=90.0)
     results = measure(cli, folder)
     assert untrimmed["faces_trimmed_d0"] == 0 and results["faces_trimmed_d0"] > 0
     assert relative_error(untrimmed["volume"], truth["cartilage_volume"]) > 0.03

@@ -10,6 +10,13 @@ from kernels.distance import distance
 from kernels.trim_correspondence import trim_correspondence_kernel
 from tests.conftest import grid_patch
 
+KERNEL_DEFAULTS = {p.name: p.default for p in trim_correspondence_kernel.kernel_spec.params}
+
+
+def trim(ctx, surface, reference, **params):
+    """The kernel on both meshes as ``distance`` measured them, with its declared defaults."""
+    return trim_correspondence_kernel(ctx, *measured(ctx, surface, reference), **{**KERNEL_DEFAULTS, **params})
+
 
 def measured(ctx, surface, reference):
     """Both meshes with the `distance` kernel's fields (exact, both directions)."""
@@ -30,7 +37,7 @@ def moved(mesh, offset=(0.0, 0.0, 0.0), height=None, label=None):
 def test_bone_overhang_is_removed_exactly(ctx):
     cartilage = grid_patch(n=20, size=10.0, z=1.0, label="cartilage")
     bone = grid_patch(n=30, size=15.0, label="bone")  # same 0.5 mm grid, 5 mm longer in x and y
-    cartilage_out, bone_out, extent, thick = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone),
+    cartilage_out, bone_out, extent, thick, _ = trim(ctx, cartilage, bone,
                                                                         d0_mm=2.0)
     assert cartilage_out.n_faces == cartilage.n_faces
     assert bone_out.n_faces == 800 and bone_out.vertices[:, :2].max() == pytest.approx(10.0)
@@ -48,7 +55,7 @@ def test_borders_of_different_meshes_meet_without_eroding_each_other(ctx):
     turn = np.radians(7.0)
     rotation = np.array([[np.cos(turn), -np.sin(turn), 0], [np.sin(turn), np.cos(turn), 0], [0, 0, 1]])
     bone = Mesh.from_arrays((fine.vertices - [8.0, 8.0, 0]) @ rotation.T + [5.0, 5.0, 0], fine.faces, label="bone")
-    cartilage_out, bone_out, _, _ = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)
+    cartilage_out, bone_out, _, _, _ = trim(ctx, cartilage, bone, d0_mm=2.0)
     assert cartilage_out.n_faces == cartilage.n_faces
     edge = 16.0 / 48
     assert abs(area(bone_out) - 100.0) < 40.0 * edge * 0.25  # perimeter x a quarter edge
@@ -67,7 +74,7 @@ def test_thick_border_is_peeled_back_to_d0_and_the_thick_interior_stays(ctx):
         return 0.5 + lip + dome
 
     cartilage = moved(grid_patch(n=50, size=10.0), offset=(1.0, 1.0, 0.0), height=height, label="cartilage")
-    cartilage_out, bone_out, _, thick = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)
+    cartilage_out, bone_out, _, thick, _ = trim(ctx, cartilage, bone, d0_mm=2.0)
     assert thick > 0 and ctx.report["cartilage_faces_trimmed_d0"] > 0
     border = np.unique(np.concatenate(boundary_loops(cartilage_out.faces)))
     assert cartilage_out.vertex_fields["distance"][border].max() <= 2.0
@@ -84,7 +91,7 @@ def test_d0_too_small_for_the_specimen_fails_clearly(ctx):
     cartilage = grid_patch(n=10, size=5.0, z=1.0, label="cartilage")
     bone = grid_patch(n=10, size=5.0, label="bone")
     with pytest.raises(KernelError, match=r"d0 = 0.5 mm is too small for this specimen") as error:
-        trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=0.5)
+        trim(ctx, cartilage, bone, d0_mm=0.5)
     assert "raise d0_mm" in error.value.hint
 
 
@@ -92,7 +99,7 @@ def test_surfaces_side_by_side_do_not_overlap(ctx):
     cartilage = moved(grid_patch(n=10, size=5.0, z=1.0), offset=(20.0, 0.0, 0.0), label="cartilage")
     bone = grid_patch(n=10, size=5.0, label="bone")
     with pytest.raises(KernelError, match="do not overlap"):
-        trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)
+        trim(ctx, cartilage, bone, d0_mm=2.0)
 
 
 def test_a_hole_in_one_surface_is_not_copied_into_the_other(ctx):
@@ -102,7 +109,7 @@ def test_a_hole_in_one_surface_is_not_copied_into_the_other(ctx):
     centre = bone.vertices[bone.faces].mean(axis=1)
     bone = bone.submesh(np.hypot(centre[:, 0] - 5, centre[:, 1] - 5) > 1.0)
     cartilage = grid_patch(n=25, size=10.0, z=0.3, label="cartilage")
-    cartilage_out, bone_out, extent, _ = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)
+    cartilage_out, bone_out, extent, _, _ = trim(ctx, cartilage, bone, d0_mm=2.0)
     assert extent == 0 and cartilage_out.n_faces == cartilage.n_faces and bone_out.n_faces == bone.n_faces
 
 
@@ -110,7 +117,7 @@ def test_fields_describe_the_trimmed_partner(ctx):
     cartilage = moved(grid_patch(n=24, size=10.0), offset=(0, 0, 0.7),
                       height=lambda v: 0.7 + 0.05 * v[:, 0], label="cartilage")
     bone = moved(grid_patch(n=33, size=14.0), offset=(-2.0, -1.0, 0.0), label="bone")
-    trimmed = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=2.0)[:2]
+    trimmed = trim(ctx, cartilage, bone, d0_mm=2.0)[:2]
     assert ctx.report["cartilage_vertices_recomputed"] > 0
     fresh = measured(ctx, trimmed[0].replace(vertex_fields={}), trimmed[1].replace(vertex_fields={}))
     for got, want in zip(trimmed, fresh):
@@ -139,7 +146,8 @@ def test_declaration_needs_distance_fields_and_a_positive_d0():
         with pytest.raises(ValueError):
             spec.param("wall_angle_deg").check(angle)
     spec.param("wall_angle_deg").check(90.0)
-    assert [o.unit for o in spec.pushes[2:]] == ["count", "count"]
+    assert [(o.name, o.unit) for o in spec.pushes[2:]] == [
+        ("faces_trimmed_extent", "count"), ("faces_trimmed_d0", "count"), ("faces_trimmed_wall", "count")]
 
 
 def border_distance(v, size=10.0):
@@ -155,7 +163,7 @@ def test_layer_thinning_to_its_rim_at_an_angle_keeps_its_border(ctx):
     bone = grid_patch(n=30, size=10.0, label="bone")
     cartilage = moved(grid_patch(n=30, size=10.0), height=lambda v: 0.3 + 0.54 * border_distance(v),
                       label="cartilage")
-    cartilage_out, bone_out, extent, thick = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone),
+    cartilage_out, bone_out, extent, thick, _ = trim(ctx, cartilage, bone,
                                                                         d0_mm=2.0)
     assert cartilage_out.n_faces == cartilage.n_faces
     outer_row = 4 * 10.0 * (10.0 / 30)
@@ -172,7 +180,7 @@ def test_d0_below_the_thickness_near_the_border_warns(ctx):
         return np.where(d < 2.0, 1.5 - 0.5 * d, 0.5 + 2.5 * (d - 2.0) / 3.0)
 
     cartilage = moved(grid_patch(n=30, size=10.0), height=height, label="cartilage")
-    trimmed = trim_correspondence_kernel(ctx, *measured(ctx, cartilage, bone), d0_mm=1.0)[0]
+    trimmed = trim(ctx, cartilage, bone, d0_mm=1.0)[0]
     assert 0.55 < area(trimmed) / area(cartilage) < 0.75
     assert any("criterion d0 removed" in w and "likely below" in w for w in ctx.warnings)
 
@@ -190,11 +198,12 @@ def test_tissue_wall_below_d0_goes_and_so_does_the_bone_overhang_under_it(ctx):
     bone = moved(grid_patch(n=50, size=12.5), offset=(-1.25, -1.25, 0.0), label="bone")
     cartilage = moved(grid_patch(n=40, size=10.0), height=lambda v: 0.5 + flap(v), label="cartilage")
     measured_pair = measured(ctx, cartilage, bone)
-    walls_kept = trim_correspondence_kernel(ctx, *measured_pair, d0_mm=2.0, wall_angle_deg=90.0)
+    walls_kept = trim_correspondence_kernel(ctx, *measured_pair, **{**KERNEL_DEFAULTS, "wall_angle_deg": 90.0})
     assert area(walls_kept[1]) > 12.5 ** 2 - 2.0  # of the 56 mm^2 overhang, (a) takes a few corner faces
-    cartilage_out, bone_out, extent, _ = trim_correspondence_kernel(ctx, *measured_pair, d0_mm=2.0)
+    cartilage_out, bone_out, extent, _, wall = trim_correspondence_kernel(ctx, *measured_pair, **KERNEL_DEFAULTS)
     assert ctx.report["cartilage_faces_trimmed_d0"] == 0 and ctx.report["cartilage_faces_trimmed_wall"] > 0
     assert ctx.report["bone_faces_trimmed_wall"] > 0 and extent > 0
+    assert wall == ctx.report["cartilage_faces_trimmed_wall"] + ctx.report["bone_faces_trimmed_wall"]
     # The flap's two rows of faces (both steeper than 45 degrees) go, and the flat 9 x 9 mm
     # stays (but for a corner triangle or two).
     assert area(cartilage_out) == pytest.approx(81.0, abs=0.1)
@@ -213,8 +222,8 @@ def test_rim_thinning_steeply_to_the_bone_is_not_a_wall(ctx):
                       height=lambda v: 1.0 - 0.95 * np.clip(1.0 - border_distance(v) / 0.4, 0, 1) ** 2,
                       label="cartilage")
     measured_pair = measured(ctx, cartilage, bone)
-    walls_off = trim_correspondence_kernel(ctx, *measured_pair, d0_mm=2.0, wall_angle_deg=90.0)
-    cartilage_out, bone_out, _, _ = trim_correspondence_kernel(ctx, *measured_pair, d0_mm=2.0)
+    walls_off = trim_correspondence_kernel(ctx, *measured_pair, **{**KERNEL_DEFAULTS, "wall_angle_deg": 90.0})
+    cartilage_out, bone_out, _, _, wall = trim_correspondence_kernel(ctx, *measured_pair, **KERNEL_DEFAULTS)
     assert ctx.report["cartilage_faces_trimmed_wall"] == 0 and ctx.report["bone_faces_trimmed_wall"] == 0
-    assert cartilage_out.n_faces == cartilage.n_faces
+    assert wall == 0 and cartilage_out.n_faces == cartilage.n_faces
     assert bone_out.n_faces == walls_off[1].n_faces and area(bone_out) < 100.0
