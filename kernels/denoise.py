@@ -247,12 +247,12 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
     so compute fields after this step.
     """
     faces = mesh.faces
-    sigma_c = sigma_c_mm or mean_edge_length(mesh.vertices, faces)
     fixed = border_vertex_mask(faces, mesh.n_vertices)
     closed = not fixed.any()
-    if iterations == 0:
-        ctx.note(iterations=0, sigma_c_mm=sigma_c, sigma_s_mm=sigma_s_mm)
+    if iterations == 0:  # a pipeline's "denoising off": nothing to measure or report but that
+        ctx.note(iterations=0)
         return mesh, 0.0, 0.0 if closed else math.nan, 0.0
+    sigma_c = sigma_c_mm or mean_edge_length(mesh.vertices, faces)
     pairs = neighbour_pairs(mesh.vertices, 2.0 * sigma_c)
     positions = bilateral_denoise(mesh.vertices, faces, sigma_c=sigma_c, sigma_s=sigma_s_mm,
                                   iterations=iterations, fixed=fixed, pairs=pairs,
