@@ -11,10 +11,11 @@ import numpy as np
 # Edge tables, edge reports and components of the most recently seen face arrays, by
 # content digest. A pipeline asks for the same mesh's edges in many steps
 # (largest_component, fill_holes, distance, trimming, stitch: 18 tables and 6 reports for
-# the volume pipeline, 1.8 s at 2 x 300k faces); four entries cover the two surfaces and
-# their trimmed versions, about 20 MB each at 300k faces.
+# the volume pipeline, 1.8 s at 2 x 300k faces), mostly for the two surfaces it is working
+# on; two entries keep that reuse (volume pipeline, 2 x 300k: same time as four) and
+# 20-30 MB less at the peak (each is about 20 MB at 300k faces, 35 MB for a stitched 600k).
 _REMEMBERED: OrderedDict = OrderedDict()
-_REMEMBERED_MESHES = 4
+_REMEMBERED_MESHES = 2
 
 
 def remembered(faces: np.ndarray, what: str, compute):
