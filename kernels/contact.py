@@ -190,6 +190,8 @@ class ContactRegion:
     full_faces, clipped_faces : int
         Faces counted whole, and faces cut along an iso-line (or decided whole by the
         per-triangle rule, for ``method="triangle"``).
+    surface_area : float
+        Area of all the faces given (masked or not), mm^2: the contact fraction's denominator.
     """
 
     face_area: np.ndarray
@@ -199,6 +201,7 @@ class ContactRegion:
     max_overlap: float
     full_faces: int
     clipped_faces: int
+    surface_area: float
 
 
 def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, method="clip",
@@ -266,7 +269,7 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
         counted_depth = np.where(past[counted], 0.0, np.maximum(depth[counted], 0.0))
         overlap_sum = float((weight * counted_depth.mean(axis=1)).sum())
         max_overlap = float(np.max(counted_depth, initial=0.0))
-        return _region(face_area, centroid_sum, overlap_sum, max_overlap, 0, int(counted.sum()))
+        return _region(face_area, centroid_sum, overlap_sum, max_overlap, 0, int(counted.sum()), area)
 
     inside = face_mask & shallow_enough.all(axis=1) & near_enough.all(axis=1) & ~past.any(axis=1)
     # Fully inside faces are exact as they are, unless the overlap starts inside them
@@ -300,14 +303,15 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
         overlapping = polygons.clip(polygons.feature(_DEPTH))
         overlap_sum += float(overlapping.integrals(_DEPTH).sum())
         max_overlap = max(max_overlap, float(np.max(overlapping.max_feature(_DEPTH), initial=0.0)))
-    return _region(face_area, centroid_sum, overlap_sum, max_overlap, int(full.sum()), len(partial))
+    return _region(face_area, centroid_sum, overlap_sum, max_overlap, int(full.sum()), len(partial), area)
 
 
-def _region(face_area, centroid_sum, overlap_sum, max_overlap, full_faces, clipped_faces) -> ContactRegion:
+def _region(face_area, centroid_sum, overlap_sum, max_overlap, full_faces, clipped_faces, area) -> ContactRegion:
     total = float(face_area.sum())
     centroid = np.asarray(centroid_sum, dtype=np.float64) / total if total > 0 else np.full(3, np.nan)
     mean_overlap = overlap_sum / total if total > 0 else float("nan")
-    return ContactRegion(face_area, total, centroid, mean_overlap, max(max_overlap, 0.0), full_faces, clipped_faces)
+    return ContactRegion(face_area, total, centroid, mean_overlap, max(max_overlap, 0.0), full_faces, clipped_faces,
+                         float(area.sum()))
 
 
 def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_gap, caster=None) -> np.ndarray:
@@ -527,7 +531,7 @@ def _one_side(ctx, role, mesh, faces, mask, other, other_faces, other_mask, othe
     result = measure_contact(mesh.vertices, faces, opposite, eps1=eps1_mm, eps2=eps2_mm, method=method,
                              face_mask_a=None if mask.all() else mask)
     region = result.region
-    total_area = float(triangle_areas(mesh.vertices, faces).sum())
+    total_area = region.surface_area
     fraction = 100.0 * region.area / total_area
     finite = np.isfinite(result.gap)
     if not finite.any():
