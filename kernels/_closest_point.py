@@ -282,7 +282,7 @@ class TriangleMeshIndex:
 
     @cached_property
     def _used_vertices(self):
-        return np.unique(self.faces)
+        return np.flatnonzero(np.bincount(self.faces.ravel(), minlength=len(self.vertices)))
 
     @cached_property
     def _vertex_tree(self):
