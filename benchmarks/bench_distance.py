@@ -42,7 +42,7 @@ import trimesh
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from _common import Report  # benchmarks/ is on sys.path when run as a script
+from _common import Report  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 from cartpipe.synth import SpecimenParams, generate_specimen  # noqa: E402
 from kernels._closest_point import TriangleMeshIndex  # noqa: E402
 

@@ -205,13 +205,13 @@ def study_type1(args) -> int:
     results = {"precision_index": _xyz(result.index), "uncertainty": _xyz(uncertainty),
                "dof": {"value": result.dof, "unit": "1"}, "points": len(reference), "sets": len(points),
                **_factor_entry(factor, args)}
-    pairs = [{"sets": [args.sets[k], args.sets[l]], "difference_sd": _xyz(sd)}
-             for (k, l), sd in zip(result.pairs, result.pair_sd)]
+    pairs = [{"sets": [args.sets[i], args.sets[j]], "difference_sd": _xyz(sd)}
+             for (i, j), sd in zip(result.pairs, result.pair_sd)]
     inputs = [_input("set", path) for path in args.sets]
     document = _document("type1", args, inputs, results, pairs=pairs,
                          method="pairwise differences of N sets of the same points (eq. 12); "
                                 "s_i^2 = sum of pair variances / (N (N - 1)) (eq. 13); dof (n - 1)(N - 1)")
-    rows = [[f"{k + 1}-{l + 1}", *(_um(v) for v in sd)] for (k, l), sd in zip(result.pairs, result.pair_sd)]
+    rows = [[f"{i + 1}-{j + 1}", *(_um(v) for v in sd)] for (i, j), sd in zip(result.pairs, result.pair_sd)]
     rows.append(["index", *(_um(v) for v in result.index)])
     rows.append([f"U {_percent(args.coverage)}", *(_um(v) for v in uncertainty)])
     title = _title(document,
@@ -267,9 +267,9 @@ def study_type2(args) -> int:
                                 "(eq. 12, footnote); s_i^2 = sum of pair variances / (N (N - 1)) (eq. 13), dof "
                                 "(n - 1)(N - 1) with n the mean number of compared vertices per pair; node index: "
                                 "fit of the squared deviations against the corner weights of the tip")
-    rows = [[f"{k + 1}-{l + 1}", str(p["points"]), _um(p["mean_deviation"]["value"]),
+    rows = [[f"{i + 1}-{j + 1}", str(p["points"]), _um(p["mean_deviation"]["value"]),
              *(_um(v) for v in p["deviation_sd"]["value"].values())]
-            for (k, l), p in zip(zip(*np.triu_indices(n_scans, 1)), pairs)]
+            for (i, j), p in zip(zip(*np.triu_indices(n_scans, 1)), pairs)]
     rows.append(["index", "", "", *(_um(v) for v in index)])
     rows.append([f"U {_percent(args.coverage)}", "", "", *(_um(v) for v in uncertainty[:4])])
     header = ["pair", "points", "mean", "x", "y", "z", "normal"]
@@ -437,25 +437,25 @@ def _pair_deviations(scans, args, warnings):
     """
     from kernels import precision_stats as stats
 
-    # Scan 1 is never a target (pairs run k < l).
+    # Scan 1 is never a target (pairs run i < j).
     targets = [None] + [stats.deviation_index(*scan, method=args.method) for scan in scans[1:]]
     pairs, variances, deviations, weights = [], [], [], []
-    for k, l in zip(*np.triu_indices(len(scans), 1)):
-        found = stats.surface_deviation(*scans[k], *scans[l], method=args.method, max_distance=args.max_mm,
-                                        target_index=targets[l])
+    for i, j in zip(*np.triu_indices(len(scans), 1)):
+        found = stats.surface_deviation(*scans[i], *scans[j], method=args.method, max_distance=args.max_mm,
+                                        target_index=targets[j])
         valid = found.valid
         if valid.sum() < 3:
-            raise UserError(f"{args.scans[k]} and {args.scans[l]}: the scans do not overlap "
+            raise UserError(f"{args.scans[i]} and {args.scans[j]}: the scans do not overlap "
                             f"({valid.sum()} of {len(valid)} vertices within {args.max_mm:g} mm)",
                             hint="check the targets and --units, or raise --max-mm")
         if valid.mean() < _LOW_OVERLAP:
-            warnings.append(f"{args.scans[k]} -> {args.scans[l]}: only {valid.mean():.0%} of the vertices "
+            warnings.append(f"{args.scans[i]} -> {args.scans[j]}: only {valid.mean():.0%} of the vertices "
                             "overlap the other scan")
         components = np.column_stack([found.vector[valid], found.distance[valid]])
         variances.append(np.var(components, axis=0, ddof=1))
         deviations.append(found.distance[valid])
         weights.append(found.corner_weight_square[valid])
-        pairs.append({"scans": [args.scans[k], args.scans[l]], "points": int(valid.sum()),
+        pairs.append({"scans": [args.scans[i], args.scans[j]], "points": int(valid.sum()),
                       "excluded_far": found.excluded_far, "excluded_rim": found.excluded_rim,
                       "mean_deviation": _mm(components[:, 3].mean()),
                       "deviation_sd": _named(np.sqrt(variances[-1]), XYZ + ("normal",))})

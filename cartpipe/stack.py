@@ -77,7 +77,7 @@ class Stack:
             if missing:
                 raise StackError(
                     f"{port.name} mesh {mesh.label!r} has no vertex field {', '.join(map(repr, missing))}",
-                    hint=f"run a kernel that adds it first (e.g. `distance` adds 'distance')",
+                    hint="run a kernel that adds it first (e.g. `distance` adds 'distance')",
                 )
         scalar_positions = []
         for port in scalar_ports:

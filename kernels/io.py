@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.meshio import file_sha256, read_mesh, write_mesh
+from cartpipe.meshio import read_mesh, write_mesh
 from cartpipe.values import Mesh
 
 SCALE_TO_MM = {"mm": 1.0, "m": 1000.0}

@@ -295,7 +295,7 @@ def pairwise_precision(measurements) -> PairwisePrecision:
     if n_sets < 2 or n_points < 2:
         raise ValueError(f"need at least 2 sets of at least 2 points, got {n_sets} sets of {n_points}")
     pairs = np.column_stack(np.triu_indices(n_sets, 1))
-    variances = np.array([np.var(measurements[k] - measurements[l], axis=0, ddof=1) for k, l in pairs])
+    variances = np.array([np.var(measurements[i] - measurements[j], axis=0, ddof=1) for i, j in pairs])
     return PairwisePrecision(precision_index(variances, n_sets), precision_dof(n_points, n_sets), pairs,
                              np.sqrt(variances))
 

@@ -81,7 +81,6 @@ def test_all_errors_are_reported_not_just_the_first(tmp_path):
 
 def test_missing_field_is_a_type_mismatch(tmp_path):
     from cartpipe import Input, kernel
-    from cartpipe.registry import Registry
 
     registry = default_registry()
     if "needs_distance" not in registry:

@@ -1,6 +1,5 @@
 """dup, swap, drop, over, pick on the live stack, through the executor."""
 
-import json
 import textwrap
 
 import trimesh
