@@ -321,10 +321,9 @@ class TriangleMeshIndex:
         index : (n,) int ndarray
             Indices into the mesh's ``vertices``.
         """
-        points = np.asarray(points, dtype=np.float64)
-        order = _morton_order(points)
-        distance, index = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
-        distance[order], index[order] = self._nearest_vertices_in_order(np.ascontiguousarray(points[order]))
+        order, sorted_points = _along_the_curve(points)
+        distance, index = np.empty(len(order)), np.empty(len(order), dtype=np.int64)
+        distance[order], index[order] = self._nearest_vertices_in_order(sorted_points)
         return distance, index
 
     def _nearest_vertices_in_order(self, sorted_points):
@@ -356,9 +355,7 @@ class TriangleMeshIndex:
         -------
         ClosestPoints
         """
-        points = np.asarray(points, dtype=np.float64)
-        order = _morton_order(points)
-        sorted_points = np.ascontiguousarray(points[order])
+        order, sorted_points = _along_the_curve(points)
         _, nearest = self._nearest_vertices_in_order(sorted_points)
         best = _Best(nearest)
         vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
@@ -397,9 +394,7 @@ class TriangleMeshIndex:
         -------
         ClosestPoints
         """
-        points = np.asarray(points, dtype=np.float64)
-        order = _morton_order(points)
-        sorted_points = np.ascontiguousarray(points[order])
+        order, sorted_points = _along_the_curve(points)
         _, face, _ = self._face_tree.squared_distance(self.vertices, self.faces, sorted_points)
         nearest = self._nearest_vertices_in_order(sorted_points)[1] if with_nearest_vertex else None
         point, barycentric = closest_point_on_triangles(
@@ -425,6 +420,13 @@ def _morton_code(cells):
             x = (x | (x << np.uint64(shift))) & np.uint64(mask)
         code |= x << np.uint64(axis)
     return code
+
+
+def _along_the_curve(points):
+    """The permutation putting ``points`` in Morton order, and the points in that order (C-contiguous)."""
+    points = np.asarray(points, dtype=np.float64)
+    order = _morton_order(points)
+    return order, np.ascontiguousarray(points[order])
 
 
 def _morton_order(points):
