@@ -17,6 +17,9 @@ from kernels.volume import enclosed_volume
 # Below this |cos| between the two surfaces' vector areas, their relative orientation is
 # not decidable from the borders (e.g. two patches meeting at a right angle).
 MIN_ORIENTATION_COSINE = 0.5
+# Separate pieces dropped before stitching are warned about when they hold more than this
+# share of the surface's area (below, specks that trimming cut off; the step report has them).
+DROPPED_PIECES_WARNING_FRACTION = 1e-3
 
 
 def recursive_stitch(points_p: np.ndarray, points_r: np.ndarray) -> np.ndarray:
@@ -330,9 +333,12 @@ def _single_border(ctx, mesh: Mesh):
             dropped = int(np.count_nonzero(~keep))
             dropped_area = float(triangle_areas(mesh.vertices, faces[~keep]).sum())
             pieces = len(np.unique(labels[~keep]))
-            ctx.warn(f"{mesh.label} has {len(loops)} borders: stitching the longest "
-                     f"({lengths.max():.1f} mm) and dropping {pieces} separate piece(s) of "
-                     f"{dropped} faces ({dropped_area:.3g} mm^2)")
+            message = (f"{mesh.label} has {len(loops)} borders: stitching the longest ({lengths.max():.1f} mm) "
+                       f"and dropping {pieces} separate piece(s) of {dropped} faces ({dropped_area:.3g} mm^2)")
+            if dropped_area > DROPPED_PIECES_WARNING_FRACTION * float(triangle_areas(mesh.vertices, faces).sum()):
+                ctx.warn(message)
+            else:
+                ctx.log(message)
             facts.update(pieces_dropped=pieces, faces_dropped=dropped, area_dropped_mm2=dropped_area)
             mesh = mesh.submesh(keep, step="stitch: piece inside the longest border")
             loops = _borders(mesh)
@@ -368,8 +374,9 @@ def stitch(ctx, cartilage, bone):
 
     Each surface must be a disk: one border. Faces hanging on by a single border vertex
     (where the border touches itself) are dropped. When a surface has several borders
-    the longest is used and separate pieces are dropped, with a warning; holes inside
-    the border are refused, since the result would not be closed (fill them first).
+    the longest is used and separate pieces are dropped (counted in the step report, and
+    warned about when they hold more than 0.1 % of the surface's area: smaller ones are
+    specks that trimming cut off); holes inside the border are refused, since the result would not be closed (fill them first).
     The orientation is checked rather than assumed: the bone is flipped only if both
     surfaces face the same way, and all normals are reversed if the volume comes out
     negative (both with a warning). The result must be a closed, consistently oriented

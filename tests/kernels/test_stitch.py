@@ -222,6 +222,19 @@ def test_loose_piece_is_dropped_with_a_warning_and_areas_exclude_it(ctx):
     assert enclosed_volume(closed.vertices, closed.faces) == pytest.approx(16.0)
 
 
+def test_a_speck_is_dropped_without_a_warning(ctx):
+    # 0.005 mm^2 beside a 16 mm^2 surface: below 0.1 % of its area, only the report has it.
+    cartilage = grid_patch(n=8, size=4.0, z=1.0, label="cartilage")
+    speck = grid_patch(n=1, size=0.05, z=3.0)
+    with_speck = Mesh.from_arrays(np.r_[cartilage.vertices, speck.vertices],
+                                  np.r_[cartilage.faces, speck.faces + cartilage.n_vertices], label="cartilage")
+    bone = grid_patch(n=6, size=4.0, z=0.0, label="bone")
+    _, cartilage_area, _ = stitch(ctx, with_speck, bone)
+    assert cartilage_area == pytest.approx(16.0)
+    assert ctx.report["cartilage_pieces_dropped"] == 1 and ctx.report["cartilage_area_dropped_mm2"] < 0.01
+    assert not ctx.warnings
+
+
 def test_triangle_hanging_on_one_border_vertex_is_dropped(ctx):
     cartilage = grid_patch(n=4, size=4.0, z=1.0, label="cartilage")
     corner = int(np.flatnonzero((cartilage.vertices[:, :2] == [4.0, 4.0]).all(axis=1))[0])
