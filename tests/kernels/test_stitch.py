@@ -209,30 +209,21 @@ def test_both_surfaces_inverted_are_turned_outwards(ctx):
     assert any("inward normals" in w for w in ctx.warnings)
 
 
-def test_loose_piece_is_dropped_with_a_warning_and_areas_exclude_it(ctx):
+@pytest.mark.parametrize("piece_size, warned", [(0.5, True), (0.05, False)])
+def test_a_loose_piece_is_dropped_and_warned_about_above_a_tenth_of_a_percent(ctx, piece_size, warned):
+    # 0.25 mm^2 beside a 16 mm^2 surface is 1.6 % of it: warned; 0.0025 mm^2 is a speck
+    # below 0.1 %, counted in the report only. The areas exclude the piece either way.
     cartilage = grid_patch(n=8, size=4.0, z=1.0, label="cartilage")
-    island = grid_patch(n=1, size=0.5, z=3.0)
-    with_island = Mesh.from_arrays(np.r_[cartilage.vertices, island.vertices],
-                                   np.r_[cartilage.faces, island.faces + cartilage.n_vertices], label="cartilage")
+    piece = grid_patch(n=1, size=piece_size, z=3.0)
+    with_piece = Mesh.from_arrays(np.r_[cartilage.vertices, piece.vertices],
+                                  np.r_[cartilage.faces, piece.faces + cartilage.n_vertices], label="cartilage")
     bone = grid_patch(n=6, size=4.0, z=0.0, label="bone")
-    closed, cartilage_area, _ = stitch(ctx, with_island, bone)
+    closed, cartilage_area, _ = stitch(ctx, with_piece, bone)
     assert cartilage_area == pytest.approx(16.0)
     assert ctx.report["cartilage_pieces_dropped"] == 1 and ctx.report["cartilage_faces_dropped"] == 2
-    assert any("2 borders" in w for w in ctx.warnings)
+    assert ctx.report["cartilage_area_dropped_mm2"] == pytest.approx(piece_size ** 2)
+    assert any("2 borders" in w for w in ctx.warnings) == warned
     assert enclosed_volume(closed.vertices, closed.faces) == pytest.approx(16.0)
-
-
-def test_a_speck_is_dropped_without_a_warning(ctx):
-    # 0.005 mm^2 beside a 16 mm^2 surface: below 0.1 % of its area, only the report has it.
-    cartilage = grid_patch(n=8, size=4.0, z=1.0, label="cartilage")
-    speck = grid_patch(n=1, size=0.05, z=3.0)
-    with_speck = Mesh.from_arrays(np.r_[cartilage.vertices, speck.vertices],
-                                  np.r_[cartilage.faces, speck.faces + cartilage.n_vertices], label="cartilage")
-    bone = grid_patch(n=6, size=4.0, z=0.0, label="bone")
-    _, cartilage_area, _ = stitch(ctx, with_speck, bone)
-    assert cartilage_area == pytest.approx(16.0)
-    assert ctx.report["cartilage_pieces_dropped"] == 1 and ctx.report["cartilage_area_dropped_mm2"] < 0.01
-    assert not ctx.warnings
 
 
 def test_triangle_hanging_on_one_border_vertex_is_dropped(ctx):
