@@ -28,6 +28,7 @@ from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
+from kernels._closest_point import TriangleMeshIndex
 from kernels._topology import edge_report
 from kernels.contact import OpposingSurface, contact, measure_contact
 from kernels.denoise import denoise
@@ -43,8 +44,9 @@ def stage_rows(a, b, repeat):
     rows.append(("edge facts of B (border, winding; integer keys)", t))
     t, surface = best_of(repeat, lambda: OpposingSurface(b.vertices, b.faces, edges))
     rows.append(("closest-point index of B (TriangleMeshIndex)", t))
-    t, found = best_of(repeat, lambda: surface.index.exact(a.vertices))
-    rows.append(("  exact closest points of A's vertices (TriangleMeshIndex.exact: libigl AABB)", t))
+    t, found = best_of(repeat, lambda: TriangleMeshIndex(b.vertices, b.faces).exact(a.vertices,
+                                                                                   with_nearest_vertex=False))
+    rows.append(("  closest points of A's vertices on B (fcpw BVH over B built, then queried)", t))
     t, _ = best_of(repeat, lambda: closest_on_boundary(surface.faces, len(surface.vertices), found.face,
                                                          found.barycentric))
     rows.append(("  closest point on B's border? (distance.closest_on_boundary)", t))

@@ -9,8 +9,9 @@ thickness). Two layers:
   an edge or the face, then project).
 * :class:`TriangleMeshIndex`: spatial indices over one mesh, built once and queried many
   times, with the Grabner et al. (2007, Section 3.4) nearest-vertex method
-  (:meth:`~TriangleMeshIndex.paper`, vectorized numpy) and the true minimum over all
-  triangles (:meth:`~TriangleMeshIndex.exact`, libigl's AABB tree).
+  (:meth:`~TriangleMeshIndex.paper`, vectorized numpy) and the minimum over all
+  triangles (:meth:`~TriangleMeshIndex.exact`: fcpw's bounding volume hierarchy picks
+  the face, the point on it is computed here in float64).
 
 Examples
 --------
@@ -27,9 +28,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import igl
+import fcpw
 import numpy as np
+from scipy.spatial import cKDTree
 
+#: Bound of :meth:`TriangleMeshIndex.exact`'s float32 face search: a face nearer than the
+#: one found is nearer by at most this times (half extent of the mesh + the distance).
+#: 2**-19: float32 rounding (2**-24) of the point and of the corners, and of the distance
+#: arithmetic, with room to spare.
+FLOAT32_SEARCH_SLACK = 2.0 ** -19
 # Candidate pairs evaluated at once: small enough for the temporaries to stay in cache.
 PAIR_BUDGET = 1 << 15
 # A triangle whose squared sine at corner a is at most this is treated as degenerate: its
@@ -248,16 +255,73 @@ def _batches(sizes, budget):
     return zip(bounds[:-1], bounds[1:])
 
 
+class _FaceSearch:
+    """The face holding the closest point, over all faces: fcpw's BVH, in float32.
+
+    fcpw (Sawhney, "Fastest Closest Points in the West") builds its vectorized bounding
+    volume hierarchy 3x faster than libigl's AABB tree (0.07-0.1 s against 0.3 s at 300k
+    faces) and answers 150k queries 1.5x faster. It works in float32, so coordinates are
+    taken relative to the centre of the mesh's bounding box; the face it picks is then
+    the closest up to float32 rounding: another face can be nearer by at most
+    :data:`FLOAT32_SEARCH_SLACK` times (the mesh's half extent + the distance), 1e-4 mm
+    at 50 mm; measured at most 5e-7 mm on 300k-face specimens, at near ties of adjacent
+    faces.
+
+    Faces whose three corners coincide in float32 are points, which fcpw's triangle test
+    cannot measure (it returns wrong faces); they are answered by a k-d tree instead.
+    """
+
+    def __init__(self, vertices, faces):
+        self.vertices, self.faces = vertices, faces
+        self.centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+        shifted = (vertices - self.centre).astype(np.float32)
+        point_like = np.ones(len(faces), dtype=bool)
+        for coordinate in shifted.T:  # one coordinate at a time: 5x faster than comparing (m, 3, 3) corners
+            first = coordinate[faces[:, 0]]
+            point_like &= (first == coordinate[faces[:, 1]]) & (first == coordinate[faces[:, 2]])
+        self.point_faces = np.flatnonzero(point_like)
+        self.triangle_faces = np.flatnonzero(~point_like) if len(self.point_faces) else np.arange(len(faces))
+        self.scene = None
+        if len(self.triangle_faces):
+            self.scene = fcpw.scene_3D()
+            self.scene.set_object_count(1)
+            self.scene.set_object_vertices(np.asfortranarray(shifted), 0)
+            triangles = faces[self.triangle_faces] if len(self.point_faces) else faces
+            self.scene.set_object_triangles(np.asfortranarray(triangles, dtype=np.int32), 0)
+            self.scene.build(fcpw.aggregate_type.bvh_longest_axis_center, True)
+        self.point_tree = cKDTree(vertices[faces[self.point_faces, 0]]) if len(self.point_faces) else None
+
+    def nearest_faces(self, points):
+        """Index of the face nearest to every point ((n, 3) float64 array)."""
+        face = np.zeros(len(points), dtype=np.int64)
+        if self.scene is not None:
+            found = fcpw.interaction_3D_list()
+            self.scene.find_closest_points(np.asfortranarray(points - self.centre, dtype=np.float32),
+                                           np.full(len(points), np.inf, dtype=np.float32), found)
+            local = np.fromiter((hit.primitive_index for hit in found), dtype=np.int64, count=len(points))
+            if (local < 0).any():
+                raise ValueError("the closest-point search failed for some points (are they finite?)")
+            face = self.triangle_faces[local]
+        if self.point_tree is not None:
+            distance, nearest = self.point_tree.query(points)
+            closer = np.ones(len(points), dtype=bool)
+            if self.scene is not None:
+                on_face, _ = closest_point_on_triangles(points, *(self.vertices[self.faces[face, i]] for i in range(3)))
+                closer = distance < np.linalg.norm(on_face - points, axis=1)
+            face[closer] = self.point_faces[nearest[closer]]
+        return face
+
+
 class TriangleMeshIndex:
     """Spatial indices over one triangle mesh for nearest-vertex and closest-point queries.
 
-    Build once per mesh and query as often as needed: libigl's axis-aligned bounding-box
-    trees (``igl.AABB``, C++, multithreaded), each built on first use: one over the
-    vertices, for the nearest vertex and the paper's method, and one over the triangles,
-    whose branch-and-bound search returns the true closest point over all triangles.
-    Query points are processed in Morton (Z-curve) order, so consecutive queries descend
-    the same branches (25 % faster than file order at 300k points, 2.5x faster than
-    random order); results come back in the caller's order.
+    Build once per mesh and query as often as needed; each index is built on first use:
+    fcpw's bounding volume hierarchy over the triangles, whose branch-and-bound search
+    finds the face of the closest point over all triangles (:class:`_FaceSearch`), and
+    libigl's AABB tree (``igl.AABB``) over the vertices, for the nearest vertex and the
+    paper's method. Query points are processed in Morton (Z-curve) order, so
+    consecutive queries descend the same branches (25 % faster than file order at 300k
+    points, 2.5x faster than random order); results come back in the caller's order.
 
     Parameters
     ----------
@@ -286,7 +350,11 @@ class TriangleMeshIndex:
 
     @cached_property
     def _vertex_tree(self):
-        # The vertices as point elements of a second AABB tree: from points a few mm off a
+        # Imported here: libigl's import takes 0.27 s, paid only by the kernels that need
+        # nearest vertices (the distance kernel, the paper's method).
+        import igl
+
+        # The vertices as point elements of an AABB tree: from points a few mm off a
         # dense surface it finds the nearest vertex 4x faster than scipy's cKDTree (0.3 s
         # against 1.2 s for 150k points at 300k faces), whose leaves all lie in the surface.
         elements = np.ascontiguousarray(self._used_vertices[:, None])
@@ -295,10 +363,8 @@ class TriangleMeshIndex:
         return tree, elements
 
     @cached_property
-    def _face_tree(self):
-        tree = igl.AABB()
-        tree.init(self.vertices, self.faces)
-        return tree
+    def _face_search(self):
+        return _FaceSearch(self.vertices, self.faces)
 
     @cached_property
     def _faces_around_vertices(self):
@@ -371,17 +437,18 @@ class TriangleMeshIndex:
             best.offer(point_ids, _dot(offset, offset), face, v, w)
         point = self._triangles.take(best.face).point(best.v, best.w).T
         barycentric = np.column_stack([1.0 - best.v - best.w, best.v, best.w])
-        return _found(sorted_points, point, best.face, barycentric, nearest).take(np.argsort(order))
+        return _found(sorted_points, point, best.face, barycentric, nearest).take(_inverse(order))
 
     def exact(self, points, with_nearest_vertex=True) -> ClosestPoints:
-        """The true closest point over all triangles, for every point.
+        """The closest point over all triangles, for every point.
 
-        libigl's AABB tree search (``igl.AABB.squared_distance``) finds the face; the
-        point and its barycentric weights on that face are then recomputed here with
-        :func:`closest_point_on_triangles`, so that ``distance``, ``point`` and
+        fcpw's bounding volume hierarchy finds the face (:class:`_FaceSearch`); the
+        point and its barycentric weights on that face are computed here in float64
+        with :func:`closest_point_on_triangles`, so that ``distance``, ``point`` and
         ``barycentric`` agree exactly with each other and with :meth:`paper` where both
-        choose the same face. Agrees with a brute-force minimum over all triangles to
-        1e-12 mm on the test specimens.
+        choose the same face. The face search runs in float32: at a near tie another
+        face may be nearer by float32 rounding of the coordinates (see :class:`_FaceSearch`;
+        measured: at most 5e-7 mm from libigl's float64 search, at 0.7 % of 150k points).
 
         Parameters
         ----------
@@ -395,11 +462,18 @@ class TriangleMeshIndex:
         ClosestPoints
         """
         order, sorted_points = _along_the_curve(points)
-        _, face, _ = self._face_tree.squared_distance(self.vertices, self.faces, sorted_points)
+        face = self._face_search.nearest_faces(sorted_points)
         nearest = self._nearest_vertices_in_order(sorted_points)[1] if with_nearest_vertex else None
         point, barycentric = closest_point_on_triangles(
             sorted_points, *(self.vertices[self.faces[face, i]] for i in range(3)))
-        return _found(sorted_points, point, face, barycentric, nearest).take(np.argsort(order))
+        return _found(sorted_points, point, face, barycentric, nearest).take(_inverse(order))
+
+
+def _inverse(order):
+    """The inverse of a permutation (a scatter: 10x faster than argsort at 150k)."""
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(len(order))
+    return inverse
 
 
 def _found(points, point, face, barycentric, nearest_vertex) -> ClosestPoints:

@@ -5,16 +5,18 @@ from __future__ import annotations
 import numpy as np
 
 from kernels._topology import directed_edges
-from kernels.area import triangle_areas
+from kernels.area import normal_lengths, triangle_areas, triangle_normals
 
 
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.ndarray | None = None) -> np.ndarray:
     """Unit vertex normals: the area-weighted mean of the adjacent face normals.
 
     Parameters
     ----------
     vertices : (n, 3) float ndarray
     faces : (m, 3) int ndarray
+    face_normals : (m, 3) float ndarray, optional
+        :func:`kernels.area.triangle_normals` of ``faces``, when the caller has them.
 
     Returns
     -------
@@ -27,13 +29,12 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     >>> vertex_normals(v, np.array([[0, 1, 2]]))[0].tolist()
     [0.0, 0.0, 1.0]
     """
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
     # |cross| is twice the face area, so summing raw cross products weights by area.
-    face_normals = np.cross(b - a, c - a)
+    face_normals = triangle_normals(vertices, faces) if face_normals is None else face_normals
     corner_vertex = faces.ravel()
     normals = np.stack([np.bincount(corner_vertex, weights=np.repeat(face_normals[:, axis], 3),
                                     minlength=len(vertices)) for axis in range(3)], axis=1)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    length = normal_lengths(normals)[:, None]
     return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
 

@@ -170,9 +170,16 @@ def boundary_edge_mask(faces: np.ndarray) -> np.ndarray:
     return edge_report(faces).boundary_edge
 
 
-def boundary_vertex_mask(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """(n,) bool: vertices that lie on at least one boundary edge."""
-    directed = directed_edges(faces)
+def boundary_vertex_mask(faces: np.ndarray, n_vertices: int, edges: EdgeReport | None = None) -> np.ndarray:
+    """(n,) bool: vertices that lie on at least one boundary edge.
+
+    ``edges``: the :func:`edge_report` of ``faces``, when the caller has it.
+    """
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    on_boundary = (edges or edge_report(faces)).boundary_edge.reshape(3, -1)
     mask = np.zeros(n_vertices, dtype=bool)
-    mask[directed[boundary_edge_mask(faces)].ravel()] = True
+    # Directed edge k of a face runs from its corner k to corner k + 1 (directed_edges' order).
+    for k in range(3):
+        mask[faces[on_boundary[k], k]] = True
+        mask[faces[on_boundary[k], (k + 1) % 3]] = True
     return mask

@@ -21,7 +21,7 @@ from kernels._closest_point import ClosestPoints, TriangleMeshIndex
 from kernels._contact_clip import ConvexPolygons
 from kernels._raycast import RayCaster
 from kernels._topology import EdgeReport, directed_edges, edge_report
-from kernels.area import triangle_areas
+from kernels.area import normal_lengths, triangle_areas, triangle_normals
 from kernels.distance import closest_on_boundary
 from kernels._geometry import vertex_normals
 from kernels.volume import enclosed_volume
@@ -55,9 +55,11 @@ class OpposingSurface:
         self.faces = np.asarray(faces, dtype=np.int64)
         self.index = TriangleMeshIndex(self.vertices, self.faces)
         self.edges = edges or edge_report(self.faces)
-        a, b, c = (self.vertices[self.faces[:, i]] for i in range(3))
-        self.face_normals = np.cross(b - a, c - a)
         self._border_index = None
+
+    def face_normals(self, face) -> np.ndarray:
+        """Normals (twice the area long) of the faces ``face``: asked for the few it needs, not all."""
+        return triangle_normals(self.vertices, self.faces[face])
 
     def border_index(self) -> TriangleMeshIndex:
         """Closest-point index of the border polyline (its segments as degenerate triangles)."""
@@ -118,7 +120,8 @@ def signed_gap(points, normals, surface: OpposingSurface) -> SignedGap:
     closest = surface.index.exact(points, with_nearest_vertex=False)
     ahead = np.einsum("ij,ij->i", closest.point - points, normals)
     gap = np.where(ahead < 0, -closest.distance, closest.distance)
-    on_border = closest_on_boundary(surface.faces, len(surface.vertices), closest.face, closest.barycentric)
+    on_border = closest_on_boundary(surface.faces, len(surface.vertices), closest.face, closest.barycentric,
+                                    edges=surface.edges)
     return SignedGap(gap, on_border, closest)
 
 
@@ -161,7 +164,7 @@ def across_border(points, normals, gap: SignedGap, surface: OpposingSurface):
     if (~past).any():
         margin[~past] = surface.border_index().exact(gap.closest.point[~past], with_nearest_vertex=False).distance
     if past.any():
-        normal = surface.face_normals[gap.closest.face[past]]
+        normal = surface.face_normals(gap.closest.face[past])
         normal = normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), np.finfo(float).tiny)
         normal *= -np.sign(np.einsum("ij,ij->i", normal, normals[past]))[:, None]
         offset = points[past] - gap.closest.point[past]
@@ -205,7 +208,7 @@ class ContactRegion:
 
 
 def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, method="clip",
-                   face_mask=None) -> ContactRegion:
+                   face_mask=None, face_areas=None) -> ContactRegion:
     """Area, centroid and overlap of the region of A where ``-eps2 < gap < eps1``, inside B's border.
 
     Parameters
@@ -230,6 +233,8 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
         gap range meets ``(-eps2, eps1)`` and not all its corners are past B's border.
     face_mask : (m,) bool ndarray, optional
         Faces that take part (default all).
+    face_areas : (m,) float ndarray, optional
+        :func:`kernels.area.triangle_areas` of ``faces``, when the caller has them.
 
     Returns
     -------
@@ -250,50 +255,42 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     faces = np.asarray(faces, dtype=np.int64)
     face_mask = np.ones(len(faces), dtype=bool) if face_mask is None else np.asarray(face_mask, dtype=bool)
-    depth = -np.asarray(gap, dtype=np.float64)[faces]
+    depth = -np.asarray(gap, dtype=np.float64)
     past = np.zeros(len(vertices), dtype=bool) if past is None else np.asarray(past, dtype=bool)
-    past = past[faces]
-    corner_positions = vertices[faces]
-    area = triangle_areas(vertices, faces)
-    shallow_enough, near_enough = depth < eps2, depth > -eps1
+    area = triangle_areas(vertices, faces) if face_areas is None else np.asarray(face_areas, dtype=np.float64)
     face_area = np.zeros(len(faces))
-
     if method == "triangle":
-        # The gap range is taken over the corners inside B's border: past it there is no gap.
-        counted = (face_mask & ~past.all(axis=1) & (shallow_enough & ~past).any(axis=1)
-                   & (near_enough & ~past).any(axis=1))
-        face_area[counted] = area[counted]
-        weight = area[counted]
-        centroid_sum = (weight[:, None] * corner_positions[counted].mean(axis=1)).sum(axis=0)
-        # Corners past B's border have no meaningful gap: they add no overlap.
-        counted_depth = np.where(past[counted], 0.0, np.maximum(depth[counted], 0.0))
-        overlap_sum = float((weight * counted_depth.mean(axis=1)).sum())
-        max_overlap = float(np.max(counted_depth, initial=0.0))
-        return _region(face_area, centroid_sum, overlap_sum, max_overlap, 0, int(counted.sum()), area)
+        return _whole_triangles(vertices, faces, depth[faces], past[faces], area, face_mask, eps1, eps2)
 
-    inside = face_mask & shallow_enough.all(axis=1) & near_enough.all(axis=1) & ~past.any(axis=1)
+    # Per corner, as 1-D arrays: reductions over the short axis of an (m, 3) array are 3x slower.
+    corner_depth = [depth[faces[:, k]] for k in range(3)]
+    deepest = np.maximum(np.maximum(corner_depth[0], corner_depth[1]), corner_depth[2])
+    shallowest = np.minimum(np.minimum(corner_depth[0], corner_depth[1]), corner_depth[2])
+    corners_past = corners_flagged(past, faces)
+    inside = face_mask & (deepest < eps2) & (shallowest > -eps1) & (corners_past == 0)
     # Fully inside faces are exact as they are, unless the overlap starts inside them
     # (its integral needs the cut at gap = 0).
-    full = inside & ((depth >= 0).all(axis=1) | (depth <= 0).all(axis=1))
-    outside = ~face_mask | ~shallow_enough.any(axis=1) | ~near_enough.any(axis=1) | past.all(axis=1)
+    full = inside & ((shallowest >= 0) | (deepest <= 0))
+    outside = ~face_mask | (shallowest >= eps2) | (deepest <= -eps1) | (corners_past == 3)
     partial = np.flatnonzero(~full & ~outside)
 
     face_area[full] = area[full]
     weight = area[full]
-    centroid_sum = (weight[:, None] * corner_positions[full].mean(axis=1)).sum(axis=0)
-    overlap_sum = float((weight * np.maximum(depth[full], 0.0).mean(axis=1)).sum())
-    max_overlap = float(np.max(depth[full], initial=0.0))
+    full_faces = faces[full]
+    centroid_sum = weight @ (vertices[full_faces[:, 0]] + vertices[full_faces[:, 1]] + vertices[full_faces[:, 2]]) / 3
+    overlap_sum = float(weight @ sum(np.maximum(d[full], 0.0) for d in corner_depth) / 3)
+    max_overlap = float(np.max(deepest[full], initial=0.0))
 
     if len(partial):
         # Faces that the border does not cross get a constant positive margin: no cut.
-        border_crossed = past[partial].any(axis=1)
+        border_crossed = corners_past[partial] > 0
         corner_margin = np.ones((len(partial), 3))
         if border_crossed.any():
             if margin is None:
                 raise ValueError("triangles cross B's border: their corners need a margin")
             corner_margin[border_crossed] = np.asarray(margin, dtype=np.float64)[faces[partial[border_crossed]]]
-        features = np.stack([depth[partial], corner_margin], axis=2)
-        polygons = ConvexPolygons.from_triangles(corner_positions[partial], features)
+        features = np.stack([depth[faces[partial]], corner_margin], axis=2)
+        polygons = ConvexPolygons.from_triangles(vertices[faces[partial]], features)
         polygons = polygons.clip(eps2 - polygons.feature(_DEPTH))
         polygons = polygons.clip(eps1 + polygons.feature(_DEPTH))
         polygons = polygons.clip(polygons.feature(_MARGIN))
@@ -304,6 +301,35 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
         overlap_sum += float(overlapping.integrals(_DEPTH).sum())
         max_overlap = max(max_overlap, float(np.max(overlapping.max_feature(_DEPTH), initial=0.0)))
     return _region(face_area, centroid_sum, overlap_sum, max_overlap, int(full.sum()), len(partial), area)
+
+
+def _whole_triangles(vertices, faces, depth, past, area, face_mask, eps1, eps2) -> ContactRegion:
+    """Grabner's per-triangle rule (``method="triangle"`` of :func:`contact_region`); depth, past: (m, 3)."""
+    shallow_enough, near_enough = depth < eps2, depth > -eps1
+    # The gap range is taken over the corners inside B's border: past it there is no gap.
+    counted = (face_mask & ~past.all(axis=1) & (shallow_enough & ~past).any(axis=1)
+               & (near_enough & ~past).any(axis=1))
+    face_area = np.zeros(len(faces))
+    face_area[counted] = area[counted]
+    weight = area[counted]
+    centroid_sum = weight @ vertices[faces[counted]].mean(axis=1)
+    # Corners past B's border have no meaningful gap: they add no overlap.
+    counted_depth = np.where(past[counted], 0.0, np.maximum(depth[counted], 0.0))
+    overlap_sum = float((weight * counted_depth.mean(axis=1)).sum())
+    max_overlap = float(np.max(counted_depth, initial=0.0))
+    return _region(face_area, centroid_sum, overlap_sum, max_overlap, 0, int(counted.sum()), area)
+
+
+def corners_flagged(flag, faces) -> np.ndarray:
+    """How many of each face's corners carry a per-vertex ``flag`` (an (m,) uint8 array, 0-3).
+
+    Examples
+    --------
+    >>> corners_flagged(np.array([True, False, True, True]), np.array([[0, 1, 2], [1, 2, 3]])).tolist()
+    [2, 2]
+    """
+    flag = np.asarray(flag, dtype=np.uint8)
+    return flag[faces[:, 0]] + flag[faces[:, 1]] + flag[faces[:, 2]]
 
 
 def _region(face_area, centroid_sum, overlap_sum, max_overlap, full_faces, clipped_faces, area) -> ContactRegion:
@@ -445,7 +471,8 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     used[faces_a[face_mask].ravel()] = True
     rows = np.flatnonzero(used)
     started = time.perf_counter()
-    normals = vertex_normals(vertices_a, faces_a[face_mask])[rows]
+    face_normals = triangle_normals(vertices_a, faces_a)
+    normals = vertex_normals(vertices_a, faces_a[face_mask], face_normals[face_mask])[rows]
     found = signed_gap(vertices_a[rows], normals, surface_b)
     gap_found = time.perf_counter()
 
@@ -455,18 +482,19 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     past[rows] = found.past_border
     margin = np.full(len(vertices_a), np.nan)
     clip_gap = gap.copy()
-    crossed = face_mask & past[faces_a].any(axis=1) & ~past[faces_a].all(axis=1)
+    corners_past = corners_flagged(past, faces_a)
+    crossed = face_mask & (corners_past > 0) & (corners_past < 3)
     if method == "clip" and crossed.any():
         corners = np.unique(faces_a[crossed])
         local = np.searchsorted(rows, corners)
         margin[corners], clip_gap[corners] = across_border(vertices_a[corners], normals[local], found.take(local),
                                                            surface_b)
     region = contact_region(vertices_a, faces_a, clip_gap, eps1=eps1, eps2=eps2, past=past, margin=margin,
-                            method=method, face_mask=face_mask)
+                            method=method, face_mask=face_mask, face_areas=normal_lengths(face_normals) / 2.0)
 
     inside = used & ~past
     near = ~found.past_border & (np.abs(found.gap) < max(eps1, eps2))
-    opposition = np.einsum("ij,ij->i", normals[near], surface_b.face_normals[found.closest.face[near]])
+    opposition = np.einsum("ij,ij->i", normals[near], surface_b.face_normals(found.closest.face[near]))
     seconds = {"signed_gap": gap_found - started, "classify_and_clip": time.perf_counter() - gap_found}
     return ContactResult(
         region=region,

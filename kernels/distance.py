@@ -8,7 +8,7 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from kernels._closest_point import ClosestPoints, TriangleMeshIndex
-from kernels._topology import boundary_edge_mask, boundary_vertex_mask
+from kernels._topology import boundary_vertex_mask, edge_report
 
 FIELDS = ("distance", "closest_point", "closest_face", "nearest_vertex", "closest_on_boundary")
 METHODS = ("exact", "paper")
@@ -45,7 +45,7 @@ def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPo
     return TriangleMeshIndex(vertices, faces).closest_points(points, method)
 
 
-def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=BOUNDARY_TOLERANCE):
+def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=BOUNDARY_TOLERANCE, edges=None):
     """Whether each closest point lies on the boundary (an open border or hole rim) of its mesh.
 
     A closest point is on the boundary when it is on a boundary edge of its face (the
@@ -63,6 +63,8 @@ def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=
         Weights of the closest points with respect to their faces' corners.
     tolerance : float
         Relative (barycentric) tolerance.
+    edges : kernels._topology.EdgeReport, optional
+        The :func:`~kernels._topology.edge_report` of ``faces``, when the caller has it.
 
     Returns
     -------
@@ -75,10 +77,11 @@ def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=
     array([False,  True])
     """
     faces = np.asarray(faces, dtype=np.int64)
+    edges = edges or edge_report(faces)
     # directed_edges order: edges (0,1), (1,2), (2,0) of every face, i.e. opposite corners 2, 0, 1.
-    edge_on_boundary = boundary_edge_mask(faces).reshape(3, -1)[:, closest_face].T
+    edge_on_boundary = edges.boundary_edge.reshape(3, -1)[:, closest_face].T
     opposite = barycentric[:, [2, 0, 1]] <= tolerance
-    corner_on_boundary = boundary_vertex_mask(faces, n_vertices)[faces[closest_face]]
+    corner_on_boundary = boundary_vertex_mask(faces, n_vertices, edges)[faces[closest_face]]
     at_corner = barycentric >= 1.0 - tolerance
     return (edge_on_boundary & opposite).any(axis=1) | (corner_on_boundary & at_corner).any(axis=1)
 

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from cartpipe.values import Mesh
 from kernels._boundary import boundary_loops
+from kernels._closest_point import FLOAT32_SEARCH_SLACK
 from kernels._topology import edge_report
 from kernels.contact import OpposingSurface, measure_contact
 from kernels.denoise import bilateral_denoise
@@ -87,8 +88,11 @@ def test_exact_distance_never_exceeds_the_brute_force_minimum(seed, lift):
     points = rng.uniform([-1, -1, -lift], [9, 9, lift], size=(40, 3))
     found = closest_points_on_mesh(points, wavy, PATCH.faces, method="exact")
     brute = brute_force_distances(points, wavy, PATCH.faces)
-    assert (found.distance <= brute + 1e-9).all()
-    np.testing.assert_allclose(found.distance, brute, atol=1e-9)
+    half_extent = np.ptp(wavy, axis=0).max() / 2
+    # The face search runs in float32 (kernels._closest_point._FaceSearch); measured in float64.
+    slack = FLOAT32_SEARCH_SLACK * (half_extent + brute)
+    assert (found.distance >= brute - 1e-12).all()
+    assert (found.distance <= brute + slack).all()
 
 
 def _patch_with_holes(rng, n_holes):

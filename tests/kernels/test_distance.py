@@ -9,11 +9,22 @@ import trimesh
 from cartpipe.errors import KernelError
 from cartpipe.synth import SpecimenParams, generate_specimen
 from cartpipe.values import Mesh
-from kernels._closest_point import TriangleMeshIndex, closest_point_on_triangles
+from kernels._closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
 from kernels.distance import FIELDS, closest_on_boundary, closest_points_on_mesh, distance
 from tests.conftest import grid_patch
 
 ACCURACY_MM = 1e-9
+
+
+def search_slack(vertices, distance):
+    """How much nearer than the face exact() found another face may be (its float32 search)."""
+    return FLOAT32_SEARCH_SLACK * (np.ptp(vertices, axis=0).max() / 2 + distance)
+
+
+def assert_exact(found_distance, brute, vertices):
+    """``found_distance`` is a distance to the mesh, and the minimum up to the float32 search slack."""
+    assert (found_distance >= brute - ACCURACY_MM).all()
+    assert (found_distance <= brute + search_slack(vertices, brute)).all()
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +110,7 @@ def test_exact_agrees_with_brute_force_on_500_vertices(layer, direction):
     found = closest_points_on_mesh(measured.vertices, other.vertices, other.faces, method="exact")
     sample = np.random.default_rng(7).choice(measured.n_vertices, 500, replace=False)
     brute = brute_force_distance(measured.vertices[sample], other.vertices, other.faces)
-    assert np.abs(found.distance[sample] - brute).max() <= ACCURACY_MM
+    assert_exact(found.distance[sample], brute, other.vertices)
     # The reported point and face are consistent with the distance.
     on_face = np.einsum("nk,nkj->nj", found.barycentric, other.vertices[other.faces[found.face]])
     assert np.allclose(on_face, found.point, atol=1e-12)
@@ -111,8 +122,9 @@ def test_exact_never_exceeds_paper_and_paper_is_sometimes_wrong_on_a_noisy_layer
     index = TriangleMeshIndex(bone.vertices, bone.faces)
     paper = index.paper(cartilage.vertices)
     exact = index.exact(cartilage.vertices)
-    assert np.all(exact.distance <= paper.distance + ACCURACY_MM)
-    assert np.count_nonzero(paper.distance - exact.distance > ACCURACY_MM) > 0
+    slack = search_slack(bone.vertices, exact.distance)
+    assert np.all(exact.distance <= paper.distance + slack)
+    assert np.count_nonzero(paper.distance - exact.distance > 100 * slack) > 0
     assert np.array_equal(exact.nearest_vertex, paper.nearest_vertex)
 
 
@@ -172,7 +184,7 @@ def test_far_points_and_a_mesh_of_big_and_small_triangles_are_exact():
     rng = np.random.default_rng(4)
     points = np.vstack([rng.uniform(-5, 15, (300, 3)), rng.uniform(-300, 300, (100, 3))])
     found = closest_points_on_mesh(points, vertices, faces)
-    assert np.abs(found.distance - brute_force_distance(points, vertices, faces)).max() <= ACCURACY_MM
+    assert_exact(found.distance, brute_force_distance(points, vertices, faces), vertices)
 
 
 # closest_on_boundary --------------------------------------------------------------------
@@ -266,4 +278,4 @@ def test_patellar_cartilage_over_bone_on_real_data(real_data, ctx):
     assert np.median(thickness) == pytest.approx(2.0, abs=0.3) and thickness.max() == pytest.approx(4.1, abs=0.3)
     sample = np.random.default_rng(0).choice(cartilage.n_vertices, 200, replace=False)
     brute = brute_force_distance(cartilage.vertices[sample], meshes[1].vertices, meshes[1].faces)
-    assert np.abs(thickness[sample] - brute).max() <= ACCURACY_MM
+    assert_exact(thickness[sample], brute, meshes[1].vertices)

@@ -1,0 +1,74 @@
+"""Tests of :class:`kernels._closest_point.TriangleMeshIndex`'s face search on awkward meshes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from kernels._closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
+
+
+def brute_force(points, vertices, faces):
+    """Distance from every point to every face (closest_point_on_triangles), minimum per point."""
+    n, m = len(points), len(faces)
+    corners = [np.tile(vertices[faces[:, i]], (n, 1)) for i in range(3)]
+    repeated = np.repeat(points, m, axis=0)
+    closest, _ = closest_point_on_triangles(repeated, *corners)
+    return np.linalg.norm(closest - repeated, axis=1).reshape(n, m).min(axis=1)
+
+
+def test_isolated_point_faces_are_found():
+    # fcpw's triangle test cannot measure a face whose corners coincide; a k-d tree answers those.
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5], [-4, 2, 1]])
+    faces = np.array([[0, 1, 2], [3, 3, 3], [4, 4, 4]])
+    points = np.array([[0.2, 0.2, 1.0], [5, 5, 4.5], [-4, 2, 1.25], [2, 2, 2]])
+    found = TriangleMeshIndex(vertices, faces).exact(points)
+    assert found.face.tolist() == [0, 1, 2, 0]
+    assert np.allclose(found.distance, brute_force(points, vertices, faces), atol=1e-12)
+
+
+def test_a_mesh_of_point_faces_only():
+    vertices = np.array([[0.0, 0, 0], [3, 0, 0]])
+    found = TriangleMeshIndex(vertices, np.array([[0, 0, 0], [1, 1, 1]])).exact(np.array([[2.5, 1, 0]]))
+    assert found.face.tolist() == [1] and found.distance[0] == pytest.approx(np.hypot(0.5, 1))
+
+
+def test_duplicate_vertices_make_point_faces_too():
+    # Three distinct indices at one position: a point to fcpw, so the k-d tree takes it.
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [9, 9, 9], [9, 9, 9], [9, 9, 9]])
+    found = TriangleMeshIndex(vertices, np.array([[0, 1, 2], [3, 4, 5]])).exact(np.array([[9, 9, 8.0]]))
+    assert found.face.tolist() == [1] and found.distance[0] == pytest.approx(1.0)
+
+
+def test_segment_faces_are_searched_as_segments():
+    # B's border index is a mesh of segments (i, j, j): it must be searched exactly.
+    rng = np.random.default_rng(0)
+    vertices = rng.uniform(0, 10, (200, 3))
+    ends = rng.integers(0, 200, (300, 2))
+    faces = np.column_stack([ends, ends[:, 1]])
+    points = rng.uniform(-1, 11, (2000, 3))
+    found = TriangleMeshIndex(vertices, faces).exact(points)
+    brute = brute_force(points, vertices, faces)
+    assert (found.distance >= brute - 1e-12).all()
+    assert (found.distance <= brute + FLOAT32_SEARCH_SLACK * (5 + brute)).all()
+
+
+def test_far_from_the_origin_is_as_precise_as_near_it():
+    # The search shifts coordinates to the mesh's centre before rounding them to float32.
+    rng = np.random.default_rng(1)
+    vertices = rng.uniform(0, 10, (300, 3))
+    faces = rng.integers(0, 300, (400, 3))
+    points = rng.uniform(0, 10, (500, 3))
+    offset = np.array([1e5, -2e5, 3e5])
+    near = TriangleMeshIndex(vertices, faces).exact(points)
+    far = TriangleMeshIndex(vertices + offset, faces).exact(points + offset)
+    brute = brute_force(points, vertices, faces)
+    slack = FLOAT32_SEARCH_SLACK * (5 + brute)
+    assert (near.distance <= brute + slack).all()
+    assert (far.distance <= brute + slack + 1e-9).all()
+
+
+def test_non_finite_points_are_refused():
+    index = TriangleMeshIndex(np.eye(3), np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="finite"):
+        index.exact(np.array([[np.nan, 0, 0]]))
