@@ -43,7 +43,7 @@ def stage_rows(a, b, repeat):
     t, edges = best_of(repeat, lambda: edge_report(b.faces))
     rows.append(("edge facts of B (border, winding; integer keys)", t))
     t, surface = best_of(repeat, lambda: OpposingSurface(b.vertices, b.faces, edges))
-    rows.append(("closest-point index of B (TriangleMeshIndex)", t))
+    rows.append(("B prepared (OpposingSurface; its indices are built at first query)", t))
     t, found = best_of(repeat, lambda: TriangleMeshIndex(b.vertices, b.faces).exact(a.vertices,
                                                                                    with_nearest_vertex=False))
     rows.append(("  closest points of A's vertices on B (fcpw BVH over B built, then queried)", t))
@@ -52,7 +52,7 @@ def stage_rows(a, b, repeat):
     rows.append(("  closest point on B's border? (distance.closest_on_boundary)", t))
     results = [measure_contact(a.vertices, a.faces, surface) for _ in range(repeat)]
     for stage in ("signed_gap", "classify_and_clip"):
-        rows.append((f"measure_contact: {stage}", min(r.seconds[stage] for r in results)))
+        rows.append((f"measure_contact: {stage} (B's indices built)", min(r.seconds[stage] for r in results)))
     t_tri = min(measure_contact(a.vertices, a.faces, surface, method="triangle").seconds["classify_and_clip"]
                 for _ in range(repeat))
     rows.append(("measure_contact: classify, per-triangle rule (paper)", t_tri))

@@ -10,13 +10,14 @@ interleaved round by round (the machine is shared, so loads drift), the distance
 every vertex of each surface to the other surface, both directions:
 
 * ``exact`` / ``paper``: :class:`kernels._closest_point.TriangleMeshIndex` (index build
-  included). ``exact`` is libigl's AABB tree with queries in Morton order, giving the
-  distance, closest point, face and barycentric weights (what Open3D's call gives is the
-  distance alone); the ``distance`` kernel also finds the nearest vertex (a second tree),
-  timed as its own row;
+  included). ``exact`` is fcpw's BVH (float32 face search, queries in Morton order) with
+  the point, barycentric weights and distance computed on the face in float64 (what
+  Open3D's call gives is the distance alone); the ``distance`` kernel also finds the
+  nearest vertex (libigl's AABB tree over the vertices), timed as its own row;
 * Open3D ``RaycastingScene.compute_distance`` (scene build included; float32);
 * libigl ``point_mesh_squared_distance`` called directly (AABB tree build included;
-  float64; points in file order): what the wrapper adds or saves.
+  float64; points in file order): the float64 reference for ``exact``'s float32 search,
+  and what cartpipe used before fcpw.
 
 It also reports how often and by how much ``paper`` overestimates the ``exact`` distance
 on several specimens, the agreement with the peers, and the peak memory of a process that
@@ -208,6 +209,10 @@ def main(argv=None):
                 mean = excess[wrong].mean() if wrong.any() else 0.0
                 say(f"{name + ', ' + source + ' -> ' + target:44s} {len(e):9d} {wrong.sum():7d} "
                     f"{100 * wrong.mean():6.2f} {excess.max():9.2e} {mean:9.2e}")
+                # exact's float32 face search can lose a near tie that paper's float64 1-ring wins.
+                lost = -excess > PAPER_ERROR_MM
+                say(f"{'':44s}   exact above paper (float32 ties) at {lost.sum()} vertices, "
+                    f"by at most {max(-excess.min(), 0.0):.1e} mm")
 
         before, peak = peak_memory_mb(folders[TIMED], SPECIMENS[TIMED][2])
         say()

@@ -26,8 +26,8 @@ def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPo
     faces : (m, 3) int ndarray
         At least one face.
     method : {"exact", "paper"}
-        ``"exact"``: the true minimum over all triangles (libigl's AABB tree, see
-        :meth:`kernels._closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
+        ``"exact"``: the minimum over all triangles (fcpw's BVH, float32 face search,
+        float64 distance; see :meth:`kernels._closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
         al.'s nearest vertex, then the triangles around it; can overestimate (their Fig. 5).
 
     Returns
@@ -145,8 +145,10 @@ def distance(ctx, surface, reference, *, method, both):
     ``method: paper`` is Grabner et al. (2007) Section 3.4: the nearest vertex, then the
     triangles and edges around it. As their Fig. 5 shows, a triangle passing close by
     with all its corners farther away is missed, so distances can be too large.
-    ``method: exact`` (default) returns the true minimum over all triangles (libigl's
-    AABB tree search). ``benchmarks/bench_distance.py`` counts how often and by how much
+    ``method: exact`` (default) returns the minimum over all triangles: fcpw's bounding
+    volume hierarchy finds the face in float32, the distance to it is float64; at a near
+    tie another face can be nearer by float32 rounding (measured: at most 5e-7 mm).
+    ``benchmarks/bench_distance.py`` counts how often and by how much
     the paper method is wrong on the synthetic specimens (0.5 to 1.4 % of the vertices,
     by up to 0.02 mm).
 
