@@ -37,6 +37,9 @@ from scipy.spatial import cKDTree
 #: 2**-19: float32 rounding (2**-24) of the point and of the corners, and of the distance
 #: arithmetic, with room to spare.
 FLOAT32_SEARCH_SLACK = 2.0 ** -19
+#: Faces narrower than this many float32 units (2**-24) of the mesh's half extent are
+#: searched as their longest edge (:class:`_FaceSearch`): fcpw failed below 0.25-4 units.
+SLIVER_WIDTH_UNITS = 16
 # Candidate pairs evaluated at once: small enough for the temporaries to stay in cache.
 PAIR_BUDGET = 1 << 15
 # A triangle whose squared sine at corner a is at most this is treated as degenerate: its
@@ -261,24 +264,39 @@ class _FaceSearch:
     fcpw (Sawhney, "Fastest Closest Points in the West") builds its vectorized bounding
     volume hierarchy 3x faster than libigl's AABB tree (0.07-0.1 s against 0.3 s at 300k
     faces) and answers 150k queries 1.5x faster. It works in float32, so coordinates are
-    taken relative to the centre of the mesh's bounding box; the face it picks is then
-    the closest up to float32 rounding: another face can be nearer by at most
+    taken relative to the centre of the used vertices' bounding box; the face it picks
+    is then the closest up to float32 rounding: another face can be nearer by at most
     :data:`FLOAT32_SEARCH_SLACK` times (the mesh's half extent + the distance), 1e-4 mm
-    at 50 mm; measured at most 5e-7 mm on 300k-face specimens, at near ties of adjacent
+    at 50 mm; measured at most 2e-6 mm on 300k-face specimens, at near ties of adjacent
     faces.
 
-    Faces whose three corners coincide in float32 are points, which fcpw's triangle test
-    cannot measure (it returns wrong faces); they are answered by a k-d tree instead.
+    fcpw's triangle test fails on faces that are degenerate in float32 (it returned a
+    face 0.15 mm too far for slivers narrower than 0.25 float32 units of the half extent;
+    it was right from 8 units up). So faces are searched by what they are in float32:
+
+    * points (all corners coincide): a k-d tree answers them;
+    * slivers, narrower than :data:`SLIVER_WIDTH_UNITS` float32 units of the half extent
+      (a width of ``2**-20`` half extents, inside the slack): fcpw searches their
+      longest edge, a segment, which is at most that width farther than the sliver;
+    * the rest: fcpw's triangles.
+
+    The distance to the face found is then always measured on the face itself, in float64.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64 ndarray
+    faces : (m, 3) int64 ndarray
+    used_vertices : (k,) int ndarray
+        The vertices the faces use: the others neither shift nor scale the float32 frame.
     """
 
-    def __init__(self, vertices, faces):
+    def __init__(self, vertices, faces, used_vertices):
         self.vertices, self.faces = vertices, faces
-        self.centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+        used = vertices[used_vertices]
+        low, high = used.min(axis=0), used.max(axis=0)
+        self.centre = 0.5 * (low + high)
         shifted = (vertices - self.centre).astype(np.float32)
-        point_like = np.ones(len(faces), dtype=bool)
-        for coordinate in shifted.T:  # one coordinate at a time: 5x faster than comparing (m, 3, 3) corners
-            first = coordinate[faces[:, 0]]
-            point_like &= (first == coordinate[faces[:, 1]]) & (first == coordinate[faces[:, 2]])
+        searched, point_like = _as_fcpw_sees_them(shifted, faces, float((high - low).max()) / 2)
         self.point_faces = np.flatnonzero(point_like)
         self.triangle_faces = np.flatnonzero(~point_like) if len(self.point_faces) else np.arange(len(faces))
         self.scene = None
@@ -286,7 +304,7 @@ class _FaceSearch:
             self.scene = fcpw.scene_3D()
             self.scene.set_object_count(1)
             self.scene.set_object_vertices(np.asfortranarray(shifted), 0)
-            triangles = faces[self.triangle_faces] if len(self.point_faces) else faces
+            triangles = searched[self.triangle_faces] if len(self.point_faces) else searched
             self.scene.set_object_triangles(np.asfortranarray(triangles, dtype=np.int32), 0)
             self.scene.build(fcpw.aggregate_type.bvh_longest_axis_center, True)
         self.point_tree = cKDTree(vertices[faces[self.point_faces, 0]]) if len(self.point_faces) else None
@@ -300,7 +318,7 @@ class _FaceSearch:
                                            np.full(len(points), np.inf, dtype=np.float32), found)
             local = np.fromiter((hit.primitive_index for hit in found), dtype=np.int64, count=len(points))
             if (local < 0).any():
-                raise ValueError("the closest-point search failed for some points (are they finite?)")
+                raise ValueError("fcpw's closest-point search found no face for some points")
             face = self.triangle_faces[local]
         if self.point_tree is not None:
             distance, nearest = self.point_tree.query(points)
@@ -310,6 +328,31 @@ class _FaceSearch:
                 closer = distance < np.linalg.norm(on_face - points, axis=1)
             face[closer] = self.point_faces[nearest[closer]]
         return face
+
+
+def _as_fcpw_sees_them(shifted, faces, half_extent):
+    """Faces as fcpw should search them, and which ones are points (see :class:`_FaceSearch`).
+
+    Returns the (m, 3) faces with every sliver replaced by its longest edge ``(i, j, j)``,
+    and an (m,) bool mask of the faces whose corners coincide in float32. Computed one
+    coordinate at a time on 1-D arrays (5x faster than on (m, 3, 3) corners).
+    """
+    corner = [[coordinate[faces[:, k]] for k in range(3)] for coordinate in shifted.T]  # [axis][corner]
+    edge = [[axis[(k + 1) % 3] - axis[k] for axis in corner] for k in range(3)]  # edge k: corner k -> k + 1
+    length2 = [sum(component * component for component in edge[k]) for k in range(3)]
+    u, w = edge[0], [-component for component in edge[2]]  # corner 0 -> 1 and corner 0 -> 2
+    cross2 = sum((u[i] * w[j] - u[j] * w[i]) ** 2 for i, j in ((1, 2), (2, 0), (0, 1)))
+    longest = np.argmax(np.stack(length2), axis=0)
+    longest2 = np.maximum.reduce(length2)
+    point_like = longest2 == 0
+    width_limit = SLIVER_WIDTH_UNITS * half_extent * 2.0 ** -24
+    # width = 2 area / longest edge = |cross| / |longest edge|
+    sliver = ~point_like & (cross2 <= width_limit ** 2 * longest2)
+    searched = faces.copy()
+    rows = np.flatnonzero(sliver)
+    start, stop = faces[rows, longest[rows]], faces[rows, (longest[rows] + 1) % 3]
+    searched[rows] = np.column_stack([start, stop, stop])
+    return searched, point_like
 
 
 class TriangleMeshIndex:
@@ -364,7 +407,7 @@ class TriangleMeshIndex:
 
     @cached_property
     def _face_search(self):
-        return _FaceSearch(self.vertices, self.faces)
+        return _FaceSearch(self.vertices, self.faces, self._used_vertices)
 
     @cached_property
     def _faces_around_vertices(self):
@@ -499,6 +542,8 @@ def _morton_code(cells):
 def _along_the_curve(points):
     """The permutation putting ``points`` in Morton order, and the points in that order (C-contiguous)."""
     points = np.asarray(points, dtype=np.float64)
+    if not np.isfinite(points).all():
+        raise ValueError("closest points asked for non-finite points (NaN or infinite coordinates)")
     order = _morton_order(points)
     return order, np.ascontiguousarray(points[order])
 

@@ -271,7 +271,9 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
     # Fully inside faces are exact as they are, unless the overlap starts inside them
     # (its integral needs the cut at gap = 0).
     full = inside & ((shallowest >= 0) | (deepest <= 0))
-    outside = ~face_mask | (shallowest >= eps2) | (deepest <= -eps1) | (corners_past == 3)
+    # A face is out when no corner is in range; fmin/fmax skip corners without a gap (NaN).
+    outside = (~face_mask | (np.fmin(np.fmin(*corner_depth[:2]), corner_depth[2]) >= eps2)
+               | (np.fmax(np.fmax(*corner_depth[:2]), corner_depth[2]) <= -eps1) | (corners_past == 3))
     partial = np.flatnonzero(~full & ~outside)
 
     face_area[full] = area[full]
@@ -321,7 +323,7 @@ def _whole_triangles(vertices, faces, depth, past, area, face_mask, eps1, eps2) 
 
 
 def corners_flagged(flag, faces) -> np.ndarray:
-    """How many of each face's corners carry a per-vertex ``flag`` (an (m,) uint8 array, 0-3).
+    """How many of each face's corners carry the (n,) bool per-vertex ``flag``: an (m,) uint8 array, 0-3.
 
     Examples
     --------

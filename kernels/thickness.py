@@ -17,7 +17,7 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from kernels._raycast import RayCaster
 from kernels._topology import directed_edges
 from kernels._geometry import vertex_normals
-from kernels.distance import closest_points_on_mesh
+from kernels._closest_point import TriangleMeshIndex
 from kernels.largest_component import face_components
 
 # A ray re-crossing its own surface closer than this to its origin is taken to be
@@ -161,7 +161,8 @@ def nearest_thickness(points, target_vertices, target_faces, *, max_distance=10.
     closest_face : (n,) int ndarray
         -1 where the distance exceeds ``max_distance``.
     """
-    found = closest_points_on_mesh(np.asarray(points, dtype=np.float64), target_vertices, target_faces)
+    found = TriangleMeshIndex(target_vertices, target_faces).exact(np.asarray(points, dtype=np.float64),
+                                                                with_nearest_vertex=False)
     distance = np.array(found.distance, dtype=np.float64)
     closest_face = np.array(found.face, dtype=np.int64)
     far = ~(distance <= max_distance)

@@ -53,6 +53,25 @@ def test_segment_faces_are_searched_as_segments():
     assert (found.distance <= brute + FLOAT32_SEARCH_SLACK * (5 + brute)).all()
 
 
+@pytest.mark.parametrize("width_mm", [1e-3, 1e-7, 0.0])
+def test_slivers_are_found(width_mm):
+    # 3 mm long, narrower than a float32 unit at 10 mm: fcpw's triangle test returned a face
+    # 0.15 mm too far for those, so they are searched as their longest edge.
+    rng = np.random.default_rng(0)
+    start = rng.uniform(0, 10, (200, 3))
+    direction = rng.normal(size=(200, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    across = np.cross(direction, rng.normal(size=(200, 3)))
+    across /= np.linalg.norm(across, axis=1, keepdims=True)
+    vertices = np.vstack([start, start + 3 * direction, start + 1.5 * direction + width_mm * across])
+    faces = np.arange(600).reshape(3, 200).T
+    points = rng.uniform(-1, 11, (2000, 3))
+    found = TriangleMeshIndex(vertices, faces).exact(points)
+    brute = brute_force(points, vertices, faces)
+    assert (found.distance >= brute - 1e-12).all()
+    assert (found.distance <= brute + FLOAT32_SEARCH_SLACK * (6 + brute)).all()
+
+
 def test_far_from_the_origin_is_as_precise_as_near_it():
     # The search shifts coordinates to the mesh's centre before rounding them to float32.
     rng = np.random.default_rng(1)
@@ -68,7 +87,15 @@ def test_far_from_the_origin_is_as_precise_as_near_it():
     assert (far.distance <= brute + slack + 1e-9).all()
 
 
-def test_non_finite_points_are_refused():
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_points_are_refused(bad):
     index = TriangleMeshIndex(np.eye(3), np.array([[0, 1, 2]]))
-    with pytest.raises(ValueError, match="finite"):
-        index.exact(np.array([[np.nan, 0, 0]]))
+    with pytest.raises(ValueError, match="non-finite"):
+        index.exact(np.array([[bad, 0, 0]]))
+
+
+def test_unused_vertices_do_not_matter():
+    # Neither a NaN nor a far-away vertex that no face uses changes the search.
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [np.nan, 0, 0], [1e9, 1e9, 1e9]])
+    found = TriangleMeshIndex(vertices, np.array([[0, 1, 2]])).exact(np.array([[0.25, 0.25, 1.0]]))
+    assert found.face.tolist() == [0] and found.distance[0] == pytest.approx(1.0)
