@@ -491,7 +491,7 @@ class TriangleMeshIndex:
         ``barycentric`` agree exactly with each other and with :meth:`paper` where both
         choose the same face. The face search runs in float32: at a near tie another
         face may be nearer by float32 rounding of the coordinates (see :class:`_FaceSearch`;
-        measured: at most 5e-7 mm from libigl's float64 search, at 0.7 % of 150k points).
+        measured: at most 2e-6 mm, at 0.1-3 % of the points of 300k-face specimens).
 
         Parameters
         ----------
