@@ -5,7 +5,10 @@ Run by hand from the repository root::
     python benchmarks/bench_contact.py [--faces 75000 300000] [--repeat 3] [--no-accuracy]
 
 Prints, per pair size, the time of each stage of the ``contact`` kernel (best of
-``--repeat`` runs, seconds) and the contact area against the analytic truth; then the
+``--repeat`` runs, seconds), the whole kernel again while another process keeps one core
+busy, the contact step's seconds in ``--repeat`` runs of ``cartpipe run
+pipelines/contact.yaml`` (first call in a fresh process), and the contact area against
+the analytic truth; then the
 accuracy tables of the README section "Contact area": convergence of the clipped and the
 per-triangle area with the mesh spacing, the effect of scan noise, and the paper's
 Table 3 (contact fraction against denoising passes). Writes everything to
@@ -17,12 +20,17 @@ load average is printed with the figures; rerun when it is low. The paper report
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
+import time
 from pathlib import Path
 
-from _common import Report, best_of  # benchmarks/ is on sys.path when run as a script
+from _common import Report, best_of, cartpipe_command  # benchmarks/ is on sys.path when run as a script
 
 from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
@@ -35,6 +43,7 @@ from kernels.denoise import denoise
 from kernels.distance import closest_on_boundary
 
 RESULTS = Path(__file__).resolve().parent / "results" / "contact.txt"
+PIPELINE = Path(__file__).resolve().parents[1] / "pipelines" / "contact.yaml"
 
 
 def stage_rows(a, b, repeat):
@@ -42,6 +51,8 @@ def stage_rows(a, b, repeat):
     rows = []
     t, edges = best_of(repeat, lambda: edge_report(b.faces))
     rows.append(("edge facts of B (border, winding; integer keys)", t))
+    t, _ = best_of(repeat, lambda: TriangleMeshIndex(b.vertices, b.faces)._face_search)
+    rows.append(("  fcpw BVH over B built (TriangleMeshIndex's face search)", t))
     t, surface = best_of(repeat, lambda: OpposingSurface(b.vertices, b.faces, edges))
     rows.append(("B prepared (OpposingSurface; its indices are built at first query)", t))
     t, found = best_of(repeat, lambda: TriangleMeshIndex(b.vertices, b.faces).exact(a.vertices,
@@ -60,7 +71,37 @@ def stage_rows(a, b, repeat):
     params = {p.name: p.default for p in contact.kernel_spec.params}
     t_kernel, pushed = best_of(repeat, lambda: contact(ctx, a, b, **params))
     rows.append(("contact kernel, everything (A against B)", t_kernel))
+    with one_core_busy():
+        t_busy, _ = best_of(repeat, lambda: contact(ctx, a, b, **params))
+    rows.append(("contact kernel, another process keeping one core busy", t_busy))
     return rows, pushed
+
+
+@contextlib.contextmanager
+def one_core_busy():
+    """A second process spinning on one core for the duration (the machine is shared)."""
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        yield
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
+def pipeline_runs(folder, runs):
+    """Seconds of the contact step and of the whole process, for ``cartpipe run pipelines/contact.yaml``."""
+    rows = []
+    for run in range(runs):
+        out = Path(folder) / f"run{run}"
+        started = time.perf_counter()
+        subprocess.run(cartpipe_command("run", str(PIPELINE), str(Path(folder) / "surface_a.ply"),
+                                        str(Path(folder) / "surface_b.ply"), "--out", str(out), "--json"),
+                       check=True, capture_output=True)
+        wall = time.perf_counter() - started
+        steps = json.loads((out / "results.json").read_text())["steps"]
+        rows.append((next(step["seconds"] for step in steps if step["kernel"] == "contact"), wall))
+    return rows
 
 
 def specimen(folder, **options):
@@ -144,6 +185,7 @@ def main():
     for faces in args.faces:
         with tempfile.TemporaryDirectory() as folder:
             truth, a, b = specimen(folder, faces=faces, seed=0)
+            in_pipeline = pipeline_runs(folder, args.repeat)
         say()
         say(f"pair: A {a.n_faces} faces ({a.n_vertices} vertices), B {b.n_faces} faces")
         say(f"{'stage':<62} {'seconds':>8}")
@@ -154,6 +196,9 @@ def main():
         say(f"contact_area {area:.4f} mm^2, truth {truth['contact_area']:.4f} mm^2 "
             f"({relative_error(area, truth['contact_area']):+.4f} %); contact_fraction {pushed[3]:.4f} %, "
             f"truth {truth['contact_fraction']:.4f} %")
+        say(f"cartpipe run pipelines/contact.yaml, {args.repeat} runs: contact step "
+            + ", ".join(f"{step:.3f}" for step, _ in in_pipeline) + " s (first call in the process); whole process "
+            + ", ".join(f"{wall:.2f}" for _, wall in in_pipeline) + " s")
     say()
     say(f"load average after the timings: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if not args.no_accuracy:

@@ -57,7 +57,8 @@ def bench_size(faces, specimen, repeat, workdir):
     ctx = KernelContext(step="bench", pipeline_dir=workdir, quiet=True)
     cartilage, bone = load_specimen(folder)
     t_distance, measured = best_of(1, lambda: distance(ctx, cartilage, bone, method="exact", both=True))
-    t_trim, trimmed = best_of(repeat, lambda: trim_correspondence_kernel(ctx, *measured, d0_mm=2.0))
+    defaults = {param.name: param.default for param in trim_correspondence_kernel.kernel_spec.params}
+    t_trim, trimmed = best_of(repeat, lambda: trim_correspondence_kernel(ctx, *measured, **defaults))
     t_stitch, stitched = best_of(repeat, lambda: stitch(ctx, *trimmed[:2]))
     closed, cartilage_area, bone_area = stitched
     t_edges, _ = best_of(repeat, lambda: edge_report(closed.faces))

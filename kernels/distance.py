@@ -149,7 +149,7 @@ def distance(ctx, surface, reference, *, method, both):
     volume hierarchy finds the face in float32, the distance to it is float64; at a near
     tie another face can be nearer by float32 rounding (measured: at most 2e-6 mm).
     ``benchmarks/bench_distance.py`` counts how often and by how much
-    the paper method is wrong on the synthetic specimens (0.5 to 1.4 % of the vertices,
+    the paper method is wrong on the synthetic specimens (0.6 to 1.4 % of the vertices,
     by up to 0.02 mm).
 
     Both meshes are pushed back in the order they were popped (surface, then reference).

@@ -53,10 +53,11 @@ def test_segment_faces_are_searched_as_segments():
     assert (found.distance <= brute + FLOAT32_SEARCH_SLACK * (5 + brute)).all()
 
 
-@pytest.mark.parametrize("width_mm", [1e-3, 1e-7, 0.0])
+@pytest.mark.parametrize("width_mm", [1e-3, 1e-6, 1e-7, 0.0])
 def test_slivers_are_found(width_mm):
-    # 3 mm long, narrower than a float32 unit at 10 mm: fcpw's triangle test returned a face
-    # 0.15 mm too far for those, so they are searched as their longest edge.
+    # 3 mm long slivers in a 10 mm cloud (a float32 unit of the half extent: 3e-7 mm).
+    # fcpw's triangle test returned faces up to 0.77 mm too far at 1e-6 mm (about 2 units),
+    # so those are searched as their longest edge; 1e-3 mm is an ordinary triangle to it.
     rng = np.random.default_rng(0)
     start = rng.uniform(0, 10, (200, 3))
     direction = rng.normal(size=(200, 3))
