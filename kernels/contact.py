@@ -258,9 +258,9 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
     depth = -np.asarray(gap, dtype=np.float64)
     past = np.zeros(len(vertices), dtype=bool) if past is None else np.asarray(past, dtype=bool)
     area = triangle_areas(vertices, faces) if face_areas is None else np.asarray(face_areas, dtype=np.float64)
-    face_area = np.zeros(len(faces))
     if method == "triangle":
         return _whole_triangles(vertices, faces, depth[faces], past[faces], area, face_mask, eps1, eps2)
+    face_area = np.zeros(len(faces))
 
     # Per corner, as 1-D arrays: reductions over the short axis of an (m, 3) array are 3x slower.
     corner_depth = [depth[faces[:, k]] for k in range(3)]
