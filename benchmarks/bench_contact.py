@@ -36,11 +36,11 @@ from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from kernels._closest_point import TriangleMeshIndex
-from kernels._topology import edge_report
-from kernels.contact import OpposingSurface, contact, measure_contact
-from kernels.denoise import denoise
-from kernels.distance import closest_on_boundary
+from cartpipe.kernels._closest_point import TriangleMeshIndex
+from cartpipe.kernels._topology import edge_report
+from cartpipe.kernels.contact import OpposingSurface, contact, measure_contact
+from cartpipe.kernels.denoise import denoise
+from cartpipe.kernels.distance import closest_on_boundary
 
 RESULTS = Path(__file__).resolve().parent / "results" / "contact.txt"
 PIPELINE = Path(__file__).resolve().parents[1] / "pipelines" / "contact.yaml"

@@ -25,11 +25,11 @@ from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from kernels._raycast import RayCaster
-from kernels.render_map import render_view, write_map_png
-from kernels._geometry import vertex_areas, vertex_normals
-from kernels.thickness import nearest_thickness, thickness
-from kernels.thickness_stats import field_statistics
+from cartpipe.kernels._raycast import RayCaster
+from cartpipe.kernels.render_map import render_view, write_map_png
+from cartpipe.kernels._geometry import vertex_areas, vertex_normals
+from cartpipe.kernels.thickness import nearest_thickness, thickness
+from cartpipe.kernels.thickness_stats import field_statistics
 
 RESULTS = Path(__file__).resolve().parent / "results" / "thickness.txt"
 PURE_PYTHON_SAMPLE = 2000

@@ -28,12 +28,12 @@ from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh, Scalar
-from kernels._topology import edge_report
-from kernels.distance import distance
-from kernels.mean_thickness import mean_thickness
-from kernels.stitch import manifold_status, recursive_stitch, stitch
-from kernels.trim_correspondence import trim_correspondence_kernel
-from kernels.volume import volume
+from cartpipe.kernels._topology import edge_report
+from cartpipe.kernels.distance import distance
+from cartpipe.kernels.mean_thickness import mean_thickness
+from cartpipe.kernels.stitch import manifold_status, recursive_stitch, stitch
+from cartpipe.kernels.trim_correspondence import trim_correspondence_kernel
+from cartpipe.kernels.volume import volume
 
 RESULTS = Path(__file__).resolve().parent / "results" / "trim_stitch.txt"
 SPECIMENS = {

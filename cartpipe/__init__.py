@@ -1,10 +1,42 @@
 """cartpipe: a stack machine for meshes that measures articular cartilage.
 
-The engine lives here (values, registry, pipeline loading, executor, I/O, CLI);
-the geometry lives in the ``kernels`` package.
+The engine lives here (values, registry, pipeline loading, executor, I/O, CLI), the
+numerical library in ``cartpipe.geometry``, the kernels in ``cartpipe.kernels`` (the
+repository's top-level ``kernels/`` folder) and the built-in pipelines in
+``cartpipe.pipelines`` (``pipelines/``).
 """
 
 from importlib.metadata import PackageNotFoundError, version as _dist_version
+
+
+def _map_checkout_folders():
+    """In a source checkout, import ``kernels/`` and ``pipelines/`` as ``cartpipe.kernels``/``.pipelines``.
+
+    An install maps them so (pyproject.toml's package-dir); a checkout on ``sys.path``
+    (tests, a clone without install, several worktrees sharing one venv) gets the same
+    names for its own folders, never another checkout's.
+    """
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    root = here.parent
+    if not (root / "pyproject.toml").is_file():
+        return
+    for name in ("kernels", "pipelines"):
+        init = root / name / "__init__.py"
+        if f"cartpipe.{name}" in sys.modules or (here / name).exists() or not init.is_file():
+            continue
+        spec = importlib.util.spec_from_file_location(f"cartpipe.{name}", init,
+                                                      submodule_search_locations=[str(init.parent)])
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+        globals()[name] = module
+
+
+_map_checkout_folders()
 
 try:
     __version__ = _dist_version("cartpipe")

@@ -135,7 +135,7 @@ def study_accuracy(args) -> int:
     by RMS with the sum of their degrees of freedom. With --sd the SDs are given instead
     (e.g. a paper's table): --sd 33 34 45 --points 28 --sets 6 --units um.
     """
-    from kernels import precision_stats as stats
+    from cartpipe.kernels import precision_stats as stats
 
     scale = SCALE_TO_MM[args.units]
     if args.sd is not None:
@@ -183,7 +183,7 @@ def study_type1(args) -> int:
     For every pair of sets the differences of the n points give a variance per direction;
     s_i^2 = sum over the N(N-1)/2 pairs / (N(N-1)), with (n-1)(N-1) degrees of freedom.
     """
-    from kernels import precision_stats as stats
+    from cartpipe.kernels import precision_stats as stats
 
     if len(args.sets) < 2:
         raise UserError("type1 needs at least 2 sets (--sets A.csv B.csv ...)")
@@ -230,7 +230,7 @@ def study_type2(args) -> int:
     per-vertex noise along the normal, corrected for the interpolation on scan l (see
     README, "Choices and caveats"). Vertices without overlap (rim, misses, beyond --max-mm) are left out.
     """
-    from kernels import precision_stats as stats
+    from cartpipe.kernels import precision_stats as stats
 
     n_scans = len(args.scans)
     if n_scans < 2:
@@ -289,7 +289,7 @@ def study_thickness(args) -> int:
     indices themselves: --bone-index 11 6 34 --bone-dof 1930 --cartilage-index 27 23 58
     --cartilage-dof 1910 --units um (1 value: normal; 3: x y z; 4: x y z normal).
     """
-    from kernels import precision_stats as stats
+    from cartpipe.kernels import precision_stats as stats
 
     explicit = (args.bone_index, args.bone_dof, args.cartilage_index, args.cartilage_dof)
     if args.bone or args.cartilage:
@@ -354,7 +354,7 @@ def study_rescans(args) -> int:
 # Inputs ---------------------------------------------------------------------------------
 
 def _read_points(path, scale):
-    from kernels.align_targets import read_targets
+    from cartpipe.kernels.align_targets import read_targets
 
     names, points = read_targets(path)
     return names, points * scale
@@ -362,7 +362,7 @@ def _read_points(path, scale):
 
 def _match(names, points, reference_names, reference, path, reference_path):
     """Rows of ``points`` paired with ``reference``: by name when both files name them, else by order."""
-    from kernels.align_targets import match_targets
+    from cartpipe.kernels.align_targets import match_targets
 
     try:
         matched, paired_reference, _, unmatched = match_targets(names, points, reference_names, reference)
@@ -372,7 +372,7 @@ def _match(names, points, reference_names, reference, path, reference_path):
 
 
 def _check_point_sets(measured_paths, calibrated_paths, scale):
-    from kernels import precision_stats as stats
+    from cartpipe.kernels import precision_stats as stats
 
     if not measured_paths:
         raise UserError("accuracy needs --measured CSV files (or --sd values)")
@@ -407,7 +407,7 @@ def _read_scan(path, scale):
 
 def _align_scans(scans, args, scale):
     """Move scans 2..N into the frame of scan 1 through their targets (in place in ``scans``)."""
-    from kernels.align_targets import rigid_fit
+    from cartpipe.kernels.align_targets import rigid_fit
 
     if args.targets is None:
         return [], []
@@ -435,7 +435,7 @@ def _pair_deviations(scans, args, warnings):
     components x, y, z and of the signed length, and per pair the signed deviations and
     corner weight squares of the compared vertices. Low overlap is added to ``warnings``.
     """
-    from kernels import precision_stats as stats
+    from cartpipe.kernels import precision_stats as stats
 
     # Scan 1 is never a target (pairs run i < j).
     targets = [None] + [stats.deviation_index(*scan, method=args.method) for scan in scans[1:]]
@@ -493,7 +493,7 @@ def _input(role, path):
 # Outputs --------------------------------------------------------------------------------
 
 def _uncertainty(sd, dof, args):
-    from kernels import precision_stats as stats
+    from cartpipe.kernels import precision_stats as stats
 
     try:
         return stats.expanded_uncertainty(sd, dof, args.coverage, args.coverage_factor)

@@ -208,6 +208,7 @@ class KernelSpec:
     doc: str
     module: str
     stack_word: bool = False
+    path: str = ""
 
     def param(self, name):
         for p in self.params:
@@ -269,8 +270,11 @@ class Registry:
     def add(self, spec: KernelSpec):
         existing = self._kernels.get(spec.name)
         if existing is not None and existing.module != spec.module:
+            if existing.path and existing.path == spec.path:
+                return  # the same file imported under a second module name (e.g. a doctest run)
             raise UserError(
-                f"kernel {spec.name!r} from {spec.module} clashes with the one from {existing.module}",
+                f"kernel {spec.name!r} from {spec.path or spec.module} clashes with the one from "
+                f"{existing.path or existing.module}",
                 hint="rename one of them",
             )
         self._kernels[spec.name] = spec
@@ -290,23 +294,39 @@ class Registry:
 
     # Loading -----------------------------------------------------------------
     def load_builtin(self):
-        """Import every module of the built-in ``kernels`` package (they register themselves)."""
-        import kernels as package
+        """Import every kernel module of the built-in ``cartpipe.kernels`` package."""
+        import cartpipe.kernels as package
 
-        for info in pkgutil.iter_modules(package.__path__):
-            if not info.name.startswith("_"):
-                importlib.import_module(f"kernels.{info.name}")
+        self._load_package(package)
         self.loaded_sources.append("builtin")
 
+    @staticmethod
+    def _load_package(package):
+        """Import every public module of a kernel package (they register themselves)."""
+        for info in pkgutil.iter_modules(package.__path__):
+            if not info.name.startswith("_"):
+                importlib.import_module(f"{package.__name__}.{info.name}")
+
     def load_entry_points(self):
-        """Import the modules that installed distributions register under ``cartpipe.kernels``."""
+        """Import what installed distributions register under ``cartpipe.kernels``.
+
+        An entry point names a module (its kernels register on import) or a package,
+        whose public modules are all imported; cartpipe's own kernels are registered
+        this way too (``builtin = "cartpipe.kernels"`` in pyproject.toml).
+        """
         for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+            if ep.value == "cartpipe.kernels" and "builtin" in self.loaded_sources:
+                continue
             try:
-                ep.load()
+                loaded = ep.load()
+                if hasattr(loaded, "__path__"):
+                    self._load_package(loaded)
+            except UserError:
+                raise
             except Exception as exc:  # a broken plugin must not hide the built-in kernels
                 raise UserError(f"kernel plugin {ep.name!r} ({ep.value}) failed to load: {exc}",
                                 hint="fix or uninstall that package") from exc
-            self.loaded_sources.append(f"entry point {ep.name}")
+            self.loaded_sources.append("builtin" if ep.value == "cartpipe.kernels" else f"entry point {ep.name}")
 
     def load_directory(self, directory):
         """Import every ``*.py`` file in ``directory`` (not ``_*`` or ``test_*``) as kernel code."""
@@ -330,6 +350,13 @@ class Registry:
 
 
 REGISTRY = Registry()
+
+
+def _source_path(func) -> str:
+    try:
+        return str(Path(inspect.getsourcefile(func)).resolve())
+    except (TypeError, OSError):
+        return ""
 
 
 def did_you_mean(name, candidates) -> str:
@@ -380,6 +407,7 @@ def kernel(name, *, pops=(), pushes=(), params=(), stack_word=False, registry=No
             doc=doc,
             module=getattr(func, "__module__", "?"),
             stack_word=stack_word,
+            path=_source_path(func),
         )
         (registry or REGISTRY).add(spec)
         func.kernel_spec = spec
@@ -391,8 +419,9 @@ def kernel(name, *, pops=(), pushes=(), params=(), stack_word=False, registry=No
 def default_registry(kernel_dirs=()) -> Registry:
     """The process-wide registry with built-in, entry-point and ``--kernels`` kernels loaded."""
     if not REGISTRY.loaded_sources:
-        REGISTRY.load_builtin()
         REGISTRY.load_entry_points()
+        if "builtin" not in REGISTRY.loaded_sources:  # not installed: a bare source checkout
+            REGISTRY.load_builtin()
     for directory in kernel_dirs:
         if str(Path(directory)) not in REGISTRY.loaded_sources:
             REGISTRY.load_directory(directory)

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.sparse import bmat, coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from kernels._topology import directed_edges, edge_table, remembered
+from cartpipe.kernels._topology import directed_edges, edge_table, remembered
 
 
 def boundary_loops(faces: np.ndarray) -> list:
@@ -258,7 +258,7 @@ def edge_connected_face_labels(faces: np.ndarray) -> np.ndarray:
     -------
     (m,) int ndarray
         Labels 0..k-1 (read-only: remembered for these faces, see
-        :func:`kernels._topology.remembered`).
+        :func:`cartpipe.kernels._topology.remembered`).
 
     Examples
     --------

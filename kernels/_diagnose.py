@@ -6,11 +6,11 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from kernels._boundary import edge_connected_face_labels
-from kernels._topology import boundary_edge_mask, directed_edges, edge_report
-from kernels.area import triangle_areas
-from kernels.io import METRE_SUSPICION_EXTENT
-from kernels.volume import enclosed_volume
+from cartpipe.kernels._boundary import edge_connected_face_labels
+from cartpipe.kernels._topology import boundary_edge_mask, directed_edges, edge_report
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.io import METRE_SUSPICION_EXTENT
+from cartpipe.kernels.volume import enclosed_volume
 
 
 

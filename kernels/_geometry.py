@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from kernels._topology import directed_edges
-from kernels.area import normal_lengths, triangle_areas, triangle_normals
+from cartpipe.kernels._topology import directed_edges
+from cartpipe.kernels.area import normal_lengths, triangle_areas, triangle_normals
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.ndarray | None = None) -> np.ndarray:
@@ -16,7 +16,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.nda
     vertices : (n, 3) float ndarray
     faces : (m, 3) int ndarray
     face_normals : (m, 3) float ndarray, optional
-        :func:`kernels.area.triangle_normals` of ``faces``, when the caller has them.
+        :func:`cartpipe.kernels.area.triangle_normals` of ``faces``, when the caller has them.
 
     Returns
     -------

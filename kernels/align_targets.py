@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels.io import SCALE_TO_MM
+from cartpipe.kernels.io import SCALE_TO_MM
 
 # Targets whose spread perpendicular to their main line is below this fraction of their
 # size do not fix the rotation about that line.

@@ -17,14 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe import Input, KernelError, Mesh, Output, Param, kernel
-from kernels._closest_point import ClosestPoints, TriangleMeshIndex
-from kernels._contact_clip import ConvexPolygons
-from kernels._raycast import RayCaster
-from kernels._topology import EdgeReport, directed_edges, edge_report
-from kernels.area import normal_lengths, triangle_areas, triangle_normals
-from kernels.distance import closest_on_boundary
-from kernels._geometry import vertex_normals
-from kernels.volume import enclosed_volume
+from cartpipe.kernels._closest_point import ClosestPoints, TriangleMeshIndex
+from cartpipe.kernels._contact_clip import ConvexPolygons
+from cartpipe.kernels._raycast import RayCaster
+from cartpipe.kernels._topology import EdgeReport, directed_edges, edge_report
+from cartpipe.kernels.area import normal_lengths, triangle_areas, triangle_normals
+from cartpipe.kernels.distance import closest_on_boundary
+from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.kernels.volume import enclosed_volume
 
 #: Grabner et al. 2007, Section 3.8: "We used eps1 = 0.01 mm and eps2 = 1 mm".
 DEFAULT_EPS1_MM = 0.01
@@ -39,7 +39,7 @@ _DEPTH, _MARGIN = 3, 4
 class OpposingSurface:
     """Surface B prepared for contact queries: closest points, border, face normals.
 
-    Whether a closest point lies on B's border is :func:`kernels.distance.closest_on_boundary`
+    Whether a closest point lies on B's border is :func:`cartpipe.kernels.distance.closest_on_boundary`
     (a border edge or a border vertex, barycentric tolerance 1e-9).
 
     Parameters
@@ -234,7 +234,7 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
     face_mask : (m,) bool ndarray, optional
         Faces that take part (default all).
     face_areas : (m,) float ndarray, optional
-        :func:`kernels.area.triangle_areas` of ``faces``, when the caller has them.
+        :func:`cartpipe.kernels.area.triangle_areas` of ``faces``, when the caller has them.
 
     Returns
     -------

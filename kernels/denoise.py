@@ -17,10 +17,10 @@ from scipy.sparse import coo_matrix
 from scipy.spatial import cKDTree
 
 from cartpipe import Input, Output, Param, kernel
-from kernels._geometry import mean_edge_length, vertex_areas, vertex_normals
-from kernels._topology import directed_edges
-from kernels.area import triangle_areas
-from kernels.volume import enclosed_volume
+from cartpipe.kernels._geometry import mean_edge_length, vertex_areas, vertex_normals
+from cartpipe.kernels._topology import directed_edges
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.volume import enclosed_volume
 
 #: Grabner et al. 2007, Section 5.2: sigma_s = 0.03 mm (sigma_c = the mean vertex distance, 0.18 mm there).
 PAPER_SIGMA_S_MM = 0.03

@@ -7,8 +7,8 @@ import time
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._closest_point import ClosestPoints, TriangleMeshIndex
-from kernels._topology import boundary_vertex_mask, edge_report
+from cartpipe.kernels._closest_point import ClosestPoints, TriangleMeshIndex
+from cartpipe.kernels._topology import boundary_vertex_mask, edge_report
 
 FIELDS = ("distance", "closest_point", "closest_face", "nearest_vertex", "closest_on_boundary")
 METHODS = ("exact", "paper")
@@ -27,7 +27,7 @@ def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPo
         At least one face.
     method : {"exact", "paper"}
         ``"exact"``: the minimum over all triangles (fcpw's BVH, float32 face search,
-        float64 distance; see :meth:`kernels._closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
+        float64 distance; see :meth:`cartpipe.kernels._closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
         al.'s nearest vertex, then the triangles around it; can overestimate (their Fig. 5).
 
     Returns

@@ -25,10 +25,10 @@ from scipy.linalg import solve_triangular
 from scipy.sparse.linalg import spsolve
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths
-from kernels._topology import directed_edges, edge_report
-from kernels.area import triangle_areas
-from kernels.stitch import vector_area
+from cartpipe.kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths
+from cartpipe.kernels._topology import directed_edges, edge_report
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.stitch import vector_area
 
 PLANE_FIT = "plane-fit"
 FAIRING_DEVELOPED = "fairing-developed"

@@ -7,7 +7,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from cartpipe import Input, KernelError, Output, kernel
-from kernels._boundary import edge_connected_face_labels
+from cartpipe.kernels._boundary import edge_connected_face_labels
 
 
 def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:

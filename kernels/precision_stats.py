@@ -26,11 +26,11 @@ import numpy as np
 import trimesh
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._closest_point import TriangleMeshIndex
-from kernels._raycast import RayCaster
-from kernels.align_targets import rigid_fit
-from kernels.distance import closest_on_boundary
-from kernels._geometry import vertex_normals
+from cartpipe.kernels._closest_point import TriangleMeshIndex
+from cartpipe.kernels._raycast import RayCaster
+from cartpipe.kernels.align_targets import rigid_fit
+from cartpipe.kernels.distance import closest_on_boundary
+from cartpipe.kernels._geometry import vertex_normals
 
 DEVIATION_METHODS = ("ray", "closest")
 
@@ -132,7 +132,7 @@ def check_point_errors(measured, calibrated) -> CheckPointErrors:
     """Align measured check points onto their calibrated coordinates and return the errors.
 
     The measured points are moved by the least-squares rigid transform
-    (:func:`kernels.align_targets.rigid_fit`, a proper rotation), as in Ateshian et al.
+    (:func:`cartpipe.kernels.align_targets.rigid_fit`, a proper rotation), as in Ateshian et al.
     (1991), which is why the mean error vanishes; the per-direction sample SD is eq. (10).
 
     Parameters
@@ -442,7 +442,7 @@ def surface_deviation(vertices, faces, target_vertices, target_faces, *, method=
     the vertex normal both ways (the paper's thickness vector, their eq. 4);
     ``method="closest"`` takes the exact closest point on the target (as the ``distance``
     kernel does), signed by the target face normal; closest points on a target's border
-    are non-overlap (:func:`kernels.distance.closest_on_boundary`).
+    are non-overlap (:func:`cartpipe.kernels.distance.closest_on_boundary`).
 
     On a rough (noisy) target the closest point is drawn to the crests, i.e. to edges
     and vertices, so :func:`node_precision` from ``closest`` deviations comes out 2-5 %

@@ -1,6 +1,6 @@
 """``render_map``: a picture of a per-vertex field on the mesh, like Grabner et al. 2007 Fig. 11.
 
-The triangles are z-buffered by the numpy rasterizer in :mod:`kernels._raster`
+The triangles are z-buffered by the numpy rasterizer in :mod:`cartpipe.kernels._raster`
 (300k faces in about a second); matplotlib only lays out the views, the colour bar
 and the labels, and writes the PNG.
 """
@@ -11,9 +11,9 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.meshio import atomic_write
-from kernels._raster import NAMED_VIEWS, project, rasterize, view_axes
-from kernels._geometry import vertex_normals
-from kernels.thickness_stats import vertex_scalar_field
+from cartpipe.kernels._raster import NAMED_VIEWS, project, rasterize, view_axes
+from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.kernels.thickness_stats import vertex_scalar_field
 
 NO_VALUE_RGB = np.array([0.78, 0.78, 0.78])
 BACKGROUND_RGB = np.array([1.0, 1.0, 1.0])

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._diagnose import diagnose
-from kernels._topology import edge_table
+from cartpipe.kernels._diagnose import diagnose
+from cartpipe.kernels._topology import edge_table
 
 REPAIR_COUNTS = ("duplicate_vertices", "degenerate_faces", "duplicate_faces", "nonmanifold_edges",
                  "inconsistent_edges", "unreferenced_vertices")
@@ -57,7 +57,7 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
     new_vertices = repaired.vertex_matrix().astype(np.float64)
     new_faces = repaired.face_matrix().astype(np.int64)
     if diagnose(new_vertices, new_faces)["closed"]:
-        from kernels.volume import enclosed_volume
+        from cartpipe.kernels.volume import enclosed_volume
 
         if enclosed_volume(new_vertices, new_faces) < 0:
             new_faces = new_faces[:, ::-1]

@@ -13,11 +13,11 @@ import numpy as np
 import trimesh
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._topology import edge_report
-from kernels.area import triangle_areas
-from kernels.contact import facing_faces
-from kernels.largest_component import face_components
-from kernels.volume import enclosed_volume
+from cartpipe.kernels._topology import edge_report
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.contact import facing_faces
+from cartpipe.kernels.largest_component import face_components
+from cartpipe.kernels.volume import enclosed_volume
 
 
 def bone_facing_faces(vertices, faces, bone_vertices, bone_faces, *, tolerance=0.1, max_gap=0.5,
@@ -27,7 +27,7 @@ def bone_facing_faces(vertices, faces, bone_vertices, bone_faces, *, tolerance=0
     A face is bone-facing when the ray from its centroid along its outward normal,
     started ``tolerance`` behind the face (inside the solid), first crosses the bone
     within ``2 tolerance + max_gap`` on a bone face whose outward normal opposes its
-    own (:func:`kernels.contact.facing_faces`, the same test contact areas use). That
+    own (:func:`cartpipe.kernels.contact.facing_faces`, the same test contact areas use). That
     accepts faces lying on the bone within ``tolerance`` whatever their small tilt
     (coincident, differently triangulated surfaces), and faces separated from the
     bone by a gap of up to ``max_gap`` that look straight at it. Articular faces look

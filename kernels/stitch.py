@@ -9,10 +9,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from cartpipe import Input, KernelError, Mesh, Output, kernel
-from kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths, unpinched_faces
-from kernels._topology import edge_report
-from kernels.area import triangle_areas
-from kernels.volume import enclosed_volume
+from cartpipe.kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths, unpinched_faces
+from cartpipe.kernels._topology import edge_report
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.volume import enclosed_volume
 
 # Below this |cos| between the two surfaces' vector areas, their relative orientation is
 # not decidable from the borders (e.g. two patches meeting at a right angle).
@@ -281,13 +281,23 @@ def manifold_status(vertices: np.ndarray, faces: np.ndarray):
     >>> manifold_status(v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2]]))
     ('manifold3d status NotManifold', 0)
     """
-    solid = manifold3d.Manifold(manifold3d.Mesh64(
-        vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
-        tri_verts=np.ascontiguousarray(faces, dtype=np.uint32)))
+    mesh = manifold3d.Mesh64(vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+                             tri_verts=np.ascontiguousarray(faces, dtype=np.uint32))
+    # manifold3d 3.x returns a Manifold with an error status; 4.x raises ManifoldError instead.
+    refused = getattr(manifold3d, "ManifoldError", None) or ()
+    try:
+        solid = manifold3d.Manifold(mesh)
+    except refused as exc:
+        return f"manifold3d status {_status_name(exc)}", 0
     status = solid.status()
     if status != manifold3d.Error.NoError or solid.is_empty():
         return f"manifold3d status {status.name}", 0
     return None, int(solid.genus())
+
+
+def _status_name(error) -> str:
+    """The manifold3d 3.x status name for a 4.x ManifoldError ('Not manifold' -> 'NotManifold')."""
+    return "".join(word[:1].upper() + word[1:] for word in str(error).split()) or type(error).__name__
 
 
 def _borders(mesh: Mesh) -> list:

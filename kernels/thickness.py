@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._raycast import RayCaster
-from kernels._topology import directed_edges
-from kernels._geometry import vertex_normals
-from kernels._closest_point import TriangleMeshIndex
-from kernels.largest_component import face_components
+from cartpipe.kernels._raycast import RayCaster
+from cartpipe.kernels._topology import directed_edges
+from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.kernels._closest_point import TriangleMeshIndex
+from cartpipe.kernels.largest_component import face_components
 
 # A ray re-crossing its own surface closer than this to its origin is taken to be
 # grazing the faces around its vertex, not passing through the surface elsewhere.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._geometry import vertex_areas
+from cartpipe.kernels._geometry import vertex_areas
 
 PERCENTILES = (5, 25, 50, 75, 95)
 STAT_NAMES = ("mean", "sd", "min", "max", "cov", "area_weighted_mean",

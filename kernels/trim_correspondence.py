@@ -16,10 +16,10 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from kernels._boundary import unpinched_faces
-from kernels._topology import edge_table
-from kernels.area import triangle_areas
-from kernels.distance import BOUNDARY_TOLERANCE, closest_points_on_mesh
+from cartpipe.kernels._boundary import unpinched_faces
+from cartpipe.kernels._topology import edge_table
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.distance import BOUNDARY_TOLERANCE, closest_points_on_mesh
 
 CORRESPONDENCE_FIELDS = ("distance", "nearest_vertex", "closest_face", "closest_point")
 # Criterion (b) removing more than this fraction of a surface's faces earns a warning.
@@ -300,7 +300,7 @@ def _refresh(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
 def _on_border(other: _TrimmedSurface, point, face) -> np.ndarray:
     """Whether points lying on faces ``face`` of ``other`` lie on its (current) border.
 
-    The rule of :func:`kernels.distance.closest_on_boundary` (on a border edge of its
+    The rule of :func:`cartpipe.kernels.distance.closest_on_boundary` (on a border edge of its
     face, or at a border vertex, by barycentric weights), with the border read from the
     live edge use counts instead of recomputed from the faces.
     """
@@ -508,7 +508,7 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     as the layer is thin at its rim).
 
     Finally, faces left hanging on by a single border vertex are removed (the border
-    must be a simple loop for stitching; see :func:`kernels._boundary.unpinched_faces`).
+    must be a simple loop for stitching; see :func:`cartpipe.kernels._boundary.unpinched_faces`).
 
     After each removal, the facts of the vertices whose nearest vertex or closest face
     on the other surface was removed are recomputed (exactly) on what is left; all

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, kernel
-from kernels._topology import edge_report
+from cartpipe.kernels._topology import edge_report
 
 
 def enclosed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:

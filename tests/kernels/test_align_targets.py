@@ -3,7 +3,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cartpipe.errors import KernelError
-from kernels.align_targets import align_targets, read_targets, rigid_fit
+from cartpipe.kernels.align_targets import align_targets, read_targets, rigid_fit
 from tests.conftest import icosphere_mesh
 
 NOISE_MM = 0.05

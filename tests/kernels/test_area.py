@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from kernels.area import area, triangle_areas
+from cartpipe.kernels.area import area, triangle_areas
 from tests.conftest import grid_patch, icosphere_mesh
 
 

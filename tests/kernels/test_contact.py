@@ -13,11 +13,11 @@ from cartpipe.errors import KernelError
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from kernels._contact_clip import ConvexPolygons
-from kernels._topology import boundary_edge_mask, directed_edges, edge_report
-from kernels.area import triangle_areas
-from kernels.contact import OpposingSurface, contact, contact_region, facing_faces, measure_contact
-from kernels.denoise import denoise
+from cartpipe.kernels._contact_clip import ConvexPolygons
+from cartpipe.kernels._topology import boundary_edge_mask, directed_edges, edge_report
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.contact import OpposingSurface, contact, contact_region, facing_faces, measure_contact
+from cartpipe.kernels.denoise import denoise
 from tests.conftest import REPO
 
 PIPELINE = REPO / "pipelines" / "contact.yaml"

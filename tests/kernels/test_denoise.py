@@ -9,8 +9,8 @@ from cartpipe.pipeline import load_pipeline
 from cartpipe.registry import default_registry
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from kernels.area import triangle_areas
-from kernels.denoise import (
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.denoise import (
     bilateral_denoise,
     border_vertex_mask,
     denoise,
@@ -19,7 +19,7 @@ from kernels.denoise import (
     vertex_areas,
     vertex_normals,
 )
-from kernels.volume import enclosed_volume
+from cartpipe.kernels.volume import enclosed_volume
 from tests.conftest import REPO, grid_patch, icosphere_mesh
 
 KERNEL_DEFAULTS = {p.name: p.default for p in denoise.kernel_spec.params}

@@ -7,11 +7,11 @@ import trimesh
 from cartpipe.errors import KernelError
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from kernels._boundary import boundary_loops
-from kernels._topology import edge_report
-from kernels.area import triangle_areas
-from kernels.distance import closest_points_on_mesh
-from kernels.fill_holes import (
+from cartpipe.kernels._boundary import boundary_loops
+from cartpipe.kernels._topology import edge_report
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.distance import closest_points_on_mesh
+from cartpipe.kernels.fill_holes import (
     PLANE_FIT,
     corner_angles,
     fill_holes,

@@ -4,7 +4,7 @@ import trimesh
 
 from cartpipe.context import KernelContext
 from cartpipe.errors import KernelError, UserError
-from kernels.io import load, save
+from cartpipe.kernels.io import load, save
 from tests.conftest import icosphere_mesh
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 
 from cartpipe.values import Mesh
-from kernels.largest_component import face_components, largest_component
+from cartpipe.kernels.largest_component import face_components, largest_component
 from tests.conftest import grid_patch, icosphere_mesh
 
 

@@ -4,7 +4,7 @@ import pytest
 from cartpipe.errors import KernelError
 from cartpipe.stack import Stack
 from cartpipe.values import Scalar
-from kernels.mean_thickness import mean_thickness, mean_thickness_2v
+from cartpipe.kernels.mean_thickness import mean_thickness, mean_thickness_2v
 
 
 def shell(radius, thickness):

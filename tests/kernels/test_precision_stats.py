@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from cartpipe.errors import KernelError
 from cartpipe.precision_synth import random_rigid_motion
-from kernels.precision_stats import (
+from cartpipe.kernels.precision_stats import (
     check_point_errors,
     coverage_factor,
     expanded_uncertainty,

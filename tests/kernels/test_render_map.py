@@ -6,9 +6,9 @@ from matplotlib.image import imread
 
 from cartpipe.context import KernelContext
 from cartpipe.errors import KernelError
-from kernels._raster import project, rasterize, view_axes
-from kernels._geometry import vertex_normals
-from kernels.render_map import NO_VALUE_RGB, auto_view, render_map, render_view
+from cartpipe.kernels._raster import project, rasterize, view_axes
+from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.kernels.render_map import NO_VALUE_RGB, auto_view, render_map, render_view
 from tests.conftest import grid_patch, icosphere_mesh
 
 PARAMS = dict(field="thickness", path="map.png", views=["top"], vmin=None, vmax=None, colormap="viridis",
@@ -35,7 +35,7 @@ def test_chunking_does_not_change_the_image(monkeypatch):
     sphere = icosphere_mesh(subdivisions=3)
     xy, depth, shape = project(sphere.vertices, view_axes((0, 0, 1), (0, 1, 0)), 120)
     whole = rasterize(xy, depth, sphere.faces, shape)
-    monkeypatch.setattr("kernels._raster.CHUNK_CANDIDATES", 50)
+    monkeypatch.setattr("cartpipe.kernels._raster.CHUNK_CANDIDATES", 50)
     chunked = rasterize(xy, depth, sphere.faces, shape)
     assert np.array_equal(whole.face, chunked.face)
 

@@ -3,9 +3,9 @@ import pytest
 
 from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
-from kernels._diagnose import diagnose
-from kernels.repair import repair, repair_mesh
-from kernels.volume import enclosed_volume
+from cartpipe.kernels._diagnose import diagnose
+from cartpipe.kernels.repair import repair, repair_mesh
+from cartpipe.kernels.volume import enclosed_volume
 from tests.conftest import grid_patch, icosphere_mesh
 
 

@@ -5,10 +5,10 @@ import trimesh
 from cartpipe.errors import KernelError
 from cartpipe.meshio import read_mesh
 from cartpipe.values import Mesh
-from kernels._topology import boundary_edge_mask, directed_edges, edge_report
-from kernels.split_solid import bone_facing_faces, split_solid
-from kernels._geometry import vertex_normals
-from kernels.thickness import thickness
+from cartpipe.kernels._topology import boundary_edge_mask, directed_edges, edge_report
+from cartpipe.kernels.split_solid import bone_facing_faces, split_solid
+from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.kernels.thickness import thickness
 from tests.conftest import icosphere_mesh
 
 BONE_RADIUS = 20.0

@@ -8,10 +8,10 @@ from hypothesis import strategies as st
 
 from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
-from kernels._boundary import boundary_loops
-from kernels._topology import edge_report
-from kernels.stitch import manifold_status, recursive_stitch, stitch, stitch_surfaces
-from kernels.volume import enclosed_volume
+from cartpipe.kernels._boundary import boundary_loops
+from cartpipe.kernels._topology import edge_report
+from cartpipe.kernels.stitch import manifold_status, recursive_stitch, stitch, stitch_surfaces
+from cartpipe.kernels.volume import enclosed_volume
 from tests.conftest import grid_patch
 
 

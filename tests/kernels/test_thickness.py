@@ -7,16 +7,16 @@ from cartpipe.errors import KernelError
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from kernels._raycast import ORIGIN_BACKOFF_MM, RayCaster
-from kernels._topology import boundary_vertex_mask
-from kernels._geometry import vertex_areas, vertex_normals
-from kernels.thickness import (
+from cartpipe.kernels._raycast import ORIGIN_BACKOFF_MM, RayCaster
+from cartpipe.kernels._topology import boundary_vertex_mask
+from cartpipe.kernels._geometry import vertex_areas, vertex_normals
+from cartpipe.kernels.thickness import (
     nearest_thickness,
     normal_ray_thickness,
     repeated_directed_edges,
     thickness,
 )
-from kernels.thickness_stats import field_statistics
+from cartpipe.kernels.thickness_stats import field_statistics
 from tests.conftest import grid_patch, icosphere_mesh
 
 DEFAULTS = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"}

@@ -5,9 +5,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cartpipe.errors import KernelError
-from kernels.area import triangle_areas
-from kernels._geometry import vertex_areas
-from kernels.thickness_stats import (
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels._geometry import vertex_areas
+from cartpipe.kernels.thickness_stats import (
     STAT_NAMES,
     field_statistics,
     thickness_stats,

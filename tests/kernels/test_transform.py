@@ -3,9 +3,9 @@ import pytest
 
 from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
-from kernels.area import triangle_areas
-from kernels._geometry import vertex_normals
-from kernels.transform import RIGID_TOLERANCE, read_matrix, transform
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.kernels.transform import RIGID_TOLERANCE, read_matrix, transform
 from tests.conftest import grid_patch
 
 

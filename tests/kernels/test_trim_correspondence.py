@@ -4,10 +4,10 @@ import pytest
 from cartpipe.errors import KernelError
 from cartpipe.stack import Stack, StackError
 from cartpipe.values import Mesh
-from kernels._boundary import boundary_loops
-from kernels.area import triangle_areas
-from kernels.distance import distance
-from kernels.trim_correspondence import trim_correspondence_kernel
+from cartpipe.kernels._boundary import boundary_loops
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.distance import distance
+from cartpipe.kernels.trim_correspondence import trim_correspondence_kernel
 from tests.conftest import grid_patch
 
 KERNEL_DEFAULTS = {p.name: p.default for p in trim_correspondence_kernel.kernel_spec.params}

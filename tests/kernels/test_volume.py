@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from cartpipe.errors import KernelError
-from kernels.volume import enclosed_volume, volume
+from cartpipe.kernels.volume import enclosed_volume, volume
 from tests.conftest import grid_patch, icosphere_mesh
 
 

@@ -1,0 +1,1 @@
+"""The built-in pipelines, shipped as package data: ``cartpipe pipelines`` lists them."""
