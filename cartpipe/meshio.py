@@ -2,16 +2,20 @@
 
 PLY, STL, OBJ and OFF go through trimesh; OpenInventor ASCII (``.iv``, the ATOS
 scanner export used by Grabner et al. 2007) has its own reader because trimesh has none.
+VTK XML PolyData (``.vtp``, what ParaView, 3D Slicer and pymskt read with every field)
+has a small writer here: one XML file, arrays base64-encoded inline.
 """
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import hashlib
 import os
 import re
 import tempfile
 from pathlib import Path
+from xml.sax.saxutils import quoteattr
 
 import numpy as np
 import trimesh
@@ -19,7 +23,7 @@ import trimesh
 from cartpipe.errors import MeshFileError
 
 READ_FORMATS = (".ply", ".stl", ".obj", ".off", ".iv")
-WRITE_FORMATS = (".ply", ".stl", ".obj", ".off")
+WRITE_FORMATS = (".ply", ".vtp", ".stl", ".obj", ".off")
 
 
 def file_sha256(path) -> str:
@@ -211,50 +215,156 @@ def _umask() -> int:
 
 
 COLOR_FIELD = "color"
+INT32 = np.iinfo(np.int32)
+UINT32 = np.iinfo(np.uint32)
+
+
+def portable_field(name, values) -> np.ndarray:
+    """``values`` as a type that PLY and every VTK reader know: uint8, int32, uint32, float32 or float64.
+
+    PLY has no 64-bit integers (trimesh writes them anyway, and plyfile, MeshLab
+    and VTK's vtkPLYReader then refuse or crash on the file), so indices such as
+    ``closest_face`` are written as int32; booleans become uint8 (0/1).
+
+    Parameters
+    ----------
+    name : str
+        Field name, for the error message.
+    values : ndarray
+        Numeric or boolean.
+
+    Returns
+    -------
+    ndarray
+        The same values; an integer field outside the 32-bit range is refused.
+
+    Examples
+    --------
+    >>> portable_field("closest_face", np.array([0, 7], dtype=np.int64)).dtype.name
+    'int32'
+    >>> portable_field("flag", np.array([True, False])).tolist()
+    [1, 0]
+    """
+    values = np.asarray(values)
+    kind = values.dtype.kind
+    if kind == "b" or values.dtype == np.uint8:
+        return values.astype(np.uint8)
+    if kind == "f":
+        return values if values.dtype in (np.float32, np.float64) else values.astype(np.float64)
+    if kind in "iu":
+        limits, target = (INT32, np.int32) if kind == "i" else (UINT32, np.uint32)
+        if values.size and (values.min() < limits.min or values.max() > limits.max):
+            raise MeshFileError(f"field {name!r} holds integers outside the 32-bit range that PLY and VTK files store",
+                                hint="convert it to float64 before saving")
+        return values.astype(target)
+    raise MeshFileError(f"field {name!r} has type {values.dtype}, which mesh files cannot store",
+                        hint="fields must be numbers or booleans")
+
+
+def _columns(fields):
+    """(name, 1-D portable array) per column: vector fields (n, k) become ``name_0 .. name_{k-1}``."""
+    for name, values in fields.items():
+        values = portable_field(name, values)
+        if values.ndim == 1:
+            yield name, values
+        else:
+            for k in range(values.reshape(len(values), -1).shape[1]):
+                yield f"{name}_{k}", values.reshape(len(values), -1)[:, k]
+
+
+def _colors(mesh):
+    """The ``color`` field when it is (n, 4) uint8 RGBA (``render_map`` adds it), else None."""
+    colors = mesh.vertex_fields.get(COLOR_FIELD)
+    if colors is not None and np.asarray(colors).dtype == np.uint8 and np.shape(colors)[1:] == (4,):
+        return np.asarray(colors)
+    return None
 
 
 def mesh_to_trimesh(mesh):
-    """A trimesh copy of ``mesh`` whose vertex fields become PLY vertex properties.
+    """A trimesh copy of ``mesh`` whose vertex and face fields become PLY properties.
 
-    Vector fields (n, k) are written as ``name_0 .. name_{k-1}``; booleans as uint8.
-    A field ``color`` of (n, 4) uint8 RGBA (``render_map`` adds it) becomes the
-    vertex colours, so any PLY viewer shows the map.
+    Vector fields (n, k) are written as ``name_0 .. name_{k-1}``; every field gets a
+    PLY type (:func:`portable_field`). A field ``color`` of (n, 4) uint8 RGBA
+    (``render_map`` adds it) becomes the vertex colours, so any PLY viewer shows the map.
     """
     tm = trimesh.Trimesh(vertices=mesh.vertices, faces=mesh.faces, process=False, validate=False)
-    colors = mesh.vertex_fields.get(COLOR_FIELD)
-    if colors is not None and not (np.asarray(colors).dtype == np.uint8 and np.shape(colors)[1:] == (4,)):
-        colors = None
-    for name, values in mesh.vertex_fields.items():
-        if name == COLOR_FIELD and colors is not None:
-            continue
-        values = np.asarray(values)
-        if values.dtype == bool:
-            values = values.astype(np.uint8)
-        if values.ndim == 1:
-            tm.vertex_attributes[name] = values
-        else:
-            for k in range(values.shape[1]):
-                tm.vertex_attributes[f"{name}_{k}"] = values[:, k]
+    colors = _colors(mesh)
+    vertex_fields = {k: v for k, v in mesh.vertex_fields.items() if not (k == COLOR_FIELD and colors is not None)}
+    for name, values in _columns(vertex_fields):
+        tm.vertex_attributes[name] = values
+    for name, values in _columns(mesh.face_fields):
+        tm.face_attributes[name] = values
     if colors is not None:
         tm.visual = trimesh.visual.ColorVisuals(tm, vertex_colors=colors)
     return tm
 
 
+VTK_TYPES = {"uint8": "UInt8", "int32": "Int32", "uint32": "UInt32", "float32": "Float32", "float64": "Float64",
+             "int64": "Int64"}
+
+
+def _vtk_data_array(values, name=None, indent=8) -> str:
+    """One ``<DataArray format="binary">``: base64 of a UInt64 byte count followed by the little-endian values.
+
+    VTK encodes the count and the data of an uncompressed array as one base64 stream.
+    """
+    values = np.ascontiguousarray(values)
+    values = values.astype(values.dtype.newbyteorder("<"), copy=False)
+    components = 1 if values.ndim == 1 else values.shape[1]
+    raw = values.tobytes()
+    encoded = base64.b64encode(np.uint64(len(raw)).astype("<u8").tobytes() + raw).decode("ascii")
+    named = f" Name={quoteattr(name)}" if name is not None else ""
+    return (f'{" " * indent}<DataArray type="{VTK_TYPES[values.dtype.name]}"{named} '
+            f'NumberOfComponents="{components}" format="binary">\n{" " * indent}  {encoded}\n'
+            f'{" " * indent}</DataArray>\n')
+
+
+def vtp_bytes(mesh) -> bytes:
+    """``mesh`` as a VTK XML PolyData file: every vertex field as point data, every face field as cell data.
+
+    Vector fields keep their components (``closest_point`` is one 3-component array);
+    ``color`` (RGBA uint8) is a 4-component UInt8 array that ParaView can show directly.
+    Points are float64, so nothing is lost.
+    """
+    n_faces = mesh.n_faces
+    parts = ['<?xml version="1.0"?>\n',
+             '<VTKFile type="PolyData" version="1.0" byte_order="LittleEndian" header_type="UInt64">\n',
+             "  <PolyData>\n",
+             f'    <Piece NumberOfPoints="{mesh.n_vertices}" NumberOfVerts="0" NumberOfLines="0" '
+             f'NumberOfStrips="0" NumberOfPolys="{n_faces}">\n']
+    for tag, fields in (("PointData", mesh.vertex_fields), ("CellData", mesh.face_fields)):
+        parts.append(f"      <{tag}>\n")
+        for name, values in fields.items():
+            values = portable_field(name, values)
+            parts.append(_vtk_data_array(values.reshape(len(values), -1) if values.ndim > 1 else values, name))
+        parts.append(f"      </{tag}>\n")
+    parts += ["      <Points>\n", _vtk_data_array(np.asarray(mesh.vertices, dtype=np.float64)), "      </Points>\n",
+              "      <Polys>\n",
+              _vtk_data_array(np.asarray(mesh.faces, dtype=np.int64).ravel(), "connectivity"),
+              _vtk_data_array(np.arange(1, n_faces + 1, dtype=np.int64) * 3, "offsets"),
+              "      </Polys>\n", "    </Piece>\n", "  </PolyData>\n", "</VTKFile>\n"]
+    return "".join(parts).encode("ascii")
+
+
 def write_mesh(mesh, path):
-    """Write ``mesh`` atomically; PLY files carry its vertex fields as properties (and colours).
+    """Write ``mesh`` atomically; PLY and VTP files carry its vertex and face fields.
 
     Parameters
     ----------
     mesh : cartpipe.Mesh
     path : str or Path
-        ``.ply`` (binary), ``.stl``, ``.obj`` or ``.off``.
+        ``.ply`` (binary; fields as properties, ``color`` as the vertex colours),
+        ``.vtp`` (VTK XML PolyData; fields as point and cell data), ``.stl``, ``.obj``
+        or ``.off`` (geometry only).
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in WRITE_FORMATS:
         raise MeshFileError(f"cannot write {suffix or 'files without an extension'}", file=path,
                             hint=f"use one of {', '.join(WRITE_FORMATS)}")
-    tm = mesh_to_trimesh(mesh)
-    data = tm.export(file_type=suffix[1:])
+    if suffix == ".vtp":
+        data = vtp_bytes(mesh)
+    else:
+        data = mesh_to_trimesh(mesh).export(file_type=suffix[1:])
     with atomic_write(path, "wb") as stream:
         stream.write(data if isinstance(data, bytes) else data.encode("utf-8"))

@@ -60,14 +60,19 @@ def load(ctx, *, path, units, label):
     "save",
     pops=[Input("mesh", keep=True, description="mesh to write (left on the stack)")],
     params=[
-        Param("path", "path", description="output file, relative to --out (.ply keeps vertex fields)"),
+        Param("path", "path", description="output file, relative to --out; the suffix picks the format: "
+                                          ".ply or .vtp keep every field, .stl/.obj/.off only the geometry"),
     ],
 )
 def save(ctx, mesh, *, path):
     """Write the top mesh to a file under the run's ``--out`` folder.
 
-    PLY output carries every per-vertex field (``distance``, ``thickness``...) as a
-    vertex property. Files are staged and moved into ``--out`` only when the whole
+    The suffix of ``path`` picks the format. ``.ply`` (binary) carries every vertex
+    and face field (``distance``, ``thickness``...) as a property of a PLY type
+    (int32, float64, uint8...) and ``color`` as the vertex colours, for MeshLab and
+    plyfile; VTK's own PLY reader shows only the geometry and the colours. ``.vtp``
+    (VTK XML PolyData) carries every field as point or cell data, for ParaView,
+    3D Slicer and pymskt. ``.stl``, ``.obj`` and ``.off`` hold only the geometry. Files are staged and moved into ``--out`` only when the whole
     pipeline succeeds, so a failed run leaves nothing half-written. Without
     ``--out`` the step is skipped (and says so).
     """

@@ -3,7 +3,8 @@ description: >
   Cartilage thickness map (Ateshian et al. 1991): keep the largest component of
   each scan, fill holes, trim the parts that do not correspond (Grabner 3.5), then
   at every bone vertex the distance along the bone normal to the cartilage surface;
-  Table-6 statistics, a PNG map, and the bone mesh with its thickness field.
+  Table-6 statistics, a PNG map, and the bone mesh with its thickness field
+  (PLY for MeshLab, VTP for ParaView and 3D Slicer).
 inputs:
   cartilage: {description: "articular cartilage surface (open scan, normals away from the bone)", glob: "*cart*"}
   bone: {description: "bone surface under it (open or closed, normals out of the bone)", glob: "*bone*"}
@@ -25,5 +26,6 @@ steps:
   - thickness_stats
   - render_map: {path: thickness_map.png, views: [auto]}
   - save: {path: bone_thickness.ply}
+  - save: {path: bone_thickness.vtp}
 results: [thickness_mean, thickness_sd, thickness_min, thickness_max, thickness_cov,
           thickness_area_weighted_mean, thickness_median, thickness_p95, thickness_miss_fraction, thickness_rays]

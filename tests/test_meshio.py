@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import numpy as np
+import plyfile
 import pytest
 import trimesh
+from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkCommonCore import vtkCommand
+from vtkmodules.vtkIOPLY import vtkPLYReader
+from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
 
 from cartpipe.errors import MeshFileError
 from cartpipe.meshio import read_inventor, read_mesh, write_mesh
 from cartpipe.values import Mesh
-from tests.conftest import icosphere_mesh
+from tests.conftest import REPO, icosphere_mesh
 
 IV_TWO_GROUPS = """#Inventor V2.1 ascii
 # exported by a scanner
@@ -109,3 +118,124 @@ def test_color_field_becomes_vertex_colours(tmp_path):
     loaded = trimesh.load(path, process=False)
     np.testing.assert_array_equal(loaded.visual.vertex_colors, colors)
     assert "color_0" not in loaded.metadata["_ply_raw"]["vertex"]["data"].dtype.names
+
+
+def read_with_vtk(reader_class, path):
+    """Read ``path`` with a VTK reader; fails on any VTK error or warning (the old int64 PLY printed thousands)."""
+    reader = reader_class()
+    messages = []
+    for event in (vtkCommand.ErrorEvent, vtkCommand.WarningEvent):
+        reader.AddObserver(event, lambda obj, name, *_: messages.append(name))
+    reader.SetFileName(str(path))
+    reader.Update()
+    assert not messages and reader.GetErrorCode() == 0, f"{reader_class.__name__} on {path}: {messages}"
+    return reader.GetOutput()
+
+
+def vtk_arrays(data):
+    return {data.GetArrayName(i): vtk_to_numpy(data.GetArray(i)) for i in range(data.GetNumberOfArrays())}
+
+
+def vtk_faces(polydata):
+    cells = polydata.GetPolys()
+    return vtk_to_numpy(cells.GetConnectivityArray()).reshape(-1, 3), vtk_to_numpy(cells.GetOffsetsArray())
+
+
+def fielded_sphere():
+    """A sphere carrying fields of every kind a kernel makes: float, int64 index, bool, vector, face int, colours."""
+    sphere = icosphere_mesh(subdivisions=2)
+    n, m = sphere.n_vertices, sphere.n_faces
+    thickness = np.linspace(0.0, 3.0, n)
+    thickness[::7] = np.nan  # rays that missed
+    colors = np.zeros((n, 4), dtype=np.uint8)
+    colors[:, 0], colors[:, 1], colors[:, 3] = np.arange(n) % 256, 7, 255
+    return sphere.with_fields(
+        vertex={"thickness": thickness, "closest_face": np.arange(n, dtype=np.int64)[::-1].copy(),
+                "closest_on_boundary": np.arange(n) % 3 == 0,
+                "closest_point": np.arange(3 * n, dtype=np.float64).reshape(n, 3) / 7.0, "color": colors},
+        face={"region": (np.arange(m) % 4).astype(np.int64), "face_area": np.full(m, 0.25)})
+
+
+def test_ply_uses_only_ply_types_and_opens_in_plyfile_and_vtk(tmp_path):
+    mesh = fielded_sphere()
+    path = tmp_path / "fields.ply"
+    write_mesh(mesh, path)
+    header = path.read_bytes().split(b"end_header")[0].decode()
+    assert "int64" not in header and "uint64" not in header
+    ply = plyfile.PlyData.read(str(path))
+    vertex, face = ply["vertex"].data, ply["face"].data
+    assert vertex["closest_face"].dtype == np.int32 and vertex["closest_on_boundary"].dtype == np.uint8
+    np.testing.assert_array_equal(vertex["thickness"], mesh.vertex_fields["thickness"])  # NaN == NaN here
+    np.testing.assert_array_equal(vertex["closest_face"], mesh.vertex_fields["closest_face"])
+    np.testing.assert_array_equal(vertex["closest_on_boundary"], mesh.vertex_fields["closest_on_boundary"])
+    np.testing.assert_array_equal(vertex["closest_point_1"], mesh.vertex_fields["closest_point"][:, 1])
+    np.testing.assert_array_equal(np.stack([vertex[c] for c in ("red", "green", "blue", "alpha")], axis=1),
+                                  mesh.vertex_fields["color"])
+    np.testing.assert_array_equal(np.vstack(face["vertex_indices"]), mesh.faces)
+    np.testing.assert_array_equal(face["region"], mesh.face_fields["region"])
+    np.testing.assert_array_equal(face["face_area"], mesh.face_fields["face_area"])
+    # vtkPLYReader (ParaView, 3D Slicer) reads geometry and colours, never other properties.
+    polydata = read_with_vtk(vtkPLYReader, path)
+    np.testing.assert_allclose(vtk_to_numpy(polydata.GetPoints().GetData()), mesh.vertices, atol=1e-5)
+    np.testing.assert_array_equal(vtk_faces(polydata)[0], mesh.faces)
+    colours = vtk_arrays(polydata.GetPointData())["RGBA"]
+    np.testing.assert_array_equal(colours, mesh.vertex_fields["color"])
+
+
+def test_vtp_carries_every_field_as_point_and_cell_data(tmp_path):
+    mesh = fielded_sphere()
+    path = tmp_path / "fields.vtp"
+    write_mesh(mesh, path)
+    polydata = read_with_vtk(vtkXMLPolyDataReader, path)
+    np.testing.assert_array_equal(vtk_to_numpy(polydata.GetPoints().GetData()), mesh.vertices)  # float64, exact
+    faces, offsets = vtk_faces(polydata)
+    np.testing.assert_array_equal(faces, mesh.faces)
+    assert offsets.tolist() == list(range(0, 3 * mesh.n_faces + 1, 3))
+    points, cells = vtk_arrays(polydata.GetPointData()), vtk_arrays(polydata.GetCellData())
+    assert set(points) == set(mesh.vertex_fields) and set(cells) == set(mesh.face_fields)
+    for name, values in mesh.vertex_fields.items():
+        np.testing.assert_array_equal(points[name], np.asarray(values).astype(points[name].dtype), err_msg=name)
+    assert points["closest_point"].shape == (mesh.n_vertices, 3) and points["color"].shape == (mesh.n_vertices, 4)
+    assert points["closest_on_boundary"].dtype == np.uint8
+    for name, values in mesh.face_fields.items():
+        np.testing.assert_array_equal(cells[name], values, err_msg=name)
+
+
+def test_a_mesh_without_fields_writes_a_valid_vtp(tmp_path):
+    sphere = icosphere_mesh(subdivisions=0)
+    write_mesh(sphere, tmp_path / "bare.vtp")
+    polydata = read_with_vtk(vtkXMLPolyDataReader, tmp_path / "bare.vtp")
+    assert polydata.GetNumberOfPoints() == sphere.n_vertices and polydata.GetNumberOfCells() == sphere.n_faces
+
+
+@pytest.mark.parametrize("values, words", [
+    (np.full(12, 2**40, dtype=np.int64), "outside the 32-bit range"),
+    (np.array(["a"] * 12), "cannot store"),
+])
+def test_fields_no_mesh_file_can_hold_are_refused(tmp_path, values, words):
+    mesh = icosphere_mesh(subdivisions=0).with_fields(vertex={"label": values})
+    for suffix in (".ply", ".vtp"):
+        with pytest.raises(MeshFileError, match=words):
+            write_mesh(mesh, tmp_path / f"bad{suffix}")
+
+
+def test_the_knee_thickness_files_open_in_plyfile_and_vtk_with_the_thickness_field(tmp_path, real_data):
+    knee = real_data / "knee-lenhart2015"
+    out = tmp_path / "out"
+    completed = subprocess.run(
+        [sys.executable, "-m", "cartpipe", "run", str(REPO / "pipelines" / "thickness.yaml"),
+         f"cartilage={knee / 'lenhart2015-R-patella-cartilage.stl'}", f"bone={knee / 'lenhart2015-R-patella-bone.stl'}",
+         "--set", "units=m", "--out", str(out), "--json"], capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert completed.returncode == 0, completed.stderr
+    results = json.loads(completed.stdout)["results"]
+    ply = plyfile.PlyData.read(str(out / "bone_thickness.ply"))
+    thickness = np.asarray(ply["vertex"].data["thickness"])
+    # The statistics recomputed from the file alone: the unweighted mean and the ray count.
+    assert np.nanmean(thickness) == pytest.approx(results["thickness_mean"]["value"], rel=1e-12)
+    assert thickness.size == results["thickness_rays"]["value"]
+    from_ply = read_with_vtk(vtkPLYReader, out / "bone_thickness.ply")
+    assert from_ply.GetNumberOfPoints() == thickness.size and from_ply.GetNumberOfCells() == len(ply["face"].data)
+    from_vtp = read_with_vtk(vtkXMLPolyDataReader, out / "bone_thickness.vtp")
+    np.testing.assert_array_equal(vtk_arrays(from_vtp.GetPointData())["thickness"], thickness)
+    np.testing.assert_allclose(vtk_to_numpy(from_vtp.GetPoints().GetData()),
+                               vtk_to_numpy(from_ply.GetPoints().GetData()), atol=1e-4)
