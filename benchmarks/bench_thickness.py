@@ -26,7 +26,8 @@ from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.kernels._raycast import RayCaster
-from cartpipe.kernels.render_map import render_view, write_map_png
+from cartpipe.kernels._colormaps import lookup_table
+from cartpipe.kernels.render_map import map_figure, render_view
 from cartpipe.kernels._geometry import vertex_areas, vertex_normals
 from cartpipe.kernels.thickness import nearest_thickness, thickness
 from cartpipe.kernels.thickness_stats import field_statistics
@@ -88,18 +89,22 @@ def main():
     nearest_time, _ = best_of(1, lambda: nearest_thickness(bone.vertices, cartilage.vertices, cartilage.faces))
     rows.append(("nearest-point thickness (exact closest point)", nearest_time, bone.n_vertices, "points"))
 
-    from matplotlib import colormaps
-    from matplotlib.colors import Normalize
-
     values = pushed[1].vertex_fields["thickness"]
-    cmap, norm = colormaps["viridis"], Normalize(0.0, float(np.nanmax(values)))
-    render, image = best_of(args.repeat, lambda: render_view(bone.vertices, bone.faces, values, normals, "top",
-                                                             800, cmap, norm))
+    table, high = lookup_table("viridis"), float(np.nanmax(values))
+    render, (image, scale) = best_of(args.repeat, lambda: render_view(bone.vertices, bone.faces, values, normals,
+                                                                      "top", 800, table, 0.0, high))
     rows.append(("render_map: one 800 px view (z-buffer)", render, bone.n_faces, "faces"))
+
+    def write_png(folder):
+        figure = map_figure([image], [scale], [""], table=table, low=0.0, high=high, extend="neither",
+                            field_label="thickness (mm)", title="bench", subtitle="thickness", no_value="",
+                            dpi=300)
+        with open(Path(folder) / "map.png", "wb") as stream:
+            figure.save("map.png", stream, 300)
+
     with tempfile.TemporaryDirectory() as folder:
-        png, _ = best_of(args.repeat, lambda: write_map_png(Path(folder) / "map.png", [image], ["top"], cmap=cmap,
-                                                             norm=norm, field_label="thickness (mm)", title="bench"))
-    rows.append(("render_map: PNG with colour bar (matplotlib)", png, 1, "image"))
+        png, _ = best_of(args.repeat, lambda: write_png(folder))
+    rows.append(("render_map: PNG with colour bar, 300 dpi (no matplotlib)", png, 1, "image"))
 
     width = max(len(r[0]) for r in rows)
     say(f"{'step':<{width}}  {'seconds':>8}  {'items':>8}  per second")

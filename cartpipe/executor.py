@@ -16,7 +16,7 @@ import numpy as np
 
 import cartpipe
 from cartpipe.check import check
-from cartpipe.context import KernelContext
+from cartpipe.context import KernelContext, specimen_name
 from cartpipe.errors import KernelError, UserError
 from cartpipe.meshio import atomic_write, file_sha256
 from cartpipe.stack import Stack, StackError
@@ -143,7 +143,7 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
     for resolved in result.steps:
         step, spec = resolved.step, resolved.spec
         ctx = KernelContext(step=step.title, pipeline_dir=pipeline.path.parent, staging_dir=staging,
-                            out_dir=out_dir, quiet=quiet)
+                            out_dir=out_dir, quiet=quiet, specimen=specimen_name(inputs))
         if not quiet:
             print(f"cartpipe: [{step.index}/{total}] {spec.name} ...", file=sys.stderr, flush=True)
         t0 = time.perf_counter()

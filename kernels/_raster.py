@@ -1,9 +1,8 @@
 """A vectorized z-buffer triangle rasterizer in numpy (orthographic views of a mesh).
 
-Every triangle is tested against the pixel centres of its bounding box, all
-triangles of a chunk at once; the nearest candidate per pixel wins. Neighbouring
-triangles share their edges exactly, so a surface has no pinholes. 300k faces
-render in about a second (benchmarks/results/thickness.txt).
+Every triangle is tested against the pixel centres of its rows, all triangles of
+a chunk at once (see :func:`rasterize`); the nearest candidate per pixel wins.
+Neighbouring triangles share their edges exactly, so a surface has no pinholes.
 """
 
 from __future__ import annotations
@@ -12,8 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Candidate pixels (triangle x bounding-box pixel pairs) handled per chunk: bounds memory.
-CHUNK_CANDIDATES = 4_000_000
+# Candidate pixels (triangle x pixel pairs) per chunk: bounds memory, and small chunks stay in cache.
+CHUNK_CANDIDATES = 200_000
+# Triangles are drawn front to back in this many batches, each culled against the ones before.
+DEPTH_BATCHES = 4
+# Side, in pixels, of the blocks whose farthest depth that culling compares against.
+TILE = 8
 
 # Camera position direction (from the mesh centre) and screen-up vector of the named views.
 NAMED_VIEWS = {
@@ -34,12 +37,20 @@ class Raster:
     ----------
     face : (h, w) int ndarray
         Index of the visible triangle, -1 for background.
-    barycentric : (h, w, 3) float ndarray
-        Barycentric coordinates of the pixel centre in that triangle (0 on background).
+    weights : (k, 3) float ndarray
+        Barycentric coordinates of the centres of the k covered pixels (``face >= 0``,
+        in row-major order) in their triangles.
     """
 
     face: np.ndarray
-    barycentric: np.ndarray
+    weights: np.ndarray
+
+    @property
+    def barycentric(self) -> np.ndarray:
+        """(h, w, 3) barycentric coordinates of every pixel centre (0 on background)."""
+        full = np.zeros(self.face.shape + (3,))
+        full[self.face >= 0] = self.weights
+        return full
 
 
 def view_axes(eye, up):
@@ -97,8 +108,7 @@ def project(vertices, axes, size_px, margin=0.04):
     """
     screen = vertices @ axes.T
     low, high = screen[:, :2].min(axis=0), screen[:, :2].max(axis=0)
-    extent = max(float((high - low).max()), 1e-12)
-    scale = size_px * (1 - 2 * margin) / extent
+    scale = pixels_per_unit(vertices, axes, size_px, margin)
     width, height = (np.ceil((high - low) * scale).astype(int) + 2 * int(round(margin * size_px)) + 1)
     offset = np.array([width, height]) / 2.0 - (low + high) / 2.0 * scale
     xy = np.empty((len(vertices), 2))
@@ -107,8 +117,23 @@ def project(vertices, axes, size_px, margin=0.04):
     return xy, screen[:, 2], (int(height), int(width))
 
 
+def pixels_per_unit(vertices, axes, size_px, margin=0.04) -> float:
+    """Pixels per mesh unit (mm) of :func:`project`'s image: the longer side fills ``size_px`` less the margins."""
+    screen = vertices @ axes[:2].T
+    extent = max(float(np.ptp(screen, axis=0).max()), 1e-12)
+    return size_px * (1 - 2 * margin) / extent
+
+
 def rasterize(xy, depth, faces, shape) -> Raster:
     """Z-buffer the triangles: which triangle is nearest at every pixel centre.
+
+    Each triangle's barycentric weights and depth are affine in the pixel position,
+    so per triangle and pixel row the weights are one multiply-add per pixel, and
+    the pixels where all three are >= 0 form one run whose ends are found by
+    division. Only that run (widened by a pixel each side, against rounding) is
+    tested, all rows of all triangles at once; the nearest candidate per pixel wins
+    (``np.minimum.at``). Neighbouring triangles share their edges exactly, so a
+    surface has no pinholes.
 
     Parameters
     ----------
@@ -132,61 +157,142 @@ def rasterize(xy, depth, faces, shape) -> Raster:
     [[1, 1, 1, 1], [1, 1, 1, 0], [1, 1, 0, 0], [1, 0, 0, 0]]
     """
     height, width = shape
-    depth_buffer = np.full(height * width, np.inf)
-    face_buffer = np.full(height * width, -1, dtype=np.int64)
-    bary_buffer = np.zeros((height * width, 3))
-    corners = xy[faces]  # (m, 3, 2)
-    low = np.clip(np.ceil(corners.min(axis=1) - 0.5), 0, [width, height]).astype(np.int64)
-    high = np.clip(np.floor(corners.max(axis=1) - 0.5), -1, [width - 1, height - 1]).astype(np.int64)
-    box = np.maximum(high - low + 1, 0)
-    count = box[:, 0] * box[:, 1]
+    faces = np.asarray(faces)
+    planes = _barycentric_planes(xy, depth, faces)
+    a, b, c = xy[faces[:, 0]], xy[faces[:, 1]], xy[faces[:, 2]]
+    low = np.clip(np.ceil(np.minimum(np.minimum(a, b), c) - 0.5), 0, [width, height]).astype(np.int64)
+    high = np.clip(np.floor(np.maximum(np.maximum(a, b), c) - 0.5), -1, [width - 1, height - 1]).astype(np.int64)
+    # Triangles seen edge-on have zero area (no plane) and cover no pixel.
+    on_screen = planes.valid & (high >= low).all(axis=1)
+    za, zb, zc = depth[faces[:, 0]], depth[faces[:, 1]], depth[faces[:, 2]]
+    nearest = np.minimum(np.minimum(za, zb), zc)
+    order = np.flatnonzero(on_screen)
+    order = order[np.argsort(nearest[order], kind="stable")]
+    # The buffers are padded to whole TILE x TILE blocks (rows of ``stride`` pixels) for _hidden.
+    stride = -(-width // TILE) * TILE
+    depth_buffer = np.full(-(-height // TILE) * TILE * stride, np.inf)
+    face_buffer = np.full(len(depth_buffer), -1, dtype=np.int64)
+    # Front to back in batches: a triangle behind everything already drawn over its
+    # bounding box (the back of a closed bone) is skipped without testing its pixels.
+    for k, batch in enumerate(np.array_split(order, DEPTH_BATCHES)):
+        if k:
+            batch = batch[~_hidden(batch, low, high, nearest, depth_buffer, stride)]
+        _rasterize_faces(planes, batch, low[batch, 1], high[batch, 1], width, stride, depth_buffer, face_buffer)
+    face_buffer = face_buffer.reshape(-1, stride)[:height, :width].ravel()
+    covered = np.flatnonzero(face_buffer >= 0)
+    winner = face_buffer[covered]
+    px, py = covered % width + 0.5, covered // width + 0.5
+    weights = np.empty((len(covered), 3))
+    weights[:, 0] = planes.a[winner, 0] * px + planes.b[winner, 0] * py + planes.c[winner, 0]
+    weights[:, 1] = planes.a[winner, 1] * px + planes.b[winner, 1] * py + planes.c[winner, 1]
+    weights[:, 2] = 1.0 - weights[:, 0] - weights[:, 1]
+    return Raster(face_buffer.reshape(height, width), weights)
+
+
+def _rasterize_faces(planes, face, row_low, row_high, width, stride, depth_buffer, face_buffer):
+    """Draw triangles ``face`` (rows ``row_low`` .. ``row_high`` each) into the buffers, chunk by chunk."""
+    rows = np.maximum(row_high - row_low + 1, 0)
+    pair_face = np.repeat(face, rows)
+    row = np.repeat(row_low, rows) + np.arange(len(pair_face)) - np.repeat(np.cumsum(rows) - rows, rows)
+    first, last = _row_runs(planes, pair_face, row + 0.5, width)
+    count = np.maximum(last - first + 1, 0)
     ends = np.cumsum(count)
     start = 0
-    while start < len(faces):
-        # Largest run of faces whose candidates fit in one chunk (at least one face).
+    while start < len(pair_face):
+        # Largest run of (triangle, row) pairs whose pixels fit in one chunk (at least one pair).
         base = ends[start - 1] if start else 0
-        stop = max(int(np.searchsorted(ends, base + CHUNK_CANDIDATES, side="right")), start + 1)
-        chunk = np.arange(start, min(stop, len(faces)))
-        _rasterize_chunk(chunk, count, low, box, corners, depth[faces], width,
-                         depth_buffer, face_buffer, bary_buffer)
-        start = chunk[-1] + 1
-    return Raster(face_buffer.reshape(height, width), bary_buffer.reshape(height, width, 3))
+        stop = min(max(int(np.searchsorted(ends, base + CHUNK_CANDIDATES, side="right")), start + 1), len(pair_face))
+        pairs = slice(start, stop)
+        _rasterize_runs(planes, pair_face[pairs], row[pairs], first[pairs], count[pairs], stride,
+                        depth_buffer, face_buffer)
+        start = stop
 
 
-def _rasterize_chunk(chunk, count, low, box, corners, face_depth, width, depth_buffer, face_buffer, bary_buffer):
-    n = count[chunk]
-    if n.sum() == 0:
-        return
-    face = np.repeat(chunk, n)
-    local = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
-    column = low[face, 0] + local % box[face, 0]
-    row = low[face, 1] + local // box[face, 0]
-    p = np.stack([column + 0.5, row + 0.5], axis=1)
-    a, b, c = corners[face, 0], corners[face, 1], corners[face, 2]
-    area = _edge(a, b, c)
-    # Triangles seen edge-on have zero area: their weights are inf/NaN and they are dropped.
+def _hidden(face, low, high, nearest, depth_buffer, stride):
+    """Triangles whose nearest corner is behind every pixel drawn so far in their bounding box.
+
+    The test uses the farthest depth of each TILE x TILE block of pixels (infinite where
+    a pixel is still empty), for triangles whose box spans at most 2 x 2 blocks; larger
+    triangles are never skipped. Exact: a skipped triangle would have lost every pixel.
+    """
+    blocks = depth_buffer.reshape(-1, TILE, stride // TILE, TILE)
+    farthest = blocks.max(axis=3).max(axis=1)
+    first, last = low[face] // TILE, high[face] // TILE          # (k, 2): tile column, tile row
+    small = ((last - first) <= 1).all(axis=1)
+    behind = np.maximum(np.maximum(farthest[first[:, 1], first[:, 0]], farthest[first[:, 1], last[:, 0]]),
+                        np.maximum(farthest[last[:, 1], first[:, 0]], farthest[last[:, 1], last[:, 0]]))
+    return small & (nearest[face] > behind)
+
+
+@dataclass(frozen=True)
+class _Planes:
+    """Per triangle, w = a * x + b * y + c on screen for the weights w0, w1 and for the depth (columns 0, 1, 2)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    valid: np.ndarray
+
+
+def _barycentric_planes(xy, depth, faces):
+    corner_x, corner_y = xy[faces, 0], xy[faces, 1]     # (m, 3)
+    (xa, xb, xc), (ya, yb, yc) = corner_x.T, corner_y.T
+    area = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
+    valid = area != 0
     with np.errstate(divide="ignore", invalid="ignore"):
-        w0 = _edge(b, c, p) / area
-        w1 = _edge(c, a, p) / area
-        w2 = 1.0 - w0 - w1
-        eps = -1e-9
-        inside = (area != 0) & (w0 >= eps) & (w1 >= eps) & (w2 >= eps)
-    face, pixel = face[inside], (row * width + column)[inside]
-    bary = np.stack([w0[inside], w1[inside], w2[inside]], axis=1)
-    z = (bary * face_depth[face]).sum(axis=1)
-    nearest_first = np.lexsort((z, pixel))
-    pixel, z = pixel[nearest_first], z[nearest_first]
-    first = np.ones(len(pixel), dtype=bool)
-    first[1:] = pixel[1:] != pixel[:-1]
-    winners = nearest_first[first]
-    pixel, z = pixel[first], z[first]
-    closer = z < depth_buffer[pixel]
-    pixel, winners = pixel[closer], winners[closer]
-    depth_buffer[pixel] = z[closer]
-    face_buffer[pixel] = face[winners]
-    bary_buffer[pixel] = bary[winners]
+        inverse = np.where(valid, 1.0 / area, 0.0)
+    # w0 from edge b->c, w1 from edge c->a: edge(i, j, p) = (xj - xi)(py - yi) - (yj - yi)(px - xi).
+    a = np.empty((len(faces), 3))
+    b = np.empty((len(faces), 3))
+    c = np.empty((len(faces), 3))
+    for k, (xi, yi, xj, yj) in enumerate(((xb, yb, xc, yc), (xc, yc, xa, ya))):
+        a[:, k] = -(yj - yi) * inverse
+        b[:, k] = (xj - xi) * inverse
+        c[:, k] = ((yj - yi) * xi - (xj - xi) * yi) * inverse
+    za, zb, zc = depth[faces[:, 0]], depth[faces[:, 1]], depth[faces[:, 2]]
+    # z = w0 za + w1 zb + (1 - w0 - w1) zc is affine too.
+    a[:, 2] = a[:, 0] * (za - zc) + a[:, 1] * (zb - zc)
+    b[:, 2] = b[:, 0] * (za - zc) + b[:, 1] * (zb - zc)
+    c[:, 2] = c[:, 0] * (za - zc) + c[:, 1] * (zb - zc) + zc
+    return _Planes(a, b, c, valid)
 
 
-def _edge(a, b, p):
-    """Twice the signed area of triangle (a, b, p), for (k, 2) arrays."""
-    return (b[:, 0] - a[:, 0]) * (p[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (p[:, 0] - a[:, 0])
+INSIDE_TOLERANCE = -1e-9
+
+
+def _row_runs(planes, face, y, width):
+    """First and last column whose centre may be inside ``face`` on the row at height ``y``, widened by one."""
+    low = np.zeros(len(face))
+    high = np.full(len(face), float(width))
+    slope_0, slope_1 = planes.a[face, 0], planes.a[face, 1]
+    offset_0 = planes.b[face, 0] * y + planes.c[face, 0]
+    offset_1 = planes.b[face, 1] * y + planes.c[face, 1]
+    # w2 = 1 - w0 - w1.
+    for slope, offset in ((slope_0, offset_0), (slope_1, offset_1), (-slope_0 - slope_1, 1.0 - offset_0 - offset_1)):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = (INSIDE_TOLERANCE - offset) / slope
+        low = np.maximum(low, np.where(slope > 0, bound, -np.inf))
+        high = np.minimum(high, np.where(slope < 0, bound, np.inf))
+        high = np.where((slope == 0) & (offset < INSIDE_TOLERANCE), -1.0, high)
+    first = np.clip(np.ceil(low - 0.5) - 1, 0, width).astype(np.int64)
+    last = np.clip(np.floor(high - 0.5) + 1, -1, width - 1).astype(np.int64)
+    return first, last
+
+
+def _rasterize_runs(planes, face, row, first, count, stride, depth_buffer, face_buffer):
+    if count.sum() == 0:
+        return
+    pair = np.repeat(np.arange(len(face)), count)
+    column = np.arange(len(pair)) + (first - (np.cumsum(count) - count))[pair]
+    x = column + 0.5
+    y = row + 0.5
+    w0 = planes.a[face, 0][pair] * x + (planes.b[face, 0] * y + planes.c[face, 0])[pair]
+    w1 = planes.a[face, 1][pair] * x + (planes.b[face, 1] * y + planes.c[face, 1])[pair]
+    inside = (w0 >= INSIDE_TOLERANCE) & (w1 >= INSIDE_TOLERANCE) & (1.0 - w0 - w1 >= INSIDE_TOLERANCE)
+    pair, x = pair[inside], x[inside]
+    z = planes.a[face, 2][pair] * x + (planes.b[face, 2] * y + planes.c[face, 2])[pair]
+    pixel = (row * stride)[pair] + column[inside]
+    np.minimum.at(depth_buffer, pixel, z)
+    # On equal depth the later triangle wins, in one chunk as across chunks (assignment is in order).
+    nearest = z == depth_buffer[pixel]
+    face_buffer[pixel[nearest]] = face[pair[nearest]]

@@ -1,0 +1,321 @@
+"""A small figure writer: raster images, shapes and text, saved as PNG, PDF or SVG.
+
+``render_map`` lays its figure out in points (1/72 inch) and writes it here, without
+matplotlib (whose import alone takes longer than the whole map should). PDF and SVG
+are vector files: text stays text (Helvetica, one of the fonts every PDF reader
+has), lines and arrows stay shapes, and only the rendered surfaces are embedded
+images, at ``dpi``. The PNG is the same figure rasterized at ``dpi`` with Pillow,
+text in DejaVu Sans (matplotlib's font, when installed) or Pillow's own font.
+"""
+
+from __future__ import annotations
+
+import base64
+import importlib.util
+import io
+import math
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.sax.saxutils import escape, quoteattr
+
+import numpy as np
+
+FORMATS = (".png", ".pdf", ".svg")
+POINTS_PER_INCH = 72.0
+BLACK = (0, 0, 0)
+# zlib level of PNG output: 1 is several times faster than the default 6; maps are smooth, files stay small.
+PNG_COMPRESSION = 1
+
+# Advance widths (1/1000 em) of Helvetica and Helvetica-Bold, characters 32..126, from the
+# Adobe core-font metrics (matplotlib ships them as pdfcorefonts AFM files); used to
+# centre and right-align PDF text and to size the figure.
+_HELVETICA = (
+    278, 278, 355, 556, 556, 889, 667, 222, 333, 333, 389, 584, 278, 333, 278, 278, 556, 556, 556, 556, 556, 556,
+    556, 556, 556, 556, 278, 278, 584, 584, 584, 556, 1015, 667, 667, 722, 722, 667, 611, 778, 722, 278, 500, 667,
+    556, 833, 722, 778, 667, 778, 722, 667, 611, 722, 667, 944, 667, 667, 611, 278, 278, 278, 469, 556, 222, 556,
+    556, 500, 556, 556, 278, 556, 556, 222, 222, 500, 222, 833, 556, 556, 556, 556, 333, 500, 278, 556, 500, 722,
+    500, 500, 500, 334, 260, 334, 584)
+_HELVETICA_BOLD = (
+    278, 333, 474, 556, 556, 889, 722, 278, 333, 333, 389, 584, 278, 333, 278, 278, 556, 556, 556, 556, 556, 556,
+    556, 556, 556, 556, 333, 333, 584, 584, 584, 611, 975, 722, 722, 722, 722, 667, 611, 778, 722, 278, 556, 722,
+    611, 833, 722, 778, 667, 778, 722, 667, 611, 722, 667, 944, 667, 667, 611, 333, 278, 333, 584, 556, 278, 556,
+    611, 556, 611, 556, 333, 611, 611, 278, 278, 556, 278, 889, 611, 611, 611, 611, 389, 556, 333, 611, 556, 778,
+    556, 556, 500, 389, 280, 389, 584)
+_EXTRA = {"°": (400, 400), "²": (333, 333), "³": (333, 333), "µ": (556, 611), "±": (584, 584), "–": (556, 556),
+          "—": (1000, 1000), "·": (278, 278), "×": (584, 584)}
+
+
+def text_width(text: str, size: float, bold: bool = False) -> float:
+    """Width in points of ``text`` set in Helvetica (bold) at ``size`` points.
+
+    Examples
+    --------
+    >>> text_width("10 mm", 10.0)
+    30.56
+    """
+    table = _HELVETICA_BOLD if bold else _HELVETICA
+    total = 0
+    for char in text:
+        code = ord(char)
+        total += table[code - 32] if 32 <= code <= 126 else _EXTRA.get(char, (556, 611))[bold]
+    return total * size / 1000.0
+
+
+@dataclass
+class Figure:
+    """Drawing commands on a page of ``width`` x ``height`` points, origin top left, y down.
+
+    Colours are (r, g, b) tuples of 0..255 ints; images are (h, w, 3) uint8 arrays.
+    Text ``anchor`` is ``start``, ``middle`` or ``end`` of the baseline at (x, y);
+    ``rotate=90`` runs the text upwards.
+    """
+
+    width: float
+    height: float
+    items: list = field(default_factory=list)
+
+    def image(self, x, y, w, h, pixels):
+        self.items.append(("image", x, y, w, h, np.ascontiguousarray(pixels, dtype=np.uint8)))
+
+    def polygon(self, points, fill=None, stroke=None, line_width=0.5):
+        self.items.append(("polygon", [tuple(map(float, p)) for p in points], fill, stroke, line_width))
+
+    def rect(self, x, y, w, h, fill=None, stroke=None, line_width=0.5):
+        self.polygon([(x, y), (x + w, y), (x + w, y + h), (x, y + h)], fill, stroke, line_width)
+
+    def line(self, x0, y0, x1, y1, stroke=BLACK, line_width=0.5):
+        self.items.append(("line", float(x0), float(y0), float(x1), float(y1), stroke, line_width))
+
+    def text(self, x, y, text, size, anchor="start", rotate=0, bold=False):
+        self.items.append(("text", float(x), float(y), str(text), float(size), anchor, rotate, bold))
+
+    def save(self, path, stream, dpi):
+        """Write the figure to the open binary ``stream`` in the format ``path``'s suffix names."""
+        suffix = Path(path).suffix.lower()
+        writer = {".png": _write_png, ".pdf": _write_pdf, ".svg": _write_svg}[suffix]
+        writer(self, stream, dpi)
+
+
+def _png_bytes(pixels, dpi=None) -> bytes:
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(pixels).save(buffer, format="png", compress_level=PNG_COMPRESSION, **({"dpi": (dpi, dpi)} if dpi else {}))
+    return buffer.getvalue()
+
+
+# ----------------------------------------------------------------------------- PNG
+
+def _font_file():
+    """DejaVu Sans from matplotlib's data folder (found without importing matplotlib), or None."""
+    spec = importlib.util.find_spec("matplotlib")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    for folder in spec.submodule_search_locations:
+        candidate = Path(folder) / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _write_png(figure, stream, dpi):
+    from PIL import Image, ImageDraw, ImageFont
+
+    scale = dpi / POINTS_PER_INCH
+    canvas = Image.new("RGB", (max(1, round(figure.width * scale)), max(1, round(figure.height * scale))), "white")
+    draw = ImageDraw.Draw(canvas)
+    font_file = _font_file()
+    fonts = {}
+
+    def font(size, bold):
+        pixels = max(1, round(size * scale))
+        if (pixels, bold) not in fonts:
+            bold_file = font_file and font_file.with_name("DejaVuSans-Bold.ttf")
+            chosen = bold_file if bold and bold_file and bold_file.is_file() else font_file
+            fonts[pixels, bold] = (ImageFont.truetype(str(chosen), pixels) if chosen
+                                   else ImageFont.load_default(pixels))
+        return fonts[pixels, bold]
+
+    for item in figure.items:
+        kind = item[0]
+        if kind == "image":
+            _, x, y, w, h, pixels = item
+            size = (max(1, round(w * scale)), max(1, round(h * scale)))
+            picture = Image.fromarray(pixels)
+            if picture.size != size:
+                picture = picture.resize(size, Image.Resampling.NEAREST)
+            canvas.paste(picture, (round(x * scale), round(y * scale)))
+        elif kind == "polygon":
+            _, points, fill, stroke, line_width = item
+            draw.polygon([(px * scale, py * scale) for px, py in points], fill=fill, outline=stroke,
+                         width=max(1, round(line_width * scale)) if stroke else 0)
+        elif kind == "line":
+            _, x0, y0, x1, y1, stroke, line_width = item
+            draw.line([(x0 * scale, y0 * scale), (x1 * scale, y1 * scale)], fill=stroke,
+                      width=max(1, round(line_width * scale)))
+        else:
+            _, x, y, text, size, anchor, rotate, bold = item
+            anchor_code = {"start": "l", "middle": "m", "end": "r"}[anchor] + "s"
+            if not rotate:
+                draw.text((x * scale, y * scale), text, fill=BLACK, font=font(size, bold), anchor=anchor_code)
+                continue
+            # Rotated text: drawn on its own transparent tile, turned, and pasted so its baseline anchor lands on (x, y).
+            face = font(size, bold)
+            left, top, right, bottom = draw.textbbox((0, 0), text, font=face, anchor=anchor_code)
+            tile = Image.new("L", (right - left + 2, bottom - top + 2), 0)
+            ImageDraw.Draw(tile).text((-left + 1, -top + 1), text, fill=255, font=face, anchor=anchor_code)
+            turned = tile.rotate(rotate, expand=True)
+            # After a 90-degree turn the anchor (tile point (-left+1, -top+1)) sits at (-top+1, right+1).
+            corner = (round(x * scale) - (-top + 1), round(y * scale) - (right + 1))
+            canvas.paste(Image.new("RGB", turned.size, BLACK), corner, turned)
+    canvas.save(stream, format="png", dpi=(dpi, dpi), compress_level=PNG_COMPRESSION)
+
+
+# ----------------------------------------------------------------------------- PDF
+
+def _pdf_string(text: str) -> bytes:
+    raw = text.encode("cp1252", errors="replace")
+    return b"(" + raw.replace(b"\\", b"\\\\").replace(b"(", b"\\(").replace(b")", b"\\)") + b")"
+
+
+def _pdf_colour(rgb, operator):
+    return " ".join(f"{c / 255:.4g}" for c in rgb) + f" {operator}"
+
+
+def _write_pdf(figure, stream, dpi):
+    height = figure.height
+    content, images = [], []
+    for item in figure.items:
+        kind = item[0]
+        if kind == "image":
+            _, x, y, w, h, pixels = item
+            images.append(pixels)
+            content.append(f"q {w:.3f} 0 0 {h:.3f} {x:.3f} {height - y - h:.3f} cm /Im{len(images)} Do Q")
+        elif kind == "polygon":
+            _, points, fill, stroke, line_width = item
+            path = " ".join(f"{px:.3f} {height - py:.3f} {'m' if i == 0 else 'l'}" for i, (px, py) in enumerate(points))
+            ops = []
+            if fill:
+                ops.append(_pdf_colour(fill, "rg"))
+            if stroke:
+                ops.append(_pdf_colour(stroke, "RG") + f" {line_width:.3f} w 1 j")
+            paint = "b" if fill and stroke else ("f" if fill else "s")
+            content.append(f"q {' '.join(ops)} {path} {paint} Q")
+        elif kind == "line":
+            _, x0, y0, x1, y1, stroke, line_width = item
+            content.append(f"q {_pdf_colour(stroke, 'RG')} {line_width:.3f} w {x0:.3f} {height - y0:.3f} m "
+                           f"{x1:.3f} {height - y1:.3f} l S Q")
+        else:
+            _, x, y, text, size, anchor, rotate, bold = item
+            shift = {"start": 0.0, "middle": 0.5, "end": 1.0}[anchor] * text_width(text, size, bold)
+            if rotate:
+                matrix = f"0 1 -1 0 {x:.3f} {height - y - shift:.3f}"
+            else:
+                matrix = f"1 0 0 1 {x - shift:.3f} {height - y:.3f}"
+            # Latin-1 maps bytes one to one: the cp1252 string bytes pass through unchanged.
+            content.append(f"BT /F{2 if bold else 1} {size:.3f} Tf {matrix} Tm "
+                           + _pdf_string(text).decode("latin-1") + " Tj ET")
+    page_stream = zlib.compress("\n".join(content).encode("latin-1"))
+    # Objects: 1 catalog, 2 pages, 3 page, 4 content, 5-6 fonts, 7.. images.
+    objects = [
+        b"<< /Type /Catalog /Pages 2 0 R >>",
+        b"<< /Type /Pages /Kids [3 0 R] /Count 1 >>",
+        (f"<< /Type /Page /Parent 2 0 R /MediaBox [0 0 {figure.width:.3f} {figure.height:.3f}] "
+         f"/Resources << /Font << /F1 5 0 R /F2 6 0 R >> /XObject << "
+         + " ".join(f"/Im{i + 1} {7 + i} 0 R" for i in range(len(images)))
+         + " >> >> /Contents 4 0 R >>").encode("ascii"),
+        b"<< /Length %d /Filter /FlateDecode >>\nstream\n" % len(page_stream) + page_stream + b"\nendstream",
+        b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica /Encoding /WinAnsiEncoding >>",
+        b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica-Bold /Encoding /WinAnsiEncoding >>",
+    ]
+    for pixels in images:
+        data = zlib.compress(pixels.tobytes(), 6)
+        objects.append(b"<< /Type /XObject /Subtype /Image /Width %d /Height %d /ColorSpace /DeviceRGB "
+                       b"/BitsPerComponent 8 /Interpolate false /Filter /FlateDecode /Length %d >>\nstream\n"
+                       % (pixels.shape[1], pixels.shape[0], len(data)) + data + b"\nendstream")
+    out = bytearray(b"%PDF-1.4\n%\xe2\xe3\xcf\xd3\n")
+    offsets = []
+    for number, body in enumerate(objects, start=1):
+        offsets.append(len(out))
+        out += b"%d 0 obj\n" % number + body + b"\nendobj\n"
+    xref = len(out)
+    out += b"xref\n0 %d\n0000000000 65535 f \n" % (len(objects) + 1)
+    out += b"".join(b"%010d 00000 n \n" % offset for offset in offsets)
+    out += b"trailer\n<< /Size %d /Root 1 0 R >>\nstartxref\n%d\n%%%%EOF\n" % (len(objects) + 1, xref)
+    stream.write(bytes(out))
+
+
+# ----------------------------------------------------------------------------- SVG
+
+def _svg_colour(rgb):
+    return "#%02x%02x%02x" % tuple(rgb) if rgb else "none"
+
+
+def _write_svg(figure, stream, dpi):
+    parts = [f'<?xml version="1.0" encoding="utf-8"?>\n<svg xmlns="http://www.w3.org/2000/svg" '
+             f'xmlns:xlink="http://www.w3.org/1999/xlink" width="{figure.width:.3f}pt" height="{figure.height:.3f}pt" '
+             f'viewBox="0 0 {figure.width:.3f} {figure.height:.3f}" version="1.1">\n'
+             f'<rect width="100%" height="100%" fill="#ffffff"/>\n'
+             '<g font-family="Helvetica, Arial, \'DejaVu Sans\', sans-serif" fill="#000000">\n']
+    for item in figure.items:
+        kind = item[0]
+        if kind == "image":
+            _, x, y, w, h, pixels = item
+            encoded = base64.b64encode(_png_bytes(pixels)).decode("ascii")
+            parts.append(f'<image x="{x:.3f}" y="{y:.3f}" width="{w:.3f}" height="{h:.3f}" '
+                         f'preserveAspectRatio="none" style="image-rendering:pixelated" '
+                         f'xlink:href="data:image/png;base64,{encoded}"/>\n')
+        elif kind == "polygon":
+            _, points, fill, stroke, line_width = item
+            coordinates = " ".join(f"{px:.3f},{py:.3f}" for px, py in points)
+            parts.append(f'<polygon points="{coordinates}" fill="{_svg_colour(fill)}" stroke="{_svg_colour(stroke)}" '
+                         f'stroke-width="{line_width:.3f}" stroke-linejoin="round"/>\n')
+        elif kind == "line":
+            _, x0, y0, x1, y1, stroke, line_width = item
+            parts.append(f'<line x1="{x0:.3f}" y1="{y0:.3f}" x2="{x1:.3f}" y2="{y1:.3f}" '
+                         f'stroke="{_svg_colour(stroke)}" stroke-width="{line_width:.3f}"/>\n')
+        else:
+            _, x, y, text, size, anchor, rotate, bold = item
+            turn = f' transform="rotate({-rotate} {x:.3f} {y:.3f})"' if rotate else ""
+            weight = ' font-weight="bold"' if bold else ""
+            parts.append(f'<text x="{x:.3f}" y="{y:.3f}" font-size="{size:.3f}" text-anchor={quoteattr(anchor)}'
+                         f'{weight}{turn}>{escape(text)}</text>\n')
+    parts.append("</g>\n</svg>\n")
+    stream.write("".join(parts).encode("utf-8"))
+
+
+def nice_ticks(low: float, high: float, target: int = 5) -> np.ndarray:
+    """Round tick values (steps of 1, 2, 2.5 or 5 x 10^k) covering [low, high], about ``target`` of them.
+
+    Examples
+    --------
+    >>> nice_ticks(0.0, 3.78).tolist()
+    [0.0, 1.0, 2.0, 3.0]
+    >>> nice_ticks(-0.5, 0.5).tolist()
+    [-0.5, -0.25, 0.0, 0.25, 0.5]
+    """
+    span = high - low
+    if not span > 0:
+        return np.array([low])
+    raw = span / max(target - 1, 1)
+    power = 10.0 ** math.floor(math.log10(raw))
+    step = next(m * power for m in (1, 2, 2.5, 5, 10) if m * power >= raw * 0.999)
+    first = math.ceil(low / step - 1e-9)
+    last = math.floor(high / step + 1e-9)
+    return np.arange(first, last + 1) * step + 0.0
+
+
+def tick_labels(ticks) -> list:
+    """Tick values with the fewest decimals that tell them apart (``['0', '0.5', '1']`` style, all alike).
+
+    Examples
+    --------
+    >>> tick_labels([0.0, 0.25, 0.5])
+    ['0.00', '0.25', '0.50']
+    """
+    for decimals in range(0, 7):
+        labels = [f"{t:.{decimals}f}" for t in ticks]
+        if all(abs(float(text) - t) <= 1e-9 * max(1.0, abs(t)) for text, t in zip(labels, ticks)):
+            return labels
+    return [f"{t:g}" for t in ticks]
