@@ -3,9 +3,12 @@
 Every subfolder of SPECIMENS_DIR is a specimen; its files bind to the pipeline's
 inputs by their globs. Each specimen writes ``OUT/<specimen>/results.json`` (the
 same document as ``cartpipe run --json``); ``OUT/results.csv`` (one row per
-specimen) and ``OUT/summary.json`` (mean, SD, min, max per result) are rewritten
-atomically as specimens finish. Exit code 0 when every specimen succeeded, 3 when
-any failed or was skipped, 2 for a bad pipeline or arguments.
+specimen), with ``--long-csv`` also ``OUT/results_long.csv`` (one row per specimen
+and result, for R or pandas), and ``OUT/summary.json`` (n, mean, SD, min, max and
+CoV per result) are rewritten atomically as specimens finish. At the end the same
+summary is printed as a table like Ateshian et al. 1991, Table 6 (mean +- SD over
+the specimens). Exit code 0 when every specimen succeeded, 3 when any failed or was
+skipped, 2 for a bad pipeline or arguments.
 """
 
 from __future__ import annotations
@@ -30,7 +33,9 @@ from cartpipe.meshio import atomic_write, file_sha256
 
 EXIT_SOME_FAILED = 3
 RESULTS_CSV = "results.csv"
+LONG_CSV = "results_long.csv"
 SUMMARY_JSON = "summary.json"
+COUNT_UNIT = "count"
 
 
 @dataclass
@@ -55,6 +60,9 @@ def configure_parser(parser):
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="Dask scheduler, e.g. tcp://host:8786 (default: a LocalCluster with -j workers)")
     parser.add_argument("--kernels", action="append", metavar="DIR", help="also load kernels from DIR")
+    parser.add_argument("--long-csv", action="store_true",
+                        help=f"also write OUT/{LONG_CSV}: one row per specimen and result "
+                             "(specimen, status, result, value, unit), the tidy layout R and pandas read")
 
 
 def discover(pipeline, folder) -> list:
@@ -110,28 +118,86 @@ def is_up_to_date(result_file, pipeline, params, bindings) -> bool:
 
 
 def summarize(rows, units) -> dict:
-    """Per-result n, mean, SD (n-1), min and max over the successful specimens (the papers' mean +- SD)."""
+    """Per-result n, mean, SD (n-1), min, max and CoV (SD / mean, %) over the successful specimens.
+
+    The papers' mean +- SD over specimens (Ateshian et al. 1991, Table 6).
+    """
     summary = {}
     for name, unit in units.items():
         values = np.array([r["results"][name]["value"] for r in rows
                            if r["status"] == "ok" and r["results"].get(name, {}).get("value") is not None], float)
+        mean = float(values.mean()) if values.size else None
+        sd = float(values.std(ddof=1)) if values.size > 1 else None
         summary[name] = {
             "unit": unit,
             "n": int(values.size),
-            "mean": float(values.mean()) if values.size else None,
-            "sd": float(values.std(ddof=1)) if values.size > 1 else None,
+            "mean": mean,
+            "sd": sd,
             "min": float(values.min()) if values.size else None,
             "max": float(values.max()) if values.size else None,
+            "cov": 100.0 * sd / abs(mean) if sd is not None and mean else None,
         }
     return summary
+
+
+def format_value(value, unit) -> str:
+    """A result for the CSV files: counts as integers, other values with every digit (repr).
+
+    Examples
+    --------
+    >>> format_value(8656.0, "count"), format_value(2.5, "mm"), format_value(None, "mm")
+    ('8656', '2.5', '')
+    """
+    if value is None:
+        return ""
+    value = float(value)
+    if unit == COUNT_UNIT and value.is_integer():
+        return str(int(value))
+    return repr(value)
+
+
+def _significant(value, digits=4) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.{digits}g}" if abs(value) < 10 ** digits else f"{value:.0f}"
+
+
+def summary_table(summary, n_specimens) -> str:
+    """The summary as a text table: one line per result, mean +- SD, min, max, CoV over the specimens.
+
+    Examples
+    --------
+    >>> print(summary_table({"volume": {"unit": "mm^3", "n": 2, "mean": 1.5, "sd": 0.7071, "min": 1.0,
+    ...                                  "max": 2.0, "cov": 47.14}}, 3))
+    summary over 2 of 3 specimens (mean +- SD, CoV = SD / mean)
+    result  unit  n  mean +- SD     min  max  CoV %
+    volume  mm^3  2  1.5 +- 0.7071  1    2    47.1
+    """
+    header = ("result", "unit", "n", "mean +- SD", "min", "max", "CoV %")
+    lines = []
+    for name, stats in summary.items():
+        count = stats["unit"] == COUNT_UNIT
+        extreme = (lambda v: format_value(v, COUNT_UNIT)) if count else _significant
+        lines.append((name, stats["unit"], str(stats["n"]),
+                      f"{_significant(stats['mean'])} +- {_significant(stats['sd'])}",
+                      extreme(stats["min"]) if stats["min"] is not None else "-",
+                      extreme(stats["max"]) if stats["max"] is not None else "-",
+                      f"{stats['cov']:.1f}" if stats["cov"] is not None else "-"))
+    widths = [max(len(row[i]) for row in [header] + lines) for i in range(len(header))]
+    n_ok = max((stats["n"] for stats in summary.values()), default=0)
+    text = [f"summary over {n_ok} of {n_specimens} specimens (mean +- SD, CoV = SD / mean)"]
+    text += ["  ".join(cell.ljust(width) for cell, width in zip(row, widths)).rstrip() for row in [header] + lines]
+    return "\n".join(text)
 
 
 class BatchTables:
     """results.csv and summary.json, rewritten atomically whenever a specimen finishes."""
 
-    def __init__(self, out_dir, pipeline, specimens):
+    def __init__(self, out_dir, pipeline, specimens, long_csv=False):
         self.out_dir = out_dir
         self.pipeline = pipeline
+        self.long_csv = long_csv
+        self.summary = {"results": {}}
         self.rows = {s.name: {"specimen": s.name, "status": "pending", "error": "", "seconds": "", "results": {}}
                      for s in specimens}
         self.units = {}
@@ -155,9 +221,11 @@ class BatchTables:
         for row in self.rows.values():
             values = [row["results"].get(n, {}).get("value") for n in names]
             writer.writerow([row["specimen"], row["status"], row["error"], row["seconds"]]
-                            + ["" if v is None else repr(float(v)) for v in values])
+                            + [format_value(v, self.units.get(n, "")) for v, n in zip(values, names)])
         with atomic_write(self.out_dir / RESULTS_CSV, "w") as stream:
             stream.write(buffer.getvalue())
+        if self.long_csv:
+            self.write_long(names)
         counts = {status: sum(r["status"] == status for r in self.rows.values())
                   for status in ("ok", "failed", "skipped", "pending")}
         summary = {"pipeline": {"name": self.pipeline.name, "sha256": self.pipeline.sha256},
@@ -166,24 +234,42 @@ class BatchTables:
         with atomic_write(self.out_dir / SUMMARY_JSON, "w") as stream:
             json.dump(summary, stream, indent=2)
             stream.write("\n")
+        self.summary = summary
+
+    def write_long(self, names):
+        """results_long.csv: one row per finished specimen and result; value empty where there is none."""
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(["specimen", "status", "result", "value", "unit"])
+        for row in self.rows.values():
+            if row["status"] == "pending":
+                continue
+            for name in names:
+                unit = self.units.get(name, "")
+                writer.writerow([row["specimen"], row["status"], name,
+                                 format_value(row["results"].get(name, {}).get("value"), unit), unit])
+        with atomic_write(self.out_dir / LONG_CSV, "w") as stream:
+            stream.write(buffer.getvalue())
 
 
 class Progress:
     """One status line on stderr: done / failed / remaining, elapsed and estimated time left."""
 
     def __init__(self, total, quiet=False):
-        self.total, self.done, self.failed = total, 0, 0
+        self.total, self.done, self.failed, self.skipped = total, 0, 0, 0
         self.started = time.perf_counter()
         self.tty = sys.stderr.isatty()
         self.quiet = quiet
 
     def update(self, row):
         self.done += row["status"] == "ok"
-        self.failed += row["status"] != "ok"
-        finished = self.done + self.failed
+        self.skipped += row["status"] == "skipped"
+        self.failed += row["status"] not in ("ok", "skipped")
+        finished = self.done + self.failed + self.skipped
         elapsed = time.perf_counter() - self.started
         left = elapsed / finished * (self.total - finished) if finished else math.nan
-        line = (f"cartpipe batch: {self.done} done, {self.failed} failed, {self.total - finished} remaining "
+        skipped = f"{self.skipped} skipped, " if self.skipped else ""
+        line = (f"cartpipe batch: {self.done} done, {self.failed} failed, {skipped}{self.total - finished} remaining "
                 f"| {elapsed:.0f} s elapsed, ~{left:.0f} s left | {row['specimen']}: {row['status']}")
         if not self.quiet:
             print(("\r" + line + "\x1b[K") if self.tty else line, end="" if self.tty else "\n", file=sys.stderr,
@@ -243,7 +329,10 @@ def run(args) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     _remove_stale_staging(out_dir)
     specimens = discover(pipeline, args.specimens)
-    tables = BatchTables(out_dir, pipeline, specimens)
+    # Said at once: checking --resume hashes every input, and workers take seconds to start.
+    print(f"cartpipe batch: {pipeline.name} on {len(specimens)} specimen{'s' if len(specimens) != 1 else ''} "
+          f"in {args.specimens} -> {out_dir} ({args.executor}, -j {args.jobs})", file=sys.stderr, flush=True)
+    tables = BatchTables(out_dir, pipeline, specimens, long_csv=args.long_csv)
     progress = Progress(len(specimens))
 
     to_run = []
@@ -251,10 +340,12 @@ def run(args) -> int:
         result_file = out_dir / specimen.name / "results.json"
         if specimen.bindings is None:
             row = {"specimen": specimen.name, "status": "skipped", "error": specimen.binding_error,
-                   "seconds": 0, "results": {}}
+                   "seconds": "", "results": {}}
         elif args.resume and is_up_to_date(result_file, pipeline, params, specimen.bindings):
-            row = {"specimen": specimen.name, "status": "ok", "error": "", "seconds": 0,
-                   "results": json.loads(result_file.read_text())["results"]}
+            # A resumed row keeps the time its run took, so the table's seconds stay true.
+            document = json.loads(result_file.read_text())
+            row = {"specimen": specimen.name, "status": "ok", "error": "",
+                   "seconds": document.get("seconds_total", ""), "results": document["results"]}
         else:
             to_run.append(specimen)
             continue
@@ -265,7 +356,12 @@ def run(args) -> int:
             tables.units.setdefault(name, result["unit"])
     tables.write()
 
+    resumed = len(specimens) - len(to_run) - sum(s.bindings is None for s in specimens)
     if to_run:
+        print(f"cartpipe batch: running {len(to_run)}"
+              + (f", {resumed} up to date (--resume)" if resumed else "")
+              + f"; starting {min(args.jobs, len(to_run))} worker{'s' if min(args.jobs, len(to_run)) > 1 else ''}",
+              file=sys.stderr, flush=True)
         submit, completed, shutdown = _submitter(args, min(args.jobs, len(to_run)))
         try:
             futures = [submit(run_specimen, str(Path(args.pipeline).resolve()), s.name,
@@ -283,4 +379,6 @@ def run(args) -> int:
           f"table: {out_dir / RESULTS_CSV}", file=sys.stderr)
     for row in failed:
         print(f"  {row['specimen']}: {row['status']}: {row['error']}", file=sys.stderr)
+    if tables.summary["results"]:
+        print(summary_table(tables.summary["results"], len(tables.rows)), flush=True)
     return EXIT_SOME_FAILED if failed else 0

@@ -164,3 +164,63 @@ def test_dask_executor_gives_the_same_table(tmp_path, specimens):
     for name in local_rows:
         assert local_rows[name]["status"] == dask_rows[name]["status"]
         assert local_rows[name]["cartilage_area [mm^2]"] == dask_rows[name]["cartilage_area [mm^2]"]
+
+
+COUNTING_PIPELINE = """\
+name: shell-area-holes
+inputs:
+  cartilage: {description: outer cap, glob: "cartilage.ply"}
+steps:
+  - load: {path: "${cartilage}"}
+  - largest_component
+  - fill_holes
+  - area: {as: cartilage_area}
+results: [cartilage_area, holes_filled]
+"""
+
+
+def test_batch_says_what_it_starts_writes_counts_as_integers_a_long_table_and_a_summary(tmp_path, specimens):
+    import statistics
+
+    pipeline = tmp_path / "shell-area-holes.yaml"
+    pipeline.write_text(COUNTING_PIPELINE)
+    out = tmp_path / "out"
+    completed = batch(pipeline, specimens, "--out", out, "-j", "2", "--long-csv")
+    assert completed.returncode == 3, completed.stderr
+    first_line = completed.stderr.splitlines()[0]
+    assert first_line.startswith(f"cartpipe batch: shell-area-holes on 7 specimens in {specimens}"), first_line
+    rows = read_rows(out)
+    holes = [rows[f"s{k}"]["holes_filled [count]"] for k in range(6)]
+    assert all(h.isdigit() for h in holes), holes
+    areas = [float(rows[f"s{k}"]["cartilage_area [mm^2]"]) for k in range(6)]
+
+    with open(out / "results_long.csv") as handle:
+        long_rows = list(csv.DictReader(handle))
+    assert len(long_rows) == 7 * 2
+    by_key = {(r["specimen"], r["result"]): r for r in long_rows}
+    for k in range(6):
+        area = by_key[f"s{k}", "cartilage_area"]
+        assert (area["status"], area["unit"]) == ("ok", "mm^2") and float(area["value"]) == areas[k]
+        assert by_key[f"s{k}", "holes_filled"]["value"] == holes[k]
+    assert by_key["s_broken", "cartilage_area"]["status"] == "failed"
+    assert by_key["s_broken", "cartilage_area"]["value"] == ""
+
+    # The Table-6 summary on stdout, checked against the CSV values.
+    lines = completed.stdout.splitlines()
+    assert lines[0] == "summary over 6 of 7 specimens (mean +- SD, CoV = SD / mean)"
+    area_line = next(line for line in lines if line.startswith("cartilage_area")).split()
+    mean, sd = statistics.mean(areas), statistics.stdev(areas)
+    assert area_line[1:3] == ["mm^2", "6"]
+    assert float(area_line[3]) == pytest.approx(mean, rel=1e-3) and float(area_line[5]) == pytest.approx(sd, rel=1e-3)
+    assert float(area_line[6]) == pytest.approx(min(areas), rel=1e-3)
+    assert float(area_line[7]) == pytest.approx(max(areas), rel=1e-3)
+    assert float(area_line[8]) == pytest.approx(100 * sd / mean, abs=0.05)
+    summary = json.loads((out / "summary.json").read_text())["results"]["cartilage_area"]
+    assert summary["cov"] == pytest.approx(100 * sd / mean, rel=1e-9)
+
+    resumed = batch(pipeline, specimens, "--out", out, "-j", "2", "--resume")
+    rows = read_rows(out)
+    for k in range(6):
+        took = json.loads((out / f"s{k}" / "results.json").read_text())["seconds_total"]
+        assert took > 0 and float(rows[f"s{k}"]["seconds"]) == took
+    assert "running 1" in resumed.stderr  # only the broken specimen runs again
