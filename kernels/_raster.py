@@ -84,7 +84,7 @@ def view_axes(eye, up):
     return np.stack([right, np.cross(right, forward), forward])
 
 
-def project(vertices, axes, size_px, margin=0.04):
+def project(vertices, axes, size_px, margin=0.04, scale=None):
     """Screen coordinates (pixels) and depths of the vertices for one view.
 
     Parameters
@@ -96,6 +96,9 @@ def project(vertices, axes, size_px, margin=0.04):
         Pixels along the longer side of the image.
     margin : float
         Empty border, as a fraction of the longer side.
+    scale : float, optional
+        Pixels per mesh unit (default: :func:`pixels_per_unit`, the mesh fills the
+        image); give a smaller one to draw several views at the same scale.
 
     Returns
     -------
@@ -108,7 +111,8 @@ def project(vertices, axes, size_px, margin=0.04):
     """
     screen = vertices @ axes.T
     low, high = screen[:, :2].min(axis=0), screen[:, :2].max(axis=0)
-    scale = pixels_per_unit(vertices, axes, size_px, margin)
+    if scale is None:
+        scale = pixels_per_unit(vertices, axes, size_px, margin)
     width, height = (np.ceil((high - low) * scale).astype(int) + 2 * int(round(margin * size_px)) + 1)
     offset = np.array([width, height]) / 2.0 - (low + high) / 2.0 * scale
     xy = np.empty((len(vertices), 2))

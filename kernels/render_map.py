@@ -86,7 +86,16 @@ def field_colors(values, table, low, high) -> np.ndarray:
     return rgb
 
 
-def render_view(vertices, faces, values, normals, view, size_px, table, low, high):
+def view_camera(vertices, faces, values, view):
+    """(eye, up) of a view: a name of :data:`VIEW_NAMES` or an explicit (eye, up) pair."""
+    if isinstance(view, str) and view == "auto":
+        return auto_view(vertices, faces, values)
+    if isinstance(view, str):
+        return NAMED_VIEWS[view]
+    return view
+
+
+def render_view(vertices, faces, values, normals, view, size_px, table, low, high, scale=None):
     """Shaded RGB image of one view of the mesh coloured by ``values``.
 
     Parameters
@@ -105,6 +114,8 @@ def render_view(vertices, faces, values, normals, view, size_px, table, low, hig
         The colour map (:func:`cartpipe.kernels._colormaps.lookup_table`).
     low, high : float
         Values at the ends of the colour map.
+    scale : float, optional
+        Pixels per mm (default: the mesh fills ``size_px``).
 
     Returns
     -------
@@ -113,14 +124,10 @@ def render_view(vertices, faces, values, normals, view, size_px, table, low, hig
     pixels_per_mm : float
         The image's scale (orthographic: the same everywhere).
     """
-    if isinstance(view, str) and view == "auto":
-        eye, up = auto_view(vertices, faces, values)
-    elif isinstance(view, str):
-        eye, up = NAMED_VIEWS[view]
-    else:
-        eye, up = view
-    axes = view_axes(eye, up)
-    xy, depth, shape = project(vertices, axes, size_px)
+    axes = view_axes(*view_camera(vertices, faces, values, view))
+    if scale is None:
+        scale = pixels_per_unit(vertices, axes, size_px)
+    xy, depth, shape = project(vertices, axes, size_px, scale=scale)
     raster = rasterize(xy, depth, faces, shape)
     covered = raster.face >= 0
     corner = faces[raster.face[covered]]                       # (k, 3) vertex ids
@@ -137,7 +144,7 @@ def render_view(vertices, faces, values, normals, view, size_px, table, low, hig
     image = np.empty(shape + (3,), dtype=np.uint8)
     image[...] = BACKGROUND_RGB
     image[covered] = np.round(field_colors(pixel_value, table, low, high) * light[:, None]).astype(np.uint8)
-    return image, pixels_per_unit(vertices, axes, size_px)
+    return image, scale
 
 
 def value_range(values, vmin, vmax):
@@ -180,13 +187,13 @@ def scale_bar_mm(view_width_mm: float) -> float:
 
 def map_figure(images, scales, view_labels, *, table, low, high, extend, field_label, title, subtitle,
                no_value, dpi) -> Figure:
-    """Lay out views side by side (each with a scale bar), a colour bar and a legend, under a two-line title.
+    """Lay out views side by side with a scale bar, a colour bar and a legend, under a two-line title.
 
     Parameters
     ----------
     images : list of (h, w, 3) uint8 ndarray
     scales : list of float
-        Pixels per mm of each image.
+        Pixels per mm of each image (all equal: one scale bar, else one per view).
     view_labels : list of str
         Shown above each view ("" for none).
     table : (256, 3) uint8 ndarray
@@ -211,12 +218,17 @@ def map_figure(images, scales, view_labels, *, table, low, high, extend, field_l
     x = MARGIN
     view_height = max(image.shape[0] for image in images) * point
     bottom = top + view_height
-    for image, scale, label in zip(images, scales, view_labels):
+    # Views at one scale share one scale bar, under the first.
+    shared = np.allclose(scales, scales[0], rtol=1e-9)
+    for index, (image, scale, label) in enumerate(zip(images, scales, view_labels)):
         width, height = image.shape[1] * point, image.shape[0] * point
         y = top + (view_height - height) / 2
         figure.image(x, y, width, height, image)
         if label:
             figure.text(x + width / 2, top - 4.0, label, LABEL_SIZE, anchor="middle")
+        if shared and index:
+            x += width + GAP
+            continue
         length_mm = scale_bar_mm(image.shape[1] / scale)
         bar = length_mm * scale * point
         bar_y = top + view_height + 6.0
@@ -300,8 +312,8 @@ def map_figure(images, scales, view_labels, *, table, low, high, extend, field_l
 def render_map(ctx, mesh, *, field, path, views, vmin, vmax, colormap, unit, size_px, dpi, weighting, title):
     """Draw a colour map of a per-vertex field (thickness in mm) and colour the mesh with it.
 
-    Writes a figure with one shaded, orthographic view per entry of ``views``, each
-    with a scale bar, and a colour bar with the field name and unit, like the
+    Writes a figure with one shaded, orthographic view per entry of ``views``, all
+    at the same scale (the largest fills ``size_px``), each with a scale bar, and a colour bar with the field name and unit, like the
     thickness maps of Ateshian et al. (1991, Fig. 6) and Grabner et al. (2007,
     Fig. 11). The file name picks the format: ``.png`` (at ``dpi``), or ``.pdf`` /
     ``.svg``, vector figures whose text and colour bar stay editable and whose views
@@ -350,8 +362,11 @@ def render_map(ctx, mesh, *, field, path, views, vmin, vmax, colormap, unit, siz
         ctx.log(f"no --out folder: not writing {path}")
     else:
         normals = vertex_normals(mesh.vertices, mesh.faces)
-        rendered = [render_view(mesh.vertices, mesh.faces, values, normals, view, size_px, table, low, high)
-                    for view in views]
+        cameras = [view_camera(mesh.vertices, mesh.faces, values, view) for view in views]
+        # One scale for all views, so they compare: the largest fills size_px.
+        scale = min(pixels_per_unit(mesh.vertices, view_axes(*camera), size_px) for camera in cameras)
+        rendered = [render_view(mesh.vertices, mesh.faces, values, normals, camera, size_px, table, low, high,
+                                scale=scale) for camera in cameras]
         median = (f"{'area-weighted ' if weighting == 'area' else ''}median {stats['median']:.3g} {unit}"
                   if n_valid else "no value anywhere")
         missing = 100.0 * (mesh.n_vertices - n_valid) / max(mesh.n_vertices, 1)

@@ -197,14 +197,18 @@ def test_pdf_is_a_vector_pdf_with_the_text_and_the_views(tmp_path):
     assert width_pt > 2 * 200 * 72 / 200
 
 
-def test_svg_is_well_formed_and_embeds_the_views(tmp_path):
+def test_svg_is_well_formed_and_embeds_the_views_at_one_scale(tmp_path):
     ctx = KernelContext(step="test", pipeline_dir=tmp_path, staging_dir=tmp_path, quiet=True)
-    render_map(ctx, thickness_patch(), **{**PARAMS, "path": "map.svg"})
+    render_map(ctx, thickness_patch(), **{**PARAMS, "path": "map.svg", "views": ["top", "front"]})
     root = ElementTree.parse(tmp_path / "map.svg").getroot()
     assert root.tag == "{http://www.w3.org/2000/svg}svg" and root.get("width").endswith("pt")
     images = list(root.iter("{http://www.w3.org/2000/svg}image"))
-    assert len(images) == 2 and all(
+    assert len(images) == 3 and all(
         i.get("{http://www.w3.org/1999/xlink}href").startswith("data:image/png;base64,") for i in images)
+    # The flat patch seen edge-on (front) is as wide as from the top: the same scale, one scale bar.
+    assert float(images[0].get("width")) == pytest.approx(float(images[1].get("width")))
+    texts = [t.text for t in root.iter("{http://www.w3.org/2000/svg}text")]
+    assert sum(bool(re.fullmatch(r"[0-9.]+ mm", t)) for t in texts) == 1
 
 
 def test_without_an_output_folder_only_the_colours_are_made(ctx):
