@@ -129,21 +129,19 @@ def render_view(vertices, faces, values, normals, view, size_px, table, low, hig
         scale = pixels_per_unit(vertices, axes, size_px)
     xy, depth, shape = project(vertices, axes, size_px, scale=scale)
     raster = rasterize(xy, depth, faces, shape)
-    covered = raster.face >= 0
-    corner = faces[raster.face[covered]]                       # (k, 3) vertex ids
-    weight = raster.weights                                     # (k, 3)
+    covered = np.flatnonzero(raster.face.ravel() >= 0)
+    winner = raster.face.ravel()[covered]
     # Values and the cosine to the view are interpolated as scalars (Gouraud): the same
     # picture as interpolating normals to within a few grey levels, at a third of the work.
-    cosine = normals @ axes[2]
-    pixel_value = np.zeros(len(corner))
-    pixel_cosine = np.zeros(len(corner))
-    for k in range(3):
-        pixel_value += values[corner[:, k]] * weight[:, k]       # NaN if any corner has none
-        pixel_cosine += cosine[corner[:, k]] * weight[:, k]
-    light = AMBIENT + (1 - AMBIENT) * np.minimum(np.abs(pixel_cosine), 1.0)
+    corner_values = values[faces][winner]                      # (k, 3); NaN if a corner has none
+    corner_cosines = (normals @ axes[2])[faces][winner]
+    pixel_value = np.einsum("ij,ij->i", corner_values, raster.weights)
+    pixel_cosine = np.einsum("ij,ij->i", corner_cosines, raster.weights)
+    light = (AMBIENT + (1 - AMBIENT) * np.minimum(np.abs(pixel_cosine), 1.0)).astype(np.float32)
     image = np.empty(shape + (3,), dtype=np.uint8)
     image[...] = BACKGROUND_RGB
-    image[covered] = np.round(field_colors(pixel_value, table, low, high) * light[:, None]).astype(np.uint8)
+    shaded = field_colors(pixel_value, table, low, high) * light[:, None] + np.float32(0.5)
+    image.reshape(-1, 3)[covered] = shaded.astype(np.uint8)
     return image, scale
 
 
