@@ -2,15 +2,18 @@
 
 ``render_map`` lays its figure out in points (1/72 inch) and writes it here, without
 matplotlib (whose import alone takes longer than the whole map should). PDF and SVG
-are vector files: text stays text (Helvetica, one of the fonts every PDF reader
-has), lines and arrows stay shapes, and only the rendered surfaces are embedded
-images, at ``dpi``. The PNG is the same figure rasterized at ``dpi`` with Pillow,
-text in DejaVu Sans (matplotlib's font, when installed) or Pillow's own font.
+are vector files: text stays text, lines and arrows stay shapes, and only the
+rendered surfaces are embedded images, at ``dpi``. The text is DejaVu Sans (the font
+file matplotlib ships, found without importing matplotlib), embedded in the PDF as
+journals ask; the PNG is the same figure rasterized at ``dpi`` with Pillow. Without
+that file the PDF falls back to Helvetica (a font every PDF reader has, not embedded)
+and the PNG to Pillow's own font.
 """
 
 from __future__ import annotations
 
 import base64
+import functools
 import importlib.util
 import math
 import struct
@@ -47,19 +50,49 @@ _EXTRA = {"°": (400, 400), "²": (333, 333), "³": (333, 333), "µ": (556, 611)
 
 
 def text_width(text: str, size: float, bold: bool = False) -> float:
-    """Width in points of ``text`` set in Helvetica (bold) at ``size`` points.
+    """Width in points of ``text`` at ``size`` points, in the font the figure is written with.
+
+    DejaVu Sans (bold) as measured by FreeType when the font file is there, else
+    Helvetica's metrics.
 
     Examples
     --------
-    >>> text_width("10 mm", 10.0)
-    30.56
+    >>> text_width("mm", 10.0) == 2 * text_width("m", 10.0) > 0
+    True
     """
+    face = _measuring_face(bold)
+    if face is not None:
+        return face.getlength(text) * size / 1000.0
     table = _HELVETICA_BOLD if bold else _HELVETICA
     total = 0
     for char in text:
         code = ord(char)
         total += table[code - 32] if 32 <= code <= 126 else _EXTRA.get(char, (556, 611))[bold]
     return total * size / 1000.0
+
+
+def font_file(bold: bool = False):
+    """DejaVu Sans (Bold) from matplotlib's data folder, found without importing matplotlib, or None."""
+    spec = importlib.util.find_spec("matplotlib")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    name = "DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf"
+    for folder in spec.submodule_search_locations:
+        candidate = Path(folder) / "mpl-data" / "fonts" / "ttf" / name
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+@functools.lru_cache(maxsize=None)
+def _measuring_face(bold):
+    """The font at 1000 pixels per em (so lengths are in 1/1000 em), or None."""
+    path = font_file(bold)
+    if path is None:
+        return None
+    from PIL import ImageFont
+
+    return ImageFont.truetype(str(path), 1000)
 
 
 @dataclass
@@ -112,11 +145,6 @@ def png_bytes(pixels, dpi=None) -> bytes:
     """
     pixels = np.ascontiguousarray(pixels, dtype=np.uint8)
     height, width, _ = pixels.shape
-    rows = pixels.reshape(height, width * 3)
-    filtered = np.empty((height, width * 3 + 1), dtype=np.uint8)
-    filtered[:, 0] = 1                                   # filter type Sub
-    filtered[:, 1:4] = rows[:, :3]
-    np.subtract(rows[:, 3:], rows[:, :-3], out=filtered[:, 4:])  # wraps modulo 256, as PNG wants
 
     def chunk(kind, data):
         return (struct.pack(">I", len(data)) + kind + data
@@ -126,23 +154,23 @@ def png_bytes(pixels, dpi=None) -> bytes:
     if dpi:
         per_metre = round(dpi / 0.0254)
         parts.append(chunk(b"pHYs", struct.pack(">IIB", per_metre, per_metre, 1)))
-    parts += [chunk(b"IDAT", zlib.compress(filtered.tobytes(), PNG_COMPRESSION)), chunk(b"IEND", b"")]
+    parts += [chunk(b"IDAT", _filtered_deflate(pixels)), chunk(b"IEND", b"")]
     return b"".join(parts)
 
 
+def _filtered_deflate(pixels) -> bytes:
+    """Rows of RGB ``pixels`` with PNG's Sub filter (type byte 1 first), zlib-compressed: PNG IDAT and PDF
+    ``/Predictor 15`` data alike."""
+    height, width, _ = pixels.shape
+    rows = np.ascontiguousarray(pixels, dtype=np.uint8).reshape(height, width * 3)
+    filtered = np.empty((height, width * 3 + 1), dtype=np.uint8)
+    filtered[:, 0] = 1
+    filtered[:, 1:4] = rows[:, :3]
+    np.subtract(rows[:, 3:], rows[:, :-3], out=filtered[:, 4:])  # wraps modulo 256, as PNG wants
+    return zlib.compress(filtered.tobytes(), PNG_COMPRESSION)
+
+
 # ----------------------------------------------------------------------------- PNG
-
-def _font_file():
-    """DejaVu Sans from matplotlib's data folder (found without importing matplotlib), or None."""
-    spec = importlib.util.find_spec("matplotlib")
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    for folder in spec.submodule_search_locations:
-        candidate = Path(folder) / "mpl-data" / "fonts" / "ttf" / "DejaVuSans.ttf"
-        if candidate.is_file():
-            return candidate
-    return None
-
 
 def _write_png(figure, stream, dpi):
     from PIL import Image, ImageDraw, ImageFont
@@ -150,14 +178,12 @@ def _write_png(figure, stream, dpi):
     scale = dpi / POINTS_PER_INCH
     canvas = Image.new("RGB", (max(1, round(figure.width * scale)), max(1, round(figure.height * scale))), "white")
     draw = ImageDraw.Draw(canvas)
-    font_file = _font_file()
     fonts = {}
 
     def font(size, bold):
         pixels = max(1, round(size * scale))
         if (pixels, bold) not in fonts:
-            bold_file = font_file and font_file.with_name("DejaVuSans-Bold.ttf")
-            chosen = bold_file if bold and bold_file and bold_file.is_file() else font_file
+            chosen = font_file(bold) or font_file()
             fonts[pixels, bold] = (ImageFont.truetype(str(chosen), pixels) if chosen
                                    else ImageFont.load_default(pixels))
         return fonts[pixels, bold]
@@ -208,8 +234,54 @@ def _pdf_colour(rgb, operator):
     return " ".join(f"{c / 255:.4g}" for c in rgb) + f" {operator}"
 
 
+@functools.lru_cache(maxsize=None)
+def _pdf_font():
+    """(font dict, descriptor, font file stream) of DejaVu Sans for embedding as a TrueType font, or None.
+
+    Simple-font encoding WinAnsi (cp1252), widths of codes 32..255 as FreeType measures
+    them; the dict and descriptor take the object numbers of the descriptor and the file
+    (``%`` formatting).
+    """
+    path, face = font_file(), _measuring_face(False)
+    if path is None or face is None:
+        return None
+    data = path.read_bytes()
+    units, (x_min, y_min, x_max, y_max) = _head_box(data)
+    widths = []
+    for code in range(32, 256):
+        try:
+            widths.append(round(face.getlength(bytes([code]).decode("cp1252"))))
+        except UnicodeDecodeError:
+            widths.append(0)
+    ascent, descent = face.getmetrics()
+    left, top, right, bottom = face.getbbox("H", anchor="ls")
+    box = " ".join(str(round(v * 1000 / units)) for v in (x_min, y_min, x_max, y_max))
+    font_dict = (b"<< /Type /Font /Subtype /TrueType /BaseFont /DejaVuSans /FirstChar 32 /LastChar 255 /Widths ["
+                 + " ".join(map(str, widths)).encode("ascii")
+                 + b"] /Encoding /WinAnsiEncoding /FontDescriptor %d 0 R >>")
+    descriptor = (f"<< /Type /FontDescriptor /FontName /DejaVuSans /Flags 32 /FontBBox [{box}] /ItalicAngle 0 "
+                  f"/Ascent {ascent} /Descent {-descent} /CapHeight {-top} /StemV 80 /FontFile2 %d 0 R >>"
+                  ).encode("ascii").replace(b"%%", b"%")
+    packed = zlib.compress(data, 6)
+    font_stream = (b"<< /Length %d /Length1 %d /Filter /FlateDecode >>\nstream\n" % (len(packed), len(data))
+                   + packed + b"\nendstream")
+    return font_dict, descriptor, font_stream
+
+
+def _head_box(data: bytes):
+    """unitsPerEm and the glyph bounding box (xMin, yMin, xMax, yMax) from a TrueType file's ``head`` table."""
+    (tables,) = struct.unpack(">H", data[4:6])
+    for entry in range(tables):
+        tag, _, offset, _ = struct.unpack(">4sIII", data[12 + 16 * entry: 28 + 16 * entry])
+        if tag == b"head":
+            (units,) = struct.unpack(">H", data[offset + 18: offset + 20])
+            return units, struct.unpack(">hhhh", data[offset + 36: offset + 44])
+    raise ValueError("no head table")
+
+
 def _write_pdf(figure, stream, dpi):
     height = figure.height
+    embedded = _pdf_font() is not None
     content, images = [], []
     for item in figure.items:
         kind = item[0]
@@ -238,27 +310,38 @@ def _write_pdf(figure, stream, dpi):
                 matrix = f"0 1 -1 0 {x:.3f} {height - y - shift:.3f}"
             else:
                 matrix = f"1 0 0 1 {x - shift:.3f} {height - y:.3f}"
+            # The embedded font has one weight: bold is drawn filled and outlined (render mode 2).
+            # (The render mode is graphics state: q ... Q keeps it to this text.)
+            font = (f"/F1 {size:.3f} Tf 2 Tr {0.04 * size:.3f} w" if bold and embedded
+                    else f"/F{2 if bold else 1} {size:.3f} Tf 0 Tr")
             # Latin-1 maps bytes one to one: the cp1252 string bytes pass through unchanged.
-            content.append(f"BT /F{2 if bold else 1} {size:.3f} Tf {matrix} Tm "
-                           + _pdf_string(text).decode("latin-1") + " Tj ET")
+            content.append(f"q BT {font} {matrix} Tm " + _pdf_string(text).decode("latin-1") + " Tj ET Q")
     page_stream = zlib.compress("\n".join(content).encode("latin-1"))
-    # Objects: 1 catalog, 2 pages, 3 page, 4 content, 5-6 fonts, 7.. images.
+    first_image = 9 if embedded else 7
+    # Objects: 1 catalog, 2 pages, 3 page, 4 content, 5-6 fonts (regular, bold; embedded: both the
+    # one font, 7 its descriptor, 8 its file), then the images.
     objects = [
         b"<< /Type /Catalog /Pages 2 0 R >>",
         b"<< /Type /Pages /Kids [3 0 R] /Count 1 >>",
         (f"<< /Type /Page /Parent 2 0 R /MediaBox [0 0 {figure.width:.3f} {figure.height:.3f}] "
          f"/Resources << /Font << /F1 5 0 R /F2 6 0 R >> /XObject << "
-         + " ".join(f"/Im{i + 1} {7 + i} 0 R" for i in range(len(images)))
+         + " ".join(f"/Im{i + 1} {first_image + i} 0 R" for i in range(len(images)))
          + " >> >> /Contents 4 0 R >>").encode("ascii"),
         b"<< /Length %d /Filter /FlateDecode >>\nstream\n" % len(page_stream) + page_stream + b"\nendstream",
-        b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica /Encoding /WinAnsiEncoding >>",
-        b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica-Bold /Encoding /WinAnsiEncoding >>",
     ]
+    if embedded:
+        font_dict, descriptor, font_stream = _pdf_font()
+        objects += [font_dict % 7, font_dict % 7, descriptor % 8, font_stream]
+    else:
+        objects += [b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica /Encoding /WinAnsiEncoding >>",
+                    b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica-Bold /Encoding /WinAnsiEncoding >>"]
     for pixels in images:
-        data = zlib.compress(pixels.tobytes(), 6)
+        data = _filtered_deflate(pixels)
         objects.append(b"<< /Type /XObject /Subtype /Image /Width %d /Height %d /ColorSpace /DeviceRGB "
-                       b"/BitsPerComponent 8 /Interpolate false /Filter /FlateDecode /Length %d >>\nstream\n"
-                       % (pixels.shape[1], pixels.shape[0], len(data)) + data + b"\nendstream")
+                       b"/BitsPerComponent 8 /Interpolate false /Filter /FlateDecode "
+                       b"/DecodeParms << /Predictor 15 /Colors 3 /BitsPerComponent 8 /Columns %d >> "
+                       b"/Length %d >>\nstream\n"
+                       % (pixels.shape[1], pixels.shape[0], pixels.shape[1], len(data)) + data + b"\nendstream")
     out = bytearray(b"%PDF-1.4\n%\xe2\xe3\xcf\xd3\n")
     offsets = []
     for number, body in enumerate(objects, start=1):
@@ -282,7 +365,8 @@ def _write_svg(figure, stream, dpi):
              f'xmlns:xlink="http://www.w3.org/1999/xlink" width="{figure.width:.3f}pt" height="{figure.height:.3f}pt" '
              f'viewBox="0 0 {figure.width:.3f} {figure.height:.3f}" version="1.1">\n'
              f'<rect width="100%" height="100%" fill="#ffffff"/>\n'
-             '<g font-family="Helvetica, Arial, \'DejaVu Sans\', sans-serif" fill="#000000">\n']
+             '<g font-family="\'DejaVu Sans\', \'Bitstream Vera Sans\', Helvetica, Arial, sans-serif" '
+             'fill="#000000">\n']
     for item in figure.items:
         kind = item[0]
         if kind == "image":

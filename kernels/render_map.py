@@ -32,8 +32,8 @@ MARGIN = 8.0
 GAP = 8.0
 TITLE_SIZE, SUBTITLE_SIZE, LABEL_SIZE, TICK_SIZE = 9.0, 8.0, 8.0, 7.0
 BAR_WIDTH = 9.0
-# PNG text (DejaVu Sans) runs a little wider than the Helvetica metrics the layout uses.
-TEXT_ROOM = 1.12
+# Room for text measured in one font and shown in another (SVG viewers pick their own).
+TEXT_ROOM = 1.04
 
 
 def auto_view(vertices, faces, values):

@@ -192,6 +192,14 @@ def test_pdf_is_a_vector_pdf_with_the_text_and_the_views(tmp_path):
     assert len(images) == 3  # two views and the colour bar
     view = np.asarray(images[0].image)
     assert max(view.shape[:2]) == pytest.approx(200, abs=1)  # size_px, at full resolution
+    # Journals want the fonts embedded: the text's font file travels in the PDF.
+    from cartpipe.kernels._figure import font_file
+
+    font = page["/Resources"]["/Font"]["/F1"].get_object()
+    if font_file() is not None:
+        assert font["/Subtype"] == "/TrueType" and "/FontFile2" in font["/FontDescriptor"].get_object()
+    else:
+        assert font["/BaseFont"] == "/Helvetica"  # one of the fonts every PDF reader has
     # Page size: the views at 200 dpi (in points) plus the colour bar and margins.
     width_pt = float(page.mediabox.width)
     assert width_pt > 2 * 200 * 72 / 200
