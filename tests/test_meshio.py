@@ -239,3 +239,23 @@ def test_the_knee_thickness_files_open_in_plyfile_and_vtk_with_the_thickness_fie
     np.testing.assert_array_equal(vtk_arrays(from_vtp.GetPointData())["thickness"], thickness)
     np.testing.assert_allclose(vtk_to_numpy(from_vtp.GetPoints().GetData()),
                                vtk_to_numpy(from_ply.GetPoints().GetData()), atol=1e-4)
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".vtp", ".stl", ".obj", ".off"])
+def test_every_written_format_reads_back_with_the_same_geometry(tmp_path, suffix):
+    from vtkmodules.vtkIOGeometry import vtkOBJReader, vtkSTLReader
+
+    mesh = fielded_sphere()
+    path = tmp_path / f"sphere{suffix}"
+    write_mesh(mesh, path)
+    vtk_reader = {".ply": vtkPLYReader, ".vtp": vtkXMLPolyDataReader, ".stl": vtkSTLReader,
+                  ".obj": vtkOBJReader}.get(suffix)
+    if suffix != ".vtp":  # cartpipe reads every format it writes but .vtp
+        vertices, faces = read_mesh(path)
+        assert len(faces) == mesh.n_faces and len(vertices) == mesh.n_vertices
+        assert abs(trimesh.Trimesh(vertices, faces).area - mesh.tm.area) < 1e-3
+    if vtk_reader is not None:
+        polydata = read_with_vtk(vtk_reader, path)
+        assert polydata.GetNumberOfCells() == mesh.n_faces
+        area = trimesh.Trimesh(vtk_to_numpy(polydata.GetPoints().GetData()), vtk_faces(polydata)[0]).area
+        assert area == pytest.approx(mesh.tm.area, rel=1e-5)

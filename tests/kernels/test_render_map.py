@@ -253,3 +253,25 @@ def test_bad_parameters_are_refused(ctx, change, message):
     patch = grid_patch(n=3)
     with pytest.raises(KernelError, match=message):
         render_map(ctx, patch.with_fields(vertex={"thickness": np.ones(patch.n_vertices)}), **{**PARAMS, **change})
+
+
+def test_without_matplotlibs_font_file_the_figures_use_helvetica_and_pillows_font(tmp_path, monkeypatch):
+    from PIL import Image
+
+    from cartpipe.kernels import _figure
+
+    monkeypatch.setattr(_figure, "font_file", lambda bold=False: None)
+    for cached in (_figure._measuring_face, _figure._pdf_font):
+        cached.cache_clear()
+    try:
+        ctx = KernelContext(step="test", pipeline_dir=tmp_path, staging_dir=tmp_path, quiet=True)
+        for path in ("map.pdf", "map.png"):
+            render_map(ctx, thickness_patch(), **{**PARAMS, "path": path})
+        page = pypdf.PdfReader(tmp_path / "map.pdf", strict=True).pages[0]
+        assert page["/Resources"]["/Font"]["/F1"].get_object()["/BaseFont"] == "/Helvetica"
+        assert "thickness (mm)" in page.extract_text()
+        with Image.open(tmp_path / "map.png") as picture:
+            assert picture.size[0] > 200
+    finally:
+        for cached in (_figure._measuring_face, _figure._pdf_font):
+            cached.cache_clear()
