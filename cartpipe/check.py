@@ -8,8 +8,8 @@ from pathlib import Path
 import yaml
 
 from cartpipe.errors import PipelineError, UserError
-from cartpipe.pipeline import Pipeline, substitute
-from cartpipe.registry import Registry, did_you_mean
+from cartpipe.pipeline import Pipeline, placeholders, substitute
+from cartpipe.registry import Registry, _plain_json, did_you_mean
 from cartpipe.stack import MeshType, ScalarType, Stack, StackError, output_names
 from cartpipe.values import Mesh
 
@@ -55,7 +55,7 @@ def parse_overrides(pairs) -> dict:
             value = yaml.safe_load(text) if text.strip() else ""
         except yaml.YAMLError:
             value = text
-        if isinstance(value, (dict, list)) or value is None:
+        if not isinstance(value, (str, int, float, bool)):  # dicts, lists, null, dates: keep the text
             value = text
         overrides[name] = value
     return overrides
@@ -87,6 +87,7 @@ def check(pipeline: Pipeline, registry: Registry, overrides=None, bindings=None)
             f"--set {name}: the pipeline has no param {name!r}{did_you_mean(name, pipeline.params)}",
             file=path, hint=f"its params are: {', '.join(pipeline.params) or 'none'}"))
     variables = {name: overrides.get(name, decl.default) for name, decl in pipeline.params.items()}
+    _check_param_values(pipeline, variables, overrides, result)
     for decl in pipeline.inputs:
         variables[decl.name] = (bindings or {}).get(decl.name, UNBOUND)
     result.variables = variables
@@ -125,6 +126,43 @@ def check(pipeline: Pipeline, registry: Registry, overrides=None, bindings=None)
         result.scalar_sources.setdefault(scalar.name, []).append(scalar.step)
     _check_results(pipeline, result, stack_known)
     return result
+
+
+def _check_param_values(pipeline, variables, overrides, result):
+    """Pipeline params must be values results.json records exactly, with ``${other}`` resolved."""
+    for name, decl in pipeline.params.items():
+        value = variables[name]
+        where = f"--set {name}" if name in overrides else f"param {name}"
+        line = None if name in overrides else decl.line
+        if isinstance(value, list):
+            bad = [v for v in value if not _plain_json(v)]
+        else:
+            bad = [] if _plain_json(value) else [value]
+        if bad:
+            kind = "NaN or Inf" if isinstance(bad[0], float) else f"a YAML {type(bad[0]).__name__}"
+            result.errors.append(PipelineError(
+                f"{where}: {bad[0]!r} is {kind}, which results.json cannot record", file=pipeline.path, line=line,
+                hint="quote it to make it text (e.g. scan_date: \"2024-05-01\"), or give a finite number"))
+            variables[name] = str(value)
+    # Defaults may refer to other params (``${b}``): resolve them, refusing unknown names and cycles.
+    for _ in range(len(pipeline.params) + 1):
+        pending = [n for n in pipeline.params if placeholders(variables[n])]
+        if not pending:
+            return
+        for name in pending:
+            try:
+                variables[name] = substitute(variables[name], variables)
+            except KeyError as exc:
+                result.errors.append(PipelineError(
+                    f"param {name}: ${{{exc.args[0]}}} is not a pipeline param{did_you_mean(exc.args[0], variables)}",
+                    file=pipeline.path, line=pipeline.params[name].line,
+                    hint=f"params: {', '.join(pipeline.params)}"))
+                variables[name] = ""
+    for name in pending:
+        result.errors.append(PipelineError(
+            f"param {name}: its default refers to itself through ${{...}} (a cycle)", file=pipeline.path,
+            line=pipeline.params[name].line, hint="give one of the params in the cycle a plain value"))
+        variables[name] = ""
 
 
 def _resolve_params(step, spec, variables, error):

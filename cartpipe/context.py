@@ -44,10 +44,9 @@ class KernelContext:
         Paths are relative to ``--out``; absolute paths and ``..`` are refused so a
         pipeline cannot write outside the folder the user chose.
         """
-        relative = Path(relative)
-        if relative.is_absolute() or ".." in relative.parts:
-            raise UserError(f"output path {relative} must be relative to --out, without '..'",
-                            hint="write e.g. `path: closed.ply`")
+        from cartpipe.outdir import check_output_path
+
+        relative = Path(check_output_path(relative))
         if self.staging_dir is None:
             return None
         target = self.staging_dir / relative

@@ -67,4 +67,22 @@ class PipelineError(UserError):
 
 
 class MeshFileError(UserError):
-    """A mesh file cannot be read, is empty, or holds NaN/Inf coordinates."""
+    """A mesh file cannot be read, is empty, or holds NaN/Inf coordinates.
+
+    ``file`` is the mesh file; it is shown after the pipeline's location (file:line and
+    step, added by the executor), never with a pipeline line number attached to it.
+    """
+
+    def __init__(self, message, *, file=None, line=None, step=None, hint=None):
+        super().__init__(message, line=line, step=step, hint=hint)
+        self.mesh_file = None if file is None else str(file)
+
+    def __str__(self):
+        where = ""
+        if self.file:
+            where = self.file + (f":{self.line}" if self.line else "")
+        parts = [p for p in (where, self.step, self.mesh_file) if p]
+        text = (": ".join(parts) + ": " if parts else "") + self.message
+        if self.hint:
+            text += f" ({self.hint})"
+        return text

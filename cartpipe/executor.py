@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import json
-import os
 import platform
-import shutil
 import sys
-import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -18,11 +14,12 @@ import cartpipe
 from cartpipe.check import check
 from cartpipe.context import KernelContext
 from cartpipe.errors import KernelError, UserError
-from cartpipe.meshio import atomic_write, file_sha256
+from cartpipe.meshio import check_input_file, file_sha256
+from cartpipe.outdir import RESULT_FILE, OutputFolder
 from cartpipe.stack import Stack, StackError
 from cartpipe.values import Mesh, Scalar
 
-RESULT_FILE = "results.json"
+__all__ = ["RESULT_FILE", "run_pipeline"]
 
 
 class _PeakMemory:
@@ -109,26 +106,40 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
     inputs = {}
     for decl in pipeline.inputs:
         path = Path(bindings[decl.name])
-        if not path.is_file():
-            raise UserError(f"input {decl.name}: file not found: {path}")
+        try:
+            check_input_file(path, f"input {decl.name}")
+        except UserError as exc:
+            raise exc.located(file=pipeline.path, line=decl.line)
         inputs[decl.name] = {"path": str(path), "sha256": file_sha256(path)}
     result = check(pipeline, registry, overrides, {k: str(v) for k, v in bindings.items()})
     result.raise_first()
 
-    staging = None
+    folder = None
     if out_dir is not None:
         out_dir = Path(out_dir)
-        parent = out_dir.resolve().parent
-        parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.cartpipe-", dir=parent))
+        folder = OutputFolder(out_dir)
+        for step, path in planned_outputs(result):
+            try:
+                folder.check_paths([path])
+            except UserError as exc:
+                raise exc.located(file=pipeline.path, line=step.param_lines.get("path", step.line),
+                                  step=step.title)
+        folder.prepare()
     try:
-        document = _execute(pipeline, result, inputs, staging, out_dir, quiet)
-        if out_dir is not None:
-            _publish(staging, out_dir, document)
+        document = _execute(pipeline, result, inputs, folder and folder.staging, out_dir, quiet)
+        if folder is not None:
+            folder.publish(document)
         return document
     finally:
-        if staging is not None:
-            shutil.rmtree(staging, ignore_errors=True)
+        if folder is not None:
+            folder.discard()
+
+
+def planned_outputs(result) -> list:
+    """(step, path) of every output file (``save`` paths), known before anything runs."""
+    return [(resolved.step, resolved.params[param.name]) for resolved in result.steps if resolved.params
+            for param in resolved.spec.params
+            if param.writes and isinstance(resolved.params.get(param.name), str)]
 
 
 def _execute(pipeline, result, inputs, staging, out_dir, quiet):
@@ -218,15 +229,3 @@ def _run_step(stack, spec, resolved, ctx):
         stack.push(value)
         produced.append(value)
     return produced
-
-
-def _publish(staging, out_dir, document):
-    """Move staged files into ``out_dir`` and write results.json last (each rename atomic)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for source in sorted(p for p in staging.rglob("*") if p.is_file()):
-        target = out_dir / source.relative_to(staging)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(source, target)
-    with atomic_write(out_dir / RESULT_FILE, "w") as stream:
-        json.dump(document, stream, indent=2)
-        stream.write("\n")

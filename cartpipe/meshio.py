@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import os
 import re
 import tempfile
@@ -20,6 +21,47 @@ from cartpipe.errors import MeshFileError
 
 READ_FORMATS = (".ply", ".stl", ".obj", ".off", ".iv")
 WRITE_FORMATS = (".ply", ".stl", ".obj", ".off")
+# No scan of a joint reaches this far from its origin in mm or m; 1e30 or 1e300 is a broken
+# export, and closest-point searches (float32 inside) cannot work at such magnitudes.
+MAX_COORDINATE = 1e7
+REEXPORT_HINT = "re-export the scan as a triangulated PLY or STL, and check the copy is complete (file size)"
+CORRUPT_HINT = "the file is corrupt: re-export it from the scanner or segmentation software"
+
+
+def check_input_file(path, what=None):
+    """Refuse a path that is not a readable regular file, saying what it is instead.
+
+    Raises
+    ------
+    MeshFileError
+        Missing, a broken symlink, a symlink loop, a folder, a FIFO or device, unreadable.
+    """
+    import errno
+    import stat
+
+    path = Path(path)
+    hint = "check the path or the input glob"
+    if "\x00" in str(path):
+        raise MeshFileError("the file name contains a NUL byte", file=repr(str(path)), step=what, hint=hint)
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        if os.path.islink(path):
+            raise MeshFileError(f"is a broken symlink (to {os.readlink(path)})", file=path, step=what,
+                                hint=hint) from None
+        raise MeshFileError("file not found", file=path, step=what, hint=hint) from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise MeshFileError("is a symlink loop", file=path, step=what, hint="point the link at a mesh file")
+        raise MeshFileError(f"cannot open: {exc.strerror}", file=path, step=what, hint=hint) from None
+    if stat.S_ISDIR(info.st_mode):
+        raise MeshFileError("is a folder, not a mesh file", file=path, step=what,
+                            hint="name a mesh file, or pass a specimen folder as the only input")
+    if not stat.S_ISREG(info.st_mode):
+        raise MeshFileError("is not a regular file (a pipe or a device?)", file=path, step=what,
+                            hint="copy the mesh to a file first")
+    if not os.access(path, os.R_OK):
+        raise MeshFileError("permission denied", file=path, step=what, hint="make the file readable (chmod +r)")
 
 
 def file_sha256(path) -> str:
@@ -52,13 +94,12 @@ def read_mesh(path):
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    if not path.is_file():
-        raise MeshFileError("file not found", file=path, hint="check the path or the input glob")
+    check_input_file(path)
     if suffix not in READ_FORMATS:
         raise MeshFileError(f"unsupported mesh format {suffix or '(no extension)'!r}",
                             file=path, hint=f"use one of {', '.join(READ_FORMATS)}")
     if path.stat().st_size == 0:
-        raise MeshFileError("file is empty", file=path)
+        raise MeshFileError("file is empty", file=path, hint=REEXPORT_HINT)
     if suffix == ".iv":
         vertices, faces = read_inventor(path)
     else:
@@ -70,35 +111,97 @@ def read_mesh(path):
 def _read_with_trimesh(path, suffix):
     kind = suffix[1:].upper()
     try:
-        loaded = trimesh.load(str(path), file_type=suffix[1:], process=False)
-    except Exception as exc:  # trimesh raises many types for malformed files
-        raise MeshFileError(f"not a readable {kind} mesh ({type(exc).__name__}: {exc})", file=path) from None
+        data = path.read_bytes()
+    except OSError as exc:
+        raise MeshFileError(f"cannot read file: {exc.strerror}", file=path) from None
+    try:
+        loaded = trimesh.load(io.BytesIO(_ascii_text(data, suffix)), file_type=suffix[1:], process=False)
+    except Exception:  # trimesh raises many types for malformed files; its texts mean nothing to a user
+        raise MeshFileError(f"not a readable {kind} mesh: {_why_unreadable(data, suffix)}", file=path,
+                            hint=REEXPORT_HINT) from None
     if isinstance(loaded, trimesh.Scene):
         meshes = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
         loaded = trimesh.util.concatenate(meshes) if meshes else loaded
     if isinstance(loaded, trimesh.PointCloud):
         raise MeshFileError(f"file holds {len(loaded.vertices)} points but no faces (a point cloud?)", file=path,
-                            hint="cartpipe needs a triangulated surface")
+                            hint="cartpipe needs a triangulated surface: mesh the points first (e.g. MeshLab)")
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0:
-        raise MeshFileError(f"not a readable {kind} mesh (no vertices found)", file=path)
+        raise MeshFileError(f"not a readable {kind} mesh (no vertices found)", file=path, hint=REEXPORT_HINT)
     if suffix == ".stl":
         if not np.isfinite(loaded.vertices).all():
-            raise MeshFileError("vertex coordinates contain NaN or Inf", file=path)
+            raise MeshFileError("vertex coordinates contain NaN or Inf", file=path, hint=CORRUPT_HINT)
+        _check_magnitude(np.asarray(loaded.vertices), path)
         loaded.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=None)
     return np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
 
 
+def _ascii_text(data: bytes, suffix: str) -> bytes:
+    """The file with every non-ASCII byte of its text parts replaced by ``?`` (same length).
+
+    Names and comments in latin-1 (``solid café``, a PLY ``comment``) are legal in these
+    formats, but trimesh decodes text as UTF-8 and falls back on an optional charset
+    detector; the mesh data itself is ASCII numbers and keywords, so nothing is lost.
+    """
+    if data.isascii():
+        return data
+    if suffix == ".ply":
+        end = data.find(b"end_header")
+        if end < 0:
+            return data
+        return _replace_non_ascii(data[:end]) + data[end:]
+    if suffix == ".stl" and len(data) >= 84 and \
+            len(data) == 84 + 50 * int.from_bytes(data[80:84], "little"):
+        return data  # binary STL: the 80-byte header is never decoded
+    return _replace_non_ascii(data)
+
+
+def _replace_non_ascii(data: bytes) -> bytes:
+    array = np.frombuffer(data, dtype=np.uint8).copy()
+    array[array >= 0x80] = ord("?")
+    return array.tobytes()
+
+
+def _why_unreadable(data: bytes, suffix: str) -> str:
+    """A diagnosis in the user's terms of a file trimesh could not parse."""
+    head = data[:4096]
+    if suffix == ".ply":
+        if not head.startswith(b"ply"):
+            return "it does not start with a PLY header (the first line must be 'ply')"
+        if b"end_header" not in data[:1 << 20]:
+            return "its header has no end_header line"
+        return "the data does not match the element counts in its header (a truncated or interrupted export?)"
+    if suffix == ".stl":
+        return ("it is neither a binary STL (84 + 50 bytes per triangle) nor an ASCII STL "
+                "(solid / facet / vertex lines); a truncated export?")
+    if suffix == ".off":
+        return "an OFF file starts with 'OFF' and the vertex, face and edge counts"
+    return "no vertex (v) and face (f) lines could be read"
+
+
+def _check_magnitude(vertices, path):
+    largest = float(np.abs(vertices).max()) if vertices.size else 0.0
+    if largest > MAX_COORDINATE:
+        raise MeshFileError(f"coordinates reach {largest:.3g}; a joint scan in mm or m stays within "
+                            f"{MAX_COORDINATE:.0e}", file=path,
+                            hint="the export's scale or units are broken: re-export in mm (or m with units: m)")
+
+
 def _check_arrays(vertices, faces, path):
     if len(vertices) == 0:
-        raise MeshFileError("file holds no vertices", file=path)
+        raise MeshFileError("file holds no vertices", file=path, hint=REEXPORT_HINT)
     if len(faces) == 0:
         raise MeshFileError(f"file holds {len(vertices)} vertices but no faces (a point cloud?)", file=path,
-                            hint="cartpipe needs a triangulated surface")
+                            hint="cartpipe needs a triangulated surface: mesh the points first (e.g. MeshLab)")
     if not np.isfinite(vertices).all():
         bad = int((~np.isfinite(vertices)).any(axis=1).sum())
-        raise MeshFileError(f"{bad} vertices have NaN or Inf coordinates", file=path)
+        raise MeshFileError(f"{bad} vertices have NaN or Inf coordinates", file=path, hint=CORRUPT_HINT)
     if faces.min() < 0 or faces.max() >= len(vertices):
-        raise MeshFileError(f"face indices out of range (0..{len(vertices) - 1})", file=path)
+        raise MeshFileError(f"face indices out of range (0..{len(vertices) - 1})", file=path, hint=CORRUPT_HINT)
+    _check_magnitude(vertices, path)
+    used = vertices[np.unique(faces)]
+    if len(used) and (used == used[0]).all():
+        raise MeshFileError(f"all {len(used)} vertices of the faces are at one point; the surface has no extent",
+                            file=path, hint=CORRUPT_HINT)
 
 
 _IV_BLOCK = re.compile(

@@ -26,6 +26,7 @@ import importlib
 import importlib.metadata
 import importlib.util
 import inspect
+import math
 import pkgutil
 import sys
 import textwrap
@@ -45,6 +46,18 @@ class _Required:
 
 
 REQUIRED = _Required()
+
+# Whole numbers without a declared maximum (counts, sizes) are bounded by this: a count
+# of 1e9 filter passes or hole edges is a typo that would run until killed.
+MAX_COUNT = 1_000_000
+
+
+def _plain_json(value) -> bool:
+    """Whether ``value`` is a scalar the result document records exactly (no dates, no NaN)."""
+    if isinstance(value, float):
+        return math.isfinite(value)
+    return value is None or isinstance(value, (str, bool, int))
+
 
 _TYPE_NAMES = {float: "float", int: "int", bool: "bool", str: "str", "path": "path", list: "list"}
 
@@ -71,6 +84,12 @@ class Param:
         Whether ``min`` itself is excluded (e.g. a strictly positive length).
     choices : tuple, optional
         Allowed values for strings.
+    finite : bool
+        Floats must be finite (the default): NaN passes no range check and would switch a
+        criterion off silently; set False only where NaN or Inf has a documented meaning.
+    writes : bool
+        A ``path`` parameter naming an output file under ``--out``: checked by
+        ``cartpipe validate`` (relative, no ``..``) and confined to ``--out`` before running.
     """
 
     name: str
@@ -82,6 +101,8 @@ class Param:
     max: float | None = None
     exclusive_min: bool = False
     choices: tuple | None = None
+    finite: bool = True
+    writes: bool = False
 
     @property
     def type_name(self) -> str:
@@ -97,6 +118,8 @@ class Param:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ValueError(f"expects a number, got {value!r}")
             value = float(value)
+            if self.finite and not math.isfinite(value):
+                raise ValueError(f"must be a finite number, got {value!r}")
         elif self.type is int:
             if isinstance(value, bool) or not isinstance(value, int):
                 if isinstance(value, float) and value.is_integer():
@@ -112,6 +135,9 @@ class Param:
         elif self.type is list:
             if not isinstance(value, list):
                 raise ValueError(f"expects a list, got {value!r}")
+            for item in value:
+                if not _plain_json(item):
+                    raise ValueError(f"list items must be numbers, text or true/false, got {item!r}")
         if self.choices is not None and value not in self.choices:
             raise ValueError(f"must be one of {', '.join(map(str, self.choices))}; got {value!r}")
         if self.min is not None and (value < self.min or (self.exclusive_min and value == self.min)):
@@ -119,6 +145,15 @@ class Param:
             raise ValueError(f"must be {relation} {self.min:g}{' ' + self.unit if self.unit else ''}, got {value!r}")
         if self.max is not None and value > self.max:
             raise ValueError(f"must be <= {self.max:g}{' ' + self.unit if self.unit else ''}, got {value!r}")
+        if self.type is int and self.max is None and abs(value) > MAX_COUNT:
+            raise ValueError(f"must be at most {MAX_COUNT:g} in size, got {value!r}")
+        if self.writes:
+            from cartpipe.outdir import check_output_path
+
+            try:
+                check_output_path(value)
+            except UserError as exc:
+                raise ValueError(exc.message + (f" ({exc.hint})" if exc.hint else "")) from None
         return value
 
     def describe_range(self) -> str:

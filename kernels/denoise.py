@@ -201,7 +201,7 @@ def _signed_cone_volume(points, faces):
                description="signed volume between the surfaces before and after (negative: moved against normals)"),
     ],
     params=[
-        Param("iterations", int, 1, unit="count", min=0, description="filter passes (0: the mesh is unchanged)"),
+        Param("iterations", int, 1, unit="count", min=0, max=100, description="filter passes (0: the mesh is unchanged)"),
         Param("sigma_c_mm", float, 0.0, unit="mm", min=0,
               description="closeness scale; neighbours within 2 sigma_c; 0 = the mean edge length"),
         Param("sigma_s_mm", float, PAPER_SIGMA_S_MM, unit="mm", min=0, exclusive_min=True,

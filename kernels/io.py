@@ -60,7 +60,8 @@ def load(ctx, *, path, units, label):
     "save",
     pops=[Input("mesh", keep=True, description="mesh to write (left on the stack)")],
     params=[
-        Param("path", "path", description="output file, relative to --out (.ply keeps vertex fields)"),
+        Param("path", "path", description="output file, relative to --out (.ply keeps vertex fields)",
+              writes=True),
     ],
 )
 def save(ctx, mesh, *, path):

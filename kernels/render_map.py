@@ -147,7 +147,7 @@ def write_map_png(path, images, view_names, *, cmap, norm, field_label, title):
                    description="the same mesh with vertex field `color` (RGBA uint8) for the saved PLY")],
     params=[
         Param("field", str, "thickness", description="per-vertex field to show"),
-        Param("path", "path", "thickness_map.png", description="PNG to write, relative to --out"),
+        Param("path", "path", "thickness_map.png", description="PNG to write, relative to --out", writes=True),
         Param("views", list, ["auto"], description=f"views side by side, each one of {', '.join(VIEW_NAMES)}"),
         Param("vmin", float, None, description="value at the low end of the colour bar (default 0, or the min)"),
         Param("vmax", float, None, description="value at the high end (default: the 99th percentile)"),
