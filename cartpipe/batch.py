@@ -27,6 +27,7 @@ import numpy as np
 
 from cartpipe.errors import UserError
 from cartpipe.meshio import atomic_write, file_sha256
+from cartpipe.outdir import FolderLock
 
 EXIT_SOME_FAILED = 3
 RESULTS_CSV = "results.csv"
@@ -215,8 +216,29 @@ def _submitter(args, jobs):
                 cluster.close()
 
         return (lambda fn, *a: client.submit(fn, *a, pure=False)), dask_as_completed, shutdown
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn"),
+                               initializer=watch_parent, initargs=(os.getpid(),))
     return pool.submit, as_completed, (lambda: pool.shutdown(cancel_futures=True))
+
+
+# How often a worker checks that its batch is still alive; a worker whose parent was
+# killed exits within this time instead of finishing the batch alone and never exiting.
+WATCHDOG_SECONDS = 0.5
+
+
+def watch_parent(parent_pid):
+    """In a pool worker: exit at once when the batch process that started it is gone."""
+    import threading
+
+    from cartpipe.outdir import pid_alive
+
+    def watch():
+        while True:
+            time.sleep(WATCHDOG_SECONDS)
+            if os.getppid() != parent_pid or not pid_alive(parent_pid):
+                os._exit(EXIT_SOME_FAILED)
+
+    threading.Thread(target=watch, name="cartpipe-parent-watchdog", daemon=True).start()
 
 
 def _remove_stale_staging(out_dir):
@@ -240,8 +262,21 @@ def run(args) -> int:
     if args.jobs < 1:
         raise UserError("-j must be at least 1")
     out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    _remove_stale_staging(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UserError(f"--out {out_dir} exists and is a file, not a folder", hint="choose a folder path")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out_dir}: cannot create it: {exc.strerror}",
+                        hint="choose a folder you can write to") from None
+    with FolderLock(out_dir) as lock:
+        if lock.took_over:
+            time.sleep(3 * WATCHDOG_SECONDS)  # the dead batch's workers notice and exit first
+        _remove_stale_staging(out_dir)
+        return _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir)
+
+
+def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir):
     specimens = discover(pipeline, args.specimens)
     tables = BatchTables(out_dir, pipeline, specimens)
     progress = Progress(len(specimens))

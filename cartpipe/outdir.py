@@ -283,6 +283,7 @@ class FolderLock:
     def __init__(self, folder):
         self.path = Path(folder) / self.NAME
         self.held = False
+        self.took_over = False
 
     def acquire(self):
         # The pid is written to a private file first and linked into place, so the lock
@@ -310,6 +311,7 @@ class FolderLock:
                                          "--resume") from None
                 with contextlib.suppress(FileNotFoundError):
                     os.unlink(self.path)  # the owner died without cleaning up
+                self.took_over = True
                 continue
             except OSError as exc:
                 raise _user_error(self.path.parent, "create a lock file", exc) from None

@@ -139,11 +139,22 @@ class _LineTreeBuilder:
 def _compose_without_aliases(text, path):
     loader = yaml.SafeLoader(text)
     try:
-        # Events first: an alias is refused before anything is expanded.
+        # Events first (PyYAML's parser is iterative, its composer recursive): an alias is
+        # refused before anything is expanded, and nesting deeper than MAX_DEPTH before the
+        # composer could recurse into it (1,000 levels overflow the stack; 100k take minutes).
+        depth = 0
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             if isinstance(event, yaml.AliasEvent):
                 raise PipelineError("YAML aliases (*name) are not allowed in a pipeline",
                                     file=path, line=event.start_mark.line + 1)
+            if isinstance(event, yaml.CollectionStartEvent):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise PipelineError(f"pipeline is nested more than {MAX_DEPTH} levels deep", file=path,
+                                        line=event.start_mark.line + 1,
+                                        hint="a pipeline needs 4 levels: steps, a step, its params, a list value")
+            elif isinstance(event, yaml.CollectionEndEvent):
+                depth -= 1
         return loader.get_single_node()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
@@ -242,8 +253,25 @@ def _parse_inputs(node, path):
             raise PipelineError(f"input {name!r}: unknown key {sorted(unknown)[0]!r} (allowed: description, glob)",
                                 file=path, line=spec.line)
         plain = _plain(spec)
-        inputs.append(InputDecl(name, str(plain.get("description", "")), plain.get("glob"), spec.line))
+        glob = plain.get("glob")
+        if glob is not None:
+            _check_glob(name, glob, path, spec.value["glob"].line)
+        inputs.append(InputDecl(name, str(plain.get("description", "")), glob, spec.line))
     return inputs
+
+
+def _check_glob(name, glob, path, line):
+    """An input glob matches file names inside the specimen folder: relative, no '..', text."""
+    hint = "write a pattern of file names inside the specimen folder, e.g. glob: \"*cart*.ply\""
+    if not isinstance(glob, str) or not glob.strip():
+        raise PipelineError(f"input {name!r}: glob must be a non-empty text pattern, got {glob!r}",
+                            file=path, line=line, hint=hint)
+    if "\x00" in glob:
+        raise PipelineError(f"input {name!r}: glob contains a NUL byte", file=path, line=line, hint=hint)
+    parts = re.split(r"[\\/]", glob)
+    if glob.startswith(("/", "\\", "~")) or re.match(r"^[A-Za-z]:", glob) or ".." in parts:
+        raise PipelineError(f"input {name!r}: glob {glob!r} must be relative to the specimen folder "
+                            "(no absolute path, '~' or '..')", file=path, line=line, hint=hint)
 
 
 def _parse_params(node, path):
