@@ -204,6 +204,7 @@ class OutputFolder:
         if exists:
             real = out.resolve()
             recover_stale(real)
+            recover_stale(real.parent)  # a sibling staging folder from when --out did not exist yet
             where = real
             prefix = f"{STAGING_PREFIX}{os.getpid()}-"
         else:
