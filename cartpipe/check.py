@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,8 +58,19 @@ def parse_overrides(pairs) -> dict:
             value = text
         if not isinstance(value, (str, int, float, bool)):  # dicts, lists, null, dates: keep the text
             value = text
+        if isinstance(value, str):
+            value = _number(value)
         overrides[name] = value
     return overrides
+
+
+def _number(text: str):
+    """``1e-3``, ``1e9``, ``nan`` and ``inf`` as numbers (YAML 1.1 reads them as text); other text unchanged."""
+    try:
+        number = float(text)
+    except ValueError:
+        return text
+    return int(number) if number.is_integer() and re.fullmatch(r"[+-]?\d+(e\+?\d+)?", text.strip(), re.I) else number
 
 
 def check(pipeline: Pipeline, registry: Registry, overrides=None, bindings=None) -> CheckResult:

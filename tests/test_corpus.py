@@ -27,7 +27,7 @@ READ_ERRORS = {
     "empty": "file is empty",
     "zero_faces": "no faces (a point cloud?)",
     "text_named_ply": "not a readable PLY mesh",
-    "truncated_binary": "not a readable PLY mesh (ValueError: PLY is unexpected length",
+    "truncated_binary": "not a readable PLY mesh: the data does not match the element counts in its header",
     "nan": "1 vertices have NaN or Inf coordinates",
     "inf": "1 vertices have NaN or Inf coordinates",
     "index_out_of_range": "face indices out of range",
