@@ -36,8 +36,10 @@ from cartpipe.errors import UserError
 RESULT_FILE = "results.json"
 STAGING_PREFIX = ".cartpipe-staging-"
 JOURNAL = ".cartpipe-commit.json"
+PUBLISH_LOCK = ".cartpipe-publish.lock"
 MAX_NAME_BYTES = 255
 _INSIDE_STAGING = re.compile(r"^\.cartpipe-staging-(\d+)-")
+_LOCK_FILE = re.compile(r"^\.cartpipe[-.a-z]*\.lock(?:\.(\d+))?$")
 _SIBLING_STAGING = re.compile(r"^\..+\.cartpipe-(\d+)-[^.]*$")
 OUTPUT_HINT = "write a relative file path such as `path: closed.ply` or `path: maps/thickness.ply`"
 
@@ -125,6 +127,11 @@ def recover_stale(folder: Path):
     except OSError:
         return
     for child in children:
+        lock = _LOCK_FILE.match(child.name)
+        if lock and not pid_alive(int(lock.group(1) or FolderLock(folder, child.name).owner() or 0)):
+            with contextlib.suppress(OSError):
+                os.unlink(child)  # a lock, or the pid file behind one, of a process that is gone
+            continue
         inside = _INSIDE_STAGING.match(child.name)
         sibling = _SIBLING_STAGING.match(child.name)
         match = inside or sibling
@@ -247,11 +254,13 @@ class OutputFolder:
         real = self.out_dir.resolve()
         for relative in staged:
             confined(real, relative)
-        journal = {"remove": sorted(set(previous_run_files(real)) - set(staged)), "move": staged}
-        temporary = self.staging / (JOURNAL + ".part")
-        temporary.write_text(json.dumps(journal))
-        os.replace(temporary, self.staging / JOURNAL)  # the commit point
-        _roll_forward(self.staging, real, journal)
+        # Two runs publishing into one folder at once would interleave their files.
+        with FolderLock(real, PUBLISH_LOCK, wait_seconds=600, what="run"):
+            journal = {"remove": sorted(set(previous_run_files(real)) - set(staged)), "move": staged}
+            temporary = self.staging / (JOURNAL + ".part")
+            temporary.write_text(json.dumps(journal))
+            os.replace(temporary, self.staging / JOURNAL)  # the commit point
+            _roll_forward(self.staging, real, journal)
         self.staging = None
 
     def discard(self):
@@ -281,10 +290,12 @@ class FolderLock:
 
     NAME = ".cartpipe.lock"
 
-    def __init__(self, folder):
-        self.path = Path(folder) / self.NAME
+    def __init__(self, folder, name=NAME, wait_seconds=0.0, what="batch"):
+        self.path = Path(folder) / name
+        self.what = what
         self.held = False
         self.took_over = False
+        self.wait_seconds = wait_seconds
 
     def acquire(self):
         # The pid is written to a private file first and linked into place, so the lock
@@ -301,13 +312,19 @@ class FolderLock:
                 os.unlink(mine)
 
     def _link(self, mine):
+        import time
+
+        deadline = time.monotonic() + self.wait_seconds
         for _ in range(3):
             try:
                 os.link(mine, self.path)
             except FileExistsError:
                 owner = self.owner()
+                while owner is not None and pid_alive(owner) and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                    owner = self.owner()
                 if owner is not None and pid_alive(owner):
-                    raise UserError(f"{self.path.parent}: another cartpipe batch (pid {owner}) is writing here",
+                    raise UserError(f"{self.path.parent}: another cartpipe {self.what} (pid {owner}) is writing here",
                                     hint=f"wait for it to finish, or stop it (kill {owner}) and rerun with "
                                          "--resume") from None
                 with contextlib.suppress(FileNotFoundError):

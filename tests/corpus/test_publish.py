@@ -346,3 +346,18 @@ def test_a_second_batch_is_refused_while_one_holds_the_folder(tmp_path, shells):
     taken_over = batch(pipeline, shells, "--out", out, "--resume", "-j", "1", *kernels)
     assert taken_over.returncode == 0, taken_over.stderr
     assert not (out / FolderLock.NAME).exists()
+
+
+def test_two_runs_publishing_into_one_folder_at_once_leave_one_consistent_run(work):
+    out = work / "out"
+    out.mkdir()
+    for _ in range(3):
+        runs = [subprocess.Popen([sys.executable, "-m", "cartpipe", "run", str(work / "new.yaml"), str(work / mesh),
+                                  "--out", str(out), "--quiet"], cwd=REPO, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.PIPE, text=True) for mesh in ("small_cart.ply", "large_cart.ply")]
+        for process in runs:
+            assert process.wait(timeout=300) == 0, process.stderr.read()
+        document = json.loads((out / RESULT_FILE).read_text())
+        assert len(trimesh.load(out / "closed.ply").faces) == document["steps"][0]["report"]["faces"]
+        assert set(visible(out)) == {"closed.ply", "new_only.ply", RESULT_FILE}
+        assert hidden_leftovers(out) == [] and not list(out.glob(".cartpipe*lock*"))
