@@ -151,10 +151,13 @@ def _check_param_values(pipeline, variables, overrides, result):
         else:
             bad = [] if _plain_json(value) else [value]
         if bad:
-            kind = "NaN or Inf" if isinstance(bad[0], float) else f"a YAML {type(bad[0]).__name__}"
+            if isinstance(bad[0], float):
+                kind, hint = "NaN or Inf", "give a finite number"
+            else:
+                kind, hint = f"a YAML {type(bad[0]).__name__}", f"quote it to make it text: {name}: \"{bad[0]}\""
             result.errors.append(PipelineError(
                 f"{where}: {bad[0]!r} is {kind}, which results.json cannot record", file=pipeline.path, line=line,
-                hint="quote it to make it text (e.g. scan_date: \"2024-05-01\"), or give a finite number"))
+                hint=hint))
             variables[name] = str(value)
     # Defaults may refer to other params (``${b}``): resolve them, refusing unknown names and cycles.
     for _ in range(len(pipeline.params) + 1):

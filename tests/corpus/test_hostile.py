@@ -80,7 +80,7 @@ def test_a_yaml_date_param_is_refused_by_validate_and_text_from_set_is_kept(tmp_
     pipeline.write_text(body)
     message = refused("validate", pipeline)
     assert message.startswith(f"{pipeline}:8: param scan_date: datetime.date(2024, 5, 1) is a YAML date"), message
-    assert 'scan_date: "2024-05-01"' in message
+    assert 'quote it to make it text: scan_date: "2024-05-01"' in message
     pipeline.write_text(body.replace("2024-05-01", '"2024-05-01"'))
     rc, stdout, stderr = cli("run", pipeline, SYNTHETIC / "layer-clean" / "cartilage.ply", "--json", "--set",
                              "scan_date=2024-06-02", "--set", "units=mm")
