@@ -198,7 +198,17 @@ _MODULE_COMMANDS = [
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Files after `--` are inputs even if they start with '-': argparse drops a `--` that
+    # follows an option such as --quiet and then refuses the files as unknown options.
+    args, extra = parser.parse_known_args(argv)
+    tail = argv[argv.index("--") + 1:] if "--" in argv else []
+    extra = [a for a in extra if a != "--"]
+    if extra:
+        target = next((getattr(args, n) for n in ("inputs", "meshes") if isinstance(getattr(args, n, None), list)), None)
+        if target is None or extra != tail[len(tail) - len(extra):]:
+            parser.error(f"unrecognized arguments: {' '.join(extra)}")
+        target.extend(extra)
     try:
         return args.handler(args)
     except UserError as exc:

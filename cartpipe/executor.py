@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import platform
 import sys
 import time
@@ -23,24 +24,46 @@ __all__ = ["RESULT_FILE", "run_pipeline"]
 
 
 class _PeakMemory:
-    """Peak resident memory of this process during a block, in MB (Linux: VmHWM reset per step)."""
+    """Peak resident memory of this process during a block, in MB.
+
+    The process high-water mark (VmHWM) is never reset, so ``time -v`` and ``getrusage``
+    still see the true peak. When the block raises the high-water mark, its new value is
+    the block's exact peak; otherwise the peak is the largest resident size sampled every
+    ``SAMPLE_SECONDS`` by a helper thread (a lower bound that can miss a spike shorter
+    than that).
+    """
+
+    SAMPLE_SECONDS = 0.01
 
     def __enter__(self):
-        self.resettable = _reset_peak_rss()
+        import threading
+
+        self.hwm_before = _peak_rss_mb()
+        self.sampled = _current_rss_mb()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, name="cartpipe-memory-sampler", daemon=True)
+        self._thread.start()
         return self
 
+    def _sample(self):
+        while not self._stop.wait(self.SAMPLE_SECONDS):
+            self.sampled = max(self.sampled, _current_rss_mb())
+
     def __exit__(self, *exc):
-        self.peak_mb = _peak_rss_mb()
+        self._stop.set()
+        self._thread.join()
+        hwm_after = _peak_rss_mb()
+        self.sampled = max(self.sampled, _current_rss_mb())
+        self.peak_mb = hwm_after if hwm_after > self.hwm_before else self.sampled
         return False
 
 
-def _reset_peak_rss() -> bool:
+def _current_rss_mb() -> float:
     try:
-        with open("/proc/self/clear_refs", "w") as handle:
-            handle.write("5")
-        return True
-    except OSError:
-        return False
+        with open("/proc/self/statm") as handle:
+            return int(handle.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, AttributeError):
+        return 0.0
 
 
 def _peak_rss_mb() -> float:
@@ -68,8 +91,20 @@ def _jsonable(value):
     if isinstance(value, float) and not np.isfinite(value):
         return None
     if isinstance(value, Path):
-        return str(value)
+        value = str(value)
+    if isinstance(value, str):
+        return _valid_text(value)
     return value
+
+
+def _valid_text(text: str) -> str:
+    """A file name that is not UTF-8 (Python keeps its bytes as lone surrogates, which strict
+    JSON readers refuse) is recorded with those bytes written as ``\\xNN``."""
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, quiet=False):
@@ -126,7 +161,7 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
                                   step=step.title)
         folder.prepare()
     try:
-        document = _execute(pipeline, result, inputs, folder and folder.staging, out_dir, quiet)
+        document = _jsonable(_execute(pipeline, result, inputs, folder and folder.staging, out_dir, quiet))
         if folder is not None:
             folder.publish(document)
         return document
@@ -149,7 +184,6 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
     warnings = []
     started = time.perf_counter()
     total = len(result.steps)
-    # Each step resets the kernel's high-water mark, so the run's peak is the largest step peak.
     process_peak_mb = _peak_rss_mb()
     for resolved in result.steps:
         step, spec = resolved.step, resolved.spec
@@ -225,7 +259,8 @@ def _run_step(stack, spec, resolved, ctx):
             if name != port.name:
                 value = value.replace(label=name)
         else:
-            value = Scalar(name, float(value.value if isinstance(value, Scalar) else value), port.unit)
+            # + 0.0 turns -0.0 (e.g. the max of an empty set of negated overlaps) into 0.0
+            value = Scalar(name, float(value.value if isinstance(value, Scalar) else value) + 0.0, port.unit)
         stack.push(value)
         produced.append(value)
     return produced
