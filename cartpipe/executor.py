@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import platform
 import sys
@@ -21,6 +22,11 @@ from cartpipe.stack import Stack, StackError
 from cartpipe.values import Mesh, Scalar
 
 __all__ = ["RESULT_FILE", "run_pipeline"]
+
+
+# Writing outputs can fail for reasons of the machine, not of cartpipe: exit 2, not a bug report.
+_ENVIRONMENT_ERRNOS = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EROFS, errno.EACCES,
+                       errno.EPERM, errno.EFBIG}
 
 
 class _PeakMemory:
@@ -200,6 +206,12 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
                     file=pipeline.path, line=step.line, step=step.title) from None
             except UserError as exc:
                 raise exc.located(file=pipeline.path, line=step.line, step=step.title)
+            except OSError as exc:
+                if exc.errno not in _ENVIRONMENT_ERRNOS:
+                    raise
+                raise UserError(f"cannot write {exc.filename or 'an output file'}: {exc.strerror}",
+                                file=pipeline.path, line=step.line, step=step.title,
+                                hint="free disk space or choose another --out") from None
         seconds = time.perf_counter() - t0
         process_peak_mb = max(process_peak_mb, memory.peak_mb)
         scalars = [v for v in produced if isinstance(v, Scalar)]

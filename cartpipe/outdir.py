@@ -192,6 +192,7 @@ class OutputFolder:
         self.out_dir = Path(out_dir)
         self.staging = None
         self.inside = None
+        self.committed = False
 
     def prepare(self):
         """Check ``--out``, clean up after dead runs and create the staging folder (before computing)."""
@@ -237,6 +238,12 @@ class OutputFolder:
 
     def publish(self, document: dict):
         """Write ``results.json`` into staging, then make the whole run visible at once."""
+        try:
+            self._publish(document)
+        except OSError as exc:  # a full disk, a folder made read-only meanwhile
+            raise _user_error(self.out_dir, "publish the results", exc) from None
+
+    def _publish(self, document):
         text = json.dumps(document, indent=2) + "\n"
         (self.staging / RESULT_FILE).write_text(text, encoding="utf-8")
         _share(self.staging / RESULT_FILE)
@@ -260,12 +267,13 @@ class OutputFolder:
             temporary = self.staging / (JOURNAL + ".part")
             temporary.write_text(json.dumps(journal))
             os.replace(temporary, self.staging / JOURNAL)  # the commit point
+            self.committed = True  # from here on the staging folder is kept until rolled forward
             _roll_forward(self.staging, real, journal)
         self.staging = None
 
     def discard(self):
-        """Remove the staging folder of a run that did not publish."""
-        if self.staging is not None:
+        """Remove the staging folder of a run that did not publish (a committed one is finished later)."""
+        if self.staging is not None and not self.committed:
             shutil.rmtree(self.staging, ignore_errors=True)
             self.staging = None
 

@@ -361,3 +361,27 @@ def test_two_runs_publishing_into_one_folder_at_once_leave_one_consistent_run(wo
         assert len(trimesh.load(out / "closed.ply").faces) == document["steps"][0]["report"]["faces"]
         assert set(visible(out)) == {"closed.ply", "new_only.ply", RESULT_FILE}
         assert hidden_leftovers(out) == [] and not list(out.glob(".cartpipe*lock*"))
+
+
+@pytest.mark.parametrize("where", ["save", "publish"])
+def test_a_full_disk_is_an_exit_2_message_and_publishes_nothing(work, monkeypatch, where):
+    import errno
+
+    import cartpipe.kernels.io
+    import cartpipe.outdir
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), "closed.ply")
+
+    out = work / "out"
+    assert cli("run", work / "old.yaml", work / "small_cart.ply", "--out", out, "--quiet")[0] == 0
+    before = visible(out)
+    if where == "save":
+        monkeypatch.setattr(cartpipe.kernels.io, "write_mesh", full)
+    else:
+        monkeypatch.setattr(cartpipe.outdir.OutputFolder, "_publish", full)
+    rc, stdout, stderr = cli("run", work / "new.yaml", work / "large_cart.ply", "--out", out, "--quiet")
+    assert rc == 2 and os.strerror(errno.ENOSPC) in stderr, stderr
+    assert ("new.yaml:6: step 2 (save): cannot write closed.ply" if where == "save"
+            else "cannot publish the results") in stderr
+    assert visible(out) == before and hidden_leftovers(out) == []
