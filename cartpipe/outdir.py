@@ -138,8 +138,10 @@ def recover_stale(folder: Path):
         if match is None or not child.is_dir() or child.is_symlink() or pid_alive(int(match.group(1))):
             continue
         if inside and (child / JOURNAL).is_file():
-            with contextlib.suppress(OSError, ValueError):
-                _roll_forward(child, folder, json.loads((child / JOURNAL).read_text()))
+            with contextlib.suppress(OSError, ValueError, KeyError, UserError):
+                journal = json.loads((child / JOURNAL).read_text())
+                with FolderLock(folder, PUBLISH_LOCK, wait_seconds=600, what="run"):
+                    _roll_forward(child, folder, journal)
         shutil.rmtree(child, ignore_errors=True)
 
 
