@@ -146,7 +146,7 @@ def _ascii_text(data: bytes, suffix: str) -> bytes:
         return data
     if suffix == ".ply":
         end = data.find(b"end_header")
-        if end < 0:
+        if end < 0 or data[:end].isascii():  # binary data after the header is not text
             return data
         return _replace_non_ascii(data[:end]) + data[end:]
     if suffix == ".stl" and len(data) >= 84 and \

@@ -322,7 +322,10 @@ def test_killing_the_batch_parent_kills_its_workers_and_leaves_whole_specimens(t
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and any(_alive(w) for w in workers):
         time.sleep(0.1)
-    assert not any(_alive(w) for w in workers), "orphan workers outlived their batch"
+    orphans = [w for w in workers if _alive(w)]
+    for orphan in orphans:  # do not leave them running when the test fails
+        os.kill(orphan, signal.SIGKILL)
+    assert not orphans, "orphan workers outlived their batch"
     for specimen in out.glob("s[0-9]"):  # each specimen folder is a complete run (no half-published one)
         assert {p.name for p in specimen.iterdir()} == {"saved.ply", RESULT_FILE}, sorted(specimen.iterdir())
     finished = len(list(out.glob("s[0-9]")))
