@@ -9,7 +9,7 @@ from scipy.sparse.csgraph import connected_components
 from cartpipe.kernels._boundary import edge_connected_face_labels
 from cartpipe.kernels._topology import boundary_edge_mask, directed_edges, edge_report
 from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.io import METRE_SUSPICION_EXTENT
+from cartpipe.kernels.io import METRE_SUSPICION_EXTENT, MIN_SURFACE_FACES
 from cartpipe.kernels.volume import enclosed_volume
 
 
@@ -85,6 +85,9 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
 
 def _problems(r) -> list:
     problems = []
+    if r["faces"] < MIN_SURFACE_FACES:
+        problems.append(f"only {r['faces']} triangle(s): `load` refuses fewer than {MIN_SURFACE_FACES}; "
+                        "check that the file is the full export")
     if r["units_guess"] == "m":
         problems.append(f"the mesh spans {r['extent']:.3g} units: it is probably in metres; load it with `units: m`")
     if r["components"] > 1:

@@ -222,3 +222,13 @@ def test_latin1_names_and_comments_load_without_optional_modules(tmp_path, spher
         rc, stdout, stderr = cli("run", SOLID, path, "--json")
         assert rc == 0, (name, stderr)
         assert math.isclose(json.loads(stdout)["results"]["volume"]["value"], expected, rel_tol=1e-6), name
+
+
+def test_inspect_flags_what_load_refuses(tmp_path, sphere):
+    triangle = tmp_path / "triangle.ply"
+    triangle.write_text(_ascii_ply(np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0]]), [[0, 1, 2]]))
+    rc, stdout, stderr = cli("inspect", triangle)
+    assert rc == 0 and "problem: only 1 triangle(s): `load` refuses fewer than 4" in stdout, stdout
+    huge = tmp_path / "huge.ply"
+    huge.write_text(_ascii_ply(sphere.vertices * 1e30, sphere.faces).replace("property float", "property double"))
+    assert refused("inspect", huge).startswith(f"{huge}: coordinates reach ")
