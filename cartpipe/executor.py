@@ -159,9 +159,15 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
     if out_dir is not None:
         out_dir = Path(out_dir)
         folder = OutputFolder(out_dir)
+        input_files = {Path(info["path"]).resolve(): name for name, info in inputs.items()}
         for step, path in planned_outputs(result):
             try:
                 folder.check_paths([path])
+                target = (out_dir / path).resolve()
+                if target in input_files:
+                    raise UserError(f"output path {path!r} is the input file of {input_files[target]} ({target})",
+                                    hint="save under another name or choose another --out; inputs are never "
+                                         "overwritten")
             except UserError as exc:
                 raise exc.located(file=pipeline.path, line=step.param_lines.get("path", step.line),
                                   step=step.title)

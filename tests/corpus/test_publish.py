@@ -388,3 +388,11 @@ def test_a_full_disk_is_an_exit_2_message_and_publishes_nothing(work, monkeypatc
     assert ("new.yaml:6: step 2 (save): cannot write closed.ply" if where == "save"
             else "cannot publish the results") in stderr
     assert visible(out) == before and hidden_leftovers(out) == []
+
+
+def test_a_save_path_that_is_an_input_file_is_refused(work):
+    (work / "inplace.yaml").write_text(SAVING % "small_cart.ply")
+    before = (work / "small_cart.ply").read_bytes()
+    rc, stdout, stderr = cli("run", work / "inplace.yaml", work / "small_cart.ply", "--out", work)
+    assert rc == 2 and "output path 'small_cart.ply' is the input file of cartilage" in stderr, stderr
+    assert (work / "small_cart.ply").read_bytes() == before and not (work / RESULT_FILE).exists()
