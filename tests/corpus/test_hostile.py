@@ -11,6 +11,7 @@ import json
 import math
 import os
 import struct
+import sys
 
 import numpy as np
 import pytest
@@ -203,7 +204,9 @@ def _ascii_stl(tm, name: bytes) -> bytes:
     return b"\n".join(lines + [b"endsolid " + name]) + b"\n"
 
 
-def test_latin1_names_and_comments_load_without_optional_modules(tmp_path, sphere):
+def test_latin1_names_and_comments_load_without_optional_modules(tmp_path, sphere, monkeypatch):
+    for optional in ("charset_normalizer", "chardet"):  # trimesh's fallbacks for non-UTF-8 text
+        monkeypatch.setitem(sys.modules, optional, None)  # importing it now raises ImportError
     expected = trimesh.Trimesh(sphere.vertices, sphere.faces).volume
     binary = bytearray(sphere.export(file_type="stl"))
     binary[:12] = "Knie rechts ".encode("latin-1").replace(b" ", "\xe9".encode("latin-1"))
