@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import json
+import errno
 import os
 import platform
-import shutil
 import sys
-import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -18,32 +16,60 @@ import cartpipe
 from cartpipe.check import check
 from cartpipe.context import KernelContext, specimen_name
 from cartpipe.errors import KernelError, UserError
-from cartpipe.meshio import atomic_write, file_sha256
+from cartpipe.meshio import check_input_file, file_sha256
+from cartpipe.outdir import RESULT_FILE, OutputFolder
 from cartpipe.stack import Stack, StackError
 from cartpipe.values import Mesh, Scalar
 
-RESULT_FILE = "results.json"
+__all__ = ["RESULT_FILE", "run_pipeline"]
+
+
+# Writing outputs can fail for reasons of the machine, not of cartpipe: exit 2, not a bug report.
+_ENVIRONMENT_ERRNOS = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EROFS, errno.EACCES,
+                       errno.EPERM, errno.EFBIG}
 
 
 class _PeakMemory:
-    """Peak resident memory of this process during a block, in MB (Linux: VmHWM reset per step)."""
+    """Peak resident memory of this process during a block, in MB.
+
+    The process high-water mark (VmHWM) is never reset, so ``time -v`` and ``getrusage``
+    still see the true peak. When the block raises the high-water mark, its new value is
+    the block's exact peak; otherwise the peak is the largest resident size sampled every
+    ``SAMPLE_SECONDS`` by a helper thread (a lower bound that can miss a spike shorter
+    than that).
+    """
+
+    SAMPLE_SECONDS = 0.01
 
     def __enter__(self):
-        self.resettable = _reset_peak_rss()
+        import threading
+
+        self.hwm_before = _peak_rss_mb()
+        self.sampled = _current_rss_mb()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, name="cartpipe-memory-sampler", daemon=True)
+        self._thread.start()
         return self
 
+    def _sample(self):
+        while not self._stop.wait(self.SAMPLE_SECONDS):
+            self.sampled = max(self.sampled, _current_rss_mb())
+
     def __exit__(self, *exc):
-        self.peak_mb = _peak_rss_mb()
+        self._stop.set()
+        self._thread.join()
+        hwm_after = _peak_rss_mb()
+        self.sampled = max(self.sampled, _current_rss_mb())
+        self.peak_mb = hwm_after if hwm_after > self.hwm_before else self.sampled
         return False
 
 
-def _reset_peak_rss() -> bool:
+def _current_rss_mb() -> float:
     try:
-        with open("/proc/self/clear_refs", "w") as handle:
-            handle.write("5")
-        return True
-    except OSError:
-        return False
+        with open("/proc/self/statm") as handle:
+            return int(handle.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, AttributeError):
+        return 0.0
 
 
 def _peak_rss_mb() -> float:
@@ -71,8 +97,20 @@ def _jsonable(value):
     if isinstance(value, float) and not np.isfinite(value):
         return None
     if isinstance(value, Path):
-        return str(value)
+        value = str(value)
+    if isinstance(value, str):
+        return _valid_text(value)
     return value
+
+
+def _valid_text(text: str) -> str:
+    """A file name that is not UTF-8 (Python keeps its bytes as lone surrogates, which strict
+    JSON readers refuse) is recorded with those bytes written as ``\\xNN``."""
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, quiet=False):
@@ -109,26 +147,46 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
     inputs = {}
     for decl in pipeline.inputs:
         path = Path(bindings[decl.name])
-        if not path.is_file():
-            raise UserError(f"input {decl.name}: file not found: {path}")
+        try:
+            check_input_file(path, f"input {decl.name}")
+        except UserError as exc:
+            raise exc.located(file=pipeline.path, line=decl.line)
         inputs[decl.name] = {"path": str(path), "sha256": file_sha256(path)}
     result = check(pipeline, registry, overrides, {k: str(v) for k, v in bindings.items()})
     result.raise_first()
 
-    staging = None
+    folder = None
     if out_dir is not None:
         out_dir = Path(out_dir)
-        parent = out_dir.resolve().parent
-        parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.cartpipe-", dir=parent))
+        folder = OutputFolder(out_dir)
+        input_files = {Path(info["path"]).resolve(): name for name, info in inputs.items()}
+        for step, path in planned_outputs(result):
+            try:
+                folder.check_paths([path])
+                target = (out_dir / path).resolve()
+                if target in input_files:
+                    raise UserError(f"output path {path!r} is the input file of {input_files[target]} ({target})",
+                                    hint="save under another name or choose another --out; inputs are never "
+                                         "overwritten")
+            except UserError as exc:
+                raise exc.located(file=pipeline.path, line=step.param_lines.get("path", step.line),
+                                  step=step.title)
+        folder.prepare()
     try:
-        document = _execute(pipeline, result, inputs, staging, out_dir, quiet)
-        if out_dir is not None:
-            _publish(staging, out_dir, document)
+        document = _jsonable(_execute(pipeline, result, inputs, folder and folder.staging, out_dir, quiet))
+        if folder is not None:
+            folder.publish(document)
         return document
     finally:
-        if staging is not None:
-            shutil.rmtree(staging, ignore_errors=True)
+        if folder is not None:
+            folder.discard()
+
+
+def planned_outputs(result) -> list:
+    """(step, path) of every output file (``save`` paths), known before anything runs."""
+    return [(resolved.step, resolved.params[param.name]) for resolved in result.steps if resolved.params
+            for param in resolved.spec.params
+            if param.writes and isinstance(resolved.params.get(param.name), str)]
 
 
 def _execute(pipeline, result, inputs, staging, out_dir, quiet):
@@ -138,7 +196,6 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
     warnings = []
     started = time.perf_counter()
     total = len(result.steps)
-    # Each step resets the kernel's high-water mark, so the run's peak is the largest step peak.
     process_peak_mb = _peak_rss_mb()
     for resolved in result.steps:
         step, spec = resolved.step, resolved.spec
@@ -155,6 +212,12 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
                     file=pipeline.path, line=step.line, step=step.title) from None
             except UserError as exc:
                 raise exc.located(file=pipeline.path, line=step.line, step=step.title)
+            except OSError as exc:
+                if exc.errno not in _ENVIRONMENT_ERRNOS:
+                    raise
+                raise UserError(f"cannot write {exc.filename or 'an output file'}: {exc.strerror}",
+                                file=pipeline.path, line=step.line, step=step.title,
+                                hint="free disk space or choose another --out") from None
         seconds = time.perf_counter() - t0
         process_peak_mb = max(process_peak_mb, memory.peak_mb)
         scalars = [v for v in produced if isinstance(v, Scalar)]
@@ -214,19 +277,8 @@ def _run_step(stack, spec, resolved, ctx):
             if name != port.name:
                 value = value.replace(label=name)
         else:
-            value = Scalar(name, float(value.value if isinstance(value, Scalar) else value), port.unit)
+            # + 0.0 turns -0.0 (e.g. the max of an empty set of negated overlaps) into 0.0
+            value = Scalar(name, float(value.value if isinstance(value, Scalar) else value) + 0.0, port.unit)
         stack.push(value)
         produced.append(value)
     return produced
-
-
-def _publish(staging, out_dir, document):
-    """Move staged files into ``out_dir`` and write results.json last (each rename atomic)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for source in sorted(p for p in staging.rglob("*") if p.is_file()):
-        target = out_dir / source.relative_to(staging)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(source, target)
-    with atomic_write(out_dir / RESULT_FILE, "w") as stream:
-        json.dump(document, stream, indent=2)
-        stream.write("\n")

@@ -61,7 +61,8 @@ def load(ctx, *, path, units, label):
     pops=[Input("mesh", keep=True, description="mesh to write (left on the stack)")],
     params=[
         Param("path", "path", description="output file, relative to --out; the suffix picks the format: "
-                                          ".ply or .vtp keep every field, .stl/.obj/.off only the geometry"),
+                                          ".ply or .vtp keep every field, .stl/.obj/.off only the geometry",
+              writes=True),
     ],
 )
 def save(ctx, mesh, *, path):
