@@ -13,12 +13,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scipy.spatial import cKDTree
+
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.geometry.normals import face_normals_at_scale, tilt_deg, vertex_normals_at_scale
+from cartpipe.geometry.positions import vertex_positions_at_scale
+from cartpipe.geometry.solid_thickness import solid_thickness_along_normals
 from cartpipe.kernels._raycast import RayCaster
-from cartpipe.kernels._topology import directed_edges
+from cartpipe.kernels._topology import directed_edges, edge_report
 from cartpipe.kernels._geometry import vertex_normals
 from cartpipe.kernels._closest_point import TriangleMeshIndex
 from cartpipe.kernels.largest_component import face_components
+from cartpipe.kernels.volume import enclosed_volume
 
 # A ray re-crossing its own surface closer than this to its origin is taken to be
 # grazing the faces around its vertex, not passing through the surface elsewhere.
@@ -63,7 +69,7 @@ class RayThickness:
 
 def normal_ray_thickness(vertices, faces, target_vertices, target_faces, *, max_distance=10.0,
                          direction_sign=1.0, caster=None, self_caster=None,
-                         check_occlusion=True) -> RayThickness:
+                         check_occlusion=True, normals=None) -> RayThickness:
     """Distance from every vertex along its normal to the first hit on a target surface.
 
     Parameters
@@ -87,6 +93,10 @@ def normal_ray_thickness(vertices, faces, target_vertices, target_faces, *, max_
         Turn hits into misses when the ray first crosses the measured surface itself
         (farther than :data:`SELF_CLEARANCE_MM` from its origin): Ateshian's segment
         must lie in the cartilage, not pass through the bone.
+    normals : (n, 3) float ndarray, optional
+        Unit normals of the measured surface (e.g. at a scale,
+        :func:`cartpipe.geometry.normals.vertex_normals_at_scale`); default: the raw
+        area-weighted vertex normals.
 
     Returns
     -------
@@ -103,7 +113,9 @@ def normal_ray_thickness(vertices, faces, target_vertices, target_faces, *, max_
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     caster = caster or RayCaster(target_vertices, target_faces)
-    directions = vertex_normals(vertices, faces) * np.reshape(direction_sign, (-1, 1))
+    if normals is None:
+        normals = vertex_normals(vertices, faces)
+    directions = np.asarray(normals, dtype=np.float64) * np.reshape(direction_sign, (-1, 1))
     cast = np.linalg.norm(directions, axis=1) > 0
     thickness = np.full(len(vertices), np.nan)
     hit_face = np.full(len(vertices), -1, dtype=np.int64)
@@ -195,19 +207,31 @@ def vertex_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return labels
 
 
+#: A vertex of the measured mesh closer than this to a vertex of the target starts its ray on the target
+#: (the border of split_solid's two surfaces): it has no thickness of its own.
+ON_TARGET_MM = 1e-6
+#: Above this share of coincident vertices (both ways) the two inputs are the same surface.
+IDENTICAL_SHARE = 0.9
+#: Above this share of the footprint's rays hitting the cartilage behind the bone, the surfaces interpenetrate.
+INTERPENETRATION_SHARE = 0.2
+
+
 @kernel(
     "thickness",
     pops=[
-        Input("cartilage", description="articular cartilage surface, normals pointing away from the bone"),
+        Input("cartilage", description="articular cartilage surface (normals pointing away from the bone), "
+                                       "or the closed cartilage solid of a segmentation"),
         Input("bone", description="subchondral bone surface, normals pointing towards the cartilage"),
     ],
     pushes=[
         Output("cartilage", like="cartilage", adds_fields=("thickness",), fields_when={"from": "cartilage"},
                description="the cartilage; with from: cartilage it carries `thickness` (mm, NaN = miss)"),
         Output("bone", like="bone", adds_fields=("thickness",), fields_when={"from": "bone"},
-               description="the bone; with from: bone (default) it carries `thickness` (mm, NaN = miss)"),
-        Output("thickness_miss_fraction", unit="%", description="share of the rays that found no surface"),
-        Output("thickness_rays", unit="count", description="rays cast (vertices measured)"),
+               description="the bone (under a closed solid: the bone faces under its footprint); with "
+                           "from: bone (default) it carries `thickness` (mm, NaN = miss)"),
+        Output("thickness_miss_fraction", unit="%",
+               description="share of the rays under the cartilage footprint that gave no thickness"),
+        Output("thickness_rays", unit="count", description="rays under the cartilage footprint"),
     ],
     params=[
         Param("from", str, "bone", description="surface whose vertices are measured", choices=("bone", "cartilage")),
@@ -219,33 +243,70 @@ def vertex_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
               description="as_is: trust the orientation (refuse an inverted one); flip: reverse it; "
                           "auto: reverse the components whose rays hit only backwards, with a warning",
               choices=("as_is", "flip", "auto")),
+        Param("normal_radius_mm", float, 1.0, unit="mm", min=0,
+              description="ray directions are the surface normals within this radius (0: each vertex's "
+                          "own faces, which follow the scanner noise)"),
+        Param("positions", str, "auto", choices=("auto", "as_is", "at_scale"),
+              description="at_scale: ray ends on both surfaces at normal_radius_mm too (removes scanner noise); "
+                          "auto: at_scale for open scans, as_is for a closed solid"),
+        Param("max_gap_mm", float, 0.5, unit="mm", min=0,
+              description="closed solid only: largest gap between bone and solid still under the footprint"),
+        Param("wall_angle_deg", float, 60.0, unit="deg", min=0, max=90,
+              description="closed solid only: a ray leaving through a face steeper than this to it "
+                          "leaves through the side wall (a miss)"),
     ],
 )
 def thickness(ctx, cartilage, bone, **params):
     """Cartilage thickness at every vertex of the bone, along the bone normal.
 
     For each vertex of the bone (``from: bone``, Ateshian et al. 1991) a ray is
-    cast along the area-weighted vertex normal, which by convention points out of
-    the bone towards the cartilage; the thickness is the distance to the first
-    cartilage triangle it crosses. With ``from: cartilage`` the rays start at the
-    cartilage vertices and follow the inverted cartilage normal down to the bone
-    (Ateshian's alternative definition). ``method: nearest`` takes the distance to
-    the nearest point of the other surface instead (what pyKNEEr and most MRI
-    tools report); it is never longer than the ray value.
+    cast along the bone normal, which by convention points out of the bone towards
+    the cartilage; the thickness is the distance to the first cartilage triangle it
+    crosses. With ``from: cartilage`` the rays start at the cartilage vertices and
+    follow the inverted cartilage normal down to the bone (Ateshian's alternative
+    definition). ``method: nearest`` takes the distance to the nearest point of the
+    other surface instead (what pyKNEEr and most MRI tools report); it is never
+    longer than the ray value.
 
-    Rays that hit nothing, hit farther than ``max_mm``, or cross the measured
-    surface itself before the other one (near a thin, curved rim a ray can leave the
-    cartilage through the bone) get NaN (never 0) and are counted in
-    ``thickness_miss_fraction`` (% of the rays cast). A closed bone
-    has many such rays (its far side has no cartilage over it); the statistics of
-    ``thickness_stats`` ignore them. The rays use Embree (a BVH; 300k rays take
-    about 0.3 s) and the distances are recomputed in double precision.
+    **Normals at a scale.** The ray direction at a vertex is the normal of the
+    surface within ``normal_radius_mm`` (default 1 mm,
+    :func:`cartpipe.geometry.normals.vertex_normals_at_scale`), not of its one ring of
+    faces, which scanner noise tilts by several degrees (tens at the worst vertices).
+    With ``positions: at_scale`` (the default for open scans) the ray's ends are taken
+    on both surfaces at the same scale (:func:`cartpipe.geometry.positions.vertex_positions_at_scale`),
+    so the noise of the two scans does not enter each value either. The step notes
+    the angle between the used and the raw normals (``normal_tilt_deg``: median, p95, max).
 
-    Orientation is checked, not guessed: for every connected component of the
-    measured surface, forward misses are re-cast backwards; when more rays of a
-    component hit backwards than forwards its normals point away from the other
-    surface. With ``normals: as_is`` (default) that is an error, ``flip`` reverses
-    all normals, ``auto`` reverses those components and warns.
+    **A closed cartilage solid** (an MRI/CT segmentation; no ``split_solid`` needed):
+    the rays start at the bone vertices under the solid's footprint and the thickness
+    is the length of the ray inside the solid, by the rule of
+    :mod:`cartpipe.geometry.solid_thickness` (footprint, side wall, exit). The bone faces
+    whose three vertices are under the footprint are pushed as the bone, carrying the
+    field. Rays that leave through the side wall (``wall_angle_deg``), do not leave the
+    solid within ``max_mm``, cross the bone again or enter twice are misses; every
+    category is counted in the step notes (``rays_by_category``).
+
+    **An open articular surface** (a scan): a bone vertex is under the footprint when
+    its ray meets the cartilage forwards or backwards within ``max_mm``. Misses there
+    are rays that cross the bone itself before the cartilage (``occluded``: near a thin,
+    curved rim a ray can leave the cartilage through the bone), hit it only behind the
+    bone (``hits_behind``), or start on the cartilage itself (``starts_on_cartilage``:
+    the border where ``split_solid``'s two surfaces meet). Bone vertices with nothing
+    above or below (a closed bone's far side) are outside the footprint and not rays.
+
+    Every miss is NaN (never 0); ``thickness_miss_fraction`` is the share of the
+    footprint's rays that missed, and ``thickness_stats`` ignores NaN, so no miss ever
+    reaches the minimum, maximum or percentiles. The rays use Embree (a BVH; 300k rays
+    take about 0.3 s) and the distances are recomputed in double precision.
+
+    **Wrong inputs stop with exit 2**: swapped files (a "cartilage" solid enclosing
+    more volume than the bone, or rays that hit only backwards), two identical
+    surfaces, and interpenetrating surfaces (more than 20 % of the footprint's rays
+    find the cartilage behind the bone). Orientation is checked, not guessed: for
+    every connected component of the measured surface, forward misses are re-cast
+    backwards; when more rays of a component hit backwards than forwards its normals
+    point away from the other surface. With ``normals: as_is`` (default) that is an
+    error, ``flip`` reverses all normals, ``auto`` reverses those components and warns.
 
     The measured mesh gets the vertex field ``thickness`` (mm). The stack keeps its
     order: cartilage, then bone, so with ``from: cartilage`` put ``swap`` before
@@ -253,6 +314,9 @@ def thickness(ctx, cartilage, bone, **params):
     which of the two meshes carries the field; running on the other one stops with
     "has no vertex field 'thickness'".)
     """
+    _refuse_identical(cartilage, bone)
+    if edge_report(cartilage.faces).closed and params["from"] == "bone" and params["method"] == "ray":
+        return _solid_thickness(ctx, cartilage, bone, params)
     source_name, measured, target = (("bone", bone, cartilage) if params["from"] == "bone"
                                      else ("cartilage", cartilage, bone))
     method, max_mm, normals = params["method"], params["max_mm"], params["normals"]
@@ -261,15 +325,13 @@ def thickness(ctx, cartilage, bone, **params):
         n_rays, n_misses = measured.n_vertices, int(np.isnan(values).sum())
         ctx.note(method="nearest")
     else:
-        values, n_rays, n_misses = _ray_thickness(ctx, source_name, measured, target, max_mm, normals)
+        values, n_rays, n_misses = _ray_thickness(ctx, source_name, measured, target, params)
     ctx.note(rays=n_rays, misses=n_misses, measured=source_name, max_mm=max_mm)
-    if n_rays == 0:
-        raise KernelError(f"{source_name} mesh {measured.label!r} has no vertex with a normal",
-                          hint="the mesh has no non-degenerate faces")
-    if n_misses == n_rays:
+    if n_rays == 0 or n_misses == n_rays:
         raise KernelError(
             f"no ray from the {source_name} reached the other surface within {max_mm:g} mm",
             hint="check that the two meshes are registered (same frame, same units) or raise max_mm")
+    _refuse_coincident(values, cartilage, bone)
     miss_percent = 100.0 * n_misses / n_rays
     measured = measured.with_fields(vertex={"thickness": values}, step=f"thickness ({method} from {source_name})")
     if source_name == "bone":
@@ -277,21 +339,142 @@ def thickness(ctx, cartilage, bone, **params):
     return measured, bone, miss_percent, n_rays
 
 
-def _ray_thickness(ctx, source_name, measured, target, max_mm, normals):
+def _refuse_identical(cartilage, bone):
+    """Exit 2 when the two inputs are the same surface (the same file given twice, typically)."""
+    if not (cartilage.n_vertices and bone.n_vertices):
+        return
+    on_bone = cKDTree(bone.vertices).query(cartilage.vertices, distance_upper_bound=ON_TARGET_MM)[0] < np.inf
+    on_cartilage = cKDTree(cartilage.vertices).query(bone.vertices, distance_upper_bound=ON_TARGET_MM)[0] < np.inf
+    if min(on_bone.mean(), on_cartilage.mean()) > IDENTICAL_SHARE:
+        raise KernelError(
+            f"the cartilage {cartilage.label!r} and the bone {bone.label!r} are the same surface "
+            f"({100 * on_bone.mean():.0f} % of the cartilage's vertices are the bone's)",
+            hint="give the cartilage and the bone files of the same joint, not one file twice")
+
+
+def _refuse_coincident(values, cartilage, bone):
+    """Exit 2 when the thickness is zero almost everywhere: the two surfaces coincide."""
+    valid = values[np.isfinite(values)]
+    if len(valid) and np.median(valid) < SELF_CLEARANCE_MM:
+        raise KernelError(
+            f"the cartilage {cartilage.label!r} lies on the bone {bone.label!r}: the median thickness is "
+            f"{np.median(valid):.2g} mm",
+            hint="the two inputs are the same surface (or both the bone side): give the articular surface "
+                 "as the cartilage")
+
+
+def _tilt_note(used, raw, rows):
+    tilt = tilt_deg(used[rows], raw[rows])
+    tilt = tilt[np.isfinite(tilt)]
+    if not len(tilt):
+        return {}
+    median, p95 = np.percentile(tilt, [50, 95])
+    return {"median": round(float(median), 2), "p95": round(float(p95), 2), "max": round(float(tilt.max()), 2)}
+
+
+def _solid_thickness(ctx, solid, bone, params):
+    """Thickness of a closed cartilage solid from the bone vertices under its footprint."""
+    report = edge_report(solid.faces)
+    if report.inconsistent_edges:
+        raise KernelError(f"cartilage solid {solid.label!r} has {report.inconsistent_edges} edges with "
+                          "inconsistent winding, so inside and outside are undefined",
+                          hint="re-orient the faces coherently (e.g. MeshLab 'Re-Orient all faces coherently')")
+    faces = solid.faces
+    volume = enclosed_volume(solid.vertices, faces)
+    if volume < 0:
+        faces, volume = faces[:, ::-1], -volume
+        ctx.note(solid_reoriented=True)
+    if edge_report(bone.faces).closed:
+        bone_volume = abs(enclosed_volume(bone.vertices, bone.faces))
+        if volume >= bone_volume:
+            raise KernelError(
+                f"the cartilage solid {solid.label!r} encloses {volume:.4g} mm^3, the bone {bone.label!r} only "
+                f"{bone_volume:.4g} mm^3: the two inputs look swapped",
+                hint="give the cartilage segmentation as `cartilage` and the bone as `bone`")
+    repeated = repeated_directed_edges(bone.faces, bone.n_vertices)
+    if repeated:
+        raise KernelError(f"bone mesh {bone.label!r} has {repeated} edges with inconsistent winding (or "
+                          "duplicated faces), so its vertex normals are meaningless there",
+                          hint="re-orient the faces coherently (e.g. MeshLab 'Re-Orient all faces coherently') first")
+    radius, max_mm = params["normal_radius_mm"], params["max_mm"]
+    raw = vertex_normals_at_scale(bone.vertices, bone.faces, 0.0)
+    used = vertex_normals_at_scale(bone.vertices, bone.faces, radius)
+    if params["normals"] == "flip":
+        used = -used
+    origins = bone.vertices
+    if params["positions"] == "at_scale":
+        origins = vertex_positions_at_scale(bone.vertices, bone.faces, radius, used)
+    wall_normals = face_normals_at_scale(solid.vertices, faces, radius)
+    result = solid_thickness_along_normals(
+        origins, used, solid.vertices, faces, max_gap=params["max_gap_mm"], max_distance=max_mm,
+        wall_angle_deg=params["wall_angle_deg"], solid_face_normals=wall_normals,
+        bone_vertices=bone.vertices, bone_faces=bone.faces)
+    counts = result.counts()
+    footprint = result.footprint
+    n_rays = int(footprint.sum())
+    if n_rays == 0:
+        raise KernelError(
+            f"no bone vertex of {bone.label!r} lies under the cartilage solid {solid.label!r} (on it, inside it, "
+            f"or facing it across at most {params['max_gap_mm']:g} mm)",
+            hint="check that the cartilage and bone inputs are not swapped, that they share a frame and units "
+                 "(--set units=m for metres), and that the bone's normals point out of it")
+    depth = result.depth_inside[footprint]
+    deep = np.isfinite(depth) & (depth > params["max_gap_mm"])
+    if deep.mean() > INTERPENETRATION_SHARE:
+        raise KernelError(
+            f"the bone {bone.label!r} lies inside the cartilage solid {solid.label!r} by more than "
+            f"{params['max_gap_mm']:g} mm at {100 * deep.mean():.0f} % of the footprint: the surfaces "
+            "interpenetrate", hint="check the registration of the two files (same segmentation, same frame)")
+    n_misses = n_rays - counts["sample"]
+    values = result.thickness
+    if n_misses == n_rays:
+        raise KernelError(f"no ray from the bone under {solid.label!r} left the solid by its articular surface "
+                          f"within {max_mm:g} mm ({_category_text(counts)})",
+                          hint="raise max_mm or wall_angle_deg, or check the orientation of the bone")
+    _refuse_coincident(values, solid, bone)
+    face_mask = footprint[bone.faces].all(axis=1)
+    with_field = bone.with_fields(vertex={"thickness": values})
+    pushed = with_field.submesh(face_mask, step="thickness (ray from the bone under a closed solid)")
+    ctx.note(method="ray", measured="bone", solid=True, max_mm=max_mm, rays=n_rays, misses=n_misses,
+             rays_by_category={k: v for k, v in counts.items() if v}, normal_radius_mm=radius,
+             normal_tilt_deg=_tilt_note(used, raw, footprint), positions=params["positions"],
+             bone_inside_solid=int(np.isfinite(depth).sum()),
+             footprint_vertices_dropped=int(footprint.sum() - np.unique(bone.faces[face_mask]).size),
+             solid_volume_mm3=float(volume))
+    return solid, pushed, 100.0 * n_misses / n_rays, n_rays
+
+
+def _category_text(counts):
+    return ", ".join(f"{name.replace('_', ' ')} {count}" for name, count in counts.items() if count)
+
+
+def _ray_thickness(ctx, source_name, measured, target, params):
+    max_mm, normals = params["max_mm"], params["normals"]
     repeated = repeated_directed_edges(measured.faces, measured.n_vertices)
     if repeated:
         raise KernelError(
             f"{source_name} mesh {measured.label!r} has {repeated} edges with inconsistent winding (or "
             "duplicated faces), so its vertex normals are meaningless there",
             hint="re-orient the faces coherently (e.g. MeshLab 'Re-Orient all faces coherently') first")
+    radius = params["normal_radius_mm"]
+    raw = vertex_normals_at_scale(measured.vertices, measured.faces, 0.0)
+    if not np.any(raw):
+        raise KernelError(f"{source_name} mesh {measured.label!r} has no vertex with a normal",
+                          hint="the mesh has no non-degenerate faces")
+    used = vertex_normals_at_scale(measured.vertices, measured.faces, radius)
+    origins, target_vertices = measured.vertices, target.vertices
+    if params["positions"] in ("auto", "at_scale"):
+        origins = vertex_positions_at_scale(measured.vertices, measured.faces, radius, used)
+        target_normals = vertex_normals_at_scale(target.vertices, target.faces, radius)
+        target_vertices = vertex_positions_at_scale(target.vertices, target.faces, radius, target_normals)
     # Bone normals point towards the cartilage; cartilage normals point away from the bone.
     sign = np.full(measured.n_vertices, 1.0 if source_name == "bone" else -1.0)
     if normals == "flip":
         sign = -sign
-    casters = {"caster": RayCaster(target.vertices, target.faces),
-               "self_caster": RayCaster(measured.vertices, measured.faces)}
-    args = (measured.vertices, measured.faces, target.vertices, target.faces)
-    result = normal_ray_thickness(*args, max_distance=max_mm, direction_sign=sign, **casters)
+    casters = {"caster": RayCaster(target_vertices, target.faces),
+               "self_caster": RayCaster(origins, measured.faces)}
+    args = (origins, measured.faces, target_vertices, target.faces)
+    result = normal_ray_thickness(*args, max_distance=max_mm, direction_sign=sign, normals=used, **casters)
     components = vertex_components(measured.faces, measured.n_vertices)
     inverted = inverted_components(result, np.maximum(components, 0))
     if len(inverted):
@@ -310,7 +493,29 @@ def _ray_thickness(ctx, source_name, measured, target, max_mm, normals):
                                             "(all) or `normals: auto` (just those components)")
         ctx.warn(message + "; reversed them (normals: auto)")
         sign[flipped] = -sign[flipped]
-        result = normal_ray_thickness(*args, max_distance=max_mm, direction_sign=sign, **casters)
-    ctx.note(method="ray", hits_behind=int(result.hit_behind.sum()), occluded=int(result.occluded.sum()),
-             components_reversed=len(inverted))
-    return result.thickness, result.n_rays, result.n_misses
+        result = normal_ray_thickness(*args, max_distance=max_mm, direction_sign=sign, normals=used, **casters)
+    values = result.thickness.copy()
+    # A ray from a vertex that is also a vertex of the target (where split_solid's two surfaces meet)
+    # starts on its own target and would read 0: it is not a thickness.
+    starts_on_target = cKDTree(target.vertices).query(
+        measured.vertices, distance_upper_bound=ON_TARGET_MM)[0] < np.inf
+    starts_on_target &= result.cast
+    values[starts_on_target] = np.nan
+    footprint = result.cast & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
+                               | starts_on_target)
+    n_rays = int(footprint.sum())
+    n_misses = int((footprint & np.isnan(values)).sum())
+    behind = int((footprint & result.hit_behind).sum())
+    if n_rays and behind > INTERPENETRATION_SHARE * n_rays:
+        raise KernelError(
+            f"at {100 * behind / n_rays:.0f} % of the {source_name} vertices under the other surface the rays meet "
+            "it behind the vertex: the cartilage and the bone interpenetrate",
+            hint="check the registration of the two scans (same frame, same units), or that the cartilage "
+                 "scan is the articular surface and not the bone side")
+    ctx.note(method="ray", hits_behind=behind, occluded=int(result.occluded.sum()),
+             starts_on_cartilage=int(starts_on_target.sum()),
+             outside_footprint=int((result.cast & ~footprint).sum()),
+             components_reversed=len(inverted), normal_radius_mm=radius,
+             normal_tilt_deg=_tilt_note(sign[:, None] * used, sign[:, None] * raw, footprint),
+             positions="at_scale" if params["positions"] in ("auto", "at_scale") else "as_is")
+    return values, n_rays, n_misses

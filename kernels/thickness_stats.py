@@ -8,6 +8,9 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.kernels._geometry import vertex_areas
 
 PERCENTILES = (5, 25, 50, 75, 95)
+#: Below this mean (one micrometre, under any scanner's resolution) a ratio to the mean, the CoV,
+#: is undefined: NaN (null in the JSON), not a huge number.
+SMALLEST_MEAN_FOR_COV = 1e-3
 STAT_NAMES = ("mean", "sd", "min", "max", "cov", "area_weighted_mean",
               "p05", "p25", "median", "p75", "p95", "valid_fraction")
 
@@ -74,7 +77,8 @@ def field_statistics(values: np.ndarray, weights: np.ndarray, *, weighting: str 
     dict
         ``mean`` (over vertices, unweighted), ``area_weighted_mean``, ``sd``
         (population, weighted as asked), ``min``, ``max``, ``cov`` (sd / weighted
-        mean, in %), ``p05`` ... ``p95`` and ``median``, ``valid_fraction`` (in %),
+        mean, in %; NaN when that mean is not above :data:`SMALLEST_MEAN_FOR_COV`),
+        ``p05`` ... ``p95`` and ``median``, ``valid_fraction`` (in %),
         plus ``n_valid`` and ``n_nan``. All NaN when no value is valid.
 
     Examples
@@ -100,7 +104,7 @@ def field_statistics(values: np.ndarray, weights: np.ndarray, *, weighting: str 
     sd = float(np.sqrt(np.average((v - weighted_mean) ** 2, weights=w)))
     stats.update(mean=float(v.mean()), area_weighted_mean=float(np.average(v, weights=area)), sd=sd,
                  min=float(v.min()), max=float(v.max()),
-                 cov=100.0 * sd / weighted_mean if weighted_mean else float("nan"))
+                 cov=100.0 * sd / weighted_mean if weighted_mean > SMALLEST_MEAN_FOR_COV else float("nan"))
     for name, value in zip(("p05", "p25", "median", "p75", "p95"), weighted_percentiles(v, w, PERCENTILES)):
         stats[name] = float(value)
     return stats

@@ -81,7 +81,7 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
     if radius_mm > 0 and len(faces):
         step, step_variance = _averaging_operator(vertices, faces, n)
         if step_variance > 0:
-            passes = int(min(MAX_PASSES, np.ceil((0.5 * radius_mm) ** 2 / step_variance)))
+            passes = passes_for_radius(radius_mm, step_variance)
         # A vertex's raw sum scales with its ring's area; diffusing unit vectors weighs every
         # vertex alike, which is the right prior for a surface sampled evenly by a scanner.
         field = _unit(field)
@@ -89,6 +89,20 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
             field = step @ field
     normals = _unit(field)
     return (normals, passes) if return_passes else normals
+
+
+def passes_for_radius(radius_mm: float, step_variance: float) -> int:
+    """Diffusion passes whose spread (two standard deviations) is closest to ``radius_mm``.
+
+    Rounded to the nearest count, not up: on a mesh coarser than the radius a single pass
+    would already average over more than the radius, so the estimate stays the raw one (0).
+
+    Examples
+    --------
+    >>> passes_for_radius(1.0, 0.043), passes_for_radius(1.0, 0.97)
+    (6, 0)
+    """
+    return int(min(MAX_PASSES, np.floor((0.5 * radius_mm) ** 2 / step_variance + 0.5)))
 
 
 def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None):

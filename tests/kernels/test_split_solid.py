@@ -3,13 +3,15 @@ import pytest
 import trimesh
 
 from cartpipe.errors import KernelError
+from cartpipe.geometry.solid_thickness import CATEGORY_NAMES, SAMPLE, SIDE_WALL, solid_thickness_along_normals
 from cartpipe.meshio import read_mesh
 from cartpipe.values import Mesh
-from cartpipe.kernels._topology import boundary_edge_mask, directed_edges, edge_report
+from cartpipe.kernels._topology import boundary_edge_mask, boundary_vertex_mask, directed_edges, edge_report
 from cartpipe.kernels.split_solid import bone_facing_faces, split_solid
 from cartpipe.kernels._geometry import vertex_normals
 from cartpipe.kernels.thickness import thickness
-from tests.conftest import icosphere_mesh
+from tests.conftest import grid_patch, icosphere_mesh
+from tests.kernels.test_thickness import DEFAULTS as THICKNESS_DEFAULTS
 
 BONE_RADIUS = 20.0
 
@@ -64,12 +66,73 @@ def test_split_feeds_thickness_with_the_true_thickness(ctx):
     normals = vertex_normals(subchondral.vertices, subchondral.faces)
     assert ((normals * subchondral.vertices).sum(axis=1) > 0).all()
     assert ctx.report["bone_facing_components"] == 1 and ctx.report["articular_components"] == 1
-    _, measured, miss_percent, _ = thickness(ctx, cartilage, subchondral, **{
-        "from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"})
+    _, measured, miss_percent, _ = thickness(ctx, cartilage, subchondral, **THICKNESS_DEFAULTS)
     values = measured.vertex_fields["thickness"]
     interior = subchondral.vertices[:, 2] > 0.65 * BONE_RADIUS
     assert np.allclose(values[interior], cartilage_thickness(subchondral.vertices[interior]), atol=0.02)
-    assert miss_percent < 5
+    # The border of the bone-facing surface is also the articular surface's: those rays start on their
+    # own target and are misses (NaN), never the 0 mm the old code reported.
+    border = boundary_vertex_mask(subchondral.faces, subchondral.n_vertices)
+    assert np.isnan(values[border]).all() and np.isfinite(values[~border]).all()
+    assert ctx.report["starts_on_cartilage"] == border.sum()
+    assert miss_percent == pytest.approx(100.0 * border.sum() / subchondral.n_vertices)
+
+
+def test_closed_solid_is_measured_from_the_bone_under_its_footprint(ctx):
+    solid, bone, _ = layer_solid()
+    kept, measured, miss_percent, rays = thickness(ctx, solid, bone, **THICKNESS_DEFAULTS)
+    assert kept is solid and measured.label == "bone"
+    values = measured.vertex_fields["thickness"]
+    valid = np.isfinite(values)
+    # From the bone along its (radial) normal: the analytic thickness, rim included, never 0.
+    assert np.allclose(values[valid], cartilage_thickness(measured.vertices[valid]), atol=0.02)
+    assert values[valid].min() > 0.45 and rays == measured.n_vertices
+    # Every bone vertex of the solid's footprint is a ray; the rest of the sphere is outside it.
+    categories = ctx.report["rays_by_category"]
+    assert categories["outside_footprint"] == bone.n_vertices - rays
+    assert ctx.report["misses"] == rays - categories["sample"] == rays - valid.sum()
+    # The misses are the rays along the rim's wall (the outermost ring of the bone cap), nothing inside.
+    rim = measured.vertices[:, 2] / BONE_RADIUS < 0.62
+    assert not np.isnan(values[~rim]).any() and miss_percent == pytest.approx(100.0 * (~valid).sum() / rays)
+
+
+def test_a_gap_is_not_counted_as_cartilage(ctx):
+    solid, bone, _ = layer_solid(gap=0.3)
+    _, measured, _, _ = thickness(ctx, solid, bone, **THICKNESS_DEFAULTS)
+    values = measured.vertex_fields["thickness"]
+    valid = np.isfinite(values)
+    assert valid.sum() > 0.9 * measured.n_vertices
+    assert np.allclose(values[valid], cartilage_thickness(measured.vertices[valid]), atol=0.02)
+
+
+def frustum_slab(half_width, height, wall_deg):
+    """A closed slab on z = 0 whose side walls rise at ``wall_deg`` from the bone plane."""
+    inset = height / np.tan(np.radians(wall_deg))
+    bottom = [[x, y, 0.0] for x in (-half_width, half_width) for y in (-half_width, half_width)]
+    top = [[x, y, height] for x in (-half_width + inset, half_width - inset)
+           for y in (-half_width + inset, half_width - inset)]
+    return trimesh.convex.convex_hull(np.array(bottom + top))
+
+
+def test_rays_leaving_through_the_side_wall_are_misses():
+    # Rays along the bone normal (+z) from 0.3 mm inside the rim of a 2 mm slab. A steep wall (70 degrees)
+    # is the solid's side: the ray leaves through it after 0.3 tan 70 = 0.82 mm, a chord of the rim, so NaN.
+    # A gentle taper (20 degrees) is articular surface thinning towards the rim: 0.3 tan 20 = 0.11 mm is a sample.
+    up = np.array([[0.0, 0.0, 1.0]])
+    steep = frustum_slab(5.0, 2.0, 70.0)
+    result = solid_thickness_along_normals(np.array([[4.7, 0.0, 0.0]]), up, steep.vertices, steep.faces)
+    assert CATEGORY_NAMES[result.category[0]] == "side_wall" and np.isnan(result.thickness[0])
+    gentle = frustum_slab(15.0, 2.0, 20.0)
+    result = solid_thickness_along_normals(np.array([[14.7, 0.0, 0.0]]), up, gentle.vertices, gentle.faces)
+    assert result.category[0] == SAMPLE and result.thickness[0] == pytest.approx(0.3 * np.tan(np.radians(20.0)))
+
+
+def test_a_bone_vertex_on_the_articular_surface_is_outside_the_footprint():
+    # Where the cartilage ends on the bone the bone vertex lies on the articular surface: no thickness, not 0.
+    gentle = frustum_slab(15.0, 2.0, 20.0)
+    result = solid_thickness_along_normals(np.array([[15.0, 0.0, 0.0], [20.0, 0.0, 0.0]]),
+                                           np.array([[0.0, 0.0, 1.0]] * 2), gentle.vertices, gentle.faces)
+    assert [CATEGORY_NAMES[c] for c in result.category] == ["outside_footprint"] * 2
 
 
 def test_an_inside_out_solid_is_reoriented(ctx):
@@ -96,8 +159,7 @@ def test_real_hip_cartilage_splits_in_two_halves(real_data, ctx):
     report = dict(ctx.report)
     assert 0.4 < report["bone_facing_area_mm2"] / (report["bone_facing_area_mm2"] + report["articular_area_mm2"]) < 0.6
     assert report["bone_facing_components"] == 1 and report["articular_components"] == 1
-    _, measured, miss_percent, _ = thickness(ctx, cartilage, subchondral, **{
-        "from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"})
+    _, measured, miss_percent, _ = thickness(ctx, cartilage, subchondral, **THICKNESS_DEFAULTS)
     assert 0.5 < np.nanmedian(measured.vertex_fields["thickness"]) < 1.5 and miss_percent < 5
 
 
@@ -109,15 +171,16 @@ def test_mri_style_pipeline_end_to_end(tmp_path, cli):
     pipeline.write_text(
         "name: mri-thickness-test\ndescription: split a closed solid, then map its thickness\n"
         "inputs:\n  cartilage: {description: closed solid, glob: '*cart*'}\n  bone: {description: bone, glob: '*bone*'}\n"
-        "steps:\n  - load: {path: '${cartilage}'}\n  - load: {path: '${bone}'}\n  - split_solid\n  - thickness\n"
+        "steps:\n  - load: {path: '${cartilage}'}\n  - load: {path: '${bone}'}\n  - thickness\n"
         "  - thickness_stats\n  - render_map: {path: thickness.png}\n  - save: {path: bone_thickness.ply}\n"
-        "results: [thickness_median, thickness_max, thickness_miss_fraction]\n")
+        "results: [thickness_median, thickness_min, thickness_max, thickness_miss_fraction]\n")
     out = tmp_path / "out"
     document = cli("run", pipeline, tmp_path / "cartilage_solid.ply", tmp_path / "bone.ply", "--out", out, "--json",
                    check_json=True)
     results = document["results"]
     assert results["thickness_max"]["value"] == pytest.approx(1.5, abs=0.05)
-    assert results["thickness_miss_fraction"]["value"] < 5
+    assert results["thickness_min"]["value"] > 0.45  # the rim is 0.5 mm thick: no border artefact reaches the min
+    assert results["thickness_miss_fraction"]["value"] < 15  # rays along the rim wall of this coarse solid (82 of 537)
     assert (out / "thickness.png").stat().st_size > 10_000
     header = (out / "bone_thickness.ply").read_bytes()[:2000]
     assert b"property double thickness" in header

@@ -19,7 +19,8 @@ from cartpipe.kernels.thickness import (
 from cartpipe.kernels.thickness_stats import field_statistics
 from tests.conftest import grid_patch, icosphere_mesh
 
-DEFAULTS = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"}
+DEFAULTS = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is", "normal_radius_mm": 1.0,
+            "positions": "auto", "max_gap_mm": 0.5, "wall_angle_deg": 60.0}
 
 
 def run(ctx, cartilage, bone, **params):
@@ -88,7 +89,8 @@ def test_layer_statistics_match_the_truth_within_one_percent(layer, ctx):
     _, measured, miss_percent, _ = run(ctx, cartilage, bone)
     stats = field_statistics(measured.vertex_fields["thickness"], vertex_areas(bone.vertices, bone.faces))
     assert stats["area_weighted_mean"] == pytest.approx(truth["mean_normal_thickness_area_weighted"], rel=0.01)
-    assert stats["min"] == pytest.approx(truth["thickness_min"], rel=0.01)
+    # Positions at scale average one-sidedly at the rim, where the 0.05 mm minimum lies: within 3 micrometres.
+    assert stats["min"] == pytest.approx(truth["thickness_min"], abs=0.003)
     assert stats["max"] == pytest.approx(truth["thickness_max"], rel=0.01)
     assert stats["cov"] == pytest.approx(truth["thickness_cov"], rel=0.01)
     assert miss_percent < 1.0
@@ -102,8 +104,9 @@ def test_misses_are_nan_and_counted_never_zero(ctx):
     values = measured.vertex_fields["thickness"]
     outside = (bone.vertices[:, :2] > 10.5).any(axis=1)
     assert np.isnan(values[outside]).all() and np.allclose(values[~outside], 1.0)
-    assert miss_percent == pytest.approx(100.0 * outside.sum() / rays)
-    assert ctx.report["misses"] == outside.sum()
+    # Nothing above or below them: outside the cartilage footprint, so not rays of the map.
+    assert miss_percent == 0.0 and rays == bone.n_vertices - outside.sum()
+    assert ctx.report["outside_footprint"] == outside.sum() and ctx.report["misses"] == 0
     stats = field_statistics(values, vertex_areas(bone.vertices, bone.faces))
     assert stats["min"] == pytest.approx(1.0) and stats["n_nan"] == outside.sum()
 
@@ -242,8 +245,9 @@ def test_real_patella_median_thickness_is_about_two_mm(real_data, ctx):
     cartilage = load("lenhart2015-R-patella-cartilage.stl", "cartilage")
     bone = load("lenhart2015-R-patella-bone.stl", "bone")
     _, from_bone, bone_misses, _ = run(ctx, cartilage, bone)
+    outside = ctx.report["outside_footprint"]
     measured, _, cartilage_misses, _ = run(ctx, cartilage, bone, **{"from": "cartilage"})
     for mesh in (from_bone, measured):
         assert 1.8 < np.nanmedian(mesh.vertex_fields["thickness"]) < 2.4
-    # The closed patella has no cartilage over its anterior side; the cartilage is all over bone.
-    assert bone_misses > 50 and cartilage_misses < 5
+    # The closed patella has no cartilage over its anterior side: outside the footprint, not misses.
+    assert outside > bone.n_vertices / 2 and bone_misses < 5 and cartilage_misses < 5

@@ -1,0 +1,102 @@
+"""First-hit ray queries against a triangle mesh: Embree's BVH, distances refined in float64.
+
+Embree (through ``embreex``) traces in float32. The mesh is shifted to its
+bounding-box centre before the conversion, so float32 rounding is relative to the
+mesh size rather than to a far-away scanner origin (hip CT data sits ~850 mm from
+it), and every reported distance is recomputed in float64 from the hit triangle's
+plane, so the only float32 effect left is *which* triangle is hit near an edge.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+# Rays start this far behind their origin so that a surface passing exactly through
+# the origin (cartilage meeting the bone at the rim) is still hit, at distance ~0,
+# instead of slipping past by float32 rounding.
+ORIGIN_BACKOFF_MM = 1e-3
+
+
+class RayCaster:
+    """Casts rays at one triangle mesh and reports the first hit of each.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Examples
+    --------
+    >>> caster = RayCaster(np.array([[0., 0, 1], [1, 0, 1], [0, 1, 1]]), np.array([[0, 1, 2]]))
+    >>> distance, face = caster.first_hit(np.array([[0.2, 0.2, 0.]]), np.array([[0., 0, 1]]))
+    >>> round(float(distance[0]), 12), int(face[0])
+    (1.0, 0)
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        self.centre = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
+        self._scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(
+            scene=self._scene,
+            vertices=(self.vertices - self.centre).astype(np.float32),
+            indices=self.faces.astype(np.int32),
+        )
+        a, b, c = (self.vertices[self.faces[:, i]] for i in range(3))
+        self._plane_point = a
+        self._plane_normal = np.cross(b - a, c - a)
+
+    def first_hit(self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf):
+        """Distance along each ray to the first triangle it crosses.
+
+        Parameters
+        ----------
+        origins : (k, 3) float ndarray
+        directions : (k, 3) float ndarray
+            Unit vectors.
+        max_distance : float
+            Hits farther than this are reported as misses.
+
+        Returns
+        -------
+        distance : (k,) float ndarray
+            NaN for a miss; >= 0 otherwise (a hit within :data:`ORIGIN_BACKOFF_MM`
+            behind the origin counts as distance 0).
+        face : (k,) int ndarray
+            Index of the hit triangle, -1 for a miss.
+        """
+        origins = np.asarray(origins, dtype=np.float64)
+        directions = np.asarray(directions, dtype=np.float64)
+        start = origins - ORIGIN_BACKOFF_MM * directions
+        # float32 slack on the search limit; the exact limit is applied after refinement.
+        limit = max_distance + ORIGIN_BACKOFF_MM
+        limit = np.full(len(origins), min(limit * (1 + 1e-5) + 1e-4, np.finfo(np.float32).max), np.float32)
+        result = self._scene.run(
+            (start - self.centre).astype(np.float32),
+            directions.astype(np.float32),
+            dists=limit,
+            output=1,
+        )
+        face = np.asarray(result["primID"], dtype=np.int64)
+        hit = face >= 0
+        distance = np.full(len(origins), np.nan)
+        distance[hit] = self._refine(start[hit], directions[hit], face[hit], result["tfar"][hit])
+        distance -= ORIGIN_BACKOFF_MM
+        too_far = hit & ~(distance <= max_distance)
+        face[too_far] = -1
+        distance[too_far] = np.nan
+        np.maximum(distance, 0.0, out=distance)  # NaN stays NaN
+        return distance, face
+
+    def _refine(self, start, directions, face, float32_distance):
+        """Ray-plane distance in float64; Embree's value where the ray grazes the plane."""
+        normal = self._plane_normal[face]
+        denominator = np.einsum("ij,ij->i", directions, normal)
+        numerator = np.einsum("ij,ij->i", self._plane_point[face] - start, normal)
+        grazing = np.abs(denominator) <= 1e-9 * np.linalg.norm(normal, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            exact = numerator / denominator
+        return np.where(grazing, np.asarray(float32_distance, dtype=np.float64), exact)
