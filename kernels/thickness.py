@@ -23,7 +23,9 @@ from cartpipe.kernels._raycast import RayCaster
 from cartpipe.kernels._topology import directed_edges, edge_report
 from cartpipe.kernels._geometry import vertex_normals
 from cartpipe.kernels._closest_point import TriangleMeshIndex
+from cartpipe.kernels.area import triangle_normals
 from cartpipe.kernels.largest_component import face_components
+from cartpipe.kernels.split_solid import bone_facing_faces
 from cartpipe.kernels.volume import enclosed_volume
 
 # A ray re-crossing its own surface closer than this to its origin is taken to be
@@ -404,7 +406,7 @@ def _solid_thickness(ctx, solid, bone, params):
     origins = bone.vertices
     if params["positions"] == "at_scale":
         origins = vertex_positions_at_scale(bone.vertices, bone.faces, radius, used)
-    wall_normals = face_normals_at_scale(solid.vertices, faces, radius)
+    wall_normals = _articular_face_normals(solid, faces, bone, radius, params["max_gap_mm"])
     result = solid_thickness_along_normals(
         origins, used, solid.vertices, faces, max_gap=params["max_gap_mm"], max_distance=max_mm,
         wall_angle_deg=params["wall_angle_deg"], solid_face_normals=wall_normals,
@@ -442,6 +444,22 @@ def _solid_thickness(ctx, solid, bone, params):
              footprint_vertices_dropped=int(footprint.sum() - np.unique(bone.faces[face_mask]).size),
              solid_volume_mm3=float(volume))
     return solid, pushed, 100.0 * n_misses / n_rays, n_rays
+
+
+def _articular_face_normals(solid, faces, bone, radius, max_gap_mm):
+    """Face normals of a closed solid for the side-wall test: at scale over its articular side only.
+
+    Diffusing normals over the whole solid would blend the articular and the bone-facing
+    normals (opposite directions) where the cartilage thins out at the rim, and make the
+    rim look like a wall. The bone-facing faces (split_solid's rule) keep their raw normals.
+    """
+    facing = bone_facing_faces(solid.vertices, faces, bone.vertices, bone.faces, max_gap=max_gap_mm)
+    normals = triangle_normals(solid.vertices, faces)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), np.finfo(float).tiny)
+    articular = np.flatnonzero(~facing)
+    if len(articular):
+        normals[articular] = face_normals_at_scale(solid.vertices, faces[articular], radius)
+    return normals
 
 
 def _category_text(counts):

@@ -17,7 +17,7 @@ from cartpipe.kernels.thickness import (
     thickness,
 )
 from cartpipe.kernels.thickness_stats import field_statistics
-from tests.conftest import grid_patch, icosphere_mesh
+from tests.conftest import REPO, grid_patch, icosphere_mesh
 
 DEFAULTS = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is", "normal_radius_mm": 1.0,
             "positions": "auto", "max_gap_mm": 0.5, "wall_angle_deg": 60.0}
@@ -251,3 +251,78 @@ def test_real_patella_median_thickness_is_about_two_mm(real_data, ctx):
         assert 1.8 < np.nanmedian(mesh.vertex_fields["thickness"]) < 2.4
     # The closed patella has no cartilage over its anterior side: outside the footprint, not misses.
     assert outside > bone.n_vertices / 2 and bone_misses < 5 and cartilage_misses < 5
+
+
+# --- wrong inputs are named (exit 2), not measured -------------------------------------------------------
+
+
+def test_identical_surfaces_are_refused(ctx):
+    bone = grid_patch(n=8, size=10.0, label="bone")
+    with pytest.raises(KernelError, match="same surface"):
+        run(ctx, bone.replace(label="cartilage"), bone)
+
+
+def test_coincident_surfaces_meshed_differently_are_refused(ctx):
+    bone = grid_patch(n=8, size=10.0, label="bone")
+    with pytest.raises(KernelError, match="lies on the bone"):
+        run(ctx, cartilage_over(10.0, 0.0, n=7), bone)
+
+
+def test_interpenetrating_surfaces_are_refused(ctx):
+    # A cartilage plane that dives through the bone plane: behind it over the first ~35 % of the bone.
+    bone = grid_patch(n=20, size=10.0, label="bone")
+    cartilage = cartilage_over(10.0, 0.0, n=12)
+    vertices = cartilage.vertices.copy()
+    vertices[:, 2] = 0.3 * (vertices[:, 0] - 3.5)
+    cartilage = Mesh.from_arrays(vertices, cartilage.faces, label="cartilage")
+    with pytest.raises(KernelError, match="interpenetrate") as error:
+        run(ctx, cartilage, bone)
+    assert "registration" in error.value.hint
+
+
+def test_swapped_solid_and_bone_are_refused(ctx):
+    from tests.kernels.test_split_solid import layer_solid
+
+    solid, bone, _ = layer_solid()
+    with pytest.raises(KernelError, match="look swapped"):
+        run(ctx, bone.replace(label="cartilage"), solid.replace(label="bone"))
+
+
+def test_swapped_inputs_exit_2_through_the_cli(tmp_path, cli):
+    from tests.kernels.test_split_solid import layer_solid
+
+    solid, bone, _ = layer_solid()
+    trimesh.Trimesh(solid.vertices, solid.faces).export(tmp_path / "solid.ply")
+    trimesh.Trimesh(bone.vertices, bone.faces).export(tmp_path / "bone.ply")
+    pipeline = REPO / "pipelines" / "mri-thickness.yaml"
+    swapped = cli("run", pipeline, f"cartilage={tmp_path / 'bone.ply'}", f"bone={tmp_path / 'solid.ply'}",
+                  "--out", tmp_path / "out")
+    assert swapped.returncode == 2 and "look swapped" in swapped.stderr
+    right = cli("run", pipeline, f"cartilage={tmp_path / 'solid.ply'}", f"bone={tmp_path / 'bone.ply'}",
+                "--out", tmp_path / "out2", "--json", check_json=True)
+    assert right["results"]["thickness_min"]["value"] > 0.45
+
+
+def test_noisy_scan_meets_the_normal_scale_targets(tmp_path, ctx):
+    # cartpipe synth layer --noise 0.02 at ~0.3 mm spacing (20k faces): p99 per-vertex error <= 3 noise SD,
+    # max and p95 within 1 % of the truth; with the raw one-ring normals and positions (radius 0) it fails.
+    noise = 0.02
+    folder = generate_specimen(SpecimenParams.create("layer", faces=20000, noise_mm=noise), tmp_path / "noisy")
+    truth = load_truth(folder)
+    cartilage = Mesh.from_arrays(*read_mesh(folder / "cartilage.ply"), label="cartilage")
+    bone = Mesh.from_arrays(*read_mesh(folder / "bone.ply"), label="bone")
+    true = truth.thickness_at(bone.vertices)
+
+    def errors(**params):
+        _, measured, _, _ = run(ctx, cartilage, bone, **params)
+        values = measured.vertex_fields["thickness"]
+        both = np.isfinite(values) & np.isfinite(true)
+        return (np.percentile(np.abs(values - true)[both], 99), values[both].max() / true[both].max() - 1,
+                np.percentile(values[both], 95) / np.percentile(true[both], 95) - 1)
+
+    p99, max_error, p95_error = errors()
+    assert p99 <= 3 * noise and abs(max_error) <= 0.01 and abs(p95_error) <= 0.01
+    tilt = ctx.report["normal_tilt_deg"]
+    assert tilt["median"] > 1.0 and tilt["max"] > tilt["p95"] > tilt["median"]
+    raw_p99, raw_max_error, _ = errors(normal_radius_mm=0.0)
+    assert raw_p99 > 3 * noise and raw_max_error > 0.01

@@ -5,6 +5,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cartpipe.errors import KernelError
+from cartpipe.values import Scalar
 from cartpipe.kernels.area import triangle_areas
 from cartpipe.kernels._geometry import vertex_areas
 from cartpipe.kernels.thickness_stats import (
@@ -95,3 +96,11 @@ def test_all_nan_field_warns_and_gives_nan(ctx):
 def test_missing_field_is_refused(ctx):
     with pytest.raises(KernelError, match="no vertex field 'distance'"):
         thickness_stats(ctx, grid_patch(n=2), field="distance", weighting="area")
+
+
+def test_cov_of_a_mean_near_zero_is_null_not_a_number():
+    # Values of a few micrometres (two surfaces on top of each other): sd / mean would be a huge "CoV".
+    values = np.array([0.0, 2e-6, 1e-6, 0.0, 5e-4])
+    stats = field_statistics(values, np.ones(len(values)))
+    assert np.isnan(stats["cov"]) and stats["mean"] == pytest.approx(values.mean())
+    assert Scalar("thickness_cov", stats["cov"], "%").as_json()["value"] is None  # null in results.json

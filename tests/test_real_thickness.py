@@ -1,0 +1,170 @@
+"""Thickness maps of real joints against a reference computed here, as a careful user would check them.
+
+The reference does not use cartpipe's ray code: area-weighted bone normals in numpy and
+trimesh's own Embree ray query with all hits along each ray. For a closed cartilage
+solid (the libhip hips) a bone vertex's thickness is the 2-hit segment from where its
+ray enters the solid (or the vertex itself, when it is inside) to where it leaves; for an
+open articular surface (the Lenhart knee) the first hit ahead. cartpipe runs through the
+CLI with the shipped pipelines, as a user runs it. Skipped when ../shared/real-data is absent.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+from tests.conftest import REPO
+
+HIPS = {
+    "m3-left": ("hip-libhip-m3/m3_cg_jnt_lhip_fc_wo_gap.stl", "hip-libhip-m3/m3_lfemur_mm.stl"),
+    "m3-right": ("hip-libhip-m3/m3_cg_jnt_rhip_fc_wo_gap.stl", "hip-libhip-m3/m3_rfemur_mm.stl"),
+    "m4": ("hip-libhip-m4-m7/m4/m4_cg_jnt_rhip_fc_wo_gap.stl", "hip-libhip-m4-m7/m4/m4_rfemur_mm.stl"),
+    "m7": ("hip-libhip-m4-m7/m7/m7_cg_jnt_rhip_fc_wo_gap.stl", "hip-libhip-m4-m7/m7/m7_rfemur_mm.stl"),
+}
+KNEE = {
+    "patella": ("thickness.yaml", "lenhart2015-R-patella-cartilage.stl", "lenhart2015-R-patella-bone.stl"),
+    "tibia": ("thickness-multipart.yaml", "lenhart2015-R-tibia-cartilage.stl", "lenhart2015-R-tibia-bone.stl"),
+}
+MAX_GAP_MM, MAX_MM = 0.5, 10.0
+# Rays start this far behind the bone vertex so that a solid the bone slightly penetrates is entered.
+BACK_MM = 1.0
+# The lead's acceptance targets against a 2-hit reference along the bone normal.
+MEDIAN_TARGET_MM, P99_TARGET_MM = 0.03, 0.3
+DOCUMENTED_CATEGORIES = {"sample", "outside_footprint", "side_wall", "no_exit", "crosses_bone", "enters_twice",
+                         "grazing", "no_normal"}
+
+
+def largest_part(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    parts = mesh.split(only_watertight=False)
+    return max(parts, key=lambda part: len(part.faces)) if len(parts) > 1 else mesh
+
+
+def area_weighted_normals(mesh: trimesh.Trimesh) -> np.ndarray:
+    v, f = mesh.vertices, mesh.faces
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    normals = np.zeros_like(v)
+    for corner in range(3):
+        np.add.at(normals, f[:, corner], cross)
+    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def all_hits(target: trimesh.Trimesh, origins, directions):
+    """Every crossing of every ray: ray index, signed distance from the origin, and whether it leaves the solid."""
+    locations, ray, face = RayMeshIntersector(target).intersects_location(origins, directions, multiple_hits=True)
+    distance = np.einsum("ij,ij->i", locations - origins[ray], directions[ray])
+    leaving = np.einsum("ij,ij->i", target.face_normals[face], directions[ray]) > 0
+    order = np.lexsort((distance, ray))
+    return ray[order], distance[order], leaving[order]
+
+
+def solid_reference(solid: trimesh.Trimesh, bone: trimesh.Trimesh) -> np.ndarray:
+    """2-hit thickness of a closed solid at every bone vertex (NaN where the ray is not under the cartilage)."""
+    normals = area_weighted_normals(bone)
+    near = np.flatnonzero(cKDTree(solid.vertices).query(bone.vertices, distance_upper_bound=MAX_MM)[0] < np.inf)
+    ray, distance, leaving = all_hits(solid, bone.vertices[near] - BACK_MM * normals[near], normals[near])
+    distance = distance - BACK_MM  # from the bone vertex
+    # The exit: the first crossing ahead of the vertex that leaves the solid (not the surface at the vertex).
+    candidate = np.flatnonzero(leaving & (distance > 1e-6))
+    first = candidate[np.unique(ray[candidate], return_index=True)[1]]
+    entry = np.zeros(len(first))
+    has_previous = (first > 0) & (ray[np.maximum(first - 1, 0)] == ray[first])
+    previous = first - 1
+    entering_before = has_previous & ~leaving[np.maximum(previous, 0)]
+    entry[entering_before] = np.maximum(distance[previous[entering_before]], 0.0)
+    # Under the footprint: inside the solid or entering it within the gap; the previous crossing, if any,
+    # must be the entry (a leaving one means the vertex is outside, past an earlier piece of the solid).
+    ok = (~has_previous | entering_before) & (entry <= MAX_GAP_MM)
+    thickness = distance[first] - entry
+    ok &= thickness <= MAX_MM
+    values = np.full(len(bone.vertices), np.nan)
+    values[near[ray[first[ok]]]] = thickness[ok]
+    return values
+
+
+def surface_reference(cartilage: trimesh.Trimesh, bone: trimesh.Trimesh) -> np.ndarray:
+    """First hit ahead along the bone normal on an open articular surface (NaN without one)."""
+    normals = area_weighted_normals(bone)
+    ray, distance, _ = all_hits(cartilage, bone.vertices, normals)
+    ahead = np.flatnonzero((distance > 0) & (distance <= MAX_MM))
+    first = ahead[np.unique(ray[ahead], return_index=True)[1]]
+    values = np.full(len(bone.vertices), np.nan)
+    values[ray[first]] = distance[first]
+    return values
+
+
+def run_pipeline(cli, tmp_path, pipeline, cartilage, bone, *extra):
+    out = tmp_path / "out"
+    completed = cli("run", REPO / "pipelines" / pipeline, f"cartilage={cartilage}", f"bone={bone}",
+                    "--out", out, "--json", "--quiet", *extra)
+    assert completed.returncode == 0, completed.stderr
+    document = json.loads(completed.stdout)
+    saved = trimesh.load(out / "bone_thickness.ply", process=False)
+    field = np.asarray(saved.metadata["_ply_raw"]["vertex"]["data"]["thickness"], dtype=np.float64)
+    report = next(step["report"] for step in document["steps"] if step["kernel"] == "thickness")
+    results = {name: entry["value"] for name, entry in document["results"].items()}
+    return results, report, saved.vertices, field
+
+
+def on_bone(bone_vertices, saved_vertices, field):
+    """The saved field moved onto the bone's vertices (the saved mesh is the bone, or a part of it)."""
+    distance, index = cKDTree(bone_vertices).query(saved_vertices)
+    assert distance.max() < 1e-4  # the PLY stores float32 coordinates
+    values = np.full(len(bone_vertices), np.nan)
+    values[index] = field
+    return values
+
+
+def compare(measured, reference, results):
+    both = np.isfinite(measured) & np.isfinite(reference)
+    difference = np.abs(measured - reference)[both]
+    median, p99 = np.median(difference), np.percentile(difference, 99)
+    assert median <= MEDIAN_TARGET_MM and p99 <= P99_TARGET_MM, (median, p99)
+    # Nearly every reference sample is measured, and cartpipe measures nowhere the reference has nothing.
+    assert both.sum() >= 0.97 * np.isfinite(reference).sum()
+    assert (np.isfinite(measured) & ~np.isfinite(reference)).sum() <= 0.01 * both.sum()
+    # The reported extremes are real 2-hit segments inside the reference's range, not border artefacts.
+    low, high = np.nanmin(reference), np.nanmax(reference)
+    assert low - 0.02 <= results["thickness_min"] and results["thickness_max"] <= high + 0.02
+    for extreme in (np.nanargmin(measured), np.nanargmax(measured)):
+        assert np.isfinite(reference[extreme]) and abs(measured[extreme] - reference[extreme]) < 0.05
+    assert results["thickness_min"] > 0 and results["thickness_cov"] is not None
+    assert results["thickness_p95"] == pytest.approx(np.nanpercentile(reference, 95), rel=0.03)
+    assert results["thickness_median"] == pytest.approx(np.nanmedian(reference), rel=0.03)
+    return median, p99
+
+
+@pytest.mark.parametrize("name", sorted(HIPS))
+def test_hip_thickness_matches_a_two_hit_reference(real_data, cli, tmp_path, name):
+    cartilage_file, bone_file = (real_data / path for path in HIPS[name])
+    results, report, saved_vertices, field = run_pipeline(cli, tmp_path, "mri-thickness.yaml", cartilage_file,
+                                                          bone_file)
+    bone = largest_part(trimesh.load(bone_file))
+    solid = largest_part(trimesh.load(cartilage_file))
+    compare(on_bone(bone.vertices, saved_vertices, field), solid_reference(solid, bone), results)
+    # Every ray is accounted for, in the documented categories; the misses are the rays that are no sample.
+    categories = report["rays_by_category"]
+    assert set(categories) <= DOCUMENTED_CATEGORIES
+    assert report["rays"] == sum(n for c, n in categories.items() if c not in ("outside_footprint", "no_normal"))
+    assert report["misses"] == report["rays"] - categories["sample"]
+    assert results["thickness_miss_fraction"] == pytest.approx(100.0 * report["misses"] / report["rays"])
+    assert report["normal_tilt_deg"]["median"] < 2.0
+
+
+@pytest.mark.parametrize("name", sorted(KNEE))
+def test_knee_thickness_matches_a_first_hit_reference(real_data, cli, tmp_path, name):
+    pipeline, cartilage_name, bone_name = KNEE[name]
+    folder = real_data / "knee-lenhart2015"
+    results, report, saved_vertices, field = run_pipeline(cli, tmp_path, pipeline, folder / cartilage_name,
+                                                          folder / bone_name, "--set", "units=m")
+    bone = trimesh.load(folder / bone_name)
+    bone.apply_scale(1000.0)
+    cartilage = trimesh.load(folder / cartilage_name)
+    cartilage.apply_scale(1000.0)
+    compare(on_bone(bone.vertices, saved_vertices, field), surface_reference(cartilage, bone), results)
+    assert report["outside_footprint"] > 0.5 * len(bone.vertices)  # a closed bone, cartilage on one side
+    assert report["misses"] == report["hits_behind"] + report["occluded"] + report["starts_on_cartilage"]
