@@ -19,6 +19,7 @@ import numpy as np
 from cartpipe import Input, KernelError, Mesh, Output, Param, kernel
 from cartpipe.kernels._closest_point import ClosestPoints, TriangleMeshIndex
 from cartpipe.kernels._contact_clip import ConvexPolygons
+from cartpipe.geometry.normals import face_normals_at_scale, tilt_deg
 from cartpipe.kernels._raycast import RayCaster
 from cartpipe.kernels._topology import EdgeReport, directed_edges, edge_report
 from cartpipe.kernels.area import normal_lengths, triangle_areas, triangle_normals
@@ -29,6 +30,9 @@ from cartpipe.kernels.volume import enclosed_volume
 #: Grabner et al. 2007, Section 3.8: "We used eps1 = 0.01 mm and eps2 = 1 mm".
 DEFAULT_EPS1_MM = 0.01
 DEFAULT_EPS2_MM = 1.0
+#: Largest angle between a face's own normal and its normal at scale still taken as noise (see
+#: :func:`facing_faces`); scanner noise at 0.02 mm and 0.3 mm spacing tilts faces by a median ~5 degrees.
+FACING_NOISE_TILT_DEG = 30.0
 #: Default reach of the facing rule for closed solids (see :func:`facing_faces`).
 DEFAULT_FACING_GAP_MM = 2.0
 METHODS = ("clip", "triangle")
@@ -342,7 +346,8 @@ def _region(face_area, centroid_sum, overlap_sum, max_overlap, full_faces, clipp
                          float(area.sum()))
 
 
-def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_gap, caster=None) -> np.ndarray:
+def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_gap, caster=None,
+                 normal_radius_mm=0.0) -> np.ndarray:
     """Faces of a closed solid that face the other surface: its articular side towards it.
 
     A face faces the other surface when the ray along its outward normal, started
@@ -365,6 +370,11 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
         Largest gap across which a face still faces the other surface.
     caster : RayCaster, optional
         Prebuilt caster for the other surface.
+    normal_radius_mm : float
+        The rays follow the face normals at this scale
+        (:func:`cartpipe.geometry.normals.face_normals_at_scale`), so scanner noise does not
+        tilt them, wherever the two are within :data:`FACING_NOISE_TILT_DEG` (beyond that the
+        face is on a feature edge and keeps its own); 0 (default) uses each face's own normal.
 
     Returns
     -------
@@ -385,6 +395,13 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
     length = np.linalg.norm(normal, axis=1)
     usable = np.flatnonzero(length > 0)
     unit = normal[usable] / length[usable, None]
+    if normal_radius_mm > 0:
+        # The normal at scale replaces a face's own where the two differ by noise, not where they
+        # differ by a feature: near a sharp edge of the solid (its rim wall) the normal at scale
+        # blends the two sides and would make the wall face the other surface.
+        at_scale = face_normals_at_scale(vertices, faces, normal_radius_mm)[usable]
+        noise_tilt = np.einsum("ij,ij->i", at_scale, unit) > np.cos(np.radians(FACING_NOISE_TILT_DEG))
+        unit[noise_tilt] = at_scale[noise_tilt]
     centroid = (a[usable] + b[usable] + c[usable]) / 3.0
     caster = caster or RayCaster(other_vertices, other_faces)
     _, hit = caster.first_hit(centroid - behind * unit, unit, max_distance=behind + max_gap)
@@ -530,7 +547,7 @@ def _prepare(ctx, mesh: Mesh, role: str) -> tuple[np.ndarray, EdgeReport]:
     return faces, edges
 
 
-def _facing_masks(ctx, a, faces_a, closed_a, b, faces_b, closed_b, *, behind_mm, reach_mm):
+def _facing_masks(ctx, a, faces_a, closed_a, b, faces_b, closed_b, *, behind_mm, reach_mm, normal_radius_mm=0.0):
     """Faces of each surface that take part: all of an open scan, the facing side of a closed solid."""
     masks = []
     for role, mesh, faces, closed, other, other_faces in (
@@ -538,7 +555,8 @@ def _facing_masks(ctx, a, faces_a, closed_a, b, faces_b, closed_b, *, behind_mm,
         if not closed:
             masks.append(np.ones(len(faces), dtype=bool))
             continue
-        mask = facing_faces(mesh.vertices, faces, other.vertices, other_faces, behind=behind_mm, max_gap=reach_mm)
+        mask = facing_faces(mesh.vertices, faces, other.vertices, other_faces, behind=behind_mm, max_gap=reach_mm,
+                            normal_radius_mm=normal_radius_mm)
         if not mask.any():
             raise KernelError(
                 f"no face of the closed {role} {mesh.label!r} faces the other surface within "
@@ -547,6 +565,14 @@ def _facing_masks(ctx, a, faces_a, closed_a, b, faces_b, closed_b, *, behind_mm,
         area = triangle_areas(mesh.vertices, faces)
         ctx.note(**{f"{role}_closed": True, f"{role}_facing_faces": int(mask.sum()),
                     f"{role}_facing_area_mm2": float(area[mask].sum())})
+        if normal_radius_mm > 0:
+            tilt = tilt_deg(face_normals_at_scale(mesh.vertices, faces, normal_radius_mm),
+                            face_normals_at_scale(mesh.vertices, faces, 0.0))
+            tilt = tilt[np.isfinite(tilt)]
+            if len(tilt):
+                ctx.note(**{f"{role}_facing_normal_tilt_deg": {
+                    "median": round(float(np.median(tilt)), 2), "p95": round(float(np.percentile(tilt, 95)), 2),
+                    "max": round(float(tilt.max()), 2)}})
         masks.append(mask)
     return masks
 
@@ -633,9 +659,12 @@ def _contact_fields(result: ContactResult) -> dict:
         Param("facing_gap_mm", float, DEFAULT_FACING_GAP_MM, unit="mm", min=0,
               description="closed solids only: faces looking at the other surface across up to this gap "
                           "form its articular side"),
+        Param("normal_radius_mm", float, 0.0, unit="mm", min=0,
+              description="closed solids only: the facing rule looks along the face normals at this scale "
+                          "(0, default: each face's own normal; at 1 mm a solid's sharp rim starts to face)"),
     ],
 )
-def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing_gap_mm):
+def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing_gap_mm, normal_radius_mm=0.0):
     """Contact area between two opposing cartilage surfaces (Grabner et al. 2007, 3.8, Fig. 9).
 
     The two relaxed surfaces must already be in their loaded relative position
@@ -669,7 +698,13 @@ def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing
     Closed solids (MRI/CT segmentations such as the libhip cartilage) are handled by a
     facing rule: a face of a closed surface takes part when the ray along its outward
     normal, started ``eps2_mm`` under it, first meets the other surface within
-    ``eps2_mm + max(facing_gap_mm, eps1_mm)`` on a face whose normal opposes it. That
+    ``eps2_mm + max(facing_gap_mm, eps1_mm)`` on a face whose normal opposes it. With
+    ``normal_radius_mm`` > 0 the ray follows the face normal at that scale where it is within
+    30 degrees of the face's own (noise, not a feature). The default is 0: the rule is
+    insensitive to noise tilt (a tilted face in the middle of the articular side still sees
+    the other surface across the small gap), while at 1 mm the side wall next to a sharp rim
+    turns towards the other surface and joins the facing side (+1.2 % contact area on the
+    analytic box-and-slab test). That
     keeps the articular side looking at the other surface and drops the bone side and the far
     side of a thin solid; the facing part of B is what A is measured against (its
     border is the articular border), and A's fraction stays relative to A's total area.
@@ -684,7 +719,8 @@ def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing
     faces_a, edges_a = _prepare(ctx, surface_a, "surface_a")
     faces_b, edges_b = _prepare(ctx, surface_b, "surface_b")
     mask_a, mask_b = _facing_masks(ctx, surface_a, faces_a, edges_a.closed, surface_b, faces_b, edges_b.closed,
-                                   behind_mm=eps2_mm, reach_mm=max(facing_gap_mm, eps1_mm))
+                                   behind_mm=eps2_mm, reach_mm=max(facing_gap_mm, eps1_mm),
+                                   normal_radius_mm=normal_radius_mm)
     ctx.note(eps1_mm=eps1_mm, eps2_mm=eps2_mm, method=method)
     result_a, fraction_a = _one_side(ctx, "surface_a", surface_a, faces_a, mask_a, surface_b, faces_b, mask_b,
                                      edges_b, eps1_mm, eps2_mm, method)

@@ -16,6 +16,7 @@ params:
   transform_b: {default: "", description: "4x4 matrix file placing B in the loaded pose; empty: as scanned"}
   eps1_mm: {default: 0.01, description: "largest gap still in contact (Grabner: 0.01 mm)"}
   eps2_mm: {default: 1.0, description: "largest overlap depth still in contact (Grabner: 1 mm)"}
+  normal_radius_mm: {default: 0.0, description: "closed solids: the facing rule looks along the face normals at this scale (0: each face's own)"}
   denoise_iterations: {default: 0, description: "bilateral denoising passes on both surfaces (Grabner 3.3); 0 = none"}
 steps:
   - load: {path: "${surface_a}", units: "${units}", label: surface_a}
@@ -26,7 +27,7 @@ steps:
   - largest_component
   - denoise: {iterations: "${denoise_iterations}", as: {denoise_area_change: surface_b_area_change, denoise_volume_change: surface_b_volume_change, denoise_swept_volume: surface_b_swept_volume}}
   - transform: {matrix: "${transform_b}"}
-  - contact: {eps1_mm: "${eps1_mm}", eps2_mm: "${eps2_mm}"}
+  - contact: {eps1_mm: "${eps1_mm}", eps2_mm: "${eps2_mm}", normal_radius_mm: "${normal_radius_mm}"}
   - render_map: {field: overlap, path: overlap_map.png, colormap: turbo, views: [auto], unit: mm}
   - save: {path: surface_a_gap.ply}
 results: [contact_area, contact_fraction, max_overlap, mean_overlap, contact_centroid_x, contact_centroid_y,

@@ -184,3 +184,17 @@ def test_mri_style_pipeline_end_to_end(tmp_path, cli):
     assert (out / "thickness.png").stat().st_size > 10_000
     header = (out / "bone_thickness.ply").read_bytes()[:2000]
     assert b"property double thickness" in header
+
+
+def test_facing_rule_at_scale_is_steadier_on_a_noisy_solid():
+    # contact's facing rule (split_solid's too) on a noisy thin slab: normals at 1 mm disagree with the clean
+    # slab's facing side on fewer faces than each face's own normal does.
+    from cartpipe.kernels.contact import facing_faces
+    from tests.kernels.test_contact import overlapped_thin_slab
+
+    a, b = overlapped_thin_slab()
+    noisy = b.vertices + np.random.default_rng(1).normal(0.0, 0.02, b.vertices.shape)
+    clean = facing_faces(b.vertices, b.faces, a.vertices, a.faces, behind=1.0, max_gap=1.0)
+    disagree = {radius: int((facing_faces(noisy, b.faces, a.vertices, a.faces, behind=1.0, max_gap=1.0,
+                                          normal_radius_mm=radius) != clean).sum()) for radius in (0.0, 1.0)}
+    assert disagree[1.0] < disagree[0.0] and disagree[1.0] <= 0.01 * clean.sum()
