@@ -105,6 +105,15 @@ def split_solid(ctx, solid, bone, *, tolerance_mm, max_gap_mm):
     ``distance`` and ``stitch`` can follow directly. The original bone is dropped:
     the bone-facing surface is the bone exactly under the cartilage. A solid whose
     normals point inwards is re-oriented (its signed volume says so unambiguously).
+
+    For a thickness map give the closed solid and the bone to ``thickness`` directly
+    (``mri-thickness.yaml``): it casts from the bone under the footprint along the bone
+    normal. ``split_solid`` followed by ``thickness`` measures along the normals of the
+    solid's own bone side instead, which tilt where it rounds into the side wall, and the
+    rays of its border vertices start on the articular surface (``thickness`` makes them
+    NaN). Use that route only when the bone mesh is too rough for its normals but good
+    enough to split the solid; the split is the way to an open articular surface for
+    ``contact``, ``distance`` or ``stitch``.
     """
     report = edge_report(solid.faces)
     if report.boundary_edges or report.inconsistent_edges:
