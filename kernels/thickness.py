@@ -13,11 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scipy.spatial import cKDTree
-
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.normals import face_normals_at_scale, tilt_deg, vertex_normals_at_scale
-from cartpipe.geometry.positions import vertex_positions_at_scale
+from cartpipe.geometry.positions import surface_at_scale
 from cartpipe.geometry.solid_thickness import solid_thickness_along_normals
 from cartpipe.kernels._raycast import RayCaster
 from cartpipe.kernels._topology import directed_edges, edge_report
@@ -209,9 +207,6 @@ def vertex_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return labels
 
 
-#: A vertex of the measured mesh closer than this to a vertex of the target starts its ray on the target
-#: (the border of split_solid's two surfaces): it has no thickness of its own.
-ON_TARGET_MM = 1e-6
 #: Above this share of coincident vertices (both ways) the two inputs are the same surface.
 IDENTICAL_SHARE = 0.9
 #: Above this share of the footprint's rays hitting the cartilage behind the bone, the surfaces interpenetrate.
@@ -275,7 +270,7 @@ def thickness(ctx, cartilage, bone, **params):
     :func:`cartpipe.geometry.normals.vertex_normals_at_scale`), not of its one ring of
     faces, which scanner noise tilts by several degrees (tens at the worst vertices).
     With ``positions: at_scale`` (the default for open scans) the ray's ends are taken
-    on both surfaces at the same scale (:func:`cartpipe.geometry.positions.vertex_positions_at_scale`),
+    on both surfaces at the same scale (:func:`cartpipe.geometry.positions.surface_at_scale`),
     so the noise of the two scans does not enter each value either. The step notes
     the angle between the used and the raw normals (``normal_tilt_deg``: median, p95, max).
 
@@ -341,16 +336,32 @@ def thickness(ctx, cartilage, bone, **params):
     return measured, bone, miss_percent, n_rays
 
 
+def vertices_shared_with(points, other_points) -> np.ndarray:
+    """Which points are also, bit for bit, points of ``other_points`` (one sort, no search tree).
+
+    ``split_solid``'s two surfaces share their border vertices exactly, and a file given
+    twice shares all of them. Each point's three coordinates are compared as one 24-byte key.
+
+    Examples
+    --------
+    >>> vertices_shared_with(np.array([[0., 0, 0], [1, 2, 3]]), np.array([[1., 2, 3]])).tolist()
+    [False, True]
+    """
+    def keys(p):
+        return np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3).view(np.dtype((np.void, 24))).ravel()
+    return np.isin(keys(points), keys(other_points))
+
+
 def _refuse_identical(cartilage, bone):
     """Exit 2 when the two inputs are the same surface (the same file given twice, typically)."""
-    if not (cartilage.n_vertices and bone.n_vertices):
-        return
-    on_bone = cKDTree(bone.vertices).query(cartilage.vertices, distance_upper_bound=ON_TARGET_MM)[0] < np.inf
-    on_cartilage = cKDTree(cartilage.vertices).query(bone.vertices, distance_upper_bound=ON_TARGET_MM)[0] < np.inf
-    if min(on_bone.mean(), on_cartilage.mean()) > IDENTICAL_SHARE:
+    if not (cartilage.n_vertices and bone.n_vertices) or not (
+            0.9 < cartilage.n_vertices / bone.n_vertices < 1.1):
+        return  # 90 % of each on the other is impossible with such different vertex counts
+    on_bone = vertices_shared_with(cartilage.vertices, bone.vertices).mean()
+    if on_bone > IDENTICAL_SHARE and vertices_shared_with(bone.vertices, cartilage.vertices).mean() > IDENTICAL_SHARE:
         raise KernelError(
             f"the cartilage {cartilage.label!r} and the bone {bone.label!r} are the same surface "
-            f"({100 * on_bone.mean():.0f} % of the cartilage's vertices are the bone's)",
+            f"({100 * on_bone:.0f} % of the cartilage's vertices are the bone's)",
             hint="give the cartilage and the bone files of the same joint, not one file twice")
 
 
@@ -400,12 +411,12 @@ def _solid_thickness(ctx, solid, bone, params):
                           hint="re-orient the faces coherently (e.g. MeshLab 'Re-Orient all faces coherently') first")
     radius, max_mm = params["normal_radius_mm"], params["max_mm"]
     raw = vertex_normals_at_scale(bone.vertices, bone.faces, 0.0)
-    used = vertex_normals_at_scale(bone.vertices, bone.faces, radius)
+    if params["positions"] == "at_scale":
+        used, origins = surface_at_scale(bone.vertices, bone.faces, radius)
+    else:
+        used, origins = vertex_normals_at_scale(bone.vertices, bone.faces, radius), bone.vertices
     if params["normals"] == "flip":
         used = -used
-    origins = bone.vertices
-    if params["positions"] == "at_scale":
-        origins = vertex_positions_at_scale(bone.vertices, bone.faces, radius, used)
     wall_normals = _articular_face_normals(solid, faces, bone, radius, params["max_gap_mm"])
     result = solid_thickness_along_normals(
         origins, used, solid.vertices, faces, max_gap=params["max_gap_mm"], max_distance=max_mm,
@@ -479,12 +490,12 @@ def _ray_thickness(ctx, source_name, measured, target, params):
     if not np.any(raw):
         raise KernelError(f"{source_name} mesh {measured.label!r} has no vertex with a normal",
                           hint="the mesh has no non-degenerate faces")
-    used = vertex_normals_at_scale(measured.vertices, measured.faces, radius)
-    origins, target_vertices = measured.vertices, target.vertices
     if params["positions"] in ("auto", "at_scale"):
-        origins = vertex_positions_at_scale(measured.vertices, measured.faces, radius, used)
-        target_normals = vertex_normals_at_scale(target.vertices, target.faces, radius)
-        target_vertices = vertex_positions_at_scale(target.vertices, target.faces, radius, target_normals)
+        used, origins = surface_at_scale(measured.vertices, measured.faces, radius)
+        _, target_vertices = surface_at_scale(target.vertices, target.faces, radius)
+    else:
+        used = vertex_normals_at_scale(measured.vertices, measured.faces, radius)
+        origins, target_vertices = measured.vertices, target.vertices
     # Bone normals point towards the cartilage; cartilage normals point away from the bone.
     sign = np.full(measured.n_vertices, 1.0 if source_name == "bone" else -1.0)
     if normals == "flip":
@@ -515,9 +526,7 @@ def _ray_thickness(ctx, source_name, measured, target, params):
     values = result.thickness.copy()
     # A ray from a vertex that is also a vertex of the target (where split_solid's two surfaces meet)
     # starts on its own target and would read 0: it is not a thickness.
-    starts_on_target = cKDTree(target.vertices).query(
-        measured.vertices, distance_upper_bound=ON_TARGET_MM)[0] < np.inf
-    starts_on_target &= result.cast
+    starts_on_target = vertices_shared_with(measured.vertices, target.vertices) & result.cast
     values[starts_on_target] = np.nan
     footprint = result.cast & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
                                | starts_on_target)

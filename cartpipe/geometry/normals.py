@@ -72,11 +72,7 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     n = len(vertices)
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    face_vectors = np.cross(b - a, c - a)  # twice the area times the unit normal
-    corner = faces.ravel()
-    field = np.stack([np.bincount(corner, weights=np.repeat(face_vectors[:, axis], 3), minlength=n)
-                      for axis in range(3)], axis=1)
+    field = _area_weighted_sums(vertices, faces)
     passes = 0
     if radius_mm > 0 and len(faces):
         step, step_variance = _averaging_operator(vertices, faces, n)
@@ -146,6 +142,15 @@ def tilt_deg(normals, reference) -> np.ndarray:
     usable = (np.linalg.norm(normals, axis=1) > 0) & (np.linalg.norm(reference, axis=1) > 0)
     cosine = np.clip(np.einsum("ij,ij->i", normals, reference), -1.0, 1.0)
     return np.where(usable, np.degrees(np.arccos(cosine)), np.nan)
+
+
+def _area_weighted_sums(vertices, faces):
+    """Sum of the adjacent faces' cross products at every vertex (the raw area-weighted normal, unnormalised)."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    face_vectors = np.cross(b - a, c - a)  # twice the area times the unit normal
+    corner = faces.ravel()
+    return np.stack([np.bincount(corner, weights=np.repeat(face_vectors[:, axis], 3), minlength=len(vertices))
+                     for axis in range(3)], axis=1)
 
 
 def _averaging_operator(vertices, faces, n):
