@@ -72,18 +72,21 @@ def surface_at_scale(vertices, faces, radius_mm: float):
             passes = passes_for_radius(radius_mm, step_variance)
     if passes == 0:
         return field, vertices.copy()
-    # Positions relative to their centre, so the sums lose nothing to far-away scanner coordinates.
+    # The passes run in float32 (half the memory traffic of each sparse product) on positions
+    # relative to their centre, so rounding is ~1e-7 of the mesh size (a few nanometres on a
+    # joint), not of far-away scanner coordinates; the displacements are applied in float64.
     centre = vertices.mean(axis=0)
-    stacked = np.hstack([field, vertices - centre])
+    step = step.astype(np.float32)
+    stacked = np.hstack([field, vertices - centre]).astype(np.float32)
     # Richardson needs two different pass counts: half and twice that (one extra pass when the
     # count is odd or 1; the normals are taken after exactly ``passes``).
     half = (passes + 1) // 2
     for done in range(1, 2 * half + 1):
         stacked = step @ stacked if done <= passes else np.hstack([stacked[:, :3], step @ stacked[:, 3:]])
         if done == half:
-            at_half = stacked[:, 3:] + centre
+            at_half = stacked[:, 3:].astype(np.float64) + centre
         if done == passes:
-            normals = _unit(stacked[:, :3])
+            normals = _unit(stacked[:, :3].astype(np.float64))
     shift_half = np.einsum("ij,ij->i", at_half - vertices, normals)
-    shift_full = np.einsum("ij,ij->i", stacked[:, 3:] + centre - vertices, normals)
+    shift_full = np.einsum("ij,ij->i", stacked[:, 3:].astype(np.float64) + centre - vertices, normals)
     return normals, vertices + (2.0 * shift_half - shift_full)[:, None] * normals
