@@ -16,7 +16,7 @@ import numpy as np
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.normals import face_normals_at_scale, tilt_deg, vertex_normals_at_scale
 from cartpipe.geometry.positions import surface_at_scale
-from cartpipe.geometry.solid_thickness import solid_thickness_along_normals
+from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS, solid_thickness_along_normals
 from cartpipe.kernels._raycast import RayCaster
 from cartpipe.kernels._topology import directed_edges, edge_report
 from cartpipe.kernels._geometry import vertex_normals
@@ -207,6 +207,14 @@ def vertex_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return labels
 
 
+#: What the counts of the step notes mean for an open articular surface.
+OPEN_SURFACE_CATEGORIES = {
+    "outside_footprint": "the ray meets the cartilage neither forwards nor backwards within max_mm "
+                         "(e.g. a closed bone's far side): not under the cartilage, no ray",
+    "hits_behind": "the cartilage lies behind the vertex (it dips under the bone at the rim): a miss, NaN",
+    "occluded": "the ray crosses the measured surface itself before the other one (thin curved rim): a miss, NaN",
+    "starts_on_cartilage": "the vertex is a vertex of the other surface (split_solid's shared border): a miss, NaN",
+}
 #: Above this share of coincident vertices (both ways) the two inputs are the same surface.
 IDENTICAL_SHARE = 0.9
 #: Above this share of the footprint's rays hitting the cartilage behind the bone, the surfaces interpenetrate.
@@ -312,8 +320,13 @@ def thickness(ctx, cartilage, bone, **params):
     "has no vertex field 'thickness'".)
     """
     _refuse_identical(cartilage, bone)
-    if edge_report(cartilage.faces).closed and params["from"] == "bone" and params["method"] == "ray":
-        return _solid_thickness(ctx, cartilage, bone, params)
+    if edge_report(cartilage.faces).closed:
+        if params["from"] == "bone" and params["method"] == "ray":
+            return _solid_thickness(ctx, cartilage, bone, params)
+        raise KernelError(
+            f"the cartilage {cartilage.label!r} is a closed solid: `from: cartilage` and `method: nearest` need its "
+            "articular surface alone (the nearest point of a solid lying on the bone is on its bone side)",
+            hint="put `split_solid` before `thickness`, or keep the defaults (rays from the bone)")
     source_name, measured, target = (("bone", bone, cartilage) if params["from"] == "bone"
                                      else ("cartilage", cartilage, bone))
     method, max_mm, normals = params["method"], params["max_mm"], params["normals"]
@@ -449,7 +462,8 @@ def _solid_thickness(ctx, solid, bone, params):
     with_field = bone.with_fields(vertex={"thickness": values})
     pushed = with_field.submesh(face_mask, step="thickness (ray from the bone under a closed solid)")
     ctx.note(method="ray", measured="bone", solid=True, max_mm=max_mm, rays=n_rays, misses=n_misses,
-             rays_by_category={k: v for k, v in counts.items() if v}, normal_radius_mm=radius,
+             rays_by_category={k: v for k, v in counts.items() if v},
+             categories={k: CATEGORY_MEANINGS[k] for k, v in counts.items() if v}, normal_radius_mm=radius,
              normal_tilt_deg=_tilt_note(used, raw, footprint), positions=params["positions"],
              bone_inside_solid=int(np.isfinite(depth).sum()),
              footprint_vertices_dropped=int(footprint.sum() - np.unique(bone.faces[face_mask]).size),
@@ -539,9 +553,11 @@ def _ray_thickness(ctx, source_name, measured, target, params):
             "it behind the vertex: the cartilage and the bone interpenetrate",
             hint="check the registration of the two scans (same frame, same units), or that the cartilage "
                  "scan is the articular surface and not the bone side")
-    ctx.note(method="ray", hits_behind=behind, occluded=int(result.occluded.sum()),
-             starts_on_cartilage=int(starts_on_target.sum()),
-             outside_footprint=int((result.cast & ~footprint).sum()),
+    counts = {"hits_behind": behind, "occluded": int(result.occluded.sum()),
+              "starts_on_cartilage": int(starts_on_target.sum()),
+              "outside_footprint": int((result.cast & ~footprint).sum())}
+    ctx.note(method="ray", **counts,
+             categories={name: OPEN_SURFACE_CATEGORIES[name] for name, count in counts.items() if count},
              components_reversed=len(inverted), normal_radius_mm=radius,
              normal_tilt_deg=_tilt_note(sign[:, None] * used, sign[:, None] * raw, footprint),
              positions="at_scale" if params["positions"] in ("auto", "at_scale") else "as_is")

@@ -53,6 +53,18 @@ SAMPLE, OUTSIDE_FOOTPRINT, SIDE_WALL, NO_EXIT, CROSSES_BONE, ENTERS_TWICE, GRAZI
 #: Names of the categories, indexed by their code.
 CATEGORY_NAMES = ("sample", "outside_footprint", "side_wall", "no_exit", "crosses_bone", "enters_twice",
                   "grazing", "no_normal")
+#: One line per category, for reports.
+CATEGORY_MEANINGS = {
+    "sample": "the ray's length inside the solid, from the bone (or the gap's far side) to the articular surface",
+    "outside_footprint": "not under the cartilage: the ray neither starts in the solid nor enters it within "
+                         "max_gap (beyond the rim, or the bone sticks out through the articular surface); no ray",
+    "side_wall": "leaves through a face steeper than wall_angle_deg to it: a chord of the rim, NaN",
+    "no_exit": "does not leave the solid within max_mm (or runs out along its wall at the rim), NaN",
+    "crosses_bone": "crosses the bone again before leaving the solid (thin curved rim), NaN",
+    "enters_twice": "enters the solid twice in a row (self-intersecting or partly inverted solid), NaN",
+    "grazing": "leaves through a face nearly parallel to it, or where it entered: exit undefined, NaN",
+    "no_normal": "only degenerate faces around the vertex: no direction, no ray",
+}
 #: A crossing whose face is within this angle of parallel to the ray is numerically undefined.
 GRAZING_DEG = 5.0
 #: The exit is searched from this far past the entry (twice Embree's origin back-off, so the

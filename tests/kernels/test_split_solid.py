@@ -198,3 +198,11 @@ def test_facing_rule_at_scale_is_steadier_on_a_noisy_solid():
     disagree = {radius: int((facing_faces(noisy, b.faces, a.vertices, a.faces, behind=1.0, max_gap=1.0,
                                           normal_radius_mm=radius) != clean).sum()) for radius in (0.0, 1.0)}
     assert disagree[1.0] < disagree[0.0] and disagree[1.0] <= 0.01 * clean.sum()
+
+
+def test_a_closed_solid_is_not_measured_from_its_own_vertices_or_by_nearest_point(ctx):
+    solid, bone, _ = layer_solid()
+    for params in ({"from": "cartilage"}, {"method": "nearest"}):
+        with pytest.raises(KernelError, match="closed solid") as error:
+            thickness(ctx, solid, bone, **{**THICKNESS_DEFAULTS, **params})
+        assert "split_solid" in error.value.hint
