@@ -207,6 +207,9 @@ def vertex_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     return labels
 
 
+#: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
+#: for callers that pass the kernel's older parameter set (benchmarks, other kernels' tests).
+SCALE_DEFAULTS = {"normal_radius_mm": 1.0, "positions": "auto", "max_gap_mm": 0.5, "wall_angle_deg": 60.0}
 #: What the counts of the step notes mean for an open articular surface.
 OPEN_SURFACE_CATEGORIES = {
     "outside_footprint": "the ray meets the cartilage neither forwards nor backwards within max_mm "
@@ -248,15 +251,15 @@ INTERPENETRATION_SHARE = 0.2
               description="as_is: trust the orientation (refuse an inverted one); flip: reverse it; "
                           "auto: reverse the components whose rays hit only backwards, with a warning",
               choices=("as_is", "flip", "auto")),
-        Param("normal_radius_mm", float, 1.0, unit="mm", min=0,
+        Param("normal_radius_mm", float, SCALE_DEFAULTS["normal_radius_mm"], unit="mm", min=0,
               description="ray directions are the surface normals within this radius (0: each vertex's "
                           "own faces, which follow the scanner noise)"),
-        Param("positions", str, "auto", choices=("auto", "as_is", "at_scale"),
+        Param("positions", str, SCALE_DEFAULTS["positions"], choices=("auto", "as_is", "at_scale"),
               description="at_scale: ray ends on both surfaces at normal_radius_mm too (removes scanner noise); "
                           "auto: at_scale for open scans, as_is for a closed solid"),
-        Param("max_gap_mm", float, 0.5, unit="mm", min=0,
+        Param("max_gap_mm", float, SCALE_DEFAULTS["max_gap_mm"], unit="mm", min=0,
               description="closed solid only: largest gap between bone and solid still under the footprint"),
-        Param("wall_angle_deg", float, 60.0, unit="deg", min=0, max=90,
+        Param("wall_angle_deg", float, SCALE_DEFAULTS["wall_angle_deg"], unit="deg", min=0, max=90,
               description="closed solid only: a ray leaving through a face steeper than this to it "
                           "leaves through the side wall (a miss)"),
     ],
@@ -319,6 +322,7 @@ def thickness(ctx, cartilage, bone, **params):
     which of the two meshes carries the field; running on the other one stops with
     "has no vertex field 'thickness'".)
     """
+    params = {**SCALE_DEFAULTS, **params}
     _refuse_identical(cartilage, bone)
     if edge_report(cartilage.faces).closed:
         if params["from"] == "bone" and params["method"] == "ray":
