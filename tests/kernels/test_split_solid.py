@@ -206,3 +206,12 @@ def test_a_closed_solid_is_not_measured_from_its_own_vertices_or_by_nearest_poin
         with pytest.raises(KernelError, match="closed solid") as error:
             thickness(ctx, solid, bone, **{**THICKNESS_DEFAULTS, **params})
         assert "split_solid" in error.value.hint
+
+
+def test_a_bone_deep_inside_the_solid_is_refused(ctx):
+    # The bone sphere grown by 0.8 mm: it runs through the cartilage solid instead of under it.
+    solid, bone, _ = layer_solid()
+    grown = Mesh.from_arrays(bone.vertices * (1 + 0.8 / BONE_RADIUS), bone.faces, label="bone")
+    with pytest.raises(KernelError, match="interpenetrate") as error:
+        thickness(ctx, solid, grown, **THICKNESS_DEFAULTS)
+    assert "registration" in error.value.hint
