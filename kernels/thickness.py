@@ -19,9 +19,9 @@ from cartpipe.geometry.positions import surface_at_scale
 from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS, solid_thickness_along_normals
 from cartpipe.kernels._raycast import RayCaster
 from cartpipe.kernels._topology import directed_edges, edge_report
-from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.kernels._geometry import vertex_areas, vertex_normals
 from cartpipe.kernels._closest_point import TriangleMeshIndex
-from cartpipe.kernels.area import triangle_normals
+from cartpipe.kernels.area import triangle_areas, triangle_normals
 from cartpipe.kernels.largest_component import face_components
 from cartpipe.kernels.split_solid import bone_facing_faces
 from cartpipe.kernels.volume import enclosed_volume
@@ -220,6 +220,8 @@ OPEN_SURFACE_CATEGORIES = {
 }
 #: Above this share of coincident vertices (both ways) the two inputs are the same surface.
 IDENTICAL_SHARE = 0.9
+#: Below this share of the cartilage having bone under it, the bone is not the cartilage's (or the two are swapped).
+SMALLEST_FOOTPRINT_SHARE = 0.1
 #: Above this share of the footprint's rays hitting the cartilage behind the bone, the surfaces interpenetrate.
 INTERPENETRATION_SHARE = 0.2
 
@@ -448,6 +450,9 @@ def _solid_thickness(ctx, solid, bone, params):
             f"or facing it across at most {params['max_gap_mm']:g} mm)",
             hint="check that the cartilage and bone inputs are not swapped, that they share a frame and units "
                  "(--set units=m for metres), and that the bone's normals point out of it")
+    # A thin layer's bone side is about half its surface; the footprint should cover most of that.
+    footprint_area = float(vertex_areas(bone.vertices, bone.faces)[footprint].sum())
+    _refuse_small_footprint(footprint_area, 0.5 * float(triangle_areas(solid.vertices, faces).sum()), solid, bone)
     depth = result.depth_inside[footprint]
     deep = np.isfinite(depth) & (depth > params["max_gap_mm"])
     if deep.mean() > INTERPENETRATION_SHARE:
@@ -489,6 +494,16 @@ def _articular_face_normals(solid, faces, bone, radius, max_gap_mm):
     if len(articular):
         normals[articular] = face_normals_at_scale(solid.vertices, faces[articular], radius)
     return normals
+
+
+def _refuse_small_footprint(footprint_area, expected_area, cartilage, bone):
+    """Exit 2 when the bone lies under only a sliver of the cartilage: the wrong bone, or swapped inputs."""
+    if footprint_area < SMALLEST_FOOTPRINT_SHARE * expected_area:
+        raise KernelError(
+            f"the bone {bone.label!r} lies under only {100 * footprint_area / expected_area:.1f} % of the cartilage "
+            f"{cartilage.label!r} ({footprint_area:.3g} of {expected_area:.3g} mm^2): almost every ray misses",
+            hint="check that `cartilage` and `bone` are not swapped and that the bone is the one this cartilage "
+                 "sits on (same joint, frame and units)")
 
 
 def _category_text(counts):
@@ -550,6 +565,9 @@ def _ray_thickness(ctx, source_name, measured, target, params):
                                | starts_on_target)
     n_rays = int(footprint.sum())
     n_misses = int((footprint & np.isnan(values)).sum())
+    if source_name == "bone" and n_rays:
+        _refuse_small_footprint(float(vertex_areas(measured.vertices, measured.faces)[footprint].sum()),
+                                float(triangle_areas(target.vertices, target.faces).sum()), target, measured)
     behind = int((footprint & result.hit_behind).sum())
     if n_rays and behind > INTERPENETRATION_SHARE * n_rays:
         raise KernelError(

@@ -326,3 +326,19 @@ def test_noisy_scan_meets_the_normal_scale_targets(tmp_path, ctx):
     assert tilt["median"] > 1.0 and tilt["max"] > tilt["p95"] > tilt["median"]
     raw_p99, raw_max_error, _ = errors(normal_radius_mm=0.0)
     assert raw_p99 > 3 * noise and raw_max_error > 0.01
+
+
+def test_swapped_open_scan_and_closed_bone_are_refused(ctx):
+    # The closed bone given as the cartilage, the open cartilage scan as the bone: almost no ray finds a footprint.
+    closed_bone = icosphere_mesh(radius=20.0, subdivisions=4, label="cartilage")
+    scan = sphere_cap(22.0, min_z_fraction=0.6, label="bone")
+    with pytest.raises(KernelError, match="lies under") as error:  # here not a single ray: "no bone vertex lies under"
+        run(ctx, closed_bone, scan)
+    assert "swapped" in error.value.hint
+
+
+def test_a_bone_under_a_sliver_of_the_cartilage_is_refused(ctx):
+    # The acetabular cartilage measured over the femur, in miniature: the bone covers 4 % of the cartilage.
+    bone = grid_patch(n=4, size=2.0, label="bone")
+    with pytest.raises(KernelError, match="lies under only"):
+        run(ctx, cartilage_over(10.0, 1.0, n=8), bone)
