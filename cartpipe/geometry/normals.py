@@ -72,16 +72,12 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     n = len(vertices)
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    face_vectors = np.cross(b - a, c - a)  # twice the area times the unit normal
-    corner = faces.ravel()
-    field = np.stack([np.bincount(corner, weights=np.repeat(face_vectors[:, axis], 3), minlength=n)
-                      for axis in range(3)], axis=1)
+    field = _area_weighted_sums(vertices, faces)
     passes = 0
     if radius_mm > 0 and len(faces):
         step, step_variance = _averaging_operator(vertices, faces, n)
         if step_variance > 0:
-            passes = int(min(MAX_PASSES, np.ceil((0.5 * radius_mm) ** 2 / step_variance)))
+            passes = passes_for_radius(radius_mm, step_variance)
         # A vertex's raw sum scales with its ring's area; diffusing unit vectors weighs every
         # vertex alike, which is the right prior for a surface sampled evenly by a scanner.
         field = _unit(field)
@@ -89,6 +85,20 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
             field = step @ field
     normals = _unit(field)
     return (normals, passes) if return_passes else normals
+
+
+def passes_for_radius(radius_mm: float, step_variance: float) -> int:
+    """Diffusion passes whose spread (two standard deviations) is closest to ``radius_mm``.
+
+    Rounded to the nearest count, not up: on a mesh coarser than the radius a single pass
+    would already average over more than the radius, so the estimate stays the raw one (0).
+
+    Examples
+    --------
+    >>> passes_for_radius(1.0, 0.043), passes_for_radius(1.0, 0.97)
+    (6, 0)
+    """
+    return int(min(MAX_PASSES, np.floor((0.5 * radius_mm) ** 2 / step_variance + 0.5)))
 
 
 def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None):
@@ -132,6 +142,15 @@ def tilt_deg(normals, reference) -> np.ndarray:
     usable = (np.linalg.norm(normals, axis=1) > 0) & (np.linalg.norm(reference, axis=1) > 0)
     cosine = np.clip(np.einsum("ij,ij->i", normals, reference), -1.0, 1.0)
     return np.where(usable, np.degrees(np.arccos(cosine)), np.nan)
+
+
+def _area_weighted_sums(vertices, faces):
+    """Sum of the adjacent faces' cross products at every vertex (the raw area-weighted normal, unnormalised)."""
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    face_vectors = np.cross(b - a, c - a)  # twice the area times the unit normal
+    corner = faces.ravel()
+    return np.stack([np.bincount(corner, weights=np.repeat(face_vectors[:, axis], 3), minlength=len(vertices))
+                     for axis in range(3)], axis=1)
 
 
 def _averaging_operator(vertices, faces, n):

@@ -17,9 +17,10 @@ from cartpipe.kernels.thickness import (
     thickness,
 )
 from cartpipe.kernels.thickness_stats import field_statistics
-from tests.conftest import grid_patch, icosphere_mesh
+from tests.conftest import REPO, grid_patch, icosphere_mesh
 
-DEFAULTS = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"}
+DEFAULTS = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is", "normal_radius_mm": 1.0,
+            "positions": "auto", "max_gap_mm": 0.5, "wall_angle_deg": 60.0}
 
 
 def run(ctx, cartilage, bone, **params):
@@ -88,7 +89,8 @@ def test_layer_statistics_match_the_truth_within_one_percent(layer, ctx):
     _, measured, miss_percent, _ = run(ctx, cartilage, bone)
     stats = field_statistics(measured.vertex_fields["thickness"], vertex_areas(bone.vertices, bone.faces))
     assert stats["area_weighted_mean"] == pytest.approx(truth["mean_normal_thickness_area_weighted"], rel=0.01)
-    assert stats["min"] == pytest.approx(truth["thickness_min"], rel=0.01)
+    # Positions at scale average one-sidedly at the rim, where the 0.05 mm minimum lies: within 3 micrometres.
+    assert stats["min"] == pytest.approx(truth["thickness_min"], abs=0.003)
     assert stats["max"] == pytest.approx(truth["thickness_max"], rel=0.01)
     assert stats["cov"] == pytest.approx(truth["thickness_cov"], rel=0.01)
     assert miss_percent < 1.0
@@ -102,8 +104,9 @@ def test_misses_are_nan_and_counted_never_zero(ctx):
     values = measured.vertex_fields["thickness"]
     outside = (bone.vertices[:, :2] > 10.5).any(axis=1)
     assert np.isnan(values[outside]).all() and np.allclose(values[~outside], 1.0)
-    assert miss_percent == pytest.approx(100.0 * outside.sum() / rays)
-    assert ctx.report["misses"] == outside.sum()
+    # Nothing above or below them: outside the cartilage footprint, so not rays of the map.
+    assert miss_percent == 0.0 and rays == bone.n_vertices - outside.sum()
+    assert ctx.report["outside_footprint"] == outside.sum() and ctx.report["misses"] == 0
     stats = field_statistics(values, vertex_areas(bone.vertices, bone.faces))
     assert stats["min"] == pytest.approx(1.0) and stats["n_nan"] == outside.sum()
 
@@ -242,8 +245,100 @@ def test_real_patella_median_thickness_is_about_two_mm(real_data, ctx):
     cartilage = load("lenhart2015-R-patella-cartilage.stl", "cartilage")
     bone = load("lenhart2015-R-patella-bone.stl", "bone")
     _, from_bone, bone_misses, _ = run(ctx, cartilage, bone)
+    outside = ctx.report["outside_footprint"]
     measured, _, cartilage_misses, _ = run(ctx, cartilage, bone, **{"from": "cartilage"})
     for mesh in (from_bone, measured):
         assert 1.8 < np.nanmedian(mesh.vertex_fields["thickness"]) < 2.4
-    # The closed patella has no cartilage over its anterior side; the cartilage is all over bone.
-    assert bone_misses > 50 and cartilage_misses < 5
+    # The closed patella has no cartilage over its anterior side: outside the footprint, not misses.
+    assert outside > bone.n_vertices / 2 and bone_misses < 5 and cartilage_misses < 5
+
+
+# --- wrong inputs are named (exit 2), not measured -------------------------------------------------------
+
+
+def test_identical_surfaces_are_refused(ctx):
+    bone = grid_patch(n=8, size=10.0, label="bone")
+    with pytest.raises(KernelError, match="same surface"):
+        run(ctx, bone.replace(label="cartilage"), bone)
+
+
+def test_coincident_surfaces_meshed_differently_are_refused(ctx):
+    bone = grid_patch(n=8, size=10.0, label="bone")
+    with pytest.raises(KernelError, match="lies on the bone"):
+        run(ctx, cartilage_over(10.0, 0.0, n=7), bone)
+
+
+def test_interpenetrating_surfaces_are_refused(ctx):
+    # A cartilage plane that dives through the bone plane: behind it over the first ~35 % of the bone.
+    bone = grid_patch(n=20, size=10.0, label="bone")
+    cartilage = cartilage_over(10.0, 0.0, n=12)
+    vertices = cartilage.vertices.copy()
+    vertices[:, 2] = 0.3 * (vertices[:, 0] - 3.5)
+    cartilage = Mesh.from_arrays(vertices, cartilage.faces, label="cartilage")
+    with pytest.raises(KernelError, match="interpenetrate") as error:
+        run(ctx, cartilage, bone)
+    assert "registration" in error.value.hint
+
+
+def test_swapped_solid_and_bone_are_refused(ctx):
+    from tests.kernels.test_split_solid import layer_solid
+
+    solid, bone, _ = layer_solid()
+    with pytest.raises(KernelError, match="look swapped"):
+        run(ctx, bone.replace(label="cartilage"), solid.replace(label="bone"))
+
+
+def test_swapped_inputs_exit_2_through_the_cli(tmp_path, cli):
+    from tests.kernels.test_split_solid import layer_solid
+
+    solid, bone, _ = layer_solid()
+    trimesh.Trimesh(solid.vertices, solid.faces).export(tmp_path / "solid.ply")
+    trimesh.Trimesh(bone.vertices, bone.faces).export(tmp_path / "bone.ply")
+    pipeline = REPO / "pipelines" / "mri-thickness.yaml"
+    swapped = cli("run", pipeline, f"cartilage={tmp_path / 'bone.ply'}", f"bone={tmp_path / 'solid.ply'}",
+                  "--out", tmp_path / "out")
+    assert swapped.returncode == 2 and "look swapped" in swapped.stderr
+    right = cli("run", pipeline, f"cartilage={tmp_path / 'solid.ply'}", f"bone={tmp_path / 'bone.ply'}",
+                "--out", tmp_path / "out2", "--json", check_json=True)
+    assert right["results"]["thickness_min"]["value"] > 0.45
+
+
+def test_noisy_scan_meets_the_normal_scale_targets(tmp_path, ctx):
+    # cartpipe synth layer --noise 0.02 at ~0.3 mm spacing (20k faces): p99 per-vertex error <= 3 noise SD,
+    # max and p95 within 1 % of the truth; with the raw one-ring normals and positions (radius 0) it fails.
+    noise = 0.02
+    folder = generate_specimen(SpecimenParams.create("layer", faces=20000, noise_mm=noise), tmp_path / "noisy")
+    truth = load_truth(folder)
+    cartilage = Mesh.from_arrays(*read_mesh(folder / "cartilage.ply"), label="cartilage")
+    bone = Mesh.from_arrays(*read_mesh(folder / "bone.ply"), label="bone")
+    true = truth.thickness_at(bone.vertices)
+
+    def errors(**params):
+        _, measured, _, _ = run(ctx, cartilage, bone, **params)
+        values = measured.vertex_fields["thickness"]
+        both = np.isfinite(values) & np.isfinite(true)
+        return (np.percentile(np.abs(values - true)[both], 99), values[both].max() / true[both].max() - 1,
+                np.percentile(values[both], 95) / np.percentile(true[both], 95) - 1)
+
+    p99, max_error, p95_error = errors()
+    assert p99 <= 3 * noise and abs(max_error) <= 0.01 and abs(p95_error) <= 0.01
+    tilt = ctx.report["normal_tilt_deg"]
+    assert tilt["median"] > 1.0 and tilt["max"] > tilt["p95"] > tilt["median"]
+    raw_p99, raw_max_error, _ = errors(normal_radius_mm=0.0)
+    assert raw_p99 > 3 * noise and raw_max_error > 0.01
+
+
+def test_swapped_open_scan_and_closed_bone_are_refused(ctx):
+    # The closed bone given as the cartilage, the open cartilage scan as the bone: almost no ray finds a footprint.
+    closed_bone = icosphere_mesh(radius=20.0, subdivisions=4, label="cartilage")
+    scan = sphere_cap(22.0, min_z_fraction=0.6, label="bone")
+    with pytest.raises(KernelError, match="lies under") as error:  # here not a single ray: "no bone vertex lies under"
+        run(ctx, closed_bone, scan)
+    assert "swapped" in error.value.hint
+
+
+def test_a_bone_under_a_sliver_of_the_cartilage_is_refused(ctx):
+    # The acetabular cartilage measured over the femur, in miniature: the bone covers 4 % of the cartilage.
+    bone = grid_patch(n=4, size=2.0, label="bone")
+    with pytest.raises(KernelError, match="lies under only"):
+        run(ctx, cartilage_over(10.0, 1.0, n=8), bone)
