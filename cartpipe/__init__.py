@@ -44,8 +44,37 @@ except PackageNotFoundError:  # running from a source checkout that is not insta
     __version__ = "0.1.0+source"
 
 from cartpipe.errors import CartpipeError, KernelError, UserError
-from cartpipe.registry import Input, Output, Param, kernel
-from cartpipe.values import Mesh, Scalar
+
+# Everything else is imported on first use (module __getattr__), so that `import cartpipe`
+# stays cheap: the kernel-writing names pull in trimesh, the Python API the engine.
+_LAZY = {
+    "Input": "cartpipe.registry",
+    "Output": "cartpipe.registry",
+    "Param": "cartpipe.registry",
+    "kernel": "cartpipe.registry",
+    "Mesh": "cartpipe.values",
+    "Scalar": "cartpipe.values",
+    "run": "cartpipe.api",
+    "Result": "cartpipe.api",
+    "BatchResult": "cartpipe.api",
+}
+
+
+def __getattr__(name):
+    import importlib
+
+    if name == "batch":  # the `cartpipe batch` command's module, callable as the Python API
+        return importlib.import_module("cartpipe.batch")
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'cartpipe' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted([*globals(), *_LAZY, "batch"])
+
 
 __all__ = [
     "__version__",
@@ -58,4 +87,8 @@ __all__ = [
     "kernel",
     "Mesh",
     "Scalar",
+    "run",
+    "batch",
+    "Result",
+    "BatchResult",
 ]

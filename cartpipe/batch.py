@@ -268,7 +268,7 @@ def run(args) -> int:
     if to_run:
         submit, completed, shutdown = _submitter(args, min(args.jobs, len(to_run)))
         try:
-            futures = [submit(run_specimen, str(Path(args.pipeline).resolve()), s.name,
+            futures = [submit(run_specimen, str(pipeline.path.resolve()), s.name,
                               {k: str(Path(v).resolve()) for k, v in s.bindings.items()}, overrides,
                               str(out_dir.resolve() / s.name), kernel_dirs) for s in to_run]
             for future in completed(futures):
@@ -284,3 +284,19 @@ def run(args) -> int:
     for row in failed:
         print(f"  {row['specimen']}: {row['status']}: {row['error']}", file=sys.stderr)
     return EXIT_SOME_FAILED if failed else 0
+
+
+class _CallableModule(type(sys)):
+    """This module, called as ``cartpipe.batch(...)``, is the Python API :func:`cartpipe.api.batch`.
+
+    The import system sets ``cartpipe.batch`` to this module whenever it is imported, so the
+    API function cannot live under that name beside it: the module itself is callable.
+    """
+
+    def __call__(self, *args, **kwargs):
+        from cartpipe.api import batch
+
+        return batch(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -81,6 +81,8 @@ def cmd_run(args):
     from cartpipe.executor import RESULT_FILE, run_pipeline
     from cartpipe.pipeline import load_pipeline
 
+    if args.help or not args.pipeline:
+        return _run_help(args)
     pipeline = load_pipeline(args.pipeline)
     registry = _registry(args)
     bindings = bind_inputs(pipeline, args.inputs)
@@ -93,6 +95,21 @@ def cmd_run(args):
         print(format_results(document))
         if args.out:
             print(f"\nwritten: {Path(args.out) / RESULT_FILE}")
+    return EXIT_OK
+
+
+def _run_help(args):
+    """``cartpipe run --help``; with a pipeline, that pipeline's inputs, params (units, defaults) and results."""
+    if not args.pipeline:
+        if not args.help:
+            args.parser.error("give a pipeline: a built-in name (`cartpipe pipelines` lists them) or a YAML file")
+        args.parser.print_help()
+        return EXIT_OK
+    from cartpipe.catalog import pipeline_help
+    from cartpipe.pipeline import load_pipeline
+
+    print(pipeline_help(load_pipeline(args.pipeline), _registry(args)))
+    print("\noptions:\n" + args.parser.format_help().split("options:\n", 1)[-1], end="")
     return EXIT_OK
 
 
@@ -155,8 +172,11 @@ def build_parser():
         sub.add_argument("--kernels", action="append", metavar="DIR",
                          help="also load kernels from the .py files in DIR (repeatable)")
 
-    run = commands.add_parser("run", help="run a pipeline on input meshes")
-    run.add_argument("pipeline", help="pipeline YAML file")
+    # -h is handled by cmd_run, so that `run PIPELINE --help` can describe that pipeline.
+    run = commands.add_parser("run", help="run a pipeline on input meshes", add_help=False)
+    run.add_argument("-h", "--help", action="store_true", help="show this help; after PIPELINE, that pipeline's "
+                     "inputs and params")
+    run.add_argument("pipeline", nargs="?", help="a built-in pipeline's name (`cartpipe pipelines`) or a YAML file")
     run.add_argument("inputs", nargs="*", metavar="INPUT",
                      help="input files in declared order, NAME=PATH, or one specimen folder")
     run.add_argument("--out", metavar="DIR", help="write results.json and saved meshes here")
@@ -164,7 +184,7 @@ def build_parser():
     run.add_argument("--json", action="store_true", help="print the result document as JSON on stdout")
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
     add_kernel_dirs(run)
-    run.set_defaults(handler=cmd_run)
+    run.set_defaults(handler=cmd_run, parser=run)
 
     validate = commands.add_parser("validate", help="check a pipeline without running it")
     validate.add_argument("pipeline")
@@ -189,6 +209,7 @@ def build_parser():
 # Commands that live next to the code they drive; each module provides
 # configure_parser(parser) and run(args) -> exit code.
 _MODULE_COMMANDS = [
+    ("pipelines", "cartpipe.catalog", "list the built-in pipelines, show one, or copy one to edit"),
     ("batch", "cartpipe.batch", "run a pipeline over every specimen folder (parallel, resumable)"),
     ("synth", "cartpipe.synth", "write a synthetic specimen with analytic ground truth"),
     ("inspect", "cartpipe.inspect", "report what is wrong with a mesh file (topology, duplicates, units)"),

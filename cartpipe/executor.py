@@ -75,7 +75,7 @@ def _jsonable(value):
     return value
 
 
-def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, quiet=False):
+def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, quiet=False, meshes=None):
     """Check and run a pipeline on bound input files.
 
     Parameters
@@ -90,6 +90,8 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
         Where ``results.json`` and saved meshes go; written only if the run succeeds.
     quiet : bool
         No progress lines on stderr.
+    meshes : dict, optional
+        Filled with the last mesh each label had (every mesh a step pushed), for the Python API.
 
     Returns
     -------
@@ -122,7 +124,7 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
         parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.cartpipe-", dir=parent))
     try:
-        document = _execute(pipeline, result, inputs, staging, out_dir, quiet)
+        document = _execute(pipeline, result, inputs, staging, out_dir, quiet, {} if meshes is None else meshes)
         if out_dir is not None:
             _publish(staging, out_dir, document)
         return document
@@ -131,7 +133,7 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
             shutil.rmtree(staging, ignore_errors=True)
 
 
-def _execute(pipeline, result, inputs, staging, out_dir, quiet):
+def _execute(pipeline, result, inputs, staging, out_dir, quiet, meshes):
     stack = Stack()
     pushed = {}
     step_records = []
@@ -158,6 +160,7 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
         seconds = time.perf_counter() - t0
         process_peak_mb = max(process_peak_mb, memory.peak_mb)
         scalars = [v for v in produced if isinstance(v, Scalar)]
+        meshes.update((m.label, m) for m in produced if isinstance(m, Mesh))
         for scalar in scalars:
             pushed[scalar.name] = scalar
         warnings += [f"{step.title}: {w}" for w in ctx.warnings]

@@ -161,6 +161,7 @@ def load_pipeline(path) -> Pipeline:
     Parameters
     ----------
     path : str or Path
+        A YAML file, or the name of a built-in pipeline (:func:`cartpipe.catalog.resolve_pipeline`).
 
     Returns
     -------
@@ -171,7 +172,9 @@ def load_pipeline(path) -> Pipeline:
     PipelineError
         With file and line, for anything that is not a well-formed pipeline.
     """
-    path = Path(path)
+    from cartpipe.catalog import resolve_pipeline
+
+    path = resolve_pipeline(path)
     try:
         raw = path.read_bytes()
     except OSError as exc:
