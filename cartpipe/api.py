@@ -17,8 +17,8 @@ Examples
 >>> try:  # an open scan has no volume: the same message as the command line
 ...     cartpipe.run("solid-volume", cartilage=folder / "cartilage.ply")
 ... except cartpipe.UserError as error:
-...     print(error.step, "|", error.message[:43])
-step 4 (volume) | mesh 'cartilage' is not a closed, consistent
+...     print(error.step, "|", error.message.split(":")[0])
+step 4 (volume) | mesh 'cartilage' is not a closed, consistently oriented surface
 """
 
 from __future__ import annotations
