@@ -31,6 +31,7 @@ import json
 import math
 import tempfile
 from pathlib import Path
+from types import SimpleNamespace
 
 from cartpipe.errors import UserError
 
@@ -169,7 +170,9 @@ def run(pipeline, specimen=None, /, *, out=None, kernels=(), progress=False, **v
     if specimen is not None:
         if not Path(specimen).is_dir():
             raise UserError(f"{specimen}: not a specimen folder", hint="give the folder, or the files by input name")
-        bindings = {**bind_folder(loaded, Path(specimen)), **bindings}
+        # inputs given by name are not looked for in the folder
+        unbound = SimpleNamespace(inputs=[decl for decl in loaded.inputs if decl.name not in bindings])
+        bindings = {**bind_folder(unbound, Path(specimen)), **bindings}
     missing = [decl.name for decl in loaded.inputs if decl.name not in bindings]
     if missing:
         names = ", ".join(f"{decl.name}=PATH" for decl in loaded.inputs)
