@@ -33,8 +33,7 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
     vertices : (k, 3) float ndarray
     faces : (l, 3) int ndarray
     """
-    import pymeshlab
-
+    pymeshlab = _pymeshlab()
     meshset = pymeshlab.MeshSet()
     meshset.add_mesh(pymeshlab.Mesh(vertex_matrix=vertices, face_matrix=faces.astype(np.int32)))
     if merge_tolerance_mm > 0:
@@ -67,6 +66,20 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
         if kept_same < 0.5:
             new_faces = new_faces[:, ::-1]
     return new_vertices, np.ascontiguousarray(new_faces)
+
+
+INSTALL_HINT = ("install it with pip install 'cartpipe[repair]': MeshLab's filters, about 290 MB; "
+                "its Linux wheels need glibc 2.35 or newer, e.g. Ubuntu 22.04, Debian 12")
+
+
+def _pymeshlab():
+    """pymeshlab, an optional dependency (the ``repair`` extra) that only this kernel needs."""
+    try:
+        import pymeshlab
+    except ImportError:
+        raise KernelError("the repair kernel needs pymeshlab, which is not installed",
+                          hint=INSTALL_HINT) from None
+    return pymeshlab
 
 
 def faces_on_nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
@@ -119,6 +132,8 @@ def repair(ctx, mesh, *, merge_tolerance_mm):
     (``fill_holes`` closes it). Every count it fixes is in the step report
     (``before`` and ``after``), so a paper can state what was changed. Per-vertex
     fields do not survive (vertices are renumbered); run it before kernels that add fields.
+
+    Needs pymeshlab, an optional dependency: ``pip install 'cartpipe[repair]'``.
     """
     before = diagnose(mesh.vertices, mesh.faces)
     vertices, faces = repair_mesh(mesh.vertices, mesh.faces, merge_tolerance_mm)

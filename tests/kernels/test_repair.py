@@ -50,3 +50,13 @@ def test_repair_keeps_the_majority_orientation_of_an_open_patch():
 def test_repair_of_only_degenerate_faces_is_refused(ctx):
     with pytest.raises(KernelError, match="no faces left"):
         repair(ctx, Mesh.from_arrays(np.array([[0., 0, 0], [1, 0, 0], [2, 0, 0]]), [[0, 1, 2]]), merge_tolerance_mm=1e-6)
+
+
+def test_without_pymeshlab_the_error_says_how_to_install_it(ctx, monkeypatch, cli):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pymeshlab", None)  # `import pymeshlab` now raises ImportError
+    with pytest.raises(KernelError, match=r"needs pymeshlab, which is not installed.*pip install 'cartpipe\[repair\]'"):
+        repair.kernel_spec.func(ctx, icosphere_mesh(), merge_tolerance_mm=1e-6)
+    documented = cli("kernels", "repair")
+    assert documented.returncode == 0 and "pip install 'cartpipe[repair]'" in documented.stdout
