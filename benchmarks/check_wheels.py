@@ -56,17 +56,23 @@ def platforms(glibc: str) -> dict:
 
 
 def requirements() -> dict:
-    """Requirement string -> group (``runtime`` or the extra's name), from pyproject.toml."""
+    """Requirement (without its environment marker) -> (group, marker), from pyproject.toml.
+
+    The group is ``runtime`` or the extra's name. Markers are shown, not evaluated: pip
+    evaluates them for the running interpreter, not for ``--platform``/``--python-version``.
+    """
     try:
         import tomllib
     except ImportError:  # Python 3.10
         import tomli as tomllib
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-    found = {req: "runtime" for req in project["dependencies"]}
-    for extra, reqs in project.get("optional-dependencies", {}).items():
+    groups = [("runtime", project["dependencies"])] + list(project.get("optional-dependencies", {}).items())
+    found = {}
+    for group, reqs in groups:
         for req in reqs:
-            if not req.startswith("cartpipe"):
-                found.setdefault(req, extra)
+            requirement, _, marker = (part.strip() for part in req.partition(";"))
+            if not requirement.startswith("cartpipe"):
+                found.setdefault(requirement, (group, marker))
     return found
 
 
@@ -131,8 +137,8 @@ def main(argv=None) -> int:
     names = {name_of(r): r for r in reqs}
     print(f"Binary wheels on PyPI (CPython {PYTHONS[0]}-{PYTHONS[-1]}; Linux glibc <= {args.glibc}, "
           f"macOS 14 arm64, Windows x86_64): the CPython versions each requirement installs on.\n")
-    print("| requirement | group | " + " | ".join(targets) + " |")
-    print("|---|---|" + "---|" * len(targets))
+    print("| requirement | group | installed where | " + " | ".join(targets) + " |")
+    print("|---|---|---|" + "---|" * len(targets))
     raw = {}
     for name, requirement in names.items():
         cells = []
@@ -141,7 +147,8 @@ def main(argv=None) -> int:
             versions = sorted({found[(label, python)][name][0] for python in have})
             cells.append(version_span(have) + (f" ({', '.join(versions)})" if versions else ""))
             raw.setdefault(name, {})[label] = {python: found[(label, python)].get(name) for python in PYTHONS}
-        print(f"| `{requirement}` | {reqs[requirement]} | " + " | ".join(cells) + " |")
+        group, marker = reqs[requirement]
+        print(f"| `{requirement}` | {group} | {f'`{marker}`' if marker else 'everywhere'} | " + " | ".join(cells) + " |")
     if args.json:
         Path(args.json).write_text(json.dumps(raw, indent=2) + "\n")
     return 0

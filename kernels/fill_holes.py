@@ -18,13 +18,13 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import triangle
 import trimesh
 from scipy.sparse import coo_matrix, diags, identity
 from scipy.linalg import solve_triangular
 from scipy.sparse.linalg import spsolve
 
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.geometry.triangulate import triangulate
 from cartpipe.kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths
 from cartpipe.kernels._topology import directed_edges, edge_report
 from cartpipe.kernels.area import triangle_areas
@@ -484,11 +484,10 @@ def _quality_triangulation(polygon, max_area, min_angle_deg):
     # that Triangle stops even where the border makes the angle target unreachable.
     steiner = int(STEINER_PER_TRIANGLE * area / max_area) + k
     # 'Y': no Steiner points on the border, so the patch meets the mesh edge to edge.
-    result = triangle.triangulate({"vertices": polygon, "segments": segments},
-                                  f"pYQq{angle:.6f}a{max_area:.12f}S{steiner}")
-    if len(result["vertices"]) < k or not np.array_equal(result["vertices"][:k], polygon):
+    points, triangles = triangulate(polygon, segments, f"pYQq{angle:.6f}a{max_area:.12f}S{steiner}")
+    if len(points) < k or not np.array_equal(points[:k], polygon):
         return None
-    return result["vertices"][k:], result["triangles"]
+    return points[k:], triangles
 
 
 def _border_problem(polygon):

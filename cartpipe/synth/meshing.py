@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-import triangle
 import trimesh
 
 from cartpipe.errors import UserError
+from cartpipe.geometry.triangulate import triangulate
 from cartpipe.meshio import atomic_write
 from cartpipe.synth.geometry import EllipseDomain, domain_parameter_area, polar_coordinates, polar_quadrature
 
@@ -168,15 +168,14 @@ def triangulate_domain(domain, spacing: float, rng: np.random.Generator, holes=(
         index = start + np.arange(len(outline))
         segments.append(np.stack([index, np.roll(index, -1)], axis=1))
         start += len(outline)
-    pslg = {"vertices": np.concatenate(outlines + [interior]), "segments": np.concatenate(segments)}
-    if holes:
-        pslg["holes"] = np.array([hole.center for hole in holes])
+    points = np.concatenate(outlines + [interior])
+    hole_points = np.array([hole.center for hole in holes]) if holes else None
     # 'p': constrained by the outlines; 'Q': quiet; no quality switches, so Triangle adds no
     # Steiner points (outlines never cross) and every vertex is one of ours.
-    result = triangle.triangulate(pslg, "pQ")
-    if len(result["vertices"]) != len(pslg["vertices"]):
+    result_points, triangles = triangulate(points, np.concatenate(segments), "pQ", holes=hole_points)
+    if len(result_points) != len(points):
         raise RuntimeError("Triangle inserted points: the rim and hole outlines must not cross")
-    return result["vertices"], result["triangles"].astype(np.int64)
+    return result_points, triangles
 
 
 def _tangent_frame(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
