@@ -75,6 +75,13 @@ check(result.results["volume"] == volume and result.units["volume"] == "mm^3",
       f"cartpipe.run('volume', ...) returns the same volume ({result.results['volume']:.2f} mm^3)")
 check(result.meshes["closed"].is_watertight, "cartpipe.run's closed mesh is a watertight trimesh")
 
+# pymeshlab is the repair extra, not installed here: repair says how to install it.
+check("pip install 'cartpipe[repair]'" in run(cartpipe_command, "kernels", "repair"),
+      "`cartpipe kernels repair` says how to install pymeshlab")
+cleaned = subprocess.run([cartpipe_command, "run", "clean", "demo/bone.ply"], capture_output=True, text=True, cwd=here)
+check(cleaned.returncode == 2 and "needs pymeshlab" in cleaned.stderr and "cartpipe[repair]" in cleaned.stderr,
+      "without pymeshlab, the clean pipeline exits 2 saying how to install it")
+
 missing = subprocess.run([cartpipe_command, "run", "volume", "nowhere"], capture_output=True, text=True, cwd=here)
 check(missing.returncode == 2 and missing.stderr.startswith("cartpipe: error:"), "a bad input exits 2 with one line")
 check(sorted(os.listdir(here)) == ["demo"], "nothing but the specimen was written to the working folder")
