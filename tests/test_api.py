@@ -173,3 +173,27 @@ def test_readme_example(tmp_path, monkeypatch):
     runner.run(test, out=output.append)
     assert runner.failures == 0, "".join(output)
     assert runner.tries >= 10
+
+
+def test_run_on_a_real_hip(real_data):
+    """The API's volume of a real closed cartilage solid, against manifold3d's own volume of the file."""
+    from tests.test_cli import manifold_volume_area
+
+    path = real_data / "hip-libhip-m3" / "m3_cg_jnt_rhip_fc_wo_gap.stl"
+    result = cartpipe.run("solid-volume", cartilage=path)
+    volume, area = manifold_volume_area(path)
+    assert result.results["volume"] == pytest.approx(volume, rel=1e-9)
+    assert result.results["area"] == pytest.approx(area, rel=1e-9)
+    assert result.meshes["cartilage"].is_watertight
+
+
+def test_units_param_on_the_real_knee_in_metres(real_data):
+    knee = real_data / "knee-lenhart2015"
+    values = {"cartilage": knee / "lenhart2015-R-tibia-cartilage.stl",
+              "bone": knee / "lenhart2015-R-tibia-subchondral-bone.stl"}
+    with pytest.raises(UserError, match="units"):  # metres read as mm: load refuses, naming the units param
+        cartpipe.run("thickness-multipart", **values)
+    result = cartpipe.run("thickness-multipart", **values, units="m")
+    assert result.document["params"]["units"] == "m"
+    assert 0.5 < result.results["thickness_mean"] < 3.0  # mm: articular cartilage of the tibial plateau
+    assert result.units["thickness_mean"] == "mm"
