@@ -113,7 +113,7 @@ def _valid_text(text: str) -> str:
         return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
-def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, quiet=False):
+def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, quiet=False, meshes=None):
     """Check and run a pipeline on bound input files.
 
     Parameters
@@ -128,6 +128,8 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
         Where ``results.json`` and saved meshes go; written only if the run succeeds.
     quiet : bool
         No progress lines on stderr.
+    meshes : dict, optional
+        Filled with the last mesh each label had (every mesh a step pushed), for the Python API.
 
     Returns
     -------
@@ -173,7 +175,8 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
                                   step=step.title)
         folder.prepare()
     try:
-        document = _jsonable(_execute(pipeline, result, inputs, folder and folder.staging, out_dir, quiet))
+        document = _jsonable(_execute(pipeline, result, inputs, folder and folder.staging, out_dir, quiet,
+                                            {} if meshes is None else meshes))
         if folder is not None:
             folder.publish(document)
         return document
@@ -189,7 +192,7 @@ def planned_outputs(result) -> list:
             if param.writes and isinstance(resolved.params.get(param.name), str)]
 
 
-def _execute(pipeline, result, inputs, staging, out_dir, quiet):
+def _execute(pipeline, result, inputs, staging, out_dir, quiet, meshes):
     stack = Stack()
     pushed = {}
     step_records = []
@@ -221,6 +224,7 @@ def _execute(pipeline, result, inputs, staging, out_dir, quiet):
         seconds = time.perf_counter() - t0
         process_peak_mb = max(process_peak_mb, memory.peak_mb)
         scalars = [v for v in produced if isinstance(v, Scalar)]
+        meshes.update((m.label, m) for m in produced if isinstance(m, Mesh))
         for scalar in scalars:
             pushed[scalar.name] = scalar
         warnings += [f"{step.title}: {w}" for w in ctx.warnings]
