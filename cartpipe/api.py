@@ -306,7 +306,8 @@ def batch(pipeline, specimens, /, *, out=None, jobs=None, resume=False, kernels=
     batch_command.configure_parser(parser)
     args = parser.parse_args(argv)
     with contextlib.ExitStack() as stack:
-        if not progress:
+        if not progress:  # the progress lines and the CLI's summary table; `.summary` holds the latter
             stack.enter_context(contextlib.redirect_stderr(io.StringIO()))
+            stack.enter_context(contextlib.redirect_stdout(io.StringIO()))
         batch_command.run(args)
     return BatchResult(out, keep_alive)

@@ -230,9 +230,11 @@ def test_the_knee_thickness_files_open_in_plyfile_and_vtk_with_the_thickness_fie
     results = json.loads(completed.stdout)["results"]
     ply = plyfile.PlyData.read(str(out / "bone_thickness.ply"))
     thickness = np.asarray(ply["vertex"].data["thickness"])
-    # The statistics recomputed from the file alone: the unweighted mean and the ray count.
+    # The statistics recomputed from the file alone: the unweighted mean and the hit count.
     assert np.nanmean(thickness) == pytest.approx(results["thickness_mean"]["value"], rel=1e-12)
-    assert thickness.size == results["thickness_rays"]["value"]
+    # Rays are cast from the bone under the cartilage footprint only; the rest of the bone is NaN.
+    rays, misses = results["thickness_rays"]["value"], results["thickness_miss_fraction"]["value"]
+    assert np.isfinite(thickness).sum() == round(rays * (1 - misses / 100)) <= thickness.size
     from_ply = read_with_vtk(vtkPLYReader, out / "bone_thickness.ply")
     assert from_ply.GetNumberOfPoints() == thickness.size and from_ply.GetNumberOfCells() == len(ply["face"].data)
     from_vtp = read_with_vtk(vtkXMLPolyDataReader, out / "bone_thickness.vtp")
