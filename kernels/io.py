@@ -7,12 +7,19 @@ from pathlib import Path
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.kernels._boundary import edge_connected_face_labels
+from cartpipe.kernels.area import triangle_areas
 from cartpipe.meshio import read_mesh, write_mesh
 from cartpipe.values import Mesh
 
-SCALE_TO_MM = {"mm": 1.0, "m": 1000.0}
+SCALE_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 # A joint surface in mm spans tens of mm; the same surface in metres spans hundredths.
 METRE_SUSPICION_EXTENT = 1.0
+# Human joint surfaces span 20-100 mm: 10 mm catches every such surface exported in cm
+# (2-10 units); a smaller specimen (a small animal) lowers min_extent_mm.
+MIN_EXTENT_MM = 10.0
+# No joint surface spans 2 m: a file that would is in a smaller unit than declared.
+MAX_EXTENT_MM = 2000.0
 # A tetrahedron is the smallest closed surface; fewer faces cannot be a scan of a joint.
 MIN_SURFACE_FACES = 4
 
@@ -22,38 +29,98 @@ MIN_SURFACE_FACES = 4
     pushes=[Output("mesh", description="the mesh, in mm")],
     params=[
         Param("path", "path", description="mesh file (.ply, .stl, .obj, .off, .iv); usually ${input_name}"),
-        Param("units", str, "mm", description="units of the file; m is scaled to mm", choices=("mm", "m")),
+        Param("units", str, "mm", description="units of the file; cm and m are scaled to mm",
+              choices=("mm", "cm", "m")),
         Param("label", str, "", description="label of the mesh (default: the input name, else the file name)"),
+        Param("min_extent_mm", float, MIN_EXTENT_MM, unit="mm", min=0.0,
+              description="the measured surface (largest piece) must span at least this; smaller means the "
+                          "units are wrong (human joints span 20-100 mm; lower it for small specimens)"),
     ],
 )
-def load(ctx, *, path, units, label):
+def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
     """Read a mesh file and push it, scaled to millimetres.
 
-    A file whose bounding box is smaller than 1 unit in every direction is taken
-    to be in metres and refused unless ``units: m`` is given: a knee in metres read
-    as mm would give areas a million times too small, silently. A file with fewer
-    than 4 triangles is refused: it cannot be a scanned surface.
+    The units are judged on the surface that will be measured: the bounding box of
+    the largest edge-connected piece (by area), so that a stray vertex or a speck of
+    debris far away (which ``largest_component`` / ``drop_debris`` drop later) cannot
+    make a file in metres look like millimetres. Unreferenced vertices are ignored.
+    A piece spanning less than 1 unit read as mm is taken to be in metres and
+    refused unless ``units: m`` is given (a knee in metres read as mm gives areas a
+    million times too small, silently); one spanning less than ``min_extent_mm``
+    (10 mm: a joint exported in cm) is refused unless ``units: cm`` is given or the
+    bound is lowered for a small specimen; one that would span more than 2 m is
+    refused (declared units too large). A file with fewer than 4 triangles is
+    refused: it cannot be a scanned surface.
     """
     vertices, faces = read_mesh(path)
     if len(faces) < MIN_SURFACE_FACES:
         raise KernelError(f"{path}: the mesh has only {len(faces)} triangle{'s' if len(faces) > 1 else ''}; "
                           f"a scanned surface has at least {MIN_SURFACE_FACES}",
                           hint="check that the file is the full export, not a fragment or a placeholder")
-    extent = float(np.ptp(vertices, axis=0).max())
+    extent = measured_extent(vertices, faces)
+    extent_mm = extent * SCALE_TO_MM[units]
+    pieces = "" if extent == float(np.ptp(vertices[np.unique(faces)], axis=0).max()) else \
+        " (its largest pieces; stray vertices and small pieces are not counted)"
     if units == "mm" and extent < METRE_SUSPICION_EXTENT:
         raise KernelError(
-            f"{path}: the mesh spans only {extent:.4g} units; it looks like it is in metres",
+            f"{path}: the surface spans only {extent:.4g} units{pieces}; it looks like it is in metres",
             hint="set `units: m` on this load step (or --set units=m if the pipeline has a units param)",
         )
-    if units == "m" and extent * SCALE_TO_MM["m"] > 2000:
-        raise KernelError(f"{path}: with units: m the mesh would span {extent:.4g} m; it is probably in mm already",
-                          hint="use `units: mm`")
+    if extent_mm < min_extent_mm:
+        raise KernelError(
+            f"{path}: with units: {units} the surface spans only {extent_mm:.4g} mm{pieces}, less than a "
+            f"joint surface (min_extent_mm = {min_extent_mm:g}); it looks like it is in "
+            f"{'centimetres' if units == 'mm' else 'smaller units than declared'}",
+            hint="set the file's units (--set units=cm, or units: cm on the load step); for a specimen this "
+                 "small, lower min_extent_mm on the load step")
+    if extent_mm > MAX_EXTENT_MM:
+        raise KernelError(f"{path}: with units: {units} the surface would span {extent_mm / 1000:.4g} m; "
+                          + ("it is probably in mm already" if units != "mm" else "no joint surface is that large"),
+                          hint="use `units: mm`" if units != "mm" else "check the file's units and scale")
     vertices = vertices * SCALE_TO_MM[units]
     name = label or Path(path).stem
     ctx.note(path=str(path), vertices=len(vertices), faces=len(faces), units=units,
-             scaled_by=SCALE_TO_MM[units], extent_mm=round(extent * SCALE_TO_MM[units], 6))
+             scaled_by=SCALE_TO_MM[units], extent_mm=round(extent_mm, 6))
     step = f"load {path} ({units}" + (", scaled to mm)" if units != "mm" else ")")
     return Mesh.from_arrays(vertices, faces, label=name, history=(step,))
+
+
+def measured_extent(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Largest bounding-box side of the largest pieces of a mesh that hold half its area.
+
+    Pieces are edge-connected, taken largest (by area) first: usually the first alone
+    is the surface, and a stray vertex or speck of debris far away does not count. An
+    unmerged export (every triangle a piece of its own) counts half its triangles,
+    so it is still judged on its full size.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+        At least one face; unreferenced vertices do not count.
+
+    Returns
+    -------
+    float
+        In the file's units.
+
+    Examples
+    --------
+    A unit triangle and a speck 1000 units away: the speck does not count.
+
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1000, 0, 0], [1000.1, 0, 0], [1000, 0.1, 0]])
+    >>> measured_extent(v, np.array([[0, 1, 2], [3, 4, 5]]))
+    1.0
+    """
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    labels = edge_connected_face_labels(faces)
+    area = np.bincount(labels, weights=triangle_areas(vertices, faces))
+    by_area = np.argsort(-area, kind="stable")
+    needed = int(np.searchsorted(np.cumsum(area[by_area]), 0.5 * area.sum())) + 1
+    counted = np.zeros(len(area), dtype=bool)
+    counted[by_area[:needed]] = True
+    used = np.unique(faces[counted[labels]])
+    return float(np.ptp(vertices[used], axis=0).max())
 
 
 @kernel(

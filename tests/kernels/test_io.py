@@ -5,7 +5,7 @@ import trimesh
 from cartpipe.context import KernelContext
 from cartpipe.errors import KernelError, UserError
 from cartpipe.kernels.io import load, save
-from tests.conftest import icosphere_mesh
+from tests.conftest import grid_patch, icosphere_mesh
 
 
 def sphere_file(tmp_path, radius=10.0, name="bone.stl"):
@@ -46,3 +46,44 @@ def test_save_stages_inside_out_and_refuses_escapes(tmp_path):
 def test_save_without_out_is_skipped_and_said(ctx):
     save(ctx, icosphere_mesh(subdivisions=1), path="x.ply")
     assert ctx.report == {"saved": None}
+
+
+def _layer_file(tmp_path, name, scale, far_piece=None):
+    """A 40 mm x 30 mm curved patch written at ``scale`` file units per mm, plus an optional far piece."""
+    patch = grid_patch(n=20, size=40.0)
+    vertices = patch.vertices * [1.0, 0.75, 1.0]
+    vertices[:, 2] = 0.01 * vertices[:, 0] ** 2
+    faces = patch.faces
+    if far_piece == "vertex":
+        vertices = np.vstack([vertices, [1000.0, 0, 0]])
+    elif far_piece == "speck":
+        faces = np.vstack([faces, len(vertices) + np.array([[0, 1, 2]])])
+        vertices = np.vstack([vertices, [[1000.0, 0, 0], [1001, 0, 0], [1000, 1, 0]]])
+    path = tmp_path / name
+    trimesh.Trimesh(vertices * scale, faces, process=False).export(path)
+    return path
+
+
+@pytest.mark.parametrize("far_piece", ["vertex", "speck"])
+def test_units_are_judged_on_the_measured_surface_not_on_a_stray_vertex_or_speck(ctx, tmp_path, far_piece):
+    # A metre-scale file with one stray vertex or a speck 1 m away: its full extent (1 unit)
+    # looks like mm, the surface itself spans 0.04 units and is in metres.
+    path = _layer_file(tmp_path, f"m_{far_piece}.ply", 1e-3, far_piece)
+    with pytest.raises(KernelError, match="looks like it is in metres") as refused:
+        load(ctx, path=str(path), units="mm", label="")
+    assert far_piece == "vertex" or "largest pieces" in str(refused.value)
+    mesh = load(ctx, path=str(path), units="m", label="")
+    assert ctx.report["extent_mm"] == pytest.approx(40.0, rel=1e-6)
+    assert mesh.vertices[:len(mesh.vertices) - (1 if far_piece == "vertex" else 3)].max() <= 40.0 + 1e-9
+
+
+def test_centimetre_files_are_refused_as_mm_and_scaled_with_units_cm(ctx, tmp_path):
+    path = _layer_file(tmp_path, "cm.ply", 0.1)
+    with pytest.raises(KernelError, match="centimetres") as refused:
+        load(ctx, path=str(path), units="mm", label="")
+    assert "units=cm" in str(refused.value) and "min_extent_mm" in str(refused.value)
+    mesh = load(ctx, path=str(path), units="cm", label="")
+    assert np.ptp(mesh.vertices, axis=0).max() == pytest.approx(40.0, rel=1e-9)
+    # A small specimen (4 mm across) is accepted once the user lowers the declared bound.
+    small = load(ctx, path=str(path), units="mm", label="", min_extent_mm=1.0)
+    assert np.ptp(small.vertices, axis=0).max() == pytest.approx(4.0, rel=1e-9)
