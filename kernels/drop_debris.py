@@ -1,0 +1,61 @@
+"""``drop_debris``: keep every substantial part of a scan, drop loose fragments by size."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.kernels._boundary import edge_connected_face_labels
+from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.largest_component import components_joined_by_coincident_vertices
+
+# A tibial plateau is about half the tibial cartilage; scanner debris and the synthetic
+# fragments (0.6-2 mm across) hold well under 2 % of a joint surface's area.
+MIN_PART_FRACTION = 0.05
+
+
+@kernel(
+    "drop_debris",
+    pops=[Input("mesh")],
+    pushes=[Output("mesh", like="mesh")],
+    params=[
+        Param("min_part_fraction", float, MIN_PART_FRACTION, min=0.0, max=1.0,
+              description="edge-connected pieces with less than this share of the largest piece's area are "
+                          "debris (1: keep the largest piece only)"),
+    ],
+)
+def drop_debris(ctx, mesh, *, min_part_fraction):
+    """Keep the parts of a scan (e.g. both tibial plateaus) and drop loose fragments by size.
+
+    Like ``largest_component``, pieces are edge-connected (a piece touching the surface at
+    one vertex is a piece of its own); unlike it, every piece holding at least
+    ``min_part_fraction`` (5 %) of the largest piece's area is kept, so a cartilage in
+    several substantial parts keeps all of them (``pair_parts`` then pairs each with the
+    bone part under it). The step report lists the parts kept (faces, area) and what was
+    dropped. If most faces would be dropped and the pieces touch through duplicate
+    vertices (an unmerged export), the mesh is refused: run ``repair`` first.
+    """
+    labels = edge_connected_face_labels(np.ascontiguousarray(mesh.faces, dtype=np.int64))
+    area = np.bincount(labels, weights=triangle_areas(mesh.vertices, mesh.faces))
+    kept_parts = np.flatnonzero(area >= min_part_fraction * area.max())
+    keep = np.isin(labels, kept_parts)
+    dropped_faces = int(mesh.n_faces - keep.sum())
+    if dropped_faces > mesh.n_faces / 2:
+        coincident = components_joined_by_coincident_vertices(mesh.vertices, mesh.faces)
+        if coincident:
+            raise KernelError(
+                f"mesh {mesh.label!r} falls apart into {len(area)} pieces that touch through {coincident} "
+                f"duplicate vertices (an unmerged export: faces do not share their corners); dropping debris "
+                f"would keep {int(keep.sum())} of {mesh.n_faces} faces",
+                hint="add a `repair` step before drop_debris (it merges duplicate vertices)")
+    counts = np.bincount(labels)
+    ctx.note(parts_kept=[{"faces": int(counts[p]), "area_mm2": float(area[p])} for p in kept_parts],
+             pieces_dropped=int(len(area) - len(kept_parts)), faces_dropped=dropped_faces,
+             area_dropped_mm2=float(area.sum() - area[kept_parts].sum()))
+    if len(kept_parts) > 1:
+        ctx.log(f"{mesh.label}: kept {len(kept_parts)} parts of " + ", ".join(
+            f"{area[p]:.4g}" for p in kept_parts) + " mm^2")
+    if dropped_faces:
+        ctx.log(f"{mesh.label}: dropped {len(area) - len(kept_parts)} pieces of debris ({dropped_faces} faces)")
+        return mesh.submesh(keep, step="drop_debris")
+    return mesh
