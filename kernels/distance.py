@@ -7,13 +7,27 @@ import time
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.geometry.layer_side import minority_side_share
 from cartpipe.kernels._closest_point import ClosestPoints, TriangleMeshIndex
 from cartpipe.kernels._topology import boundary_vertex_mask, edge_report
+from cartpipe.kernels.area import triangle_areas
 
 FIELDS = ("distance", "closest_point", "closest_face", "nearest_vertex", "closest_on_boundary")
 METHODS = ("exact", "paper")
 # Barycentric tolerance for "the closest point lies on a boundary edge or vertex".
 BOUNDARY_TOLERANCE = 1e-9
+# Two surfaces are the same surface when this share of each one's vertices lies on the
+# other (within COINCIDENT_RELATIVE of the mesh size): touching cartilages in contact share
+# a quarter of their vertices at most (the libhip hips without gap: 27 % within 0.1 mm).
+IDENTICAL_SHARE = 0.9
+COINCIDENT_RELATIVE = 1e-9
+# A clean layer has no vertex behind the other surface. Measured, share of the cartilage's
+# area behind the bone: synthetic layers with 0.03 mm noise, flaps and overhang 0-0.1 %;
+# the Lenhart knee (a model with local crossings up to 1 mm deep) 1.3 % (patella), 1.8 %
+# (femur), 4.1 % (tibia on its bone patches), 5.5 % (tibia on the whole tibia); cartilage
+# pushed 1.5 mm into the bone 36-49 %.
+MAX_BEHIND_FRACTION = 0.1
+PAIR_FIELD = "pair"
 
 
 def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPoints:
@@ -86,22 +100,53 @@ def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=
     return (edge_on_boundary & opposite).any(axis=1) | (corner_on_boundary & at_corner).any(axis=1)
 
 
-def _distance_fields(points, mesh, method):
-    """The per-vertex fields for ``points`` measured against ``mesh``, plus report facts."""
-    started = time.perf_counter()
+def _closest_fields(points, mesh, method):
     found = TriangleMeshIndex(mesh.vertices, mesh.faces).closest_points(points, method)
-    fields = {
+    return {
         "distance": found.distance,
         "closest_point": found.point,
         "closest_face": found.face,
         "nearest_vertex": found.nearest_vertex,
         "closest_on_boundary": closest_on_boundary(mesh.faces, mesh.n_vertices, found.face, found.barycentric),
     }
+
+
+def _pairwise_closest_fields(points, point_pair, mesh, method):
+    """The fields of each pair's points measured against the same pair of ``mesh`` only.
+
+    Faces and vertices are indexed in the whole ``mesh``; every pair is a union of whole
+    parts, so its border is the whole mesh's border there.
+    """
+    fields = {name: None for name in FIELDS}
+    for pair in np.unique(point_pair):
+        which = point_pair == pair
+        part, vertex_index = mesh.submesh(mesh.face_fields[PAIR_FIELD] == pair, return_vertex_index=True)
+        found = _closest_fields(points[which], part, method)
+        found["closest_face"] = np.flatnonzero(mesh.face_fields[PAIR_FIELD] == pair)[found["closest_face"]]
+        found["nearest_vertex"] = vertex_index[found["nearest_vertex"]]
+        for name, values in found.items():
+            if fields[name] is None:
+                fields[name] = np.zeros((len(points),) + values.shape[1:], dtype=values.dtype)
+            fields[name][which] = values
+    return fields
+
+
+def _measured_pairwise(surface, reference):
+    """Whether both meshes carry ``pair_parts``' labels and hold more than one pair."""
+    return (all(PAIR_FIELD in m.vertex_fields and PAIR_FIELD in m.face_fields for m in (surface, reference))
+            and len(np.unique(reference.face_fields[PAIR_FIELD])) > 1)
+
+
+def _distance_fields(points, mesh, method, point_pair=None):
+    """The per-vertex fields for ``points`` measured against ``mesh``, plus report facts."""
+    started = time.perf_counter()
+    fields = (_closest_fields(points, mesh, method) if point_pair is None
+              else _pairwise_closest_fields(points, point_pair, mesh, method))
     facts = {
         "to": mesh.label,
         "vertices": int(len(points)),
-        "distance_max_mm": float(found.distance.max()),
-        "distance_mean_mm": float(found.distance.mean()),
+        "distance_max_mm": float(fields["distance"].max()),
+        "distance_mean_mm": float(fields["distance"].mean()),
         "vertices_closest_on_boundary": int(fields["closest_on_boundary"].sum()),
     }
     facts["seconds"] = round(time.perf_counter() - started, 3)
@@ -127,9 +172,12 @@ def _distance_fields(points, mesh, method):
         Param("both", bool, True,
               description="also measure the reference's vertices against the surface; false: only "
                           "the surface's vertices, the reference comes back unchanged"),
+        Param("max_behind_fraction", float, MAX_BEHIND_FRACTION, min=0.0, max=0.5,
+              description="largest share of the surface's area lying behind the reference (interpenetrating "
+                          "surfaces) before the run stops; 0.5: no check (e.g. surfaces in contact)"),
     ],
 )
-def distance(ctx, surface, reference, *, method, both):
+def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_BEHIND_FRACTION):
     """Distance from every vertex of each mesh to the other mesh, as per-vertex fields.
 
     For every vertex of ``surface`` (and, with ``both``, of ``reference``) this finds
@@ -152,6 +200,19 @@ def distance(ctx, surface, reference, *, method, both):
     the paper method is wrong on the synthetic specimens (0.6 to 1.4 % of the vertices,
     by up to 0.02 mm).
 
+    When both meshes carry the ``pair`` fields of ``pair_parts`` (several parts paired,
+    e.g. two tibial plateaus over their bone patches), each vertex is measured against
+    its own pair's part of the other mesh only.
+
+    Two checks stop the run (exit 2) where the distances would give plausible-looking
+    garbage downstream: the same surface given as both inputs (90 % of each one's
+    vertices on the other), and interpenetrating surfaces: more than
+    ``max_behind_fraction`` (10 %) of either surface's area lying on the other side of
+    its partner than the rest (cartilage pushed into the bone), judged for the surface's
+    vertices whose closest point is inside the reference, not on its border. The report
+    gives the share behind for each direction (the reference's is noisier: bone facing a
+    tissue flap lies behind it).
+
     Both meshes are pushed back in the order they were popped (surface, then reference).
     """
     for mesh in (surface, reference):
@@ -159,9 +220,13 @@ def distance(ctx, surface, reference, *, method, both):
             raise KernelError(f"mesh {mesh.label!r} has no faces: there is nothing to measure against",
                               hint="check the input file and the steps before distance")
     report = []
+    pairwise = _measured_pairwise(surface, reference)
 
     def measure(measured, other):
-        fields, facts = _distance_fields(measured.vertices, other, method)
+        point_pair = measured.vertex_fields[PAIR_FIELD] if pairwise else None
+        fields, facts = _distance_fields(measured.vertices, other, method, point_pair)
+        facts["coincident_share"] = _coincident_share(fields["distance"], measured, other)
+        facts["behind_share"] = _behind_share(measured, other, fields)
         report.append({"from": measured.label, **facts})
         ctx.log(f"{measured.describe()} to {other.label}: max {facts['distance_max_mm']:.3f} mm "
                 f"({facts['seconds']:.2f} s)")
@@ -169,5 +234,42 @@ def distance(ctx, surface, reference, *, method, both):
 
     measured_surface = measure(surface, reference)
     measured_reference = measure(reference, surface) if both else reference
-    ctx.note(method=method, directions=report)
+    ctx.note(method=method, pairwise=pairwise, directions=report)
+    _refuse_identical(surface, reference, report)
+    _refuse_interpenetrating(surface, reference, report, max_behind_fraction)
     return measured_surface, measured_reference
+
+
+def _coincident_share(distances, measured, other):
+    size = max(float(np.ptp(measured.vertices, axis=0).max()), float(np.ptp(other.vertices, axis=0).max()))
+    return float(np.mean(distances <= COINCIDENT_RELATIVE * size))
+
+
+def _behind_share(measured, other, fields):
+    """Share of ``measured``'s area behind ``other`` (:func:`minority_side_share`)."""
+    vertex_area = np.bincount(measured.faces.ravel(), minlength=measured.n_vertices,
+                              weights=np.repeat(triangle_areas(measured.vertices, measured.faces) / 3.0, 3))
+    a, b, c = (other.vertices[other.faces[fields["closest_face"], i]] for i in range(3))
+    inside = ~fields["closest_on_boundary"] & (fields["distance"] > 0)
+    return minority_side_share(measured.vertices, vertex_area, fields["closest_point"], np.cross(b - a, c - a),
+                               inside)
+
+
+def _refuse_identical(surface, reference, report):
+    if all(d["coincident_share"] >= IDENTICAL_SHARE for d in report):
+        shares = " and ".join(f"{100 * d['coincident_share']:.0f} % of {d['from']}'s vertices" for d in report)
+        raise KernelError(f"{surface.label} and {reference.label} are the same surface: {shares} lie on the "
+                          "other one, so there is no layer between them to measure",
+                          hint=f"check the file given as {reference.label}: it should be the other surface "
+                               f"(e.g. the bone under the cartilage), not a copy of {surface.label}")
+
+
+def _refuse_interpenetrating(surface, reference, report, max_behind_fraction):
+    share = report[0]["behind_share"]
+    if max_behind_fraction < 0.5 and share > max_behind_fraction:
+        raise KernelError(
+            f"{surface.label} and {reference.label} interpenetrate: {100 * share:.0f} % of "
+            f"{surface.label}'s area lies behind {reference.label} (on the other side of it than the rest, "
+            f"max_behind_fraction = {100 * max_behind_fraction:g} %); a layer's two surfaces do not cross",
+            hint="check the registration of the two scans (one is shifted into the other) and that the files "
+                 "are this specimen's cartilage and bone; set max_behind_fraction: 0.5 on the distance step to measure anyway")

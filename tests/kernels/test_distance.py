@@ -279,3 +279,61 @@ def test_patellar_cartilage_over_bone_on_real_data(real_data, ctx):
     sample = np.random.default_rng(0).choice(cartilage.n_vertices, 200, replace=False)
     brute = brute_force_distance(cartilage.vertices[sample], meshes[1].vertices, meshes[1].faces)
     assert_exact(thickness[sample], brute, meshes[1].vertices)
+
+
+# plausibility: identical and interpenetrating inputs ----------------------------------------
+def test_the_same_surface_given_as_both_inputs_is_named(ctx, layer):
+    cartilage, _ = layer
+    copy = cartilage.replace(label="bone")
+    with pytest.raises(KernelError, match="cartilage and bone are the same surface: 100 % of cartilage's "
+                                          "vertices and 100 % of bone's vertices"):
+        distance(ctx, cartilage, copy, method="exact", both=True)
+    with pytest.raises(KernelError, match="same surface"):
+        distance(ctx, cartilage, copy, method="exact", both=False)
+
+
+def test_cartilage_pushed_into_the_bone_is_named_interpenetrating(ctx, layer):
+    cartilage, bone = layer
+    # The layer (noise 0.03 mm, holes, overhang) is accepted: nothing lies behind.
+    distance(ctx, cartilage, bone, method="exact", both=True)
+    assert ctx.report["directions"][0]["behind_share"] < 0.01
+    normals = trimesh.Trimesh(cartilage.vertices, cartilage.faces, process=False).vertex_normals
+    pushed = Mesh.from_arrays(cartilage.vertices - 1.5 * normals, cartilage.faces, label="cartilage")
+    with pytest.raises(KernelError, match=r"cartilage and bone interpenetrate: \d+ % of cartilage's area lies "
+                                          r"behind bone") as refused:
+        distance(ctx, pushed, bone, method="exact", both=True)
+    share = float(str(refused.value).split("interpenetrate: ")[1].split(" %")[0])
+    assert 20 <= share <= 50
+    # Surfaces in contact may cross: the check is a declared bound.
+    distance(ctx, pushed, bone, method="exact", both=True, max_behind_fraction=0.5)
+
+
+def test_paired_parts_are_measured_against_their_own_partner_only(ctx):
+    # Two plateaus 2 mm over two bone patches; plateau 0's inner rim is nearer to patch 1's
+    # raised edge than to its own patch, so whole-mesh distances would cross pairs.
+    def patch(x, z, pair):
+        p = grid_patch(n=10, size=10.0, z=z)
+        return p.vertices + [x, 0, 0], p.faces, np.full(p.n_vertices, pair), np.full(p.n_faces, pair)
+
+    def joined(parts, label):
+        vertices, faces, vpair, fpair, offset = [], [], [], [], 0
+        for v, f, vp, fp in parts:
+            vertices.append(v), faces.append(f + offset), vpair.append(vp), fpair.append(fp)
+            offset += len(v)
+        return Mesh.from_arrays(np.vstack(vertices), np.vstack(faces), label=label,
+                                vertex_fields={"pair": np.concatenate(vpair)},
+                                face_fields={"pair": np.concatenate(fpair)})
+
+    cartilage = joined([patch(0.0, 2.0, 0), patch(10.5, 2.0, 1)], "cartilage")
+    bone = joined([patch(0.0, 0.0, 0), patch(10.5, 1.5, 1)], "bone")
+    out_c, out_b = distance(ctx, cartilage, bone, method="exact", both=True)
+    pair_c = cartilage.vertex_fields["pair"]
+    assert ctx.report["pairwise"] is True
+    assert np.allclose(out_c.vertex_fields["distance"][pair_c == 0], 2.0)
+    assert np.allclose(out_c.vertex_fields["distance"][pair_c == 1], 0.5)
+    assert (bone.face_fields["pair"][out_c.vertex_fields["closest_face"]] == pair_c).all()
+    assert (bone.vertex_fields["pair"][out_c.vertex_fields["nearest_vertex"]] == pair_c).all()
+    # without the pair fields plateau 0's rim finds patch 1
+    plain = [m.replace(vertex_fields={}, face_fields={}) for m in (cartilage, bone)]
+    whole, _ = distance(ctx, *plain, method="exact", both=True)
+    assert (whole.vertex_fields["distance"][pair_c == 0] < 1.9).any()
