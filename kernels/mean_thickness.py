@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import math
 
-from cartpipe import Input, KernelError, Output, Scalar, kernel
+from cartpipe import Input, KernelError, Output, Param, Scalar, kernel
+
+# Anatomical sizes (human joints): cartilage is 0.5-7 mm thick (a mean under 0.01 mm or
+# over 10 mm is not a cartilage layer); a joint's cartilage covers 500-12000 mm^2 (the
+# femur's the most), so an area under 1 mm^2 or over 50000 mm^2 is the wrong units or
+# the wrong surface.
+MIN_AREA_MM2, MAX_AREA_MM2 = 1.0, 5.0e4
+MIN_MEAN_THICKNESS_MM, MAX_MEAN_THICKNESS_MM = 0.01, 10.0
 
 
 def mean_thickness_2v(volume: float, area_1: float, area_2: float) -> float:
@@ -47,8 +54,20 @@ def mean_thickness_2v(volume: float, area_1: float, area_2: float) -> float:
         Input("bone_area", kind=Scalar, keep=True, description="bone area before stitching"),
     ],
     pushes=[Output("mean_thickness", unit="mm", description="2 V / (A1 + A2)")],
+    params=[
+        Param("min_area_mm2", float, MIN_AREA_MM2, unit="mm^2", min=0.0,
+              description="smallest plausible cartilage (and bone) area as stitched"),
+        Param("max_area_mm2", float, MAX_AREA_MM2, unit="mm^2", min=0.0,
+              description="largest plausible cartilage (and bone) area as stitched"),
+        Param("min_mean_thickness_mm", float, MIN_MEAN_THICKNESS_MM, unit="mm", min=0.0,
+              description="thinnest plausible mean cartilage thickness"),
+        Param("max_mean_thickness_mm", float, MAX_MEAN_THICKNESS_MM, unit="mm", min=0.0,
+              description="thickest plausible mean cartilage thickness"),
+    ],
 )
-def mean_thickness(ctx, volume, cartilage_area, bone_area):
+def mean_thickness(ctx, volume, cartilage_area, bone_area, *, min_area_mm2=MIN_AREA_MM2,
+                   max_area_mm2=MAX_AREA_MM2, min_mean_thickness_mm=MIN_MEAN_THICKNESS_MM,
+                   max_mean_thickness_mm=MAX_MEAN_THICKNESS_MM):
     """Average cartilage thickness ``d = 2 V / (A1 + A2)`` (Grabner et al. 2007, Section 3.7).
 
     V is the volume of the closed surface made by ``stitch`` and A1, A2 the areas of
@@ -56,12 +75,38 @@ def mean_thickness(ctx, volume, cartilage_area, bone_area):
     ``cartilage_area`` and ``bone_area``). Valid when the layer is thin compared with
     the joint's radius of curvature. The three inputs stay on the stack (and in the
     results).
+
+    Results outside anatomical sizes stop the run (exit 2) with the figures: an area
+    under ``min_area_mm2`` (1 mm^2) or over ``max_area_mm2`` (50000 mm^2), a mean
+    thickness under ``min_mean_thickness_mm`` (0.01 mm) or over ``max_mean_thickness_mm``
+    (10 mm). Such numbers come from wrong units, the same surface given twice or a layer
+    trimmed away, not from a joint; a specimen outside these bounds (an animal, a phantom)
+    sets them on this step.
     """
     for scalar, unit in ((volume, "mm^3"), (cartilage_area, "mm^2"), (bone_area, "mm^2")):
         if scalar.unit != unit:
             raise KernelError(f"{scalar.name} is in {scalar.unit}, expected {unit}",
                               hint="feed mean_thickness the outputs of volume and stitch")
     try:
-        return mean_thickness_2v(volume.value, cartilage_area.value, bone_area.value)
+        thickness = mean_thickness_2v(volume.value, cartilage_area.value, bone_area.value)
     except ValueError as exc:
         raise KernelError(str(exc), hint="stitch pushes the two areas; check that neither surface is empty") from None
+    figures = (f"V = {volume.value:.4g} mm^3, A1 = {cartilage_area.value:.4g} mm^2, "
+               f"A2 = {bone_area.value:.4g} mm^2, 2V/(A1+A2) = {thickness:.4g} mm")
+    implausible = [f"{scalar.name} {scalar.value:.4g} mm^2 is {relation} {name} = {bound:g} mm^2"
+                   for scalar in (cartilage_area, bone_area)
+                   for relation, name, bound, out in (("below", "min_area_mm2", min_area_mm2, scalar.value < min_area_mm2),
+                                                      ("above", "max_area_mm2", max_area_mm2, scalar.value > max_area_mm2))
+                   if out]
+    if thickness < min_mean_thickness_mm:
+        implausible.append(f"the mean thickness {thickness:.4g} mm is below min_mean_thickness_mm = "
+                           f"{min_mean_thickness_mm:g} mm")
+    if thickness > max_mean_thickness_mm:
+        implausible.append(f"the mean thickness {thickness:.4g} mm is above max_mean_thickness_mm = "
+                           f"{max_mean_thickness_mm:g} mm")
+    if implausible:
+        raise KernelError(f"not an anatomical result: {'; '.join(implausible)} ({figures})",
+                          hint="check the units of the files (--set units=...), that cartilage and bone are two "
+                               "different surfaces of one specimen, and the trimming report; for a specimen "
+                               "outside these bounds, set them on the mean_thickness step")
+    return thickness

@@ -20,6 +20,8 @@ MIN_ORIENTATION_COSINE = 0.5
 # Separate pieces dropped before stitching are warned about when they hold more than this
 # share of the surface's area (below, specks that trimming cut off; the step report has them).
 DROPPED_PIECES_WARNING_FRACTION = 1e-3
+# Face field of pair_parts: which pair of parts a face belongs to.
+PAIR_FIELD = "pair"
 
 
 def recursive_stitch(points_p: np.ndarray, points_r: np.ndarray) -> np.ndarray:
@@ -395,7 +397,57 @@ def stitch(ctx, cartilage, bone):
 
     Also pushes the areas of the two surfaces as stitched: ``A1`` and ``A2`` of the
     mean thickness ``2V / (A1 + A2)`` (``mean_thickness``).
+
+    Surfaces in several pairs of parts (``pair_parts``: e.g. two tibial plateaus over
+    their bone patches) are stitched pair by pair: the closed surface is one closed piece
+    per pair, with a face field ``pair``; the areas pushed are the totals and the report
+    lists every pair's facts.
     """
+    if not _paired(cartilage, bone):
+        closed, cartilage, bone, facts = _stitch_pair(ctx, cartilage, bone)
+        ctx.note(**facts)
+        mesh = Mesh.from_arrays(closed.vertices, closed.faces, label="closed", face_fields={"part": closed.part},
+                                history=(f"stitch({cartilage.label}, {bone.label})",))
+        return mesh, _area(cartilage), _area(bone)
+    pairs = np.unique(np.r_[cartilage.face_fields[PAIR_FIELD], bone.face_fields[PAIR_FIELD]])
+    vertices, faces, part, pair_of_face, reports, areas, offset = [], [], [], [], [], [0.0, 0.0], 0
+    for pair in pairs:
+        sides = [mesh.submesh(mesh.face_fields[PAIR_FIELD] == pair, step=f"stitch: pair {pair + 1}")
+                 .replace(label=f"{mesh.label} of pair {pair + 1}") for mesh in (cartilage, bone)]
+        empty = [mesh.label for mesh in sides if mesh.n_faces == 0]
+        if empty:
+            raise KernelError(f"pair {pair + 1} of {len(pairs)}: nothing is left of {' and '.join(empty)} "
+                              f"after trimming, so this pair cannot be closed and measured",
+                              hint="see the trim_correspondence report for this pair; if the part does not "
+                                   "belong to the specimen, give the files without it")
+        closed, pair_cartilage, pair_bone, facts = _stitch_pair(ctx, *sides)
+        vertices.append(closed.vertices)
+        faces.append(closed.faces + offset)
+        offset += len(closed.vertices)
+        part.append(closed.part)
+        pair_of_face.append(np.full(len(closed.faces), pair, dtype=np.int64))
+        reports.append({"pair": int(pair), **facts})
+        areas[0] += _area(pair_cartilage)
+        areas[1] += _area(pair_bone)
+    ctx.note(pairs=reports)
+    mesh = Mesh.from_arrays(np.vstack(vertices), np.vstack(faces), label="closed",
+                            face_fields={"part": np.concatenate(part), PAIR_FIELD: np.concatenate(pair_of_face)},
+                            history=(f"stitch({cartilage.label}, {bone.label}), {len(pairs)} pairs",))
+    return mesh, areas[0], areas[1]
+
+
+def _paired(cartilage, bone):
+    """Whether both surfaces carry ``pair_parts``' labels with more than one pair."""
+    return (all(PAIR_FIELD in m.face_fields for m in (cartilage, bone))
+            and len(np.unique(np.r_[cartilage.face_fields[PAIR_FIELD], bone.face_fields[PAIR_FIELD]])) > 1)
+
+
+def _area(mesh):
+    return float(triangle_areas(mesh.vertices, mesh.faces).sum())
+
+
+def _stitch_pair(ctx, cartilage, bone):
+    """Stitch one cartilage surface and the bone under it; the closed surface, both as stitched, report facts."""
     (cartilage, cartilage_loop, cartilage_facts), (bone, bone_loop, bone_facts) = (
         _single_border(ctx, cartilage), _single_border(ctx, bone))
     try:
@@ -426,14 +478,9 @@ def stitch(ctx, cartilage, bone):
                                "trim_correspondence)")
     if genus != 0:
         ctx.warn(f"the stitched surface has genus {genus}, not 0 (a sphere-like closed surface)")
-    ctx.note(cartilage_border_vertices=len(cartilage_loop), bone_border_vertices=len(bone_loop),
-             strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus,
-             bone_flipped=closed.second_flipped,
-             **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
-             **{f"bone_{k}": v for k, v in bone_facts.items()})
-    mesh = Mesh.from_arrays(closed.vertices, closed.faces, label="closed",
-                            face_fields={"part": closed.part},
-                            history=(f"stitch({cartilage.label}, {bone.label})",))
-    cartilage_area = float(triangle_areas(cartilage.vertices, cartilage.faces).sum())
-    bone_area = float(triangle_areas(bone.vertices, bone.faces).sum())
-    return mesh, cartilage_area, bone_area
+    facts = dict(cartilage_border_vertices=len(cartilage_loop), bone_border_vertices=len(bone_loop),
+                 strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus,
+                 bone_flipped=closed.second_flipped,
+                 **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
+                 **{f"bone_{k}": v for k, v in bone_facts.items()})
+    return closed, cartilage, bone, facts

@@ -14,11 +14,12 @@ params:
   max_mm: {default: 10.0, description: "rays that hit farther than this count as misses"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - fill_holes
   - load: {path: "${bone}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area_added, holes_fallback: bone_holes_fallback}}
+  - pair_parts: {one_to_one: false}
   - distance
   - trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: "${wall_angle_deg}"}
   - thickness: {max_mm: "${max_mm}"}

@@ -15,11 +15,12 @@ params:
   distance_method: {default: exact, description: "exact point-to-triangle distances, or paper (nearest vertex + adjacent faces)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - fill_holes: {as: {holes_filled: cartilage_holes_filled, hole_area_added: cartilage_hole_area_added, holes_fallback: cartilage_holes_fallback}}
   - load: {path: "${bone}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area_added, holes_fallback: bone_holes_fallback}}
+  - pair_parts
   - distance: {method: "${distance_method}"}
   - trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: "${wall_angle_deg}"}
   - stitch
