@@ -412,14 +412,16 @@ def stitch(ctx, cartilage, bone):
     pairs = np.unique(np.r_[cartilage.face_fields[PAIR_FIELD], bone.face_fields[PAIR_FIELD]])
     vertices, faces, part, pair_of_face, reports, areas, offset = [], [], [], [], [], [0.0, 0.0], 0
     for pair in pairs:
-        sides = [mesh.submesh(mesh.face_fields[PAIR_FIELD] == pair, step=f"stitch: pair {pair + 1}")
-                 .replace(label=f"{mesh.label} of pair {pair + 1}") for mesh in (cartilage, bone)]
-        empty = [mesh.label for mesh in sides if mesh.n_faces == 0]
+        empty = [f"{mesh.label} of pair {pair + 1}" for mesh in (cartilage, bone)
+                 if not np.any(mesh.face_fields[PAIR_FIELD] == pair)]
         if empty:
             raise KernelError(f"pair {pair + 1} of {len(pairs)}: nothing is left of {' and '.join(empty)} "
                               f"after trimming, so this pair cannot be closed and measured",
                               hint="see the trim_correspondence report for this pair; if the part does not "
                                    "belong to the specimen, give the files without it")
+    for pair in pairs:
+        sides = [mesh.submesh(mesh.face_fields[PAIR_FIELD] == pair, step=f"stitch: pair {pair + 1}")
+                 .replace(label=f"{mesh.label} of pair {pair + 1}") for mesh in (cartilage, bone)]
         closed, pair_cartilage, pair_bone, facts = _stitch_pair(ctx, *sides)
         vertices.append(closed.vertices)
         faces.append(closed.faces + offset)

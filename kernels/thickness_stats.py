@@ -174,7 +174,9 @@ def thickness_stats(ctx, mesh, *, field, weighting):
     excluded; the share that had a value is pushed as ``thickness_valid_fraction``.
 
     When the mesh carries a per-face field ``region`` (e.g. medial/lateral), the
-    same statistics per region go into the step report (``regions``).
+    same statistics per region go into the step report (``regions``); likewise per pair
+    of parts (``parts``) when it carries ``pair_parts``' face field ``pair`` (e.g. the two
+    tibial plateaus).
 
     ``field`` picks another per-vertex field (e.g. one saved under a different
     name); the results keep the ``thickness_`` names: rename them with ``as:``.
@@ -188,4 +190,7 @@ def thickness_stats(ctx, mesh, *, field, weighting):
         regions = region_statistics(values, mesh.vertices, mesh.faces, mesh.face_fields["region"],
                                     weighting=weighting)
         ctx.note(regions=regions)
+    if "pair" in mesh.face_fields:
+        ctx.note(parts=region_statistics(values, mesh.vertices, mesh.faces, mesh.face_fields["pair"] + 1,
+                                         weighting=weighting))
     return tuple(stats[name] for name in STAT_NAMES)

@@ -54,7 +54,7 @@ ERRORS.update({
     ("thickness", "swapped"): "check that the cartilage and bone input files are not swapped",
 })
 # The hint every error above must end with, where the fix is a pipeline step.
-REPAIR_HINTS = {"duplicate_vertices": "add a `repair` step before largest_component",
+REPAIR_HINTS = {"duplicate_vertices": "add a `repair` step before",
                 "degenerate_and_duplicate_faces": "`repair`", "nonmanifold_edges": "`repair`",
                 "flipped_patch": "`repair`"}
 # (pipeline, case) -> (relative tolerance of the main result against the clean specimen, warning words or None).

@@ -49,3 +49,26 @@ def test_empty_surfaces_are_refused(ctx):
     with pytest.raises(KernelError, match="areas must be positive"):
         mean_thickness(ctx, Scalar("volume", 0.0, "mm^3"), Scalar("cartilage_area", 0.0, "mm^2"),
                        Scalar("bone_area", 0.0, "mm^2"))
+
+
+@pytest.mark.parametrize("volume, area, words", [
+    (1.5e-6, 1.03e-3, ["cartilage_area 0.00103 mm^2 is below min_area_mm2 = 1 mm^2",
+                       "the mean thickness 0.001456 mm is below min_mean_thickness_mm = 0.01 mm"]),
+    (3e-13, 1032.0, ["the mean thickness 2.907e-16 mm is below min_mean_thickness_mm"]),
+    (40000.0, 1000.0, ["the mean thickness 40 mm is above max_mean_thickness_mm = 10 mm"]),
+    (1e6, 1e5, ["cartilage_area 1e+05 mm^2 is above max_area_mm2 = 50000 mm^2"]),
+])
+def test_results_outside_anatomical_sizes_stop_with_the_figures(ctx, volume, area, words):
+    scalars = (Scalar("volume", volume, "mm^3"), Scalar("cartilage_area", area, "mm^2"),
+               Scalar("bone_area", area, "mm^2"))
+    with pytest.raises(KernelError, match="not an anatomical result") as refused:
+        mean_thickness(ctx, *scalars)
+    message = str(refused.value)
+    assert all(w in message for w in words), message
+    assert f"V = {volume:.4g} mm^3" in message and "set them on the mean_thickness step" in message
+
+
+def test_the_anatomical_bounds_are_declared_params(ctx):
+    scalars = (Scalar("volume", 3e-3, "mm^3"), Scalar("cartilage_area", 0.5, "mm^2"), Scalar("bone_area", 0.5, "mm^2"))
+    # a specimen outside the human bounds (0.5 mm^2, 3 um thick) passes once they are lowered
+    assert mean_thickness(ctx, *scalars, min_area_mm2=0.1, min_mean_thickness_mm=1e-3) == pytest.approx(0.006)

@@ -255,3 +255,41 @@ def test_perpendicular_surfaces_are_refused(ctx):
     wall = wall.replace(tm=trimesh.Trimesh(wall.vertices[:, [0, 2, 1]], wall.faces, process=False))
     with pytest.raises(KernelError, match="degrees apart"):
         stitch(ctx, wall, grid_patch(n=4, size=4.0, label="bone"))
+
+
+def test_pairs_of_parts_are_stitched_pair_by_pair_into_one_closed_piece_each(ctx):
+    from cartpipe.kernels.volume import volume
+
+    def pieces(specs, label):
+        vertices, faces, pairs, offset = [], [], [], 0
+        for x, z, size, pair in specs:
+            patch = grid_patch(n=8, size=size, z=z)
+            vertices.append(patch.vertices + [x, 0, 0])
+            faces.append(patch.faces + offset)
+            pairs.append(np.full(patch.n_faces, pair))
+            offset += patch.n_vertices
+        return Mesh.from_arrays(np.vstack(vertices), np.vstack(faces), label=label,
+                                face_fields={"pair": np.concatenate(pairs)})
+
+    # two slabs: 10 x 10 x 2 mm and 6 x 6 x 1 mm, the bone parts in the other order
+    cartilage = pieces([(0.0, 2.0, 10.0, 0), (20.0, 1.0, 6.0, 1)], "cartilage")
+    bone = pieces([(20.0, 0.0, 6.0, 1), (0.0, 0.0, 10.0, 0)], "bone")
+    closed, cartilage_area, bone_area = stitch(ctx, cartilage, bone)
+    assert edge_report(closed.faces).is_closed_oriented_manifold
+    assert cartilage_area == pytest.approx(136.0) and bone_area == pytest.approx(136.0)
+    assert [p["pair"] for p in ctx.report["pairs"]] == [0, 1]
+    total = volume(ctx, closed)
+    assert total == pytest.approx(236.0, rel=1e-12)
+    table = ctx.report["parts"]
+    assert [round(row["volume_mm3"], 9) for row in table] == [200.0, 36.0]
+    assert [round(row["mean_thickness_mm"], 9) for row in table] == [2.0, 1.0]
+    assert [row["cartilage_area_mm2"] for row in table] == pytest.approx([100.0, 36.0])
+
+
+def test_a_pair_trimmed_away_on_one_side_is_named(ctx):
+    cartilage = grid_patch(n=4, size=10.0, z=2.0, label="cartilage")
+    bone = grid_patch(n=4, size=10.0, z=0.0, label="bone")
+    cartilage = cartilage.with_fields(face={"pair": np.r_[np.zeros(16, int), np.ones(16, int)]})
+    bone = bone.with_fields(face={"pair": np.zeros(32, int)})
+    with pytest.raises(KernelError, match="pair 2 of 2: nothing is left of bone of pair 2 after trimming"):
+        stitch(ctx, cartilage, bone)
