@@ -12,6 +12,9 @@ from cartpipe.kernels.largest_component import components_joined_by_coincident_v
 # A tibial plateau is about half the tibial cartilage; scanner debris and the synthetic
 # fragments (0.6-2 mm across) hold well under 2 % of a joint surface's area.
 MIN_PART_FRACTION = 0.05
+# The largest piece of a scan holds most of its area (a tibial plateau: half); under a quarter,
+# the pieces may be one surface whose faces do not share their corners.
+UNMERGED_SUSPICION_SHARE = 0.25
 
 
 @kernel(
@@ -32,21 +35,23 @@ def drop_debris(ctx, mesh, *, min_part_fraction):
     ``min_part_fraction`` (5 %) of the largest piece's area is kept, so a cartilage in
     several substantial parts keeps all of them (``pair_parts`` then pairs each with the
     bone part under it). The step report lists the parts kept (faces, area) and what was
-    dropped. If most faces would be dropped and the pieces touch through duplicate
-    vertices (an unmerged export), the mesh is refused: run ``repair`` first.
+    dropped. If most faces would be dropped, or the largest piece holds under a quarter
+    of the area, and the pieces touch through duplicate vertices (an unmerged export),
+    the mesh is refused: run ``repair`` first.
     """
     labels = edge_connected_face_labels(np.ascontiguousarray(mesh.faces, dtype=np.int64))
     area = np.bincount(labels, weights=triangle_areas(mesh.vertices, mesh.faces))
     kept_parts = np.flatnonzero(area >= min_part_fraction * area.max())
     keep = np.isin(labels, kept_parts)
     dropped_faces = int(mesh.n_faces - keep.sum())
-    if dropped_faces > mesh.n_faces / 2:
+    # A scan is its largest pieces plus specks; many pieces of similar size are an unmerged export.
+    if dropped_faces > mesh.n_faces / 2 or area.max() < UNMERGED_SUSPICION_SHARE * area.sum():
         coincident = components_joined_by_coincident_vertices(mesh.vertices, mesh.faces)
         if coincident:
             raise KernelError(
                 f"mesh {mesh.label!r} falls apart into {len(area)} pieces that touch through {coincident} "
-                f"duplicate vertices (an unmerged export: faces do not share their corners); dropping debris "
-                f"would keep {int(keep.sum())} of {mesh.n_faces} faces",
+                f"duplicate vertices (an unmerged export: faces do not share their corners); its largest piece "
+                f"holds {100 * area.max() / area.sum():.2g} % of the area",
                 hint="add a `repair` step before drop_debris (it merges duplicate vertices)")
     counts = np.bincount(labels)
     ctx.note(parts_kept=[{"faces": int(counts[p]), "area_mm2": float(area[p])} for p in kept_parts],

@@ -13,6 +13,8 @@ PAIR_FIELD = "pair"
 # Half of a cartilage part must lie over its bone part: a plateau over its own bone patch
 # lies over it all but its rim, one over the neighbouring patch lies beside it.
 MIN_OVERLAP = 0.5
+# Parts without a partner named one warning each; the rest in one line (all in the report).
+MAX_NAMED = 3
 
 
 def part_labels(mesh) -> np.ndarray:
@@ -96,8 +98,11 @@ def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
         raise KernelError("; ".join(lonely),
                           hint="give only the parts that belong together, or set unpaired: drop to measure "
                                "the paired parts only")
-    for message in lonely:
+    for message in lonely[:MAX_NAMED]:
         ctx.warn(f"{message}: not measured")
+    if len(lonely) > MAX_NAMED:
+        ctx.warn(f"{len(lonely) - MAX_NAMED} more parts without a partner are not measured (the step report "
+                 "names them all)")
     # Pairs are numbered by the cartilage parts (already by decreasing area); a bone part
     # shared by several cartilage parts takes the number of the first.
     paired = np.flatnonzero(partner_1 >= 0)
