@@ -15,12 +15,13 @@ MIN_PART_FRACTION = 0.05
 # The largest piece of a scan holds most of its area (a tibial plateau: half); under a quarter,
 # the pieces may be one surface whose faces do not share their corners.
 UNMERGED_SUSPICION_SHARE = 0.25
+PIECE_FIELD = "piece"
 
 
 @kernel(
     "drop_debris",
     pops=[Input("mesh")],
-    pushes=[Output("mesh", like="mesh")],
+    pushes=[Output("mesh", like="mesh", description="the substantial parts; face field `piece` (0: largest)")],
     params=[
         Param("min_part_fraction", float, MIN_PART_FRACTION, min=0.0, max=1.0,
               description="edge-connected pieces with less than this share of the largest piece's area are "
@@ -60,7 +61,11 @@ def drop_debris(ctx, mesh, *, min_part_fraction):
     if len(kept_parts) > 1:
         ctx.log(f"{mesh.label}: kept {len(kept_parts)} parts of " + ", ".join(
             f"{area[p]:.4g}" for p in kept_parts) + " mm^2")
+    # Each kept face's piece, largest first: lets pair_parts skip labelling a one-piece surface.
+    rank = np.full(len(area), -1)
+    rank[kept_parts[np.argsort(-area[kept_parts], kind="stable")]] = np.arange(len(kept_parts))
+    labelled = mesh.with_fields(face={PIECE_FIELD: rank[labels]})
     if dropped_faces:
         ctx.log(f"{mesh.label}: dropped {len(area) - len(kept_parts)} pieces of debris ({dropped_faces} faces)")
-        return mesh.submesh(keep, step="drop_debris")
-    return mesh
+        return labelled.submesh(keep, step="drop_debris")
+    return labelled.replace(step="drop_debris")

@@ -59,7 +59,7 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
                           hint="check that the file is the full export, not a fragment or a placeholder")
     extent = measured_extent(vertices, faces)
     extent_mm = extent * SCALE_TO_MM[units]
-    pieces = "" if extent == float(np.ptp(vertices[np.unique(faces)], axis=0).max()) else \
+    pieces = "" if extent == span(vertices, faces) else \
         " (its largest pieces; stray vertices and small pieces are not counted)"
     if units == "mm" and extent < METRE_SUSPICION_EXTENT:
         raise KernelError(
@@ -119,7 +119,13 @@ def measured_extent(vertices: np.ndarray, faces: np.ndarray) -> float:
     needed = int(np.searchsorted(np.cumsum(area[by_area]), 0.5 * area.sum())) + 1
     counted = np.zeros(len(area), dtype=bool)
     counted[by_area[:needed]] = True
-    used = np.unique(faces[counted[labels]])
+    return span(vertices, faces[counted[labels]])
+
+
+def span(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Largest bounding-box side of the vertices the faces use (a mask, not np.unique: 2M faces in 0.1 s)."""
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces.ravel()] = True
     return float(np.ptp(vertices[used], axis=0).max())
 
 

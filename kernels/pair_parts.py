@@ -8,6 +8,7 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.part_pairing import pair_parts as pair_surface_parts
 from cartpipe.kernels._boundary import edge_connected_face_labels
 from cartpipe.kernels.area import triangle_areas
+from cartpipe.kernels.drop_debris import PIECE_FIELD
 
 PAIR_FIELD = "pair"
 # Half of a cartilage part must lie over its bone part: a plateau over its own bone patch
@@ -24,6 +25,10 @@ def part_labels(mesh) -> np.ndarray:
     rank = np.empty(len(area), dtype=np.int64)
     rank[np.argsort(-area, kind="stable")] = np.arange(len(area))
     return rank[labels]
+
+
+def _one_piece(mesh):
+    return PIECE_FIELD in mesh.face_fields and not np.any(mesh.face_fields[PIECE_FIELD])
 
 
 def _describe(mesh, labels, part):
@@ -73,7 +78,9 @@ def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
     with ``unpaired: error`` stops the run. When nothing pairs, the run stops: the
     surfaces do not lie over each other. One part on each side is paired as it is.
     """
-    labels = (part_labels(surface), part_labels(reference))
+    # A surface drop_debris left in one piece is still one (fill_holes pads `piece` with 0).
+    labels = tuple(np.zeros(m.n_faces, dtype=np.int64) if _one_piece(m) else part_labels(m)
+                   for m in (surface, reference))
     counts = tuple(int(lab.max()) + 1 for lab in labels)
     if counts == (1, 1):
         partner_1 = np.array([0])
