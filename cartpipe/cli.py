@@ -106,6 +106,13 @@ def format_results(document) -> str:
         lines.append(f"  input {name}: {info['path']}")
     lines.append("")
     lines += [f"  {name:<{width}}  {value:>14}  {unit}" for name, value, unit in rows] or ["  (no results)"]
+    # Per-part tables (volume of surfaces in several pairs of parts): one line per pair.
+    for step in document["steps"]:
+        table = step["report"].get("parts")
+        if isinstance(table, list):
+            lines.append(f"  per pair of parts ({step['kernel']}):")
+            lines += ["    " + ", ".join(f"{k} {_format_value(v) if isinstance(v, float) else v}"
+                                         for k, v in row.items()) for row in table]
     for warning in document["warnings"]:
         lines.append(f"  warning: {warning}")
     return "\n".join(lines)

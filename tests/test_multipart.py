@@ -200,3 +200,12 @@ def test_real_tibia_in_metres_with_a_far_speck_and_as_both_inputs_is_refused(cli
     assert refused.returncode == 2 and "looks like it is in metres" in refused.stderr
     same = cli("run", VOLUME, knee / TIBIA[0], knee / TIBIA[0], "--set", "units=m")
     assert same.returncode == 2 and "are the same surface" in same.stderr
+
+
+def test_the_terminal_table_lists_each_pair(cli, two_layers):
+    folder, _ = two_layers
+    shown = cli("run", VOLUME, folder / "cartilage.ply", folder / "bone.ply", "--quiet")
+    assert shown.returncode == 0, shown.stderr
+    lines = shown.stdout.splitlines()
+    start = lines.index("  per pair of parts (volume):")
+    assert lines[start + 1].startswith("    pair 1, volume_mm3 ") and lines[start + 2].startswith("    pair 2, ")

@@ -16,7 +16,7 @@ def test_stack_words_reorder_meshes(cli, tmp_path):
     pipeline.write_text(textwrap.dedent("""\
         inputs: {small: a, large: b}
         steps:
-          - load: {path: "${small}"}
+          - load: {path: "${small}", min_extent_mm: 1}  # a 1 mm test patch
           - load: {path: "${large}"}
           - swap                      # [large, small]
           - area: {as: top_after_swap}
