@@ -59,8 +59,12 @@ def volume_parts(document):
     return next(s["report"]["parts"] for s in document["steps"] if s["kernel"] == "volume")
 
 
-def assert_thickness_is_the_union_of(results, single):
+def assert_thickness_is_the_union_of(document, single):
     """The map of the multi-part run holds every pair's rays, and its mean is theirs over the rays that hit."""
+    parts = next(s["report"]["parts"] for s in document["steps"] if s["kernel"] == "thickness_stats")
+    assert [parts[str(i + 1)]["mean"] for i in range(len(single))] == pytest.approx(
+        [r["thickness_mean"]["value"] for r in single], rel=1e-6)
+    results = document["results"]
     rays = [r["thickness_rays"]["value"] for r in single]
     hits = [n * (1 - r["thickness_miss_fraction"]["value"] / 100) for r, n in zip(single, rays)]
     assert results["thickness_rays"]["value"] == sum(rays)
@@ -115,7 +119,7 @@ def test_two_layers_thickness_map_covers_both_parts(cli, two_layers):
     document = cli("run", THICKNESS, folder / "cartilage.ply", folder / "bone.ply", "--json", check_json=True)
     single = [cli("run", THICKNESS, s / "cartilage.ply", s / "bone.ply", "--json", check_json=True)["results"]
               for s in specimens]
-    assert_thickness_is_the_union_of(document["results"], single)
+    assert_thickness_is_the_union_of(document, single)
 
 
 def test_a_cartilage_part_without_its_bone_is_named_and_the_rest_measured(cli, two_layers, tmp_path):
@@ -186,7 +190,7 @@ def test_two_plateau_tibia_thickness_map_covers_both_plateaus(cli, real_data, tm
                    check_json=True)
     single = [cli("run", THICKNESS, c, b, "--json", check_json=True)["results"]
               for c, b in paired_files(tmp_path, knee / TIBIA[0], knee / TIBIA[1], scale=1000.0)]
-    assert_thickness_is_the_union_of(document["results"], single)
+    assert_thickness_is_the_union_of(document, single)
 
 
 def test_real_tibia_in_metres_with_a_far_speck_and_as_both_inputs_is_refused(cli, real_data, tmp_path):
