@@ -9,7 +9,7 @@ from scipy.sparse.csgraph import connected_components
 from cartpipe.kernels._boundary import edge_connected_face_labels
 from cartpipe.kernels._topology import boundary_edge_mask, directed_edges, edge_report
 from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.io import METRE_SUSPICION_EXTENT
+from cartpipe.kernels.io import METRE_SUSPICION_EXTENT, MIN_EXTENT_MM, measured_extent
 from cartpipe.kernels.volume import enclosed_volume
 
 
@@ -56,6 +56,7 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
     duplicate_vertices = n - len(np.unique(vertices, axis=0))
     unreferenced = n - len(np.unique(faces))
     components = len(np.unique(edge_connected_face_labels(faces)))  # as largest_component counts them
+    measured = measured_extent(vertices, faces) if len(faces) else extent
     d = directed_edges(faces)
     report = {
         "vertices": n,
@@ -75,7 +76,9 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
         "area": float(areas.sum()),
         "mean_edge_length": float(np.linalg.norm(vertices[d[:, 0]] - vertices[d[:, 1]], axis=1).mean()),
         "closed": edges.is_closed_oriented_manifold,
-        "units_guess": "m" if extent < METRE_SUSPICION_EXTENT else "mm",
+        # judged like `load` does: on the largest pieces, not on stray vertices or specks
+        "measured_extent": measured,
+        "units_guess": "m" if measured < METRE_SUSPICION_EXTENT else "cm" if measured < MIN_EXTENT_MM else "mm",
     }
     if report["closed"]:
         report["volume"] = enclosed_volume(vertices, faces)
@@ -86,7 +89,11 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
 def _problems(r) -> list:
     problems = []
     if r["units_guess"] == "m":
-        problems.append(f"the mesh spans {r['extent']:.3g} units: it is probably in metres; load it with `units: m`")
+        problems.append(f"the surface spans {r['measured_extent']:.3g} units: it is probably in metres; load it "
+                        "with `units: m`")
+    if r["units_guess"] == "cm":
+        problems.append(f"the surface spans {r['measured_extent']:.3g} units: it is probably in centimetres (or a "
+                        "specimen smaller than a human joint); load it with `units: cm` (or lower min_extent_mm)")
     if r["components"] > 1:
         problems.append(f"{r['components']} separate components: `largest_component` keeps the surface of interest")
     for key, what in (("duplicate_vertices", "duplicate vertices"), ("degenerate_faces", "zero-area faces"),
