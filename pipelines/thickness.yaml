@@ -16,11 +16,12 @@ params:
   normal_radius_mm: {default: 1.0, description: "ray directions and ends are the surfaces within this radius (0: raw, noisy normals)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - fill_holes
   - load: {path: "${bone}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area_added, holes_fallback: bone_holes_fallback}}
+  - pair_parts: {one_to_one: false}
   - distance
   - trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: "${wall_angle_deg}"}
   - thickness: {max_mm: "${max_mm}", normal_radius_mm: "${normal_radius_mm}"}
