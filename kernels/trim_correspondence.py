@@ -16,14 +16,13 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.geometry.normals import face_normals_at_scale
 from cartpipe.kernels._boundary import unpinched_faces
 from cartpipe.kernels._topology import edge_table
 from cartpipe.kernels.area import triangle_areas
 from cartpipe.kernels.distance import BOUNDARY_TOLERANCE, closest_points_on_mesh
 
 CORRESPONDENCE_FIELDS = ("distance", "nearest_vertex", "closest_face", "closest_point")
-# Criterion (b) removing more than this fraction of a surface's faces earns a warning.
-THICK_WARNING_FRACTION = 0.1
 # Nearest vertices tried for an alive one before searching the alive vertices only.
 _NEAREST_TRIES = 16
 # Faces whose longest edge exceeds this many times the median are searched apart.
@@ -31,6 +30,16 @@ LONG_FACE_FACTOR = 2.0
 # Criterion (c): a layer's surface tilted by more than this from the other one thickens
 # (or thins) by more than 1 mm per mm; the tissue flaps of Fig. 6b stand at ~80-90 degrees.
 WALL_ANGLE_DEG = 45.0
+# Criterion (c) judges face normals averaged over this radius (mm), so that scanner noise
+# (0.03 mm at 0.1-0.3 mm spacing tilts one-ring normals by up to ~50 degrees) finds no walls.
+NORMAL_RADIUS_MM = 1.0
+# Criterion (b) peels a border vertex beyond d0 only where the layer, seen back from the
+# other surface, is thinner than this fraction of the vertex's distance: the surfaces
+# there diverge by more than 45 degrees at the scale of the thickness (a tissue flap),
+# while a genuine rim thicker than d0 looks as thick from both sides (cos 45 = 0.71).
+RIM_TILT_COS = float(np.cos(np.radians(45.0)))
+# Criteria (b) and (c) removing more than this share of a surface's footprint stop the run.
+MAX_TRIMMED_PERCENT = 20.0
 
 
 @dataclass
@@ -71,6 +80,11 @@ class TrimResult:
 
     Attributes
     ----------
+    footprint : tuple of two (m_i,) float ndarrays
+        Per face: its area projected onto the other surface (area times the mean
+        ``|cos|`` to the other surface's normals at its corners' closest points, as they
+        were when it was removed or at the end), for the share of the joint a criterion
+        took: a tall tissue wall covers little of it.
     removed_by : tuple of two (m_i,) int8 ndarrays
         Per face: ``KEPT``, or the criterion that removed it: ``EXTENT`` (a, hanging
         over the other border), ``THICK`` (b, border thicker than d0), ``WALL`` (c, a
@@ -88,6 +102,7 @@ class TrimResult:
     """
 
     removed_by: tuple
+    footprint: tuple
     correspondence: tuple
     passes: int
     recomputed: tuple
@@ -97,6 +112,15 @@ class TrimResult:
     def keep(self) -> tuple:
         """Faces kept on each surface, (m_i,) bool ndarrays."""
         return tuple(r == KEPT for r in self.removed_by)
+
+    def trimmed_share(self, criteria=(THICK, WALL)) -> tuple:
+        """Percent of each surface's footprint (after criterion (a)) that ``criteria`` removed."""
+        shares = []
+        for removed_by, footprint in zip(self.removed_by, self.footprint):
+            total = footprint[removed_by != EXTENT].sum()
+            taken = footprint[np.isin(removed_by, criteria)].sum()
+            shares.append(float(100.0 * taken / total) if total > 0 else 0.0)
+        return tuple(shares)
 
     def removed(self, criterion) -> tuple:
         """Faces removed from each surface by ``criterion`` (``EXTENT``, ``THICK``, ``WALL`` or ``PINCH``)."""
@@ -131,7 +155,7 @@ class _TrimmedSurface:
     the current surface is always one vectorized pass away, without rebuilding the mesh.
     """
 
-    def __init__(self, vertices, faces, correspondence: Correspondence):
+    def __init__(self, vertices, faces, correspondence: Correspondence, normal_radius=NORMAL_RADIUS_MM):
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         self.facts = correspondence.copy()
@@ -142,13 +166,18 @@ class _TrimmedSurface:
         self.vertex_use = np.bincount(self.faces.ravel(), minlength=n_vertices)
         self.face_alive = np.ones(n_faces, dtype=bool)
         self.removed_by = np.full(n_faces, KEPT, dtype=np.int8)
-        self.face_normals = _unit_normals(self.vertices, self.faces)
+        # Criterion (c) finds walls with the normals at scale, then follows a wall found so
+        # to its foot with the faces' own normals (see _wall_faces).
+        self.normal_radius = normal_radius
+        self.own_normals = _unit_normals(self.vertices, self.faces)
+        self.face_normals = (face_normals_at_scale(self.vertices, self.faces, normal_radius) if normal_radius > 0
+                             else self.own_normals)
         # Faces around vertex v: _vertex_faces[_vertex_start[v]:][:_vertex_count[v]].
         self._vertex_faces = np.argsort(self.faces.ravel(), kind="stable") // 3
         self._vertex_count = self.vertex_use.copy()
         self._vertex_start = np.cumsum(self._vertex_count) - self._vertex_count
-        self._counterpart_cos = None
-        self._changed = []
+        self._counterpart_cos = {}
+        self._changed = {True: [], False: []}
         self._long_faces = None
         self._vertex_tree = None
         self._border = None
@@ -159,22 +188,25 @@ class _TrimmedSurface:
         first = np.repeat(self._vertex_start[vertices] - np.cumsum(count) + count, count)
         return self._vertex_faces[first + np.arange(count.sum())]
 
-    def counterpart_cos(self, other):
+    def counterpart_cos(self, other, at_scale=True):
         """(m, 3) |cos| of the angle between each face and the other surface's face at each corner's closest point.
 
-        Kept up to date for the faces around vertices whose facts were recomputed since.
+        With the normals at scale (``at_scale``) or each face's own. Kept up to date for
+        the faces around vertices whose facts were recomputed since.
         """
-        if self._counterpart_cos is None:
+        if at_scale not in self._counterpart_cos:
             faces = np.arange(len(self.faces))
-            self._counterpart_cos = np.empty((len(self.faces), 3))
-        elif self._changed:
-            faces = np.unique(self.faces_around(np.concatenate(self._changed)))
+            self._counterpart_cos[at_scale] = np.empty((len(self.faces), 3))
+            self._changed[at_scale] = []
+        elif self._changed[at_scale]:
+            faces = np.unique(self.faces_around(np.concatenate(self._changed[at_scale])))
         else:
-            return self._counterpart_cos
-        self._changed = []
-        counterpart = other.face_normals[self.facts.closest_face[self.faces[faces]]]
-        self._counterpart_cos[faces] = np.abs(np.einsum("ij,ikj->ik", self.face_normals[faces], counterpart))
-        return self._counterpart_cos
+            return self._counterpart_cos[at_scale]
+        self._changed[at_scale] = []
+        own, counterpart = (self.face_normals, other.face_normals) if at_scale else (self.own_normals, other.own_normals)
+        counterpart = counterpart[self.facts.closest_face[self.faces[faces]]]
+        self._counterpart_cos[at_scale][faces] = np.abs(np.einsum("ij,ikj->ik", own[faces], counterpart))
+        return self._counterpart_cos[at_scale]
 
     @property
     def vertex_alive(self):
@@ -293,7 +325,8 @@ def _refresh(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
     facts.closest_point[stale] = found.point
     facts.closest_face[stale] = face
     facts.nearest_vertex[stale] = nearest
-    side._changed.append(stale)
+    for changed in side._changed.values():
+        changed.append(stale)
     return stale
 
 
@@ -427,15 +460,38 @@ def _diverging_pieces(side: _TrimmedSurface, mask):
     return result
 
 
-def _thick_border_faces(side: _TrimmedSurface, d0: float):
+def _one_sided(side: _TrimmedSurface, vertices) -> np.ndarray:
+    """Whether the layer at ``vertices`` of ``side`` looks thick only from ``side`` (tissue, not cartilage).
+
+    Seen back from its closest point p on the other surface, a vertex at distance D
+    has ``side`` within ``D cos(theta)`` of p, where theta is the angle between the two
+    surfaces over that distance (exactly so for two planes). A genuine layer, however
+    thick, tilts by its thickness gradient only, so p sees it about as thick (the
+    Lenhart femur's rim beyond 2 mm: 0.92-1.0 D); a tissue flap standing on the rim has
+    its foot next to p (the synthetic flaps: 0.05-0.13 D). The test is
+    ``back < D cos 45``, the wall criterion's angle, judged at the scale of the
+    thickness instead of a face, so vertex noise cannot move it.
+    """
+    if len(vertices) == 0:
+        return np.zeros(0, dtype=bool)
+    found, _, _ = _closest_on(side, side.facts.closest_point[vertices])
+    return found.distance < RIM_TILT_COS * side.facts.distance[vertices]
+
+
+def _thick_border_faces(side: _TrimmedSurface, d0: float, everywhere: bool = False):
     """Criterion (b): what peeling boundary vertices farther than ``d0`` from the other surface removes.
 
     Peeling the faces around a far boundary vertex turns its neighbours into boundary
     vertices, so one pass of repeated peeling removes exactly the faces around every far
     vertex connected, through far vertices, to a far boundary vertex: one
-    connected-components call instead of one iteration per ring.
+    connected-components call instead of one iteration per ring. Unless ``everywhere``
+    (the paper's rule), a vertex counts as far only where the layer is also
+    :func:`_one_sided` there: a rim thicker than d0 that is cartilage stays.
     """
     far = side.vertex_alive & (side.facts.distance > d0)
+    if not everywhere:
+        candidates = np.flatnonzero(far)
+        far[candidates] = _one_sided(side, candidates)
     seeds = far & side.boundary_vertex_mask()
     if not seeds.any():
         return np.zeros(len(side.faces), dtype=bool)
@@ -457,10 +513,30 @@ def _wall_faces(side: _TrimmedSurface, other: _TrimmedSurface, cos_limit: float)
 
     A face is steep when its normal makes more than ``arccos(cos_limit)`` with the other
     surface's normal at the closest point of each of its three vertices (the normal of
-    the face holding it), in either orientation.
+    the face holding it), in either orientation, by their own normals, and within
+    ``normal_radius`` of a face that is steep with both normals at that scale. The
+    normals at scale say where a wall is: scanner noise stands up no faces at 1 mm,
+    while one-ring normals tilt by up to ~50 degrees at 0.03 mm noise. They also blur
+    the wall's edges over about the radius (its foot looks flat, the layer next to it
+    steep), so the faces' own normals say which faces it is made of.
     """
-    steep = side.face_alive & (side.counterpart_cos(other) < cos_limit).all(axis=1)
+    own_steep = side.face_alive & (side.counterpart_cos(other, at_scale=False) < cos_limit).all(axis=1)
+    if side.normal_radius == 0 or not own_steep.any():
+        return _diverging_pieces(side, own_steep)
+    steep_at_scale = side.face_alive & (side.counterpart_cos(other) < cos_limit).all(axis=1)
+    steep = np.zeros_like(own_steep)
+    if steep_at_scale.any():
+        candidates = np.flatnonzero(own_steep)
+        wall_vertices = side.vertices[np.unique(side.faces[steep_at_scale])]
+        centroids = side.vertices[side.faces[candidates]].mean(axis=1)
+        reach, _ = cKDTree(wall_vertices).query(centroids, distance_upper_bound=side.normal_radius)
+        steep[candidates[np.isfinite(reach)]] = True
     return _diverging_pieces(side, steep)
+
+
+def _footprint(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
+    """(m,) area of each face of ``side`` projected onto ``other`` (see ``TrimResult.footprint``)."""
+    return triangle_areas(side.vertices, side.faces) * side.counterpart_cos(other, at_scale=False).mean(axis=1)
 
 
 def _closest_on_border(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndarray:
@@ -470,7 +546,8 @@ def _closest_on_border(side: _TrimmedSurface, other: _TrimmedSurface) -> np.ndar
 
 def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
                         vertices_2, faces_2, correspondence_2: Correspondence,
-                        d0: float = 2.0, wall_angle_deg: float = WALL_ANGLE_DEG) -> TrimResult:
+                        d0: float = 2.0, wall_angle_deg: float = WALL_ANGLE_DEG,
+                        normal_radius: float = NORMAL_RADIUS_MM, d0_everywhere: bool = False) -> TrimResult:
     """Remove the non-corresponding parts of two facing surfaces (Grabner et al. 2007, 3.5).
 
     (a) *Different extents* (Fig. 6a): a triangle of one surface whose three vertices
@@ -483,13 +560,17 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     (b) *Diverging borders* (Fig. 6b): both surfaces are shrunk from their boundaries
     until no boundary vertex is farther than ``d0`` from the other surface (as trimmed
     so far); the interior, however thick, is untouched as long as a closed ring of
-    vertices within ``d0`` separates it from the border.
+    vertices within ``d0`` separates it from the border. Unless ``d0_everywhere``, only
+    vertices where the layer looks thick from one side only are peeled (see
+    :func:`_one_sided`): tissue on the rim diverges from the other surface, while a
+    cartilage rim thicker than ``d0`` (a real knee's, up to ~3 mm) faces it and stays.
     (c) *Tissue walls* (Fig. 6b, below ``d0``): (b) leaves the lowest ``d0`` of a tissue
     flap standing at the rim. The flap is a wall: its faces stand at nearly a right
     angle to the other surface, while a layer's two surfaces are tilted to each other
     only by its thickness gradient (45 degrees is a thickness change of 1 mm per mm). A
     face is steep when its normal makes more than ``wall_angle_deg`` with the other
-    surface's normal at each of its vertices' closest points; a piece of steep faces
+    surface's normal at each of its vertices' closest points (both normals averaged
+    over ``normal_radius``, so that vertex noise does not make faces steep); a piece of steep faces
     that reaches the border is removed if it *diverges*: its border vertices are
     farther from the other surface, on average, than its vertices where it meets the
     rest (a flap standing up at the rim). A layer thinning steeply to its rim
@@ -525,6 +606,12 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     wall_angle_deg : float
         Criterion (c): faces steeper than this to the other surface are wall (90 turns
         the criterion off).
+    normal_radius : float
+        Criterion (c) judges face normals at this scale (mm; 0: each face's own normal),
+        see :func:`cartpipe.geometry.normals.face_normals_at_scale`.
+    d0_everywhere : bool
+        Criterion (b) as in the paper: every border vertex beyond ``d0`` is peeled, also
+        where the layer is genuinely that thick.
 
     Returns
     -------
@@ -556,8 +643,8 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
 
     Exactly the 100 faces of the overhang go.
     """
-    surfaces = (_TrimmedSurface(vertices_1, faces_1, correspondence_1),
-                _TrimmedSurface(vertices_2, faces_2, correspondence_2))
+    surfaces = (_TrimmedSurface(vertices_1, faces_1, correspondence_1, normal_radius),
+                _TrimmedSurface(vertices_2, faces_2, correspondence_2, normal_radius))
     recomputed = [0, 0]
 
     def remove(s, mask, criterion):
@@ -589,7 +676,7 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
         removed = 0
         for s, o in PAIRS:
             refresh(s, o)
-            removed += remove(s, _thick_border_faces(surfaces[s], d0), THICK)
+            removed += remove(s, _thick_border_faces(surfaces[s], d0, d0_everywhere), THICK)
         for s, o in PAIRS:
             refresh(s, o)
         removed += remove_both([_wall_faces(surfaces[s], surfaces[o], cos_limit) for s, o in PAIRS], WALL)
@@ -619,6 +706,7 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
         recomputed[s] += len(_refresh(surfaces[s], surfaces[o]))
     return TrimResult(
         removed_by=tuple(s.removed_by for s in surfaces),
+        footprint=tuple(_footprint(surfaces[s], surfaces[o]) for s, o in PAIRS),
         correspondence=tuple(s.facts for s in surfaces),
         passes=passes,
         recomputed=tuple(recomputed),
@@ -676,6 +764,10 @@ def _trimmed(mesh, keep, facts: Correspondence, on_border, other):
                description="faces removed from both surfaces for a border thicker than d0"),
         Output("faces_trimmed_wall", unit="count",
                description="faces removed from both surfaces as a tissue wall at the border, or facing one"),
+        Output("surface_trimmed_percent", unit="%",
+               description="share of the surface's footprint (after criterion a) that criteria d0 and wall removed"),
+        Output("reference_trimmed_percent", unit="%",
+               description="share of the reference's footprint (after criterion a) that criteria d0 and wall removed"),
     ],
     params=[
         Param("d0_mm", float, 2.0, description="maximum cartilage thickness at the border",
@@ -683,9 +775,19 @@ def _trimmed(mesh, keep, facts: Correspondence, on_border, other):
         Param("wall_angle_deg", float, WALL_ANGLE_DEG, unit="deg", min=0.0, max=90.0, exclusive_min=True,
               description="faces at the border steeper than this to the other surface are a tissue wall "
                           "(90: keep walls)"),
+        Param("normal_radius_mm", float, NORMAL_RADIUS_MM, unit="mm", min=0.0,
+              description="the wall criterion judges normals averaged over this radius, so vertex noise "
+                          "finds no walls (0: each face's own normal)"),
+        Param("d0_everywhere", bool, False,
+              description="the paper's d0 rule: peel every border thicker than d0_mm, also where the layer "
+                          "is that thick from both sides (false: only tissue diverging from the other surface)"),
+        Param("max_trimmed_percent", float, MAX_TRIMMED_PERCENT, unit="%", min=0.0, max=100.0,
+              description="stop (exit 2) when criteria d0 and wall remove more than this share of either "
+                          "surface (100: allow any)"),
     ],
 )
-def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg):
+def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg, normal_radius_mm=NORMAL_RADIUS_MM,
+                               d0_everywhere=False, max_trimmed_percent=MAX_TRIMMED_PERCENT):
     """Remove the parts of two facing surfaces that do not correspond (Grabner et al. 2007, 3.5).
 
     Run after ``distance`` and before ``stitch``. Three criteria, on both surfaces:
@@ -702,14 +804,17 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
     no border vertex is farther than ``d0_mm`` from the other surface as trimmed (tissue
     left at the rim makes the layer look thick there), repeated over both until nothing
     changes. The interior is untouched as long as a closed ring within ``d0_mm`` exists;
-    if a surface vanishes, d0 is too small for the specimen and the step fails; if it
-    takes more than a tenth of a surface, a warning says d0 is probably too small;
+    if a surface vanishes, d0 is too small for the specimen and the step fails. Only
+    where the layer looks thick from one side (tissue standing on the rim diverges from
+    the other surface, a genuine rim thicker than d0 faces it; see ``_one_sided``), unless
+    ``d0_everywhere`` asks for the paper's rule;
 
     (c) tissue walls (Fig. 6b, the part of a flap below d0): what (b) leaves of a flap
     stands on the other surface as a wall, while a layer's surfaces are tilted to each
     other only by its thickness gradient. Faces steeper than ``wall_angle_deg`` (45:
     1 mm of thickness per mm) to the other surface, at all three vertices' closest
-    points, are removed in pieces that reach the border and diverge there (their border
+    points, with both normals averaged over ``normal_radius_mm`` (so that scanner noise
+    does not stand faces up), are removed in pieces that reach the border and diverge there (their border
     vertices farther from the other surface than where they meet the rest): the flap,
     and the bone facing it (an overhang under a flap has its closest points on the flap,
     not on the cartilage border, so (a) does not see it). A rim that thins steeply
@@ -727,8 +832,15 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
     its new border). A few faces left hanging on by one border vertex are removed at
     the end, so that each border is a simple loop for ``stitch``. The report gives the
     faces each criterion removed and the area removed, per surface.
+
+    Criteria (b) and (c) remove tissue at the rim, a thin band of the joint. When they
+    remove more than ``max_trimmed_percent`` (20 %) of either surface's footprint (its
+    area projected onto the other surface, after (a): a tall tissue wall covers little
+    of the joint), trimming has run into the cartilage itself (d0 below the specimen's
+    rim thickness with ``d0_everywhere``, or noise), and the step fails with the figures
+    rather than publish a fraction of the layer. Both shares are pushed, for ``batch``.
     """
-    result = _run_trimming(surface, reference, d0_mm, wall_angle_deg)
+    result = _run_trimming(surface, reference, d0_mm, wall_angle_deg, normal_radius_mm, d0_everywhere)
     meshes = (surface, reference)
     outputs = [_trimmed(meshes[s], result.keep[s], result.correspondence[s], result.closest_on_border[s],
                         (meshes[o], result.keep[o])) for s, o in PAIRS]
@@ -742,21 +854,42 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
             facts[f"faces_trimmed_{name}"] = int(counts[code])
             facts[f"area_trimmed_{name}_mm2"] = float(areas[code])
         ctx.note(**{f"{mesh.label}_{key}": value for key, value in facts.items()})
-        if counts[THICK] > THICK_WARNING_FRACTION * mesh.n_faces:
-            ctx.warn(f"{mesh.label}: criterion d0 removed {100 * counts[THICK] / mesh.n_faces:.0f} % of its "
-                     f"faces: d0 = {d0_mm:g} mm is likely below this specimen's thickness near its border")
         if len(removed):
             ctx.log(f"{mesh.label}: removed " + ", ".join(
                 f"{areas[code]:.3g} mm^2 by {name}" for code, name in CRITERIA.items()))
-    ctx.note(d0_passes=result.passes)
-    return (*outputs, sum(result.removed(EXTENT)), sum(result.removed(THICK)), sum(result.removed(WALL)))
+    shares = result.trimmed_share()
+    ctx.note(d0_passes=result.passes, **{f"{mesh.label}_trimmed_percent": share for mesh, share in zip(meshes, shares)})
+    _check_trimmed_share(meshes, result, shares, max_trimmed_percent, d0_mm, d0_everywhere)
+    return (*outputs, sum(result.removed(EXTENT)), sum(result.removed(THICK)), sum(result.removed(WALL)), *shares)
 
 
-def _run_trimming(surface, reference, d0_mm, wall_angle_deg):
+def _check_trimmed_share(meshes, result, shares, limit, d0_mm, d0_everywhere):
+    """KernelError when criteria (b) and (c) took more than ``limit`` percent of either surface."""
+    over = [f"{share:.0f} % of {mesh.label!r}" for mesh, share in zip(meshes, shares) if share > limit]
+    if not over:
+        return
+    by = []
+    for code, name in ((THICK, "d0"), (WALL, "wall")):
+        taken = [float(fp[rb == code].sum()) for rb, fp in zip(result.removed_by, result.footprint)]
+        if any(taken):
+            by.append(f"{name} " + " / ".join(f"{a:.0f}" for a in taken) + " mm^2")
+    if d0_everywhere and result.removed(THICK) != (0, 0):
+        hint = (f"the rim is thicker than d0_mm = {d0_mm:g} mm: raise d0_mm or drop d0_everywhere; "
+                f"or set max_trimmed_percent=100 to accept this trimming")
+    else:
+        hint = ("check the scans for noise (denoise_iterations) and try a larger normal_radius_mm; "
+                "or set max_trimmed_percent=100 to accept this trimming")
+    raise KernelError(f"trimming criteria d0 and wall removed {' and '.join(over)} (limit {limit:g} %; "
+                      f"footprint removed of {meshes[0].label} / {meshes[1].label}: {', '.join(by)}): the "
+                      f"result would measure only part of the layer", hint=hint)
+
+
+def _run_trimming(surface, reference, d0_mm, wall_angle_deg, normal_radius_mm, d0_everywhere):
     try:
         return trim_correspondence(surface.vertices, surface.faces, _correspondence_of(surface),
                                    reference.vertices, reference.faces, _correspondence_of(reference),
-                                   d0=d0_mm, wall_angle_deg=wall_angle_deg)
+                                   d0=d0_mm, wall_angle_deg=wall_angle_deg, normal_radius=normal_radius_mm,
+                                   d0_everywhere=d0_everywhere)
     except SurfacesVanished as exc:
         hint = ("raise d0_mm above the border thickness of this specimen (the thickness the "
                 "surfaces have at their rim)" if exc.criterion == THICK

@@ -37,7 +37,7 @@ def moved(mesh, offset=(0.0, 0.0, 0.0), height=None, label=None):
 def test_bone_overhang_is_removed_exactly(ctx):
     cartilage = grid_patch(n=20, size=10.0, z=1.0, label="cartilage")
     bone = grid_patch(n=30, size=15.0, label="bone")  # same 0.5 mm grid, 5 mm longer in x and y
-    cartilage_out, bone_out, extent, thick, _ = trim(ctx, cartilage, bone,
+    cartilage_out, bone_out, extent, thick, _, *_ = trim(ctx, cartilage, bone,
                                                                         d0_mm=2.0)
     assert cartilage_out.n_faces == cartilage.n_faces
     assert bone_out.n_faces == 800 and bone_out.vertices[:, :2].max() == pytest.approx(10.0)
@@ -55,7 +55,7 @@ def test_borders_of_different_meshes_meet_without_eroding_each_other(ctx):
     turn = np.radians(7.0)
     rotation = np.array([[np.cos(turn), -np.sin(turn), 0], [np.sin(turn), np.cos(turn), 0], [0, 0, 1]])
     bone = Mesh.from_arrays((fine.vertices - [8.0, 8.0, 0]) @ rotation.T + [5.0, 5.0, 0], fine.faces, label="bone")
-    cartilage_out, bone_out, _, _, _ = trim(ctx, cartilage, bone, d0_mm=2.0)
+    cartilage_out, bone_out, _, _, _, *_ = trim(ctx, cartilage, bone, d0_mm=2.0)
     assert cartilage_out.n_faces == cartilage.n_faces
     edge = 16.0 / 48
     assert abs(area(bone_out) - 100.0) < 40.0 * edge * 0.25  # perimeter x a quarter edge
@@ -74,7 +74,10 @@ def test_thick_border_is_peeled_back_to_d0_and_the_thick_interior_stays(ctx):
         return 0.5 + lip + dome
 
     cartilage = moved(grid_patch(n=50, size=10.0), offset=(1.0, 1.0, 0.0), height=height, label="cartilage")
-    cartilage_out, bone_out, _, thick, _ = trim(ctx, cartilage, bone, d0_mm=2.0)
+    # The lip rises at 72 degrees: seen from the bone under its top, the cartilage is 3.5 cos 72 ~ 1.1 mm
+    # away, so it is tissue (one-sided), not a rim 3.5 mm thick. On this 10 mm patch it is a third of
+    # the area, over the 20 % at which trimming stops a real specimen.
+    cartilage_out, bone_out, _, thick, _, *_ = trim(ctx, cartilage, bone, d0_mm=2.0, max_trimmed_percent=100.0)
     assert thick > 0 and ctx.report["cartilage_faces_trimmed_d0"] > 0
     border = np.unique(np.concatenate(boundary_loops(cartilage_out.faces)))
     assert cartilage_out.vertex_fields["distance"][border].max() <= 2.0
@@ -87,11 +90,15 @@ def test_thick_border_is_peeled_back_to_d0_and_the_thick_interior_stays(ctx):
     assert removed.any() and to_border[removed].max() < 1.0
 
 
-def test_d0_too_small_for_the_specimen_fails_clearly(ctx):
+def test_a_layer_thicker_than_d0_stays_and_the_papers_rule_fails_clearly(ctx):
+    # A flat 1 mm layer is as thick seen from either surface: it is cartilage, whatever d0.
     cartilage = grid_patch(n=10, size=5.0, z=1.0, label="cartilage")
     bone = grid_patch(n=10, size=5.0, label="bone")
+    kept, _, _, thick, _, cartilage_share, bone_share = trim(ctx, cartilage, bone, d0_mm=0.5)
+    assert kept.n_faces == cartilage.n_faces and thick == 0 and cartilage_share == bone_share == 0.0
+    # The paper's rule peels it all from the border inwards.
     with pytest.raises(KernelError, match=r"d0 = 0.5 mm is too small for this specimen") as error:
-        trim(ctx, cartilage, bone, d0_mm=0.5)
+        trim(ctx, cartilage, bone, d0_mm=0.5, d0_everywhere=True)
     assert "raise d0_mm" in error.value.hint
 
 
@@ -109,7 +116,7 @@ def test_a_hole_in_one_surface_is_not_copied_into_the_other(ctx):
     centre = bone.vertices[bone.faces].mean(axis=1)
     bone = bone.submesh(np.hypot(centre[:, 0] - 5, centre[:, 1] - 5) > 1.0)
     cartilage = grid_patch(n=25, size=10.0, z=0.3, label="cartilage")
-    cartilage_out, bone_out, extent, _, _ = trim(ctx, cartilage, bone, d0_mm=2.0)
+    cartilage_out, bone_out, extent, _, _, *_ = trim(ctx, cartilage, bone, d0_mm=2.0)
     assert extent == 0 and cartilage_out.n_faces == cartilage.n_faces and bone_out.n_faces == bone.n_faces
 
 
@@ -147,7 +154,11 @@ def test_declaration_needs_distance_fields_and_a_positive_d0():
             spec.param("wall_angle_deg").check(angle)
     spec.param("wall_angle_deg").check(90.0)
     assert [(o.name, o.unit) for o in spec.pushes[2:]] == [
-        ("faces_trimmed_extent", "count"), ("faces_trimmed_d0", "count"), ("faces_trimmed_wall", "count")]
+        ("faces_trimmed_extent", "count"), ("faces_trimmed_d0", "count"), ("faces_trimmed_wall", "count"),
+        ("surface_trimmed_percent", "%"), ("reference_trimmed_percent", "%")]
+    for name, bad in (("normal_radius_mm", -0.1), ("max_trimmed_percent", 101.0)):
+        with pytest.raises(ValueError):
+            spec.param(name).check(bad)
 
 
 def border_distance(v, size=10.0):
@@ -163,16 +174,16 @@ def test_layer_thinning_to_its_rim_at_an_angle_keeps_its_border(ctx):
     bone = grid_patch(n=30, size=10.0, label="bone")
     cartilage = moved(grid_patch(n=30, size=10.0), height=lambda v: 0.3 + 0.54 * border_distance(v),
                       label="cartilage")
-    cartilage_out, bone_out, extent, thick, _ = trim(ctx, cartilage, bone,
+    cartilage_out, bone_out, extent, thick, _, *_ = trim(ctx, cartilage, bone,
                                                                         d0_mm=2.0)
     assert cartilage_out.n_faces == cartilage.n_faces
     outer_row = 4 * 10.0 * (10.0 / 30)
     assert area(bone) - outer_row <= area(bone_out) < area(bone) and thick == 0
 
 
-def test_d0_below_the_thickness_near_the_border_warns(ctx):
-    # 1.5 mm at the border, 0.5 mm 2 mm inside, 3 mm in the middle: d0 = 1 mm peels the
-    # outer millimetre, a third of the area.
+def test_a_rim_thicker_than_d0_stays_and_peeling_it_stops_the_run(ctx):
+    # 1.5 mm at the border, 0.5 mm 2 mm inside, 3 mm in the middle (the rim tilts by 14
+    # degrees): a cartilage rim thicker than d0 = 1 mm, kept whole by default.
     bone = grid_patch(n=30, size=10.0, label="bone")
 
     def height(v):
@@ -180,9 +191,17 @@ def test_d0_below_the_thickness_near_the_border_warns(ctx):
         return np.where(d < 2.0, 1.5 - 0.5 * d, 0.5 + 2.5 * (d - 2.0) / 3.0)
 
     cartilage = moved(grid_patch(n=30, size=10.0), height=height, label="cartilage")
-    trimmed = trim(ctx, cartilage, bone, d0_mm=1.0)[0]
-    assert 0.55 < area(trimmed) / area(cartilage) < 0.75
-    assert any("criterion d0 removed" in w and "likely below" in w for w in ctx.warnings)
+    kept, _, _, thick, _, cartilage_share, bone_share = trim(ctx, cartilage, bone, d0_mm=1.0)
+    assert kept.n_faces == cartilage.n_faces and thick == 0 and (cartilage_share, bone_share) == (0.0, 0.0)
+    # The paper's rule peels the outer millimetre, a third of the area: not a plain success.
+    with pytest.raises(KernelError, match=r"removed 3\d % of 'cartilage' and 3\d % of 'bone' \(limit 20 %") as error:
+        trim(ctx, cartilage, bone, d0_mm=1.0, d0_everywhere=True)
+    assert "raise d0_mm" in error.value.hint and "max_trimmed_percent=100" in error.value.hint
+    # Allowed explicitly, it runs and pushes the shares.
+    peeled, _, _, thick, _, cartilage_share, bone_share = trim(ctx, cartilage, bone, d0_mm=1.0, d0_everywhere=True,
+                                                               max_trimmed_percent=100.0)
+    assert 0.55 < area(peeled) / area(cartilage) < 0.75 and thick > 0
+    assert 25.0 < cartilage_share < 45.0 and 25.0 < bone_share < 45.0
 
 
 def flap(v, width=0.5, height=1.4, size=10.0):
@@ -200,7 +219,9 @@ def test_tissue_wall_below_d0_goes_and_so_does_the_bone_overhang_under_it(ctx):
     measured_pair = measured(ctx, cartilage, bone)
     walls_kept = trim_correspondence_kernel(ctx, *measured_pair, **{**KERNEL_DEFAULTS, "wall_angle_deg": 90.0})
     assert area(walls_kept[1]) > 12.5 ** 2 - 2.0  # of the 56 mm^2 overhang, (a) takes a few corner faces
-    cartilage_out, bone_out, extent, _, wall = trim_correspondence_kernel(ctx, *measured_pair, **KERNEL_DEFAULTS)
+    # On this small patch the flap's band and the overhang are 30 % of the bone (a real specimen stops at 20 %).
+    allowed = {**KERNEL_DEFAULTS, "max_trimmed_percent": 100.0}
+    cartilage_out, bone_out, extent, _, wall, *_ = trim_correspondence_kernel(ctx, *measured_pair, **allowed)
     assert ctx.report["cartilage_faces_trimmed_d0"] == 0 and ctx.report["cartilage_faces_trimmed_wall"] > 0
     assert ctx.report["bone_faces_trimmed_wall"] > 0 and extent > 0
     assert wall == ctx.report["cartilage_faces_trimmed_wall"] + ctx.report["bone_faces_trimmed_wall"]
@@ -223,7 +244,7 @@ def test_rim_thinning_steeply_to_the_bone_is_not_a_wall(ctx):
                       label="cartilage")
     measured_pair = measured(ctx, cartilage, bone)
     walls_off = trim_correspondence_kernel(ctx, *measured_pair, **{**KERNEL_DEFAULTS, "wall_angle_deg": 90.0})
-    cartilage_out, bone_out, _, _, wall = trim_correspondence_kernel(ctx, *measured_pair, **KERNEL_DEFAULTS)
+    cartilage_out, bone_out, _, _, wall, *_ = trim_correspondence_kernel(ctx, *measured_pair, **KERNEL_DEFAULTS)
     assert ctx.report["cartilage_faces_trimmed_wall"] == 0 and ctx.report["bone_faces_trimmed_wall"] == 0
     assert wall == 0 and cartilage_out.n_faces == cartilage.n_faces
     assert bone_out.n_faces == walls_off[1].n_faces and area(bone_out) < 100.0
