@@ -3,7 +3,7 @@
 The whole chain a user runs (``cartpipe run pipelines/volume.yaml``): load, largest
 component, hole filling, exact distances, trimming (Grabner 3.5), stitching (3.6),
 volume and 2V / (A1 + A2) (3.7), on ``cartpipe synth layer`` specimens of about 100k
-faces per surface, and on a real knee.
+faces per surface (the real knee: tests/test_real_volume.py).
 """
 
 from __future__ import annotations
@@ -80,23 +80,3 @@ def test_tissue_flap_over_an_overhanging_bone_goes_with_the_overhang(cli, tmp_pa
     hidden = 0.3 * rim_length(specimen(tmp_path, name="without-tissue", **options)[0])
     for name in ("cartilage_area", "bone_area"):
         assert abs(results[name] - (truth[name] - hidden)) < 0.01 * truth[name]
-
-
-def test_real_knee_needs_d0_above_its_border_thickness(cli, real_data):
-    # Lenhart 2015 femoral cartilage (the largest piece of the combined file) over the
-    # femur's subchondral bone, in metres. Its border is up to ~3 mm thick: with d0 = 4 mm
-    # criterion (b) removes nothing (so any larger d0 gives the same result); the default
-    # 2 mm peels most of the cartilage away, and says so.
-    knee = real_data / "knee-lenhart2015"
-
-    def run(d0_mm):
-        return cli("run", VOLUME, knee / "combined_tibia_femur_cartilage.stl",
-                   knee / "lenhart2015-R-femur-subchondral-bone.stl", "--set", "units=m",
-                   "--set", f"d0_mm={d0_mm}", "--json", check_json=True)
-
-    wide, default = run(4.0), run(2.0)
-    assert wide["results"]["faces_trimmed_d0"]["value"] == 0
-    assert not any("criterion d0" in w for w in wide["warnings"])
-    assert 1.5 < wide["results"]["mean_thickness"]["value"] < 2.5
-    assert default["results"]["volume"]["value"] < 0.5 * wide["results"]["volume"]["value"]
-    assert any("likely below this specimen's thickness" in w for w in default["warnings"])

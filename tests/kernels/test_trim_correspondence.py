@@ -248,3 +248,23 @@ def test_rim_thinning_steeply_to_the_bone_is_not_a_wall(ctx):
     assert ctx.report["cartilage_faces_trimmed_wall"] == 0 and ctx.report["bone_faces_trimmed_wall"] == 0
     assert wall == 0 and cartilage_out.n_faces == cartilage.n_faces
     assert bone_out.n_faces == walls_off[1].n_faces and area(bone_out) < 100.0
+
+
+def test_noise_at_the_papers_level_finds_no_walls_at_the_declared_scale(ctx):
+    # A flat 1 mm layer, 0.1 mm grids, 0.03 mm vertex noise on both surfaces: one-ring
+    # normals stand faces up at the border (8 % of the area goes as "walls"); the normals
+    # at 1 mm find none and keep every face.
+    rng = np.random.default_rng(1)
+
+    def noisy(mesh):
+        return Mesh.from_arrays(mesh.vertices + np.c_[np.zeros((mesh.n_vertices, 2)),
+                                                      rng.normal(0.0, 0.03, mesh.n_vertices)],
+                                mesh.faces, label=mesh.label)
+
+    bone, cartilage = noisy(grid_patch(n=100, label="bone")), noisy(grid_patch(n=100, z=1.0, label="cartilage"))
+    raw = trim(ctx, cartilage, bone, normal_radius_mm=0.0, max_trimmed_percent=100.0)
+    assert raw[4] > 1000 and area(raw[0]) < 0.95 * area(cartilage)
+    kept, bone_kept, _, thick, wall, cartilage_share, bone_share = trim(ctx, cartilage, bone)
+    assert wall == thick == 0 and (cartilage_share, bone_share) == (0.0, 0.0)
+    # (a) still trims a few border faces whose nearest neighbours noise put on the other border.
+    assert area(kept) > 0.98 * area(cartilage) and area(bone_kept) > 0.98 * area(bone)
