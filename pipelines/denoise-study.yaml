@@ -16,8 +16,11 @@ params:
   sigma_c_mm: {default: 0.0, description: "closeness scale (mm); 0 = each surface's mean edge length"}
   sigma_s_mm: {default: 0.03, description: "similarity scale (mm); Grabner 5.2 uses 0.03"}
   preserve_volume: {default: true, description: "cancel each pass's net swept volume (false: the paper's filter, which shrinks curved surfaces)"}
-  d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border (Grabner 3.5)"}
+  d0_mm: {default: 2.0, description: "rim tissue standing more than this off the other surface is trimmed (Grabner 3.5: 2 mm)"}
   wall_angle_deg: {default: 45.0, description: "border faces steeper than this to the other surface are tissue wall (90: keep walls)"}
+  normal_radius_mm: {default: 1.0, description: "the wall criterion judges normals averaged over this radius (0: each face's own)"}
+  d0_everywhere: {default: false, description: "the paper's d0 rule: peel every border thicker than d0_mm (default: only tissue diverging from the other surface)"}
+  max_trimmed_percent: {default: 20.0, description: "stop (exit 2) when criteria d0 and wall remove more of either surface than this (100: allow)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
   - largest_component
@@ -28,7 +31,13 @@ steps:
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area,
                       holes_fallback: bone_holes_fallback}}
   - distance
-  - trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: "${wall_angle_deg}"}
+  - trim_correspondence:
+      d0_mm: "${d0_mm}"
+      wall_angle_deg: "${wall_angle_deg}"
+      normal_radius_mm: "${normal_radius_mm}"
+      d0_everywhere: "${d0_everywhere}"
+      max_trimmed_percent: "${max_trimmed_percent}"
+      as: {surface_trimmed_percent: cartilage_trimmed_percent, reference_trimmed_percent: bone_trimmed_percent}
   # Denoise after trimming, so every iteration count stitches the same trimmed surfaces
   # (the trimming rules react to vertex motion at the rim); bone is on top.
   - denoise:
@@ -51,4 +60,4 @@ steps:
   - volume
 results: [cartilage_area, bone_area, volume, cartilage_area_change, bone_area_change,
           cartilage_swept_volume, bone_swept_volume, cartilage_holes_filled, bone_holes_filled,
-          faces_trimmed_extent, faces_trimmed_d0, faces_trimmed_wall]
+          faces_trimmed_extent, faces_trimmed_d0, faces_trimmed_wall, cartilage_trimmed_percent, bone_trimmed_percent]

@@ -186,3 +186,27 @@ def test_vertex_normals_point_out_of_a_sphere():
     normals = vertex_normals(sphere.vertices, sphere.faces)
     radial = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True)
     assert np.einsum("ij,ij->i", normals, radial).min() > 0.999
+
+
+def test_volume_pipeline_denoises_by_default_without_moving_the_volume(tmp_path):
+    # Grabner 3.3: the scans are denoised before measuring. At 0.02 mm noise on ~0.25 mm
+    # edges the noise inflates both areas by ~2 % and so biases 2V / (A1 + A2) by as much;
+    # the default passes (after trimming, volume-preserving) land both within 0.5 % of the
+    # truth and leave the volume where it was.
+    params = SpecimenParams.create("layer", faces=40000, noise_mm=0.02, seed=5)
+    truth = load_truth(generate_specimen(params, tmp_path / "noisy"))
+    pipeline = load_pipeline(REPO / "pipelines" / "volume.yaml")
+    bindings = {"cartilage": truth.path("cartilage"), "bone": truth.path("bone")}
+
+    def run(**overrides):
+        document = run_pipeline(pipeline, default_registry(), bindings, overrides=overrides,
+                                out_dir=tmp_path / f"out{len(overrides)}", quiet=True)
+        return {name: value["value"] for name, value in document["results"].items()}
+
+    default, off = run(), run(denoise_iterations=0)
+    assert off["cartilage_area"] > 1.01 * truth["cartilage_area"]
+    for name, true_name in (("cartilage_area", "cartilage_area"), ("bone_area", "bone_area"),
+                            ("mean_thickness", "mean_thickness_2v")):
+        assert default[name] == pytest.approx(truth[true_name], rel=0.005), name
+    assert default["volume"] == pytest.approx(off["volume"], rel=2e-4)
+    assert default["volume"] == pytest.approx(truth["cartilage_volume"], rel=0.005)
