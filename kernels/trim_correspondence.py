@@ -518,15 +518,22 @@ def _wall_faces(side: _TrimmedSurface, other: _TrimmedSurface, cos_limit: float)
     normals at scale say where a wall is: scanner noise stands up no faces at 1 mm,
     while one-ring normals tilt by up to ~50 degrees at 0.03 mm noise. They also blur
     the wall's edges over about the radius (its foot looks flat, the layer next to it
-    steep), so the faces' own normals say which faces it is made of.
+    steep), so the faces' own normals say which faces it is made of: own-steep faces
+    within the radius of a wall at scale, where the normals at scale lean by at least
+    half the wall angle (a wall's blurred foot; not the layer beside it, where noise
+    alone stands faces up).
     """
     own_steep = side.face_alive & (side.counterpart_cos(other, at_scale=False) < cos_limit).all(axis=1)
     if side.normal_radius == 0 or not own_steep.any():
         return _diverging_pieces(side, own_steep)
-    steep_at_scale = side.face_alive & (side.counterpart_cos(other) < cos_limit).all(axis=1)
+    at_scale = side.counterpart_cos(other)
+    steep_at_scale = side.face_alive & (at_scale < cos_limit).all(axis=1)
     steep = np.zeros_like(own_steep)
+    # Where the normals at scale lean by less than half the wall angle, the surfaces face
+    # each other at that scale: an own-steep face there is noise, even next to a wall.
+    leaning = (at_scale < np.cos(0.5 * np.arccos(cos_limit))).all(axis=1)
     if steep_at_scale.any():
-        candidates = np.flatnonzero(own_steep)
+        candidates = np.flatnonzero(own_steep & leaning)
         wall_vertices = side.vertices[np.unique(side.faces[steep_at_scale])]
         centroids = side.vertices[side.faces[candidates]].mean(axis=1)
         reach, _ = cKDTree(wall_vertices).query(centroids, distance_upper_bound=side.normal_radius)
