@@ -30,8 +30,8 @@ LONG_FACE_FACTOR = 2.0
 # Criterion (c): a layer's surface tilted by more than this from the other one thickens
 # (or thins) by more than 1 mm per mm; the tissue flaps of Fig. 6b stand at ~80-90 degrees.
 WALL_ANGLE_DEG = 45.0
-# Criterion (c) judges face normals averaged over this radius (mm), so that scanner noise
-# (0.03 mm at 0.1-0.3 mm spacing tilts one-ring normals by up to ~50 degrees) finds no walls.
+# Criterion (c) locates walls with normals averaged over this radius (mm), so that scanner
+# noise (0.03 mm at 0.1-0.3 mm spacing tilts one-ring normals by up to ~50 degrees) finds none.
 NORMAL_RADIUS_MM = 1.0
 # Criterion (b) peels a border vertex beyond d0 only where the layer, seen back from the
 # other surface, is thinner than this fraction of the vertex's distance: the surfaces
@@ -469,7 +469,7 @@ def _one_sided(side: _TrimmedSurface, vertices) -> np.ndarray:
     thick, tilts by its thickness gradient only, so p sees it about as thick (the
     Lenhart femur's rim beyond 2 mm: 0.92-1.0 D); a tissue flap standing on the rim has
     its foot next to p (the synthetic flaps: 0.05-0.13 D). The test is
-    ``back < D cos 45``, the wall criterion's angle, judged at the scale of the
+    ``back < D cos 45`` (the wall criterion's default angle), judged at the scale of the
     thickness instead of a face, so vertex noise cannot move it.
     """
     if len(vertices) == 0:
@@ -576,8 +576,9 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     angle to the other surface, while a layer's two surfaces are tilted to each other
     only by its thickness gradient (45 degrees is a thickness change of 1 mm per mm). A
     face is steep when its normal makes more than ``wall_angle_deg`` with the other
-    surface's normal at each of its vertices' closest points (both normals averaged
-    over ``normal_radius``, so that vertex noise does not make faces steep); a piece of steep faces
+    surface's normal at each of its vertices' closest points (walls are located with
+    normals averaged over ``normal_radius``, so that vertex noise stands up no faces, and
+    delimited by the faces' own normals; see ``_wall_faces``); a piece of steep faces
     that reaches the border is removed if it *diverges*: its border vertices are
     farther from the other surface, on average, than its vertices where it meets the
     rest (a flap standing up at the rim). A layer thinning steeply to its rim
