@@ -486,26 +486,34 @@ def _thick_border_faces(side: _TrimmedSurface, d0: float, everywhere: bool = Fal
     vertex connected, through far vertices, to a far boundary vertex: one
     connected-components call instead of one iteration per ring. Unless ``everywhere``
     (the paper's rule), a vertex counts as far only where the layer is also
-    :func:`_one_sided` there: a rim thicker than d0 that is cartilage stays.
+    :func:`_one_sided` there: a rim thicker than d0 that is cartilage stays. That test
+    needs a closest-point search, so it is made only for far vertices connected to the
+    border through far vertices (not, say, a thick centre inside a thin ring).
     """
-    far = side.vertex_alive & (side.facts.distance > d0)
-    if not everywhere:
+    far = _reaching_border_vertices(side, side.vertex_alive & (side.facts.distance > d0))
+    if not everywhere and far.any():
         candidates = np.flatnonzero(far)
         far[candidates] = _one_sided(side, candidates)
-    seeds = far & side.boundary_vertex_mask()
+        far = _reaching_border_vertices(side, far)
+    return side.face_alive & far[side.faces].any(axis=1)
+
+
+def _reaching_border_vertices(side: _TrimmedSurface, mask) -> np.ndarray:
+    """The vertices of ``mask`` connected, through edges between vertices of ``mask``, to a border vertex in it."""
+    seeds = mask & side.boundary_vertex_mask()
     if not seeds.any():
-        return np.zeros(len(side.faces), dtype=bool)
-    far_index = np.flatnonzero(far)
-    local = np.full(len(far), -1, dtype=np.int64)
-    local[far_index] = np.arange(len(far_index))
+        return np.zeros_like(mask)
+    index = np.flatnonzero(mask)
+    local = np.full(len(mask), -1, dtype=np.int64)
+    local[index] = np.arange(len(index))
     edges = side.edges[side.edge_use > 0]
-    edges = local[edges[far[edges].all(axis=1)]]
+    edges = local[edges[mask[edges].all(axis=1)]]
     graph = coo_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])),
-                       shape=(len(far_index), len(far_index)))
+                       shape=(len(index), len(index)))
     _, label = connected_components(graph, directed=False)
-    peeled = np.zeros(len(far), dtype=bool)
-    peeled[far_index] = np.isin(label, label[local[seeds]])
-    return side.face_alive & peeled[side.faces].any(axis=1)
+    reached = np.zeros_like(mask)
+    reached[index] = np.isin(label, label[local[seeds]])
+    return reached
 
 
 def _wall_faces(side: _TrimmedSurface, other: _TrimmedSurface, cos_limit: float):
