@@ -217,6 +217,8 @@ OPEN_SURFACE_CATEGORIES = {
     "hits_behind": "the cartilage lies behind the vertex (it dips under the bone at the rim): a miss, NaN",
     "occluded": "the ray crosses the measured surface itself before the other one (thin curved rim): a miss, NaN",
     "starts_on_cartilage": "the vertex is a vertex of the other surface (split_solid's shared border): a miss, NaN",
+    "side_wall": "the ray meets the other surface on a face steeper than wall_angle_deg to it (a tissue flap's "
+                 "wall or the rim's edge, not the articular surface over the vertex): a miss, NaN",
 }
 #: Above this share of coincident vertices (both ways) the two inputs are the same surface.
 IDENTICAL_SHARE = 0.9
@@ -262,8 +264,8 @@ INTERPENETRATION_SHARE = 0.2
         Param("max_gap_mm", float, SCALE_DEFAULTS["max_gap_mm"], unit="mm", min=0,
               description="closed solid only: largest gap between bone and solid still under the footprint"),
         Param("wall_angle_deg", float, SCALE_DEFAULTS["wall_angle_deg"], unit="deg", min=0, max=90,
-              description="closed solid only: a ray leaving through a face steeper than this to it "
-                          "leaves through the side wall (a miss)"),
+              description="a ray leaving a closed solid, or meeting an open surface, through a face steeper "
+                          "than this to it (normals at normal_radius_mm) meets a side wall: a miss (90: never)"),
     ],
 )
 def thickness(ctx, cartilage, bone, **params):
@@ -510,6 +512,21 @@ def _category_text(counts):
     return ", ".join(f"{name.replace('_', ' ')} {count}" for name, count in counts.items() if count)
 
 
+def _side_wall_hits(values, hit_face, directions, target_face_normals, wall_angle_deg):
+    """Rays that meet the target on a face steeper than ``wall_angle_deg`` to the ray.
+
+    A layer's two surfaces are tilted to each other by its thickness gradient only, so the
+    ray along the bone normal meets the articular surface nearly head-on; a face seen
+    edge-on is the wall of a tissue flap left under d0, or the rim's edge, and the segment
+    to it is not the thickness over the vertex. Face normals are taken at the ray's scale.
+    """
+    hit = np.flatnonzero(np.isfinite(values) & (hit_face >= 0))
+    cosine = np.abs(np.einsum("ij,ij->i", target_face_normals[hit_face[hit]], directions[hit]))
+    side_wall = np.zeros(len(values), dtype=bool)
+    side_wall[hit] = cosine < np.cos(np.radians(wall_angle_deg))
+    return side_wall
+
+
 def _ray_thickness(ctx, source_name, measured, target, params):
     max_mm, normals = params["max_mm"], params["normals"]
     repeated = repeated_directed_edges(measured.faces, measured.n_vertices)
@@ -561,6 +578,9 @@ def _ray_thickness(ctx, source_name, measured, target, params):
     # starts on its own target and would read 0: it is not a thickness.
     starts_on_target = vertices_shared_with(measured.vertices, target.vertices) & result.cast
     values[starts_on_target] = np.nan
+    side_wall = _side_wall_hits(values, result.hit_face, sign[:, None] * used,
+                                face_normals_at_scale(target_vertices, target.faces, radius), params["wall_angle_deg"])
+    values[side_wall] = np.nan
     footprint = result.cast & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
                                | starts_on_target)
     n_rays = int(footprint.sum())
@@ -577,6 +597,7 @@ def _ray_thickness(ctx, source_name, measured, target, params):
                  "scan is the articular surface and not the bone side")
     counts = {"hits_behind": behind, "occluded": int(result.occluded.sum()),
               "starts_on_cartilage": int(starts_on_target.sum()),
+              "side_wall": int(side_wall.sum()),
               "outside_footprint": int((result.cast & ~footprint).sum())}
     ctx.note(method="ray", **counts,
              categories={name: OPEN_SURFACE_CATEGORIES[name] for name, count in counts.items() if count},

@@ -342,3 +342,29 @@ def test_a_bone_under_a_sliver_of_the_cartilage_is_refused(ctx):
     bone = grid_patch(n=4, size=2.0, label="bone")
     with pytest.raises(KernelError, match="lies under only"):
         run(ctx, cartilage_over(10.0, 1.0, n=8), bone)
+
+
+def _height_field(xs, ys, height, label):
+    x, y = np.meshgrid(xs, ys, indexing="ij")
+    vertices = np.column_stack([x.ravel(), y.ravel(), height(x.ravel())])
+    idx = np.arange(x.size).reshape(x.shape)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    return Mesh.from_arrays(vertices, faces, label=label)
+
+
+def test_rays_meeting_a_tissue_flap_wall_are_side_wall_misses_not_thickness(ctx):
+    # A 1.5 mm layer whose rim rises as a steep flap (79 degrees): the bone vertices beyond the
+    # layer's rim see the flap's wall straight above them, up to 9 mm away. Those segments are not
+    # cartilage thickness; before the side-wall rule they set thickness_max to ~9 mm.
+    ys = np.arange(0.0, 10.01, 0.25)
+    cartilage = _height_field(np.arange(0.0, 11.51, 0.25), ys,
+                              lambda x: 1.5 + 5.0 * np.clip(x - 10.0, 0.0, None), "cartilage")
+    bone = _height_field(np.arange(0.0, 12.01, 0.25), ys, lambda x: np.zeros_like(x), "bone")
+    _, measured, miss_percent, _ = run(ctx, cartilage, bone)
+    values = measured.vertex_fields["thickness"]
+    x = measured.vertices[:, 0]
+    # Where the flap starts (its first 0.1 mm) the normals at scale still blend it with the layer.
+    assert np.nanmax(values) < 2.1 and np.nanmax(values[x < 10.0]) == pytest.approx(1.5, abs=0.01)
+    assert np.all(np.isnan(values[(x > 10.5) & (x < 11.5)]))
+    assert ctx.report["side_wall"] > 0 and miss_percent > 0
