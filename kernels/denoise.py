@@ -184,6 +184,11 @@ def shape_change(before: np.ndarray, after: np.ndarray, faces: np.ndarray, close
     return ShapeChange(100.0 * (area_after - area_before) / area_before, float(swept), volume_change)
 
 
+def _placed(positions, index, moved):
+    positions[index] = moved
+    return positions
+
+
 def _signed_cone_volume(points, faces):
     a, b, c = (points[faces[:, i]] for i in range(3))
     return np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0
@@ -252,16 +257,27 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
     if iterations == 0:  # a pipeline's "denoising off": nothing to measure or report but that
         ctx.note(iterations=0)
         return mesh, 0.0, 0.0 if closed else math.nan, 0.0
-    sigma_c = sigma_c_mm or mean_edge_length(mesh.vertices, faces)
-    pairs = neighbour_pairs(mesh.vertices, 2.0 * sigma_c)
-    positions = bilateral_denoise(mesh.vertices, faces, sigma_c=sigma_c, sigma_s=sigma_s_mm,
-                                  iterations=iterations, fixed=fixed, pairs=pairs,
-                                  preserve_volume=preserve_volume)
+    # Parts paired by pair_parts (two tibial plateaus) are denoised one by one, each with its own
+    # spacing and its own volume correction, exactly as if it had been scanned alone.
+    pair = mesh.face_fields.get("pair")
+    parts = [np.ones(mesh.n_faces, dtype=bool)] if pair is None else [pair == p for p in np.unique(pair)]
+    positions, sigmas, n_pairs = np.array(mesh.vertices, dtype=np.float64), [], 0
+    for face_mask in parts:
+        part, index = mesh.submesh(face_mask, return_vertex_index=True) if len(parts) > 1 else (mesh, None)
+        sigma_c = sigma_c_mm or mean_edge_length(part.vertices, part.faces)
+        pairs = neighbour_pairs(part.vertices, 2.0 * sigma_c)
+        moved = bilateral_denoise(part.vertices, part.faces, sigma_c=sigma_c, sigma_s=sigma_s_mm,
+                                  iterations=iterations, fixed=border_vertex_mask(part.faces, part.n_vertices),
+                                  pairs=pairs, preserve_volume=preserve_volume)
+        positions = moved if index is None else _placed(positions, index, moved)
+        sigmas.append(sigma_c)
+        n_pairs += len(pairs)
+    sigma_c = sigmas[0] if len(sigmas) == 1 else float(np.mean(sigmas))
     change = shape_change(mesh.vertices, positions, faces, closed)
     displacement = np.linalg.norm(positions - mesh.vertices, axis=1)
     ctx.note(iterations=iterations, sigma_c_mm=sigma_c, sigma_s_mm=sigma_s_mm, preserve_volume=preserve_volume,
              neighbourhood_radius_mm=2.0 * sigma_c,
-             mean_neighbours=2.0 * len(pairs) / max(mesh.n_vertices, 1),
+             mean_neighbours=2.0 * n_pairs / max(mesh.n_vertices, 1), parts_denoised=len(parts),
              boundary_vertices_fixed=int(fixed.sum()), closed=closed,
              mean_displacement_mm=float(displacement.mean()), max_displacement_mm=float(displacement.max()),
              fields_from_before=sorted(mesh.vertex_fields))

@@ -80,7 +80,7 @@ def test_run_pipeline_help_lists_inputs_and_params(tmp_path):
     assert "cartilage  (glob *cart*)" in text and "bone  (glob *bone*)" in text
     # unit, type and range come from the kernel parameter the pipeline param is passed to
     assert "d0_mm  (float, default 2.0, unit mm, > 0)" in text
-    assert "maximum cartilage thickness at the border" in text
+    assert "rim tissue standing more than this off the other surface is trimmed" in text
     assert "wall_angle_deg  (float, default 45.0, unit deg, > 0, <= 90)" in text
     assert "units  (str, default 'mm', one of mm, m)" in text
     assert "volume [mm^3]" in text and "--json" in text
