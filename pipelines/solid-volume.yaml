@@ -5,7 +5,7 @@ description: >
 inputs:
   cartilage: {description: "closed cartilage solid", glob: "*cart*"}
 params:
-  units: {default: mm, description: "units of the input file (mm, or m to scale to mm)"}
+  units: {default: mm, description: "units of the input file (mm; m or cm are scaled to mm)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
   - largest_component
