@@ -41,8 +41,9 @@ SPECIMEN_OPTIONS = ["--overhang", "1.5", "--holes", "4", "--fragments", "3", "--
 TABLE_1 = [
     ("input", ("load",), 4.28),
     ("distance", ("distance",), 7.90),
-    ("clean&fill", ("largest_component", "fill_holes"), 1.27),
+    ("clean&fill", ("largest_component", "drop_debris", "pair_parts", "fill_holes"), 1.27),
     ("clean (trim)", ("trim_correspondence",), None),
+    ("denoise (3.3)", ("denoise",), None),
     ("stitch", ("stitch",), 0.42),
     ("geometry", ("volume", "mean_thickness", "area"), 0.31),
     ("output", ("save",), 1.35),

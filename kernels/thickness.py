@@ -542,10 +542,11 @@ def _ray_thickness(ctx, source_name, measured, target, params):
                           hint="the mesh has no non-degenerate faces")
     if params["positions"] in ("auto", "at_scale"):
         used, origins = surface_at_scale(measured.vertices, measured.faces, radius)
-        _, target_vertices = surface_at_scale(target.vertices, target.faces, radius)
+        target_normals, target_vertices = surface_at_scale(target.vertices, target.faces, radius)
     else:
         used = vertex_normals_at_scale(measured.vertices, measured.faces, radius)
         origins, target_vertices = measured.vertices, target.vertices
+        target_normals = vertex_normals_at_scale(target.vertices, target.faces, radius)
     # Bone normals point towards the cartilage; cartilage normals point away from the bone.
     sign = np.full(measured.n_vertices, 1.0 if source_name == "bone" else -1.0)
     if normals == "flip":
@@ -579,7 +580,8 @@ def _ray_thickness(ctx, source_name, measured, target, params):
     starts_on_target = vertices_shared_with(measured.vertices, target.vertices) & result.cast
     values[starts_on_target] = np.nan
     side_wall = _side_wall_hits(values, result.hit_face, sign[:, None] * used,
-                                face_normals_at_scale(target_vertices, target.faces, radius), params["wall_angle_deg"])
+                                face_normals_at_scale(target_vertices, target.faces, radius, target_normals),
+                                params["wall_angle_deg"])
     values[side_wall] = np.nan
     footprint = result.cast & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
                                | starts_on_target)
