@@ -170,8 +170,7 @@ class _TrimmedSurface:
         # to its foot with the faces' own normals (see _wall_faces).
         self.normal_radius = normal_radius
         self.own_normals = _unit_normals(self.vertices, self.faces)
-        self.face_normals = (face_normals_at_scale(self.vertices, self.faces, normal_radius) if normal_radius > 0
-                             else self.own_normals)
+        self._face_normals = None
         # Faces around vertex v: _vertex_faces[_vertex_start[v]:][:_vertex_count[v]].
         self._vertex_faces = np.argsort(self.faces.ravel(), kind="stable") // 3
         self._vertex_count = self.vertex_use.copy()
@@ -181,6 +180,15 @@ class _TrimmedSurface:
         self._long_faces = None
         self._vertex_tree = None
         self._border = None
+
+    @property
+    def face_normals(self):
+        """Face normals at ``normal_radius``: computed on first use, which criterion (c) makes only
+        when some face is steep by its own normal (a diffusion over the whole mesh, ~0.3 s at 300k)."""
+        if self._face_normals is None:
+            self._face_normals = (face_normals_at_scale(self.vertices, self.faces, self.normal_radius)
+                                  if self.normal_radius > 0 else self.own_normals)
+        return self._face_normals
 
     def faces_around(self, vertices):
         """All faces (alive or not) with a corner in ``vertices`` (repeats possible)."""
