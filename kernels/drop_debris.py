@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe import Input, Output, Param, kernel
 from cartpipe.kernels._boundary import edge_connected_face_labels
 from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.largest_component import components_joined_by_coincident_vertices
+from cartpipe.kernels.largest_component import refuse_unmerged_export
 
 # A tibial plateau is about half the tibial cartilage; scanner debris and the synthetic
 # fragments (0.6-2 mm across) hold well under 2 % of a joint surface's area.
@@ -47,13 +47,9 @@ def drop_debris(ctx, mesh, *, min_part_fraction):
     dropped_faces = int(mesh.n_faces - keep.sum())
     # A scan is its largest pieces plus specks; many pieces of similar size are an unmerged export.
     if dropped_faces > mesh.n_faces / 2 or area.max() < UNMERGED_SUSPICION_SHARE * area.sum():
-        coincident = components_joined_by_coincident_vertices(mesh.vertices, mesh.faces)
-        if coincident:
-            raise KernelError(
-                f"mesh {mesh.label!r} falls apart into {len(area)} pieces that touch through {coincident} "
-                f"duplicate vertices (an unmerged export: faces do not share their corners); its largest piece "
-                f"holds {100 * area.max() / area.sum():.2g} % of the area",
-                hint="add a `repair` step before drop_debris (it merges duplicate vertices)")
+        refuse_unmerged_export(mesh, f"{len(area)} pieces",
+                               f"its largest piece holds {100 * area.max() / area.sum():.2g} % of the area",
+                               "drop_debris")
     counts = np.bincount(labels)
     ctx.note(parts_kept=[{"faces": int(counts[p]), "area_mm2": float(area[p])} for p in kept_parts],
              pieces_dropped=int(len(area) - len(kept_parts)), faces_dropped=dropped_faces,

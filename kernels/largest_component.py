@@ -82,6 +82,16 @@ def components_joined_by_coincident_vertices(vertices: np.ndarray, faces: np.nda
     return int(np.count_nonzero(used & (smallest[position] != vertex_label)))
 
 
+def refuse_unmerged_export(mesh, pieces: str, consequence: str, step: str):
+    """Exit 2 when a mesh's pieces touch through duplicate vertices (an unmerged export), naming the fix."""
+    coincident = components_joined_by_coincident_vertices(mesh.vertices, mesh.faces)
+    if coincident:
+        raise KernelError(
+            f"mesh {mesh.label!r} falls apart into {pieces} that touch through {coincident} duplicate vertices "
+            f"(an unmerged export: faces do not share their corners); {consequence}",
+            hint=f"add a `repair` step before {step} (it merges duplicate vertices)")
+
+
 @kernel("largest_component", pops=[Input("mesh")], pushes=[Output("mesh", like="mesh")])
 def largest_component(ctx, mesh):
     """Keep only the largest connected component (by face count); drop loose fragments.
@@ -96,13 +106,9 @@ def largest_component(ctx, mesh):
     mask, n_components = largest_component_mask(mesh.faces, mesh.n_vertices)
     dropped_faces = int(mesh.n_faces - mask.sum())
     if dropped_faces > mesh.n_faces / 2:
-        coincident = components_joined_by_coincident_vertices(mesh.vertices, mesh.faces)
-        if coincident:
-            raise KernelError(
-                f"mesh {mesh.label!r} falls apart into {n_components} components that touch through "
-                f"{coincident} duplicate vertices (an unmerged export: faces do not share their corners); "
-                f"keeping the largest would keep {int(mask.sum())} of {mesh.n_faces} faces",
-                hint="add a `repair` step before largest_component (it merges duplicate vertices)")
+        refuse_unmerged_export(mesh, f"{n_components} components",
+                               f"keeping the largest would keep {int(mask.sum())} of {mesh.n_faces} faces",
+                               "largest_component")
     ctx.note(components=n_components, components_dropped=n_components - 1, faces_dropped=dropped_faces)
     if dropped_faces:
         ctx.log(f"{mesh.label}: dropped {n_components - 1} components ({dropped_faces} faces)")

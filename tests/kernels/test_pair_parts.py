@@ -37,6 +37,16 @@ def test_drop_debris_keeps_every_substantial_part_and_drops_specks():
     assert [p["area_mm2"] for p in context.report["parts_kept"]] == pytest.approx([400.0, 256.0])
 
 
+def test_drop_debris_refuses_an_unmerged_export_and_names_repair():
+    # Every triangle its own piece, touching the next through duplicate vertices: not debris.
+    patch = plateau(0.0, 0.0, n=6)
+    corners = patch.vertices[patch.faces].reshape(-1, 3)
+    unmerged = Mesh.from_arrays(corners, np.arange(len(corners)).reshape(-1, 3), label="cartilage")
+    with pytest.raises(KernelError, match="unmerged export") as error:
+        drop_debris(ctx(), unmerged, min_part_fraction=0.05)
+    assert "repair" in error.value.hint and "drop_debris" in error.value.hint
+
+
 def test_two_plateaus_pair_with_the_bone_patch_under_each_whatever_the_order():
     cartilage = joined(plateau(0.0, 2.0), plateau(30.0, 2.0), label="cartilage")
     bone = joined(plateau(30.5, 0.0), plateau(-0.5, 0.0), label="bone")  # the other order
