@@ -41,10 +41,10 @@ from cartpipe.pipeline import load_pipeline  # noqa: E402
 from cartpipe.registry import default_registry  # noqa: E402
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth  # noqa: E402
 from cartpipe.values import Mesh  # noqa: E402
-from cartpipe.kernels._boundary import boundary_loops  # noqa: E402
-from cartpipe.kernels.area import triangle_areas  # noqa: E402
-from cartpipe.kernels.contact import contact  # noqa: E402
-from cartpipe.kernels._geometry import mean_edge_length  # noqa: E402
+from cartpipe.geometry.boundary import boundary_loops
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.kernels.contact import contact
+from cartpipe.geometry.vertex_geometry import mean_edge_length
 from cartpipe.kernels.denoise import bilateral_denoise, border_vertex_mask, neighbour_pairs  # noqa: E402
 from cartpipe.kernels.fill_holes import fill_holes, triangle_min_angles  # noqa: E402
 

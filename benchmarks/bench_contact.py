@@ -36,11 +36,11 @@ from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from cartpipe.kernels._closest_point import TriangleMeshIndex
-from cartpipe.kernels._topology import edge_report
+from cartpipe.geometry.closest_point import TriangleMeshIndex
+from cartpipe.geometry.topology import edge_report
 from cartpipe.kernels.contact import OpposingSurface, contact, measure_contact
 from cartpipe.kernels.denoise import denoise
-from cartpipe.kernels.distance import closest_on_boundary
+from cartpipe.geometry.closest_point import closest_on_boundary
 
 RESULTS = Path(__file__).resolve().parent / "results" / "contact.txt"
 PIPELINE = Path(__file__).resolve().parents[1] / "pipelines" / "contact.yaml"
@@ -148,8 +148,8 @@ def noise_table(say, rows=((5000, 0.0), (20000, 0.0), (80000, 0.0), (8000, 0.01)
         for eps1, eps2 in eps:
             region = measure_contact(a.vertices, a.faces, surface, eps1=eps1, eps2=eps2).region
             errors.append(relative_error(region.area, truth.contact_truth(eps1, eps2)["contact_area"]))
-        fraction = 100.0 * measure_contact(a.vertices, a.faces, surface).region.area / a.tm.area
-        area_error = relative_error(a.tm.area, truth["surface_a_area"])
+        fraction = 100.0 * measure_contact(a.vertices, a.faces, surface).region.area / a.to_trimesh().area
+        area_error = relative_error(a.to_trimesh().area, truth["surface_a_area"])
         say(f"{n:>7} {noise:>8.2f} " + " ".join(f"{e:+13.3f}" for e in errors)
             + f" {area_error:+8.3f} {fraction - truth['contact_fraction']:+11.3f}")
 
@@ -164,7 +164,7 @@ def table3(say, faces=20000, noise=0.02, iterations=(0, 1, 2, 3, 4, 5, 7, 10)):
                     for m in (a, b)]
         region = measure_contact(smoothed[0].vertices, smoothed[0].faces,
                                  OpposingSurface(smoothed[1].vertices, smoothed[1].faces)).region
-        fractions.append(100.0 * region.area / smoothed[0].tm.area)
+        fractions.append(100.0 * region.area / smoothed[0].to_trimesh().area)
     say(f"Table 3 (Grabner): contact fraction (% of A) after denoising passes, {faces} faces, noise {noise} mm, "
         f"truth {truth['contact_fraction']:.2f} %")
     say("passes            " + " ".join(f"{c:>6}" for c in iterations))

@@ -9,7 +9,7 @@ Generates synthetic specimens with ``cartpipe.synth``, then times, in this one p
 interleaved round by round (the machine is shared, so loads drift), the distance from
 every vertex of each surface to the other surface, both directions:
 
-* ``exact`` / ``paper``: :class:`cartpipe.kernels._closest_point.TriangleMeshIndex` (index build
+* ``exact`` / ``paper``: :class:`cartpipe.geometry.closest_point.TriangleMeshIndex` (index build
   included). ``exact`` is fcpw's BVH (float32 face search, queries in Morton order) with
   the point, barycentric weights and distance computed on the face in float64 (what
   Open3D's call gives is the distance alone); the ``distance`` kernel also finds the
@@ -45,7 +45,7 @@ sys.path.insert(0, str(REPO))
 
 from _common import Report  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 from cartpipe.synth import SpecimenParams, generate_specimen  # noqa: E402
-from cartpipe.kernels._closest_point import TriangleMeshIndex  # noqa: E402
+from cartpipe.geometry.closest_point import TriangleMeshIndex
 
 PAPER_ERROR_MM = 1e-9
 SPECIMENS = {

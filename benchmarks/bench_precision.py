@@ -23,7 +23,7 @@ import numpy as np
 
 from cartpipe.cli import main
 from cartpipe.precision_synth import RescanOptions, make_rescans
-from cartpipe.kernels.precision_stats import coverage_factor
+from cartpipe.stats.precision_stats import coverage_factor
 
 RESULTS = Path(__file__).resolve().parent / "results" / "precision.txt"
 NOISE_MM, DIGITISING_MM = 0.05, 0.02

@@ -25,12 +25,12 @@ from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from cartpipe.kernels._raycast import RayCaster
-from cartpipe.kernels._colormaps import lookup_table
+from cartpipe.geometry.raycast import RayCaster
+from cartpipe.geometry.colormaps import lookup_table
 from cartpipe.kernels.render_map import map_figure, render_view
-from cartpipe.kernels._geometry import vertex_areas, vertex_normals
+from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
 from cartpipe.kernels.thickness import nearest_thickness, thickness
-from cartpipe.kernels.thickness_stats import field_statistics
+from cartpipe.stats.field_statistics import field_statistics
 
 RESULTS = Path(__file__).resolve().parent / "results" / "thickness.txt"
 PURE_PYTHON_SAMPLE = 2000

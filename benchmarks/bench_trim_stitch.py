@@ -28,7 +28,7 @@ from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh, Scalar
-from cartpipe.kernels._topology import edge_report
+from cartpipe.geometry.topology import edge_report
 from cartpipe.kernels.distance import distance
 from cartpipe.kernels.mean_thickness import mean_thickness
 from cartpipe.kernels.stitch import manifold_status, recursive_stitch, stitch

@@ -8,7 +8,6 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cartpipe.errors import UserError
 
 
 @dataclass

@@ -17,7 +17,7 @@ def configure_parser(parser):
 
 def run(args) -> int:
     from cartpipe.meshio import read_mesh
-    from cartpipe.kernels._diagnose import diagnose
+    from cartpipe.geometry.diagnose import diagnose
 
     for path in args.meshes:
         vertices, faces = read_mesh(path)

@@ -114,7 +114,7 @@ def configure_parser(parser):
 
 
 def run(args) -> int:
-    # The studies import their estimators (kernels.precision_stats) when they run, so
+    # The studies import their estimators (cartpipe.stats.precision_stats) when they run, so
     # that building the CLI parser for every cartpipe command stays fast.
     return args.study_handler(args)
 
@@ -135,7 +135,7 @@ def study_accuracy(args) -> int:
     by RMS with the sum of their degrees of freedom. With --sd the SDs are given instead
     (e.g. a paper's table): --sd 33 34 45 --points 28 --sets 6 --units um.
     """
-    from cartpipe.kernels import precision_stats as stats
+    from cartpipe.stats import precision_stats as stats
 
     scale = SCALE_TO_MM[args.units]
     if args.sd is not None:
@@ -183,7 +183,7 @@ def study_type1(args) -> int:
     For every pair of sets the differences of the n points give a variance per direction;
     s_i^2 = sum over the N(N-1)/2 pairs / (N(N-1)), with (n-1)(N-1) degrees of freedom.
     """
-    from cartpipe.kernels import precision_stats as stats
+    from cartpipe.stats import precision_stats as stats
 
     if len(args.sets) < 2:
         raise UserError("type1 needs at least 2 sets (--sets A.csv B.csv ...)")
@@ -230,7 +230,7 @@ def study_type2(args) -> int:
     per-vertex noise along the normal, corrected for the interpolation on scan l (see
     README, "Choices and caveats"). Vertices without overlap (rim, misses, beyond --max-mm) are left out.
     """
-    from cartpipe.kernels import precision_stats as stats
+    from cartpipe.stats import precision_stats as stats
 
     n_scans = len(args.scans)
     if n_scans < 2:
@@ -289,7 +289,7 @@ def study_thickness(args) -> int:
     indices themselves: --bone-index 11 6 34 --bone-dof 1930 --cartilage-index 27 23 58
     --cartilage-dof 1910 --units um (1 value: normal; 3: x y z; 4: x y z normal).
     """
-    from cartpipe.kernels import precision_stats as stats
+    from cartpipe.stats import precision_stats as stats
 
     explicit = (args.bone_index, args.bone_dof, args.cartilage_index, args.cartilage_dof)
     if args.bone or args.cartilage:
@@ -354,7 +354,7 @@ def study_rescans(args) -> int:
 # Inputs ---------------------------------------------------------------------------------
 
 def _read_points(path, scale):
-    from cartpipe.kernels.align_targets import read_targets
+    from cartpipe.kernels._support import read_targets
 
     names, points = read_targets(path)
     return names, points * scale
@@ -362,7 +362,7 @@ def _read_points(path, scale):
 
 def _match(names, points, reference_names, reference, path, reference_path):
     """Rows of ``points`` paired with ``reference``: by name when both files name them, else by order."""
-    from cartpipe.kernels.align_targets import match_targets
+    from cartpipe.kernels._support import match_targets
 
     try:
         matched, paired_reference, _, unmatched = match_targets(names, points, reference_names, reference)
@@ -372,7 +372,7 @@ def _match(names, points, reference_names, reference, path, reference_path):
 
 
 def _check_point_sets(measured_paths, calibrated_paths, scale):
-    from cartpipe.kernels import precision_stats as stats
+    from cartpipe.stats import precision_stats as stats
 
     if not measured_paths:
         raise UserError("accuracy needs --measured CSV files (or --sd values)")
@@ -407,7 +407,7 @@ def _read_scan(path, scale):
 
 def _align_scans(scans, args, scale):
     """Move scans 2..N into the frame of scan 1 through their targets (in place in ``scans``)."""
-    from cartpipe.kernels.align_targets import rigid_fit
+    from cartpipe.geometry.rigid_fit import rigid_fit
 
     if args.targets is None:
         return [], []
@@ -435,13 +435,13 @@ def _pair_deviations(scans, args, warnings):
     components x, y, z and of the signed length, and per pair the signed deviations and
     corner weight squares of the compared vertices. Low overlap is added to ``warnings``.
     """
-    from cartpipe.kernels import precision_stats as stats
+    from cartpipe.geometry import surface_deviation as deviation
 
     # Scan 1 is never a target (pairs run i < j).
-    targets = [None] + [stats.deviation_index(*scan, method=args.method) for scan in scans[1:]]
+    targets = [None] + [deviation.deviation_index(*scan, method=args.method) for scan in scans[1:]]
     pairs, variances, deviations, weights = [], [], [], []
     for i, j in zip(*np.triu_indices(len(scans), 1)):
-        found = stats.surface_deviation(*scans[i], *scans[j], method=args.method, max_distance=args.max_mm,
+        found = deviation.surface_deviation(*scans[i], *scans[j], method=args.method, max_distance=args.max_mm,
                                         target_index=targets[j])
         valid = found.valid
         if valid.sum() < 3:
@@ -493,7 +493,7 @@ def _input(role, path):
 # Outputs --------------------------------------------------------------------------------
 
 def _uncertainty(sd, dof, args):
-    from cartpipe.kernels import precision_stats as stats
+    from cartpipe.stats import precision_stats as stats
 
     try:
         return stats.expanded_uncertainty(sd, dof, args.coverage, args.coverage_factor)

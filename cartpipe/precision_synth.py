@@ -31,7 +31,7 @@ from cartpipe.errors import UserError
 from cartpipe.meshio import atomic_write, read_mesh, write_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen
 from cartpipe.values import Mesh
-from cartpipe.kernels.precision_stats import coverage_factor
+from cartpipe.stats.precision_stats import coverage_factor
 
 MANIFEST = "rescans.json"
 CALIBRATED = "calibrated.csv"

@@ -16,7 +16,7 @@ Examples
 ... )
 ... def scaled_area(ctx, mesh, *, factor):
 ...     'Area times a factor.'
-...     return mesh.tm.area * factor
+...     return mesh.area * factor
 """
 
 from __future__ import annotations

@@ -17,22 +17,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe import Input, KernelError, Mesh, Output, Param, kernel
-from cartpipe.kernels._closest_point import ClosestPoints, TriangleMeshIndex
-from cartpipe.kernels._contact_clip import ConvexPolygons
+from cartpipe.geometry.closest_point import ClosestPoints, TriangleMeshIndex
+from cartpipe.geometry.contact_clip import ConvexPolygons
 from cartpipe.geometry.normals import face_normals_at_scale, tilt_deg
-from cartpipe.kernels._raycast import RayCaster
-from cartpipe.kernels._topology import EdgeReport, directed_edges, edge_report
-from cartpipe.kernels.area import normal_lengths, triangle_areas, triangle_normals
-from cartpipe.kernels.distance import closest_on_boundary
-from cartpipe.kernels._geometry import vertex_normals
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.topology import EdgeReport, directed_edges, edge_report
+from cartpipe.geometry.areas import normal_lengths, triangle_areas, triangle_normals
+from cartpipe.geometry.closest_point import closest_on_boundary
+from cartpipe.geometry.vertex_geometry import vertex_normals
+from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.facing import facing_faces
 
 #: Grabner et al. 2007, Section 3.8: "We used eps1 = 0.01 mm and eps2 = 1 mm".
 DEFAULT_EPS1_MM = 0.01
 DEFAULT_EPS2_MM = 1.0
-#: Largest angle between a face's own normal and its normal at scale still taken as noise (see
-#: :func:`facing_faces`); scanner noise at 0.02 mm and 0.3 mm spacing tilts faces by a median ~5 degrees.
-FACING_NOISE_TILT_DEG = 30.0
 #: Default reach of the facing rule for closed solids (see :func:`facing_faces`).
 DEFAULT_FACING_GAP_MM = 2.0
 METHODS = ("clip", "triangle")
@@ -50,7 +47,7 @@ class OpposingSurface:
     ----------
     vertices : (p, 3) float ndarray
     faces : (q, 3) int ndarray
-    edges : kernels._topology.EdgeReport, optional
+    edges : cartpipe.geometry.topology.EdgeReport, optional
         Precomputed edge facts of ``faces``.
     """
 
@@ -346,71 +343,6 @@ def _region(face_area, centroid_sum, overlap_sum, max_overlap, full_faces, clipp
                          float(area.sum()))
 
 
-def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_gap, caster=None,
-                 normal_radius_mm=0.0) -> np.ndarray:
-    """Faces of a closed solid that face the other surface: its articular side towards it.
-
-    A face faces the other surface when the ray along its outward normal, started
-    ``behind`` under its centroid (so that an overlap up to that depth is seen),
-    first meets the other surface within ``behind + max_gap`` on a face whose normal
-    opposes its own. The opposition test rejects the far side of a thin solid and a
-    ray that starts inside the other solid and leaves it.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float ndarray
-    faces : (m, 3) int ndarray
-        Closed solid, normals pointing out of it.
-    other_vertices : (p, 3) float ndarray
-    other_faces : (q, 3) int ndarray
-        The opposing surface, normals pointing out of its solid (towards this one).
-    behind : float
-        Largest overlap depth to look through (eps2).
-    max_gap : float
-        Largest gap across which a face still faces the other surface.
-    caster : RayCaster, optional
-        Prebuilt caster for the other surface.
-    normal_radius_mm : float
-        The rays follow the face normals at this scale
-        (:func:`cartpipe.geometry.normals.face_normals_at_scale`), so scanner noise does not
-        tilt them, wherever the two are within :data:`FACING_NOISE_TILT_DEG` (beyond that the
-        face is on a feature edge and keeps its own); 0 (default) uses each face's own normal.
-
-    Returns
-    -------
-    (m,) bool ndarray
-
-    Examples
-    --------
-    Two unit cubes 0.5 mm apart along z: only the two triangles of the lower cube's top face face the upper one.
-
-    >>> import trimesh
-    >>> low, high = trimesh.creation.box(), trimesh.creation.box()
-    >>> _ = high.apply_translation((0, 0, 1.5))
-    >>> int(facing_faces(low.vertices, low.faces, high.vertices, high.faces, behind=1.0, max_gap=1.0).sum())
-    2
-    """
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    normal = np.cross(b - a, c - a)
-    length = np.linalg.norm(normal, axis=1)
-    usable = np.flatnonzero(length > 0)
-    unit = normal[usable] / length[usable, None]
-    if normal_radius_mm > 0:
-        # The normal at scale replaces a face's own where the two differ by noise, not where they
-        # differ by a feature: near a sharp edge of the solid (its rim wall) the normal at scale
-        # blends the two sides and would make the wall face the other surface.
-        at_scale = face_normals_at_scale(vertices, faces, normal_radius_mm)[usable]
-        noise_tilt = np.einsum("ij,ij->i", at_scale, unit) > np.cos(np.radians(FACING_NOISE_TILT_DEG))
-        unit[noise_tilt] = at_scale[noise_tilt]
-    centroid = (a[usable] + b[usable] + c[usable]) / 3.0
-    caster = caster or RayCaster(other_vertices, other_faces)
-    _, hit = caster.first_hit(centroid - behind * unit, unit, max_distance=behind + max_gap)
-    hit_rows = np.flatnonzero(hit >= 0)
-    oa, ob, oc = (other_vertices[other_faces[hit[hit_rows], i]] for i in range(3))
-    opposed = np.einsum("ij,ij->i", np.cross(ob - oa, oc - oa), unit[hit_rows]) < 0
-    facing = np.zeros(len(faces), dtype=bool)
-    facing[usable[hit_rows[opposed]]] = True
-    return facing
 
 
 @dataclass(frozen=True)
@@ -532,7 +464,7 @@ def _prepare(ctx, mesh: Mesh, role: str) -> tuple[np.ndarray, EdgeReport]:
 
     The side a point overlaps from is read off the normals, so they must be consistent.
     """
-    edges = edge_report(mesh.faces)
+    edges = mesh.edge_report
     if edges.inconsistent_edges:
         raise KernelError(
             f"{role} {mesh.label!r} has {edges.inconsistent_edges} edges with inconsistent winding: "

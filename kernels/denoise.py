@@ -12,15 +12,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import trimesh
 from scipy.sparse import coo_matrix
 from scipy.spatial import cKDTree
 
 from cartpipe import Input, Output, Param, kernel
-from cartpipe.kernels._geometry import mean_edge_length, vertex_areas, vertex_normals
-from cartpipe.kernels._topology import directed_edges
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.vertex_geometry import mean_edge_length, vertex_areas, vertex_normals
+from cartpipe.geometry.topology import directed_edges
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 
 #: Grabner et al. 2007, Section 5.2: sigma_s = 0.03 mm (sigma_c = the mean vertex distance, 0.18 mm there).
 PAPER_SIGMA_S_MM = 0.03
@@ -283,7 +282,6 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
              fields_from_before=sorted(mesh.vertex_fields))
     ctx.log(f"{mesh.label}: {iterations} passes, area {change.area_change_percent:+.3f} %, "
             f"swept volume {change.swept_volume:+.4f} mm^3")
-    tm = trimesh.Trimesh(vertices=positions, faces=faces, process=False, validate=False)
-    denoised = mesh.replace(tm=tm, step=f"denoise ({iterations} passes, sigma_c {sigma_c:.4g} mm, "
+    denoised = mesh.replace(vertices=positions, step=f"denoise ({iterations} passes, sigma_c {sigma_c:.4g} mm, "
                                         f"sigma_s {sigma_s_mm:.4g} mm)")
     return denoised, change.area_change_percent, change.volume_change_percent, change.swept_volume

@@ -8,14 +8,12 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.layer_side import minority_side_share
-from cartpipe.kernels._closest_point import ClosestPoints, TriangleMeshIndex
-from cartpipe.kernels._topology import boundary_vertex_mask, edge_report
-from cartpipe.kernels.area import triangle_areas
+from cartpipe.geometry.closest_point import TriangleMeshIndex
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.closest_point import closest_on_boundary
 
 FIELDS = ("distance", "closest_point", "closest_face", "nearest_vertex", "closest_on_boundary")
 METHODS = ("exact", "paper")
-# Barycentric tolerance for "the closest point lies on a boundary edge or vertex".
-BOUNDARY_TOLERANCE = 1e-9
 # Two surfaces are the same surface when this share of each one's vertices lies on the
 # other (within COINCIDENT_RELATIVE of the mesh size): touching cartilages in contact share
 # a quarter of their vertices at most (the libhip hips without gap: 27 % within 0.1 mm).
@@ -30,74 +28,8 @@ MAX_BEHIND_FRACTION = 0.1
 PAIR_FIELD = "pair"
 
 
-def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPoints:
-    """Closest point on a triangle mesh to every point.
-
-    Parameters
-    ----------
-    points : (n, 3) float ndarray
-    vertices : (v, 3) float ndarray
-    faces : (m, 3) int ndarray
-        At least one face.
-    method : {"exact", "paper"}
-        ``"exact"``: the minimum over all triangles (fcpw's BVH, float32 face search,
-        float64 distance; see :meth:`cartpipe.kernels._closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
-        al.'s nearest vertex, then the triangles around it; can overestimate (their Fig. 5).
-
-    Returns
-    -------
-    ClosestPoints
-        ``distance``, ``point``, ``face``, ``barycentric`` and ``nearest_vertex`` per point.
-
-    Examples
-    --------
-    >>> v = np.array([[0., 0, 0], [4, 0, 0], [0, 4, 0]])
-    >>> found = closest_points_on_mesh(np.array([[1., 1, 3]]), v, np.array([[0, 1, 2]]))
-    >>> found.distance, found.point
-    (array([3.]), array([[1., 1., 0.]]))
-    """
-    return TriangleMeshIndex(vertices, faces).closest_points(points, method)
 
 
-def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=BOUNDARY_TOLERANCE, edges=None):
-    """Whether each closest point lies on the boundary (an open border or hole rim) of its mesh.
-
-    A closest point is on the boundary when it is on a boundary edge of its face (the
-    barycentric weight of the opposite corner is at most ``tolerance``) or at a boundary
-    vertex (that corner's weight is at least ``1 - tolerance``); the vertex test catches
-    points at a boundary vertex reported on a face whose own edges there are interior.
-
-    Parameters
-    ----------
-    faces : (m, 3) int ndarray
-        The mesh the closest points lie on.
-    n_vertices : int
-    closest_face : (n,) int ndarray
-    barycentric : (n, 3) float ndarray
-        Weights of the closest points with respect to their faces' corners.
-    tolerance : float
-        Relative (barycentric) tolerance.
-    edges : kernels._topology.EdgeReport, optional
-        The :func:`~kernels._topology.edge_report` of ``faces``, when the caller has it.
-
-    Returns
-    -------
-    (n,) bool ndarray
-
-    Examples
-    --------
-    >>> closest_on_boundary(np.array([[0, 1, 2]]), 3, np.array([0, 0]),
-    ...                     np.array([[0.2, 0.3, 0.5], [0.5, 0.5, 0.0]]))
-    array([False,  True])
-    """
-    faces = np.asarray(faces, dtype=np.int64)
-    edges = edges or edge_report(faces)
-    # directed_edges order: edges (0,1), (1,2), (2,0) of every face, i.e. opposite corners 2, 0, 1.
-    edge_on_boundary = edges.boundary_edge.reshape(3, -1)[:, closest_face].T
-    opposite = barycentric[:, [2, 0, 1]] <= tolerance
-    corner_on_boundary = boundary_vertex_mask(faces, n_vertices, edges)[faces[closest_face]]
-    at_corner = barycentric >= 1.0 - tolerance
-    return (edge_on_boundary & opposite).any(axis=1) | (corner_on_boundary & at_corner).any(axis=1)
 
 
 def _closest_fields(points, mesh, method):

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, Output, Param, kernel
-from cartpipe.kernels._boundary import edge_connected_face_labels
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.largest_component import refuse_unmerged_export
+from cartpipe.kernels._support import refuse_unmerged_export
+from cartpipe.kernels._support import PIECE_FIELD
 
 # A tibial plateau is about half the tibial cartilage; scanner debris and the synthetic
 # fragments (0.6-2 mm across) hold well under 2 % of a joint surface's area.
@@ -15,7 +14,6 @@ MIN_PART_FRACTION = 0.05
 # The largest piece of a scan holds most of its area (a tibial plateau: half); under a quarter,
 # the pieces may be one surface whose faces do not share their corners.
 UNMERGED_SUSPICION_SHARE = 0.25
-PIECE_FIELD = "piece"
 
 
 @kernel(
@@ -40,8 +38,8 @@ def drop_debris(ctx, mesh, *, min_part_fraction):
     of the area, and the pieces touch through duplicate vertices (an unmerged export),
     the mesh is refused: run ``repair`` first.
     """
-    labels = edge_connected_face_labels(np.ascontiguousarray(mesh.faces, dtype=np.int64))
-    area = np.bincount(labels, weights=triangle_areas(mesh.vertices, mesh.faces))
+    labels = mesh.face_labels
+    area = np.bincount(labels, weights=mesh.face_areas)
     kept_parts = np.flatnonzero(area >= min_part_fraction * area.max())
     keep = np.isin(labels, kept_parts)
     dropped_faces = int(mesh.n_faces - keep.sum())

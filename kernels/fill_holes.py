@@ -18,17 +18,16 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import trimesh
 from scipy.sparse import coo_matrix, diags, identity
 from scipy.linalg import solve_triangular
 from scipy.sparse.linalg import spsolve
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.triangulate import triangulate
-from cartpipe.kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths
-from cartpipe.kernels._topology import directed_edges, edge_report
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.stitch import vector_area
+from cartpipe.geometry.boundary import boundary_loops, edge_connected_face_labels, loop_lengths
+from cartpipe.geometry.topology import directed_edges, edge_report
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.areas import vector_area
 
 PLANE_FIT = "plane-fit"
 FAIRING_DEVELOPED = "fairing-developed"
@@ -723,7 +722,7 @@ def fill_holes_kernel(ctx, mesh, *, keep_border, max_perimeter_mm, max_edges, fi
     ctx.log(f"{mesh.label}: filled {len(result.holes)} holes ({added_area:.3f} mm^2), "
             f"{len(result.open_loops)} loops left open")
     filled = mesh.replace(
-        tm=trimesh.Trimesh(vertices=result.vertices, faces=result.faces, process=False, validate=False),
+        vertices=result.vertices, faces=result.faces,
         vertex_fields=_extend_fields(mesh.vertex_fields, len(result.vertices)),
         face_fields={**_extend_fields(mesh.face_fields, len(result.faces)), "filled_hole": result.face_hole},
         step=f"fill_holes ({len(result.holes)} holes)",

@@ -4,24 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.kernels._boundary import edge_connected_face_labels
-from cartpipe.kernels.area import triangle_areas
 from cartpipe.meshio import read_mesh, write_mesh
 from cartpipe.values import Mesh
+from cartpipe.geometry.units import MAX_EXTENT_MM, METRE_SUSPICION_EXTENT, MIN_EXTENT_MM, MIN_SURFACE_FACES, SCALE_TO_MM, measured_extent, span
 
-SCALE_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
-# A joint surface in mm spans tens of mm; the same surface in metres spans hundredths.
-METRE_SUSPICION_EXTENT = 1.0
-# Human joint surfaces span 20-100 mm: 10 mm catches every such surface exported in cm
-# (2-10 units); a smaller specimen (a small animal) lowers min_extent_mm.
-MIN_EXTENT_MM = 10.0
-# No joint surface spans 2 m: a file that would is in a smaller unit than declared.
-MAX_EXTENT_MM = 2000.0
-# A tetrahedron is the smallest closed surface; fewer faces cannot be a scan of a joint.
-MIN_SURFACE_FACES = 4
 
 
 @kernel(
@@ -57,7 +45,9 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
         raise KernelError(f"{path}: the mesh has only {len(faces)} triangle{'s' if len(faces) > 1 else ''}; "
                           f"a scanned surface has at least {MIN_SURFACE_FACES}",
                           hint="check that the file is the full export, not a fragment or a placeholder")
-    extent = measured_extent(vertices, faces)
+    # The mesh is made first so that the components found here stay with it for the next steps.
+    read = Mesh(vertices, faces)
+    extent = measured_extent(read.vertices, read.faces, read.face_labels)
     extent_mm = extent * SCALE_TO_MM[units]
     pieces = "" if extent == span(vertices, faces) else \
         " (its largest pieces; stray vertices and small pieces are not counted)"
@@ -77,56 +67,16 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
         raise KernelError(f"{path}: with units: {units} the surface would span {extent_mm / 1000:.4g} m; "
                           + ("it is probably in mm already" if units != "mm" else "no joint surface is that large"),
                           hint="use `units: mm`" if units != "mm" else "check the file's units and scale")
-    vertices = vertices * SCALE_TO_MM[units]
     name = label or Path(path).stem
     ctx.note(path=str(path), vertices=len(vertices), faces=len(faces), units=units,
              scaled_by=SCALE_TO_MM[units], extent_mm=round(extent_mm, 6))
     step = f"load {path} ({units}" + (", scaled to mm)" if units != "mm" else ")")
-    return Mesh.from_arrays(vertices, faces, label=name, history=(step,))
+    scaled = read.vertices * SCALE_TO_MM[units] if units != "mm" else read.vertices
+    return read.replace(vertices=scaled, label=name, step=step)
 
 
-def measured_extent(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Largest bounding-box side of the largest pieces of a mesh that hold half its area.
-
-    Pieces are edge-connected, taken largest (by area) first: usually the first alone
-    is the surface, and a stray vertex or speck of debris far away does not count. An
-    unmerged export (every triangle a piece of its own) counts half its triangles,
-    so it is still judged on its full size.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float ndarray
-    faces : (m, 3) int ndarray
-        At least one face; unreferenced vertices do not count.
-
-    Returns
-    -------
-    float
-        In the file's units.
-
-    Examples
-    --------
-    A unit triangle and a speck 1000 units away: the speck does not count.
-
-    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1000, 0, 0], [1000.1, 0, 0], [1000, 0.1, 0]])
-    >>> measured_extent(v, np.array([[0, 1, 2], [3, 4, 5]]))
-    1.0
-    """
-    faces = np.ascontiguousarray(faces, dtype=np.int64)
-    labels = edge_connected_face_labels(faces)
-    area = np.bincount(labels, weights=triangle_areas(vertices, faces))
-    by_area = np.argsort(-area, kind="stable")
-    needed = int(np.searchsorted(np.cumsum(area[by_area]), 0.5 * area.sum())) + 1
-    counted = np.zeros(len(area), dtype=bool)
-    counted[by_area[:needed]] = True
-    return span(vertices, faces[counted[labels]])
 
 
-def span(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Largest bounding-box side of the vertices the faces use (a mask, not np.unique: 2M faces in 0.1 s)."""
-    used = np.zeros(len(vertices), dtype=bool)
-    used[faces.ravel()] = True
-    return float(np.ptp(vertices[used], axis=0).max())
 
 
 @kernel(

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import math
 
 from cartpipe import Input, KernelError, Output, Param, Scalar, kernel
+from cartpipe.geometry.mean_thickness import mean_thickness_2v
 
 # Anatomical sizes (human joints): cartilage is 0.5-7 mm thick (a mean under 0.01 mm or
 # over 10 mm is not a cartilage layer); a joint's cartilage covers 500-12000 mm^2 (the
@@ -14,36 +14,6 @@ MIN_AREA_MM2, MAX_AREA_MM2 = 1.0, 5.0e4
 MIN_MEAN_THICKNESS_MM, MAX_MEAN_THICKNESS_MM = 0.01, 10.0
 
 
-def mean_thickness_2v(volume: float, area_1: float, area_2: float) -> float:
-    """Average thickness ``d = 2 V / (A1 + A2)`` of a thin layer.
-
-    A layer of constant thickness d between two parallel surfaces of areas A1 and A2
-    has volume ``d (A1 + A2) / 2`` to first order in d / (radius of curvature), so the
-    estimate is exact for a flat slab and for concentric spheres up to ``O(d^2 / R^2)``.
-
-    Parameters
-    ----------
-    volume : float
-        Volume of the closed surface (mm^3).
-    area_1, area_2 : float
-        Areas of the two surfaces before they were stitched together (mm^2).
-
-    Returns
-    -------
-    float
-        In mm.
-
-    Examples
-    --------
-    A 2 mm slab over 10 mm x 10 mm:
-
-    >>> mean_thickness_2v(200.0, 100.0, 100.0)
-    2.0
-    """
-    total = area_1 + area_2
-    if not (total > 0 and math.isfinite(total)):
-        raise ValueError(f"the two areas must be positive, got {area_1:g} and {area_2:g} mm^2")
-    return 2.0 * volume / total
 
 
 @kernel(

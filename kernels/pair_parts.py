@@ -6,9 +6,8 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.part_pairing import pair_parts as pair_surface_parts
-from cartpipe.kernels._boundary import edge_connected_face_labels
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.drop_debris import PIECE_FIELD
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.kernels._support import PIECE_FIELD
 
 PAIR_FIELD = "pair"
 # Half of a cartilage part must lie over its bone part: a plateau over its own bone patch
@@ -20,8 +19,8 @@ MAX_NAMED = 3
 
 def part_labels(mesh) -> np.ndarray:
     """Edge-connected part of every face of ``mesh``, numbered by decreasing area."""
-    labels = edge_connected_face_labels(np.ascontiguousarray(mesh.faces, dtype=np.int64))
-    area = np.bincount(labels, weights=triangle_areas(mesh.vertices, mesh.faces))
+    labels = mesh.face_labels
+    area = np.bincount(labels, weights=mesh.face_areas)
     rank = np.empty(len(area), dtype=np.int64)
     rank[np.argsort(-area, kind="stable")] = np.arange(len(area))
     return rank[labels]

@@ -1,9 +1,9 @@
 """``render_map``: a figure of a per-vertex field on the mesh, like Grabner et al. 2007 Fig. 11.
 
-The triangles are z-buffered by the numpy rasterizer in :mod:`cartpipe.kernels._raster`;
+The triangles are z-buffered by the numpy rasterizer in :mod:`cartpipe.geometry.raster`;
 the figure (views, scale bars, colour bar with extend arrows, a no-value legend and
 a title naming the specimen and its median) is laid out in points and written as
-PNG, PDF or SVG by :mod:`cartpipe.kernels._figure`. Nothing here imports matplotlib:
+PNG, PDF or SVG by :mod:`cartpipe.geometry.figure`. Nothing here imports matplotlib:
 its import alone took longer than the whole map may (0.3 s for 50k faces).
 """
 
@@ -16,11 +16,12 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.meshio import atomic_write
-from cartpipe.kernels._colormaps import lookup_table
-from cartpipe.kernels._figure import FORMATS, Figure, nice_ticks, text_width, tick_labels
-from cartpipe.kernels._geometry import vertex_areas, vertex_normals
-from cartpipe.kernels._raster import NAMED_VIEWS, pixels_per_unit, project, rasterize, view_axes
-from cartpipe.kernels.thickness_stats import field_statistics, vertex_scalar_field
+from cartpipe.geometry.colormaps import lookup_table
+from cartpipe.geometry.figure import FORMATS, Figure, nice_ticks, text_width, tick_labels
+from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
+from cartpipe.geometry.raster import NAMED_VIEWS, pixels_per_unit, project, rasterize, view_axes
+from cartpipe.stats.field_statistics import field_statistics
+from cartpipe.kernels._support import vertex_scalar_field
 
 NO_VALUE_RGB = np.array([199, 199, 199], dtype=np.uint8)
 BACKGROUND_RGB = np.array([255, 255, 255], dtype=np.uint8)

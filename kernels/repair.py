@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.kernels._diagnose import diagnose
-from cartpipe.kernels._topology import edge_table
+from cartpipe.geometry.diagnose import diagnose
+from cartpipe.geometry.topology import edge_table
 
 REPAIR_COUNTS = ("duplicate_vertices", "degenerate_faces", "duplicate_faces", "nonmanifold_edges",
                  "inconsistent_edges", "unreferenced_vertices")
@@ -56,7 +56,7 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
     new_vertices = repaired.vertex_matrix().astype(np.float64)
     new_faces = repaired.face_matrix().astype(np.int64)
     if diagnose(new_vertices, new_faces)["closed"]:
-        from cartpipe.kernels.volume import enclosed_volume
+        from cartpipe.geometry.enclosed_volume import enclosed_volume
 
         if enclosed_volume(new_vertices, new_faces) < 0:
             new_faces = new_faces[:, ::-1]
@@ -145,5 +145,4 @@ def repair(ctx, mesh, *, merge_tolerance_mm):
              faces_removed=before["faces"] - after["faces"])
     if mesh.vertex_fields:
         ctx.warn(f"repair renumbers vertices; dropped fields {', '.join(mesh.vertex_fields)}")
-    tm = type(mesh.tm)(vertices=vertices, faces=faces, process=False, validate=False)
-    return mesh.replace(tm=tm, vertex_fields={}, face_fields={}, step="repair")
+    return mesh.replace(vertices=vertices, faces=faces, vertex_fields={}, face_fields={}, step="repair")

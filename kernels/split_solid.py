@@ -10,62 +10,14 @@ the subchondral side, the rest is the articular side.
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.kernels._topology import edge_report
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.contact import facing_faces
-from cartpipe.kernels.largest_component import face_components
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.components import face_components
+from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.facing import bone_facing_faces
 
 
-def bone_facing_faces(vertices, faces, bone_vertices, bone_faces, *, tolerance=0.1, max_gap=0.5,
-                      caster=None) -> np.ndarray:
-    """Which faces of a closed, outward-oriented solid lie on or face a bone surface.
-
-    A face is bone-facing when the ray from its centroid along its outward normal,
-    started ``tolerance`` behind the face (inside the solid), first crosses the bone
-    within ``2 tolerance + max_gap`` on a bone face whose outward normal opposes its
-    own (:func:`cartpipe.kernels.contact.facing_faces`, the same test contact areas use). That
-    accepts faces lying on the bone within ``tolerance`` whatever their small tilt
-    (coincident, differently triangulated surfaces), and faces separated from the
-    bone by a gap of up to ``max_gap`` that look straight at it. Articular faces look
-    away from the bone; the side wall at the cartilage rim looks along it and is
-    articular unless the bone rises in front of it within the gap.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float ndarray
-    faces : (m, 3) int ndarray
-        Closed solid, normals pointing out of it.
-    bone_vertices : (p, 3) float ndarray
-    bone_faces : (q, 3) int ndarray
-        Bone surface, normals pointing out of the bone.
-    tolerance : float
-        How far off the bone a face may lie, in any direction.
-    max_gap : float
-        How far beyond that a face may be from the bone straight ahead of it.
-    caster : RayCaster, optional
-        Prebuilt caster for the bone.
-
-    Returns
-    -------
-    (m,) bool ndarray
-
-    Examples
-    --------
-    A cube standing on a bone plane z = 0 (normal +z): only its two bottom triangles face the bone.
-
-    >>> import trimesh
-    >>> cube = trimesh.creation.box(extents=(1, 1, 1)); _ = cube.apply_translation((0, 0, 0.5))
-    >>> plane_v = np.array([[-5., -5, 0], [5, -5, 0], [5, 5, 0], [-5, 5, 0]])
-    >>> plane_f = np.array([[0, 1, 2], [0, 2, 3]])
-    >>> int(bone_facing_faces(cube.vertices, cube.faces, plane_v, plane_f).sum())
-    2
-    """
-    return facing_faces(np.asarray(vertices, dtype=np.float64), faces, bone_vertices, bone_faces,
-                        behind=tolerance, max_gap=tolerance + max_gap, caster=caster)
 
 
 @kernel(
@@ -115,7 +67,7 @@ def split_solid(ctx, solid, bone, *, tolerance_mm, max_gap_mm):
     enough to split the solid; the split is the way to an open articular surface for
     ``contact``, ``distance`` or ``stitch``.
     """
-    report = edge_report(solid.faces)
+    report = solid.edge_report
     if report.boundary_edges or report.inconsistent_edges:
         raise KernelError(
             f"mesh {solid.label!r} is not a closed, consistently oriented solid: {report.problems()}",
@@ -126,7 +78,7 @@ def split_solid(ctx, solid, bone, *, tolerance_mm, max_gap_mm):
     if enclosed_volume(solid.vertices, faces) < 0:
         faces = faces[:, ::-1]
         ctx.note(solid_reoriented=True)
-    oriented = solid.replace(tm=trimesh.Trimesh(solid.vertices, faces, process=False, validate=False))
+    oriented = solid.replace(faces=faces)
     facing = bone_facing_faces(solid.vertices, faces, bone.vertices, bone.faces,
                                tolerance=tolerance_mm, max_gap=max_gap_mm)
     if not facing.any():
@@ -140,7 +92,7 @@ def split_solid(ctx, solid, bone, *, tolerance_mm, max_gap_mm):
     articular = oriented.submesh(~facing, step="split_solid (articular surface)").replace(label="cartilage")
     subchondral = oriented.submesh(facing, step="split_solid (bone-facing surface)")
     subchondral = subchondral.replace(
-        tm=trimesh.Trimesh(subchondral.vertices, subchondral.faces[:, ::-1], process=False, validate=False),
+        faces=subchondral.faces[:, ::-1],
         label="bone")
     areas = triangle_areas(solid.vertices, faces)
     ctx.note(

@@ -9,10 +9,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from cartpipe import Input, KernelError, Mesh, Output, kernel
-from cartpipe.kernels._boundary import boundary_loops, edge_connected_face_labels, loop_lengths, unpinched_faces
-from cartpipe.kernels._topology import edge_report
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.boundary import edge_connected_face_labels, loop_lengths, unpinched_faces
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.areas import loop_vector_area
+from cartpipe.geometry.topology import edge_report
 
 # Below this |cos| between the two surfaces' vector areas, their relative orientation is
 # not decidable from the borders (e.g. two patches meeting at a right angle).
@@ -140,31 +141,8 @@ def _leaf_triangles(lo_p, hi_p, lo_r, hi_r, unrolled_p, unrolled_r, n):
     ]).astype(np.int64)
 
 
-def vector_area(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Sum of the area-weighted face normals; for an open surface it depends only on its border.
-
-    Examples
-    --------
-    >>> vector_area(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])).tolist()
-    [0.0, 0.0, 0.5]
-    """
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    return 0.5 * np.cross(b - a, c - a).sum(axis=0)
 
 
-def loop_vector_area(points: np.ndarray) -> np.ndarray:
-    """Vector area ``1/2 sum x_i x x_(i+1)`` of a closed polygon.
-
-    By Stokes' theorem it equals :func:`vector_area` of any surface the polygon bounds
-    (wound the same way), so it gives the mean orientation of a disk from its border
-    alone, without touching its faces.
-
-    Examples
-    --------
-    >>> loop_vector_area(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])).tolist()
-    [0.0, 0.0, 0.5]
-    """
-    return 0.5 * np.cross(points, np.roll(points, -1, axis=0)).sum(axis=0)
 
 
 @dataclass(frozen=True)
@@ -304,7 +282,7 @@ def _status_name(error) -> str:
 
 def _borders(mesh: Mesh) -> list:
     try:
-        return boundary_loops(mesh.faces)
+        return mesh.boundary_loops
     except ValueError as exc:
         raise KernelError(f"{mesh.label}: {exc}", hint="repair the mesh orientation first") from None
 

@@ -17,14 +17,14 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.normals import face_normals_at_scale, tilt_deg, vertex_normals_at_scale
 from cartpipe.geometry.positions import surface_at_scale
 from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS, solid_thickness_along_normals
-from cartpipe.kernels._raycast import RayCaster
-from cartpipe.kernels._topology import directed_edges, edge_report
-from cartpipe.kernels._geometry import vertex_areas, vertex_normals
-from cartpipe.kernels._closest_point import TriangleMeshIndex
-from cartpipe.kernels.area import triangle_areas, triangle_normals
-from cartpipe.kernels.largest_component import face_components
-from cartpipe.kernels.split_solid import bone_facing_faces
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.raycast import RayCaster
+from cartpipe.geometry.topology import directed_edges
+from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
+from cartpipe.geometry.closest_point import TriangleMeshIndex
+from cartpipe.geometry.areas import triangle_areas, triangle_normals
+from cartpipe.geometry.components import face_components
+from cartpipe.geometry.facing import bone_facing_faces
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 
 # A ray re-crossing its own surface closer than this to its origin is taken to be
 # grazing the faces around its vertex, not passing through the surface elsewhere.
@@ -328,7 +328,7 @@ def thickness(ctx, cartilage, bone, **params):
     """
     params = {**SCALE_DEFAULTS, **params}
     _refuse_identical(cartilage, bone)
-    if edge_report(cartilage.faces).closed:
+    if cartilage.edge_report.closed:
         if params["from"] == "bone" and params["method"] == "ray":
             return _solid_thickness(ctx, cartilage, bone, params)
         raise KernelError(
@@ -408,7 +408,7 @@ def _tilt_note(used, raw, rows):
 
 def _solid_thickness(ctx, solid, bone, params):
     """Thickness of a closed cartilage solid from the bone vertices under its footprint."""
-    report = edge_report(solid.faces)
+    report = solid.edge_report
     if report.inconsistent_edges:
         raise KernelError(f"cartilage solid {solid.label!r} has {report.inconsistent_edges} edges with "
                           "inconsistent winding, so inside and outside are undefined",
@@ -418,7 +418,7 @@ def _solid_thickness(ctx, solid, bone, params):
     if volume < 0:
         faces, volume = faces[:, ::-1], -volume
         ctx.note(solid_reoriented=True)
-    if edge_report(bone.faces).closed:
+    if bone.edge_report.closed:
         bone_volume = abs(enclosed_volume(bone.vertices, bone.faces))
         if volume >= bone_volume:
             raise KernelError(

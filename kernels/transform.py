@@ -11,7 +11,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 
@@ -175,5 +174,4 @@ def transform(ctx, mesh, *, matrix, allow_scale):
     ctx.note(matrix=str(matrix), rigidity_error=error, determinant=determinant,
              rotation_deg=float(np.degrees(np.arccos(cosine))) if error <= RIGID_TOLERANCE else None,
              translation_mm=homogeneous[:3, 3].tolist())
-    moved = trimesh.Trimesh(vertices, faces, process=False, validate=False)
-    return mesh.replace(tm=moved, step=f"transform ({Path(matrix).name})")
+    return mesh.replace(vertices=vertices, faces=faces, step=f"transform ({Path(matrix).name})")

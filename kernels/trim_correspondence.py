@@ -17,10 +17,10 @@ from scipy.spatial import cKDTree
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.normals import face_normals_at_scale
-from cartpipe.kernels._boundary import unpinched_faces
-from cartpipe.kernels._topology import edge_table
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.distance import BOUNDARY_TOLERANCE, closest_points_on_mesh
+from cartpipe.geometry.boundary import unpinched_faces
+from cartpipe.geometry.topology import edge_table
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, closest_points_on_mesh
 
 CORRESPONDENCE_FIELDS = ("distance", "nearest_vertex", "closest_face", "closest_point")
 # Nearest vertices tried for an alive one before searching the alive vertices only.
@@ -613,7 +613,7 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     as the layer is thin at its rim).
 
     Finally, faces left hanging on by a single border vertex are removed (the border
-    must be a simple loop for stitching; see :func:`cartpipe.kernels._boundary.unpinched_faces`).
+    must be a simple loop for stitching; see :func:`cartpipe.geometry.boundary.unpinched_faces`).
 
     After each removal, the facts of the vertices whose nearest vertex or closest face
     on the other surface was removed are recomputed (exactly) on what is left; all

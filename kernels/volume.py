@@ -5,40 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, kernel
-from cartpipe.kernels._topology import edge_report
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.mean_thickness import mean_thickness_2v
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.mean_thickness import mean_thickness_2v
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 
 # Face fields of a stitched surface: ``part`` (0 cartilage, 1 bone, 2 strip), ``pair``.
 PART_FIELD, PAIR_FIELD = "part", "pair"
 
 
-def enclosed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Signed volume of a closed triangle mesh, summed over tetrahedra to the mesh centre.
-
-    The apex is the centre of the bounding box (Grabner 3.7) so the sum does not
-    lose digits to a far-away origin.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float ndarray
-    faces : (m, 3) int ndarray
-        Closed, consistently oriented; outward normals give a positive volume.
-
-    Returns
-    -------
-    float
-
-    Examples
-    --------
-    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
-    >>> f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
-    >>> round(enclosed_volume(v, f), 12)
-    0.166666666667
-    """
-    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
-    a, b, c = (vertices[faces[:, i]] - centre for i in range(3))
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
 
 
 @kernel(
@@ -59,7 +33,7 @@ def volume(ctx, mesh):
     pair's volume, cartilage and bone areas as stitched and mean thickness
     ``2V / (A1 + A2)``; the volume pushed is their total.
     """
-    report = edge_report(mesh.faces)
+    report = mesh.edge_report
     if not report.is_closed_oriented_manifold:
         raise KernelError(
             f"mesh {mesh.label!r} is not a closed, consistently oriented surface: {report.problems()}",

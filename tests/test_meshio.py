@@ -255,9 +255,9 @@ def test_every_written_format_reads_back_with_the_same_geometry(tmp_path, suffix
     if suffix != ".vtp":  # cartpipe reads every format it writes but .vtp
         vertices, faces = read_mesh(path)
         assert len(faces) == mesh.n_faces and len(vertices) == mesh.n_vertices
-        assert abs(trimesh.Trimesh(vertices, faces).area - mesh.tm.area) < 1e-3
+        assert abs(trimesh.Trimesh(vertices, faces).area - mesh.to_trimesh().area) < 1e-3
     if vtk_reader is not None:
         polydata = read_with_vtk(vtk_reader, path)
         assert polydata.GetNumberOfCells() == mesh.n_faces
         area = trimesh.Trimesh(vtk_to_numpy(polydata.GetPoints().GetData()), vtk_faces(polydata)[0]).area
-        assert area == pytest.approx(mesh.tm.area, rel=1e-5)
+        assert area == pytest.approx(mesh.to_trimesh().area, rel=1e-5)

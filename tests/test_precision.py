@@ -10,8 +10,8 @@ from cartpipe.cli import main
 from cartpipe.meshio import file_sha256, read_mesh
 from cartpipe.precision_synth import RescanOptions, make_rescans
 from cartpipe.synth import load_truth
-from cartpipe.kernels.align_targets import read_targets
-from cartpipe.kernels.precision_stats import coverage_factor
+from cartpipe.kernels._support import read_targets
+from cartpipe.stats.precision_stats import coverage_factor
 
 NOISE_MM, DIGITISING_MM = 0.05, 0.02
 SCANS, TARGETS = 6, 40

@@ -8,16 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cartpipe.values import Mesh
-from cartpipe.kernels._boundary import boundary_loops
-from cartpipe.kernels._closest_point import FLOAT32_SEARCH_SLACK
-from cartpipe.kernels._topology import edge_report
+from cartpipe.geometry.boundary import boundary_loops
+from cartpipe.geometry.closest_point import FLOAT32_SEARCH_SLACK
+from cartpipe.geometry.topology import edge_report
 from cartpipe.kernels.contact import OpposingSurface, measure_contact
 from cartpipe.kernels.denoise import bilateral_denoise
-from cartpipe.kernels.distance import closest_points_on_mesh
+from cartpipe.geometry.closest_point import closest_points_on_mesh
 from cartpipe.kernels.fill_holes import fill_holes
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.largest_component import largest_component_mask
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.components import largest_component_mask
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 from tests.conftest import grid_patch, icosphere_mesh
 
 SETTINGS = settings(max_examples=25, deadline=None)
@@ -71,7 +71,7 @@ PATCH = grid_patch(n=16, size=8.0)
 
 
 def brute_force_distances(points, vertices, faces):
-    from cartpipe.kernels._closest_point import closest_point_on_triangles
+    from cartpipe.geometry.closest_point import closest_point_on_triangles
 
     a, b, c = (np.repeat(vertices[faces[:, i]][None], len(points), axis=0).reshape(-1, 3) for i in range(3))
     repeated = np.repeat(points, len(faces), axis=0)
@@ -89,7 +89,7 @@ def test_exact_distance_never_exceeds_the_brute_force_minimum(seed, lift):
     found = closest_points_on_mesh(points, wavy, PATCH.faces, method="exact")
     brute = brute_force_distances(points, wavy, PATCH.faces)
     half_extent = np.ptp(wavy, axis=0).max() / 2
-    # The face search runs in float32 (kernels._closest_point._FaceSearch); measured in float64.
+    # The face search runs in float32 (cartpipe.geometry.closest_point._FaceSearch); measured in float64.
     slack = FLOAT32_SEARCH_SLACK * (half_extent + brute)
     assert (found.distance >= brute - 1e-12).all()
     assert (found.distance <= brute + slack).all()

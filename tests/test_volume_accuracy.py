@@ -12,7 +12,7 @@ import numpy as np
 
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
-from cartpipe.kernels._boundary import boundary_loops
+from cartpipe.geometry.boundary import boundary_loops
 from tests.conftest import REPO
 
 VOLUME = REPO / "pipelines" / "volume.yaml"

@@ -26,7 +26,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpipe.geometry.normals import _area_weighted_sums, _averaging_operator, _unit, passes_for_radius
+from cartpipe.geometry.normals import (
+    _area_weighted_sums,
+    _averaging_operator,
+    _unit,
+    passes_for_radius,
+)
 
 
 def surface_at_scale(vertices, faces, radius_mm: float):

@@ -3,7 +3,9 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cartpipe.errors import KernelError
-from cartpipe.kernels.align_targets import align_targets, read_targets, rigid_fit
+from cartpipe.kernels.align_targets import align_targets
+from cartpipe.kernels._support import read_targets
+from cartpipe.geometry.rigid_fit import rigid_fit
 from tests.conftest import icosphere_mesh
 
 NOISE_MM = 0.05

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from cartpipe.kernels.area import area, triangle_areas
+from cartpipe.kernels.area import area
+from cartpipe.geometry.areas import triangle_areas
 from tests.conftest import grid_patch, icosphere_mesh
 
 
@@ -18,6 +19,5 @@ def test_area_of_a_patch_and_a_sphere(ctx):
 def test_area_is_invariant_under_rigid_motion_and_scales_quadratically(ctx):
     sphere = icosphere_mesh(subdivisions=2)
     rotation, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
-    moved = sphere.replace(tm=type(sphere.tm)(sphere.vertices @ rotation.T * 2.0 + [100, -50, 7], sphere.faces,
-                                              process=False))
+    moved = sphere.replace(vertices=sphere.vertices @ rotation.T * 2.0 + [100, -50, 7], faces=sphere.faces)
     assert area(ctx, moved) == pytest.approx(4 * area(ctx, sphere), rel=1e-12)

@@ -2,8 +2,7 @@ import numpy as np
 import pytest
 import triangle
 
-from cartpipe.kernels._boundary import (boundary_loops, edge_connected_face_labels, edge_table, loop_lengths,
-                               pinched_vertices, unpinched_faces)
+from cartpipe.geometry.boundary import boundary_loops, edge_connected_face_labels, edge_table, loop_lengths, pinched_vertices, unpinched_faces
 from tests.conftest import grid_patch
 
 

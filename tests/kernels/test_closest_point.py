@@ -1,11 +1,11 @@
-"""Tests of :class:`cartpipe.kernels._closest_point.TriangleMeshIndex`'s face search on awkward meshes."""
+"""Tests of :class:`cartpipe.geometry.closest_point.TriangleMeshIndex`'s face search on awkward meshes."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cartpipe.kernels._closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
+from cartpipe.geometry.closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
 
 
 def brute_force(points, vertices, faces):

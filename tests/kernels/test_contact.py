@@ -13,10 +13,11 @@ from cartpipe.errors import KernelError
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from cartpipe.kernels._contact_clip import ConvexPolygons
-from cartpipe.kernels._topology import boundary_edge_mask, directed_edges, edge_report
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.contact import OpposingSurface, contact, contact_region, facing_faces, measure_contact
+from cartpipe.geometry.contact_clip import ConvexPolygons
+from cartpipe.geometry.topology import boundary_edge_mask, directed_edges, edge_report
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.kernels.contact import OpposingSurface, contact, contact_region, measure_contact
+from cartpipe.geometry.facing import facing_faces
 from cartpipe.kernels.denoise import denoise
 from tests.conftest import REPO
 
@@ -177,7 +178,7 @@ def slab(bottom, thickness, half_size=8.0, n=40, label="surface_b"):
     wall = np.concatenate([np.column_stack([b, a, a - k]), np.column_stack([b, a - k, b - k])])
     faces = np.concatenate([lower.faces, upper.faces + k, wall])
     solid = Mesh.from_arrays(np.vstack([lower.vertices, upper.vertices]), faces, label=label)
-    assert edge_report(solid.faces).is_closed_oriented_manifold and solid.tm.volume > 0
+    assert edge_report(solid.faces).is_closed_oriented_manifold and solid.to_trimesh().volume > 0
     return solid
 
 
@@ -203,7 +204,7 @@ def test_closed_solids_are_measured_on_their_facing_sides(ctx):
     assert out["contact_area_b"] == pytest.approx(expected_area, rel=0.02)
     assert out["contact_centroid_x"] == pytest.approx(0.0, abs=0.02)
     # The fraction stays relative to the whole closed surface, as given.
-    assert out["contact_fraction"] == pytest.approx(100 * out["contact_area"] / a.tm.area)
+    assert out["contact_fraction"] == pytest.approx(100 * out["contact_area"] / a.to_trimesh().area)
     assert ctx.report["surface_a_facing_area_mm2"] == pytest.approx(100.0)
     assert "in_contact" in out["surface_b"].vertex_fields
 
@@ -211,13 +212,13 @@ def test_closed_solids_are_measured_on_their_facing_sides(ctx):
 def test_facing_faces_keep_the_underside_and_reject_a_ray_leaving_the_other_solid():
     a, b = overlapped_thin_slab()
     facing = facing_faces(b.vertices, b.faces, a.vertices, a.faces, behind=1.0, max_gap=2.0)
-    normal_z = b.tm.face_normals[:, 2]
+    normal_z = b.to_trimesh().face_normals[:, 2]
     centroid = b.vertices[b.faces].mean(axis=1)
     over_a = (np.abs(centroid[:, :2]) < 4.6).all(axis=1)
     # The top's backed-off rays start inside A and leave it through A's top: same direction, rejected.
     assert facing[(normal_z < -0.5) & over_a].all() and not facing[normal_z > -0.5].any()
     a_facing = facing_faces(a.vertices, a.faces, b.vertices, b.faces, behind=1.0, max_gap=2.0)
-    assert np.all(a.tm.face_normals[a_facing, 2] > 0.99)
+    assert np.all(a.to_trimesh().face_normals[a_facing, 2] > 0.99)
 
 
 # Kernel behaviour ------------------------------------------------------------------------
@@ -305,7 +306,7 @@ def test_table3_denoising_barely_moves_the_contact_fraction(specimen, ctx):
         meshes = [denoise(ctx, m, iterations=iterations, sigma_c_mm=0.0, sigma_s_mm=0.03,
                           preserve_volume=False)[0] for m in (a, b)]
         region = measure(*meshes).region
-        return 100 * region.area / meshes[0].tm.area
+        return 100 * region.area / meshes[0].to_trimesh().area
 
     raw, smoothed = fraction(0), fraction(5)
     assert abs(smoothed - raw) < 0.5

@@ -9,7 +9,7 @@ from cartpipe.pipeline import load_pipeline
 from cartpipe.registry import default_registry
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from cartpipe.kernels.area import triangle_areas
+from cartpipe.geometry.areas import triangle_areas
 from cartpipe.kernels.denoise import (
     bilateral_denoise,
     border_vertex_mask,
@@ -19,7 +19,7 @@ from cartpipe.kernels.denoise import (
     vertex_areas,
     vertex_normals,
 )
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 from tests.conftest import REPO, grid_patch, icosphere_mesh
 
 KERNEL_DEFAULTS = {p.name: p.default for p in denoise.kernel_spec.params}
@@ -69,7 +69,7 @@ def test_paper_parameters_remove_noise_without_biasing_area(ctx, noisy_shell):
     # that (the reported change) and lands on the true area.
     assert triangle_areas(mesh.vertices, mesh.faces).sum() > 1.02 * truth_area
     assert triangle_areas(denoised.vertices, denoised.faces).sum() == pytest.approx(truth_area, rel=0.005)
-    assert area_change == pytest.approx(100 * (denoised.tm.area / mesh.tm.area - 1), rel=1e-9)
+    assert area_change == pytest.approx(100 * (denoised.to_trimesh().area / mesh.to_trimesh().area - 1), rel=1e-9)
     # The paper's filter shrinks the cap; volume preservation (the default) cancels that
     # to first order (the shift is computed from the vertex areas of each pass).
     _, _, _, paper_swept = run_kernel(ctx, mesh, iterations=PAPER_ITERATIONS, preserve_volume=False)
@@ -118,8 +118,8 @@ def test_vanishing_similarity_scale_moves_nothing(sigma_s):
 def test_border_vertices_stay_fixed_and_the_interior_is_smoothed(ctx):
     patch = grid_patch(n=20, size=4.0)
     rng = np.random.default_rng(6)
-    noisy = patch.replace(tm=trimesh.Trimesh(patch.vertices + np.outer(rng.normal(0, 0.02, patch.n_vertices),
-                                                                         [0, 0, 1]), patch.faces, process=False))
+    noisy = patch.replace(vertices=patch.vertices + np.outer(rng.normal(0, 0.02, patch.n_vertices),
+                                                                         [0, 0, 1]), faces=patch.faces)
     denoised, *_ = run_kernel(ctx, noisy, iterations=3)
     border = border_vertex_mask(patch.faces, patch.n_vertices)
     assert border.sum() == 80 and ctx.report["boundary_vertices_fixed"] == 80
@@ -131,8 +131,7 @@ def test_closed_mesh_reports_its_enclosed_volume_change(ctx):
     sphere = icosphere_mesh(radius=10.0, subdivisions=4)
     rng = np.random.default_rng(7)
     radial = sphere.vertices / np.linalg.norm(sphere.vertices, axis=1, keepdims=True)
-    noisy = sphere.replace(tm=trimesh.Trimesh(sphere.vertices + radial * rng.normal(0, 0.05, (sphere.n_vertices, 1)),
-                                              sphere.faces, process=False))
+    noisy = sphere.replace(vertices=sphere.vertices + radial * rng.normal(0, 0.05, (sphere.n_vertices, 1)), faces=sphere.faces)
     denoised, _, volume_change, swept = run_kernel(ctx, noisy, iterations=2, sigma_s_mm=0.1)
     v0, v1 = (enclosed_volume(m.vertices, m.faces) for m in (noisy, denoised))
     assert volume_change == pytest.approx(100 * (v1 - v0) / v0, rel=1e-9)
@@ -169,7 +168,7 @@ def test_shape_change_of_an_open_surface_is_the_swept_volume():
 
 def test_volume_preservation_leaves_no_net_swept_volume():
     sphere = icosphere_mesh(radius=10.0, subdivisions=4)
-    cap = sphere.submesh(sphere.tm.triangles_center[:, 2] > 5.0)
+    cap = sphere.submesh(sphere.to_trimesh().triangles_center[:, 2] > 5.0)
     rng = np.random.default_rng(8)
     noisy = cap.vertices + rng.normal(0, 0.02, cap.vertices.shape)
     fixed = border_vertex_mask(cap.faces, cap.n_vertices)

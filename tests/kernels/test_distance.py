@@ -9,8 +9,9 @@ import trimesh
 from cartpipe.errors import KernelError
 from cartpipe.synth import SpecimenParams, generate_specimen
 from cartpipe.values import Mesh
-from cartpipe.kernels._closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
-from cartpipe.kernels.distance import FIELDS, closest_on_boundary, closest_points_on_mesh, distance
+from cartpipe.geometry.closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
+from cartpipe.kernels.distance import FIELDS, distance
+from cartpipe.geometry.closest_point import closest_on_boundary, closest_points_on_mesh
 from tests.conftest import grid_patch
 
 ACCURACY_MM = 1e-9

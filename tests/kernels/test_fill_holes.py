@@ -7,10 +7,10 @@ import trimesh
 from cartpipe.errors import KernelError
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from cartpipe.kernels._boundary import boundary_loops
-from cartpipe.kernels._topology import edge_report
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.distance import closest_points_on_mesh
+from cartpipe.geometry.boundary import boundary_loops
+from cartpipe.geometry.topology import edge_report
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.closest_point import closest_points_on_mesh
 from cartpipe.kernels.fill_holes import (
     PLANE_FIT,
     corner_angles,
@@ -105,7 +105,7 @@ def test_holes_in_a_noisy_scan_are_filled_close_to_the_true_surface(tmp_path):
 
 def test_hole_in_a_strongly_curved_region_falls_back_to_fairing_and_is_reported(ctx):
     sphere = icosphere_mesh(radius=10.0, subdivisions=4)
-    centres = sphere.tm.triangles_center
+    centres = sphere.to_trimesh().triangles_center
     polar = np.degrees(np.arccos(centres[:, 2] / np.linalg.norm(centres, axis=1)))
     # A 110 degree cap is missing: the ring around it folds over any plane.
     opened = sphere.submesh(polar > 110.0)
@@ -122,7 +122,7 @@ def test_hole_in_a_strongly_curved_region_falls_back_to_fairing_and_is_reported(
 
 def test_moderate_cap_on_a_sphere_is_fitted_by_the_quartic_height_field():
     sphere = icosphere_mesh(radius=10.0, subdivisions=5)
-    centres = sphere.tm.triangles_center
+    centres = sphere.to_trimesh().triangles_center
     polar = np.degrees(np.arccos(centres[:, 2] / np.linalg.norm(centres, axis=1)))
     opened = sphere.submesh(polar > 20.0)
     result = fill_holes(opened.vertices, opened.faces, keep_border=False)
@@ -134,7 +134,7 @@ def test_moderate_cap_on_a_sphere_is_fitted_by_the_quartic_height_field():
 
 def square_holes(patch, holes):
     """``patch`` without the faces whose centres lie in the given (x, y, half-width) squares."""
-    centres = patch.tm.triangles_center
+    centres = patch.to_trimesh().triangles_center
     inside = np.zeros(patch.n_faces, dtype=bool)
     for x, y, half in holes:
         inside |= (np.abs(centres[:, 0] - x) < half) & (np.abs(centres[:, 1] - y) < half)
@@ -162,7 +162,7 @@ def test_a_loop_through_a_pinch_vertex_stays_open_and_is_reported():
     patch = square_holes(grid_patch(n=10, size=10.0), [(7.0, 7.0, 1.0)])
     faces = patch.faces
     # Two inner triangles sharing only a vertex: the border walks through it twice (a figure 8).
-    first = int(np.argmin(np.linalg.norm(patch.tm.triangles_center - [3.3, 3.6, 0.0], axis=1)))
+    first = int(np.argmin(np.linalg.norm(patch.to_trimesh().triangles_center - [3.3, 3.6, 0.0], axis=1)))
     second = [len(set(faces[first]) & set(face)) == 1 for face in faces].index(True)
     opened = patch.submesh(~np.isin(np.arange(len(faces)), [first, second]))
     result = fill_holes(opened.vertices, opened.faces)
@@ -243,7 +243,7 @@ def test_clean_pipeline_end_to_end(cli, layer_with_holes, tmp_path):
 def test_holes_punched_into_a_real_patella_cartilage_are_restored(real_data):
     scan = trimesh.load(real_data / "knee-lenhart2015" / "lenhart2015-R-patella-cartilage.stl")
     original = Mesh.from_arrays(scan.vertices * 1000.0, scan.faces)  # the knee set is in metres
-    centres = original.tm.triangles_center
+    centres = original.to_trimesh().triangles_center
     border = boundary_loops(original.faces)[0]
     # Three 2.5 mm holes, 8 mm clear of the border and of each other.
     clearance = np.min(np.linalg.norm(centres[:, None, :] - original.vertices[border][None, :, :], axis=2), axis=1)
@@ -261,6 +261,6 @@ def test_holes_punched_into_a_real_patella_cartilage_are_restored(real_data):
     result = fill_holes(opened.vertices, opened.faces)
     assert len(result.holes) == 3 and all(h["method"] == PLANE_FIT for h in result.holes)
     area = triangle_areas(result.vertices, result.faces).sum()
-    assert area == pytest.approx(original.tm.area, rel=0.002)
+    assert area == pytest.approx(original.to_trimesh().area, rel=0.002)
     found = closest_points_on_mesh(result.vertices[opened.n_vertices:], original.vertices, original.faces)
     assert np.sqrt(np.mean(found.distance**2)) < 0.05

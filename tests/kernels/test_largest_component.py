@@ -1,7 +1,8 @@
 import numpy as np
 
 from cartpipe.values import Mesh
-from cartpipe.kernels.largest_component import face_components, largest_component
+from cartpipe.geometry.components import face_components
+from cartpipe.kernels.largest_component import largest_component
 from tests.conftest import grid_patch, icosphere_mesh
 
 

@@ -4,7 +4,8 @@ import pytest
 from cartpipe.errors import KernelError
 from cartpipe.stack import Stack
 from cartpipe.values import Scalar
-from cartpipe.kernels.mean_thickness import mean_thickness, mean_thickness_2v
+from cartpipe.kernels.mean_thickness import mean_thickness
+from cartpipe.geometry.mean_thickness import mean_thickness_2v
 
 
 def shell(radius, thickness):

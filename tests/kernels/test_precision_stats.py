@@ -10,20 +10,9 @@ from hypothesis import strategies as st
 
 from cartpipe.errors import KernelError
 from cartpipe.precision_synth import random_rigid_motion
-from cartpipe.kernels.precision_stats import (
-    check_point_errors,
-    coverage_factor,
-    expanded_uncertainty,
-    node_precision,
-    pairwise_precision,
-    pooled_sd,
-    precision_dof,
-    precision_index,
-    surface_deviation,
-    surface_deviation_kernel,
-    thickness_precision,
-    welch_satterthwaite,
-)
+from cartpipe.stats.precision_stats import check_point_errors, coverage_factor, expanded_uncertainty, node_precision, pairwise_precision, pooled_sd, precision_dof, precision_index, thickness_precision, welch_satterthwaite
+from cartpipe.geometry.surface_deviation import surface_deviation
+from cartpipe.kernels.precision_stats import surface_deviation_kernel
 from tests.conftest import grid_patch
 
 # Ateshian et al. 1991, Tables 1 and 2: sigma_1 and sigma_3 of the six sets (micrometres;
@@ -233,7 +222,7 @@ def test_node_precision_of_scans_sharing_their_vertices_is_half_the_mean_square(
 
 def test_surface_deviation_kernel_maps_one_pair(ctx):
     scan = grid_patch(n=20, size=10.0, label="scan")
-    reference = scan.replace(tm=trimesh.Trimesh(scan.vertices + [0.013, 0.029, 0.05], scan.faces, process=False),
+    reference = scan.replace(vertices=scan.vertices + [0.013, 0.029, 0.05], faces=scan.faces,
                              label="reference")
     measured, kept, mean, sd, overlap = surface_deviation_kernel(ctx, scan, reference, method="ray", max_mm=1.0)
     assert kept is reference and measured.label == "scan"
@@ -248,7 +237,7 @@ def test_surface_deviation_kernel_in_a_pipeline(tmp_path, capsys):
     from cartpipe.cli import main
 
     scan = grid_patch(n=20, size=10.0)
-    scan.tm.export(tmp_path / "scan.ply")
+    scan.to_trimesh().export(tmp_path / "scan.ply")
     trimesh.Trimesh(scan.vertices + [0.013, 0.029, -0.02], scan.faces).export(tmp_path / "reference.ply")
     (tmp_path / "deviation.yaml").write_text(
         "name: deviation\ninputs:\n  scan: {}\n  reference: {}\nsteps:\n"

@@ -3,9 +3,9 @@ import pytest
 
 from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
-from cartpipe.kernels._diagnose import diagnose
+from cartpipe.geometry.diagnose import diagnose
 from cartpipe.kernels.repair import repair, repair_mesh
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 from tests.conftest import grid_patch, icosphere_mesh
 
 

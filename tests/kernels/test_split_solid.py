@@ -3,14 +3,15 @@ import pytest
 import trimesh
 
 from cartpipe.errors import KernelError
-from cartpipe.geometry.solid_thickness import CATEGORY_NAMES, SAMPLE, SIDE_WALL, solid_thickness_along_normals
+from cartpipe.geometry.solid_thickness import CATEGORY_NAMES, SAMPLE, solid_thickness_along_normals
 from cartpipe.meshio import read_mesh
 from cartpipe.values import Mesh
-from cartpipe.kernels._topology import boundary_edge_mask, boundary_vertex_mask, directed_edges, edge_report
-from cartpipe.kernels.split_solid import bone_facing_faces, split_solid
-from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.geometry.topology import boundary_edge_mask, boundary_vertex_mask, directed_edges, edge_report
+from cartpipe.geometry.facing import bone_facing_faces
+from cartpipe.kernels.split_solid import split_solid
+from cartpipe.geometry.vertex_geometry import vertex_normals
 from cartpipe.kernels.thickness import thickness
-from tests.conftest import grid_patch, icosphere_mesh
+from tests.conftest import icosphere_mesh
 from tests.kernels.test_thickness import DEFAULTS as THICKNESS_DEFAULTS
 
 BONE_RADIUS = 20.0
@@ -137,7 +138,7 @@ def test_a_bone_vertex_on_the_articular_surface_is_outside_the_footprint():
 
 def test_an_inside_out_solid_is_reoriented(ctx):
     solid, bone, n_inner = layer_solid()
-    inverted = solid.replace(tm=trimesh.Trimesh(solid.vertices, solid.faces[:, ::-1], process=False))
+    inverted = solid.replace(vertices=solid.vertices, faces=solid.faces[:, ::-1])
     cartilage, subchondral = split_solid(ctx, inverted, bone, tolerance_mm=0.1, max_gap_mm=0.5)
     assert subchondral.n_faces == n_inner and ctx.report["solid_reoriented"] is True
 
@@ -146,7 +147,7 @@ def test_open_or_unrelated_meshes_are_refused(ctx):
     solid, bone, _ = layer_solid()
     with pytest.raises(KernelError, match="not a closed"):
         split_solid(ctx, solid.submesh(np.arange(solid.n_faces) > 0), bone, tolerance_mm=0.1, max_gap_mm=0.5)
-    far = solid.replace(tm=trimesh.Trimesh(solid.vertices + [100.0, 0, 0], solid.faces, process=False))
+    far = solid.replace(vertices=solid.vertices + [100.0, 0, 0], faces=solid.faces)
     with pytest.raises(KernelError, match="no face of 'solid'"):
         split_solid(ctx, far, bone, tolerance_mm=0.1, max_gap_mm=0.5)
 
@@ -189,7 +190,7 @@ def test_mri_style_pipeline_end_to_end(tmp_path, cli):
 def test_facing_rule_at_scale_is_steadier_on_a_noisy_solid():
     # contact's facing rule (split_solid's too) on a noisy thin slab: normals at 1 mm disagree with the clean
     # slab's facing side on fewer faces than each face's own normal does.
-    from cartpipe.kernels.contact import facing_faces
+    from cartpipe.geometry.facing import facing_faces
     from tests.kernels.test_contact import overlapped_thin_slab
 
     a, b = overlapped_thin_slab()

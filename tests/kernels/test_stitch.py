@@ -8,10 +8,10 @@ from hypothesis import strategies as st
 
 from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
-from cartpipe.kernels._boundary import boundary_loops
-from cartpipe.kernels._topology import edge_report
+from cartpipe.geometry.boundary import boundary_loops
+from cartpipe.geometry.topology import edge_report
 from cartpipe.kernels.stitch import manifold_status, recursive_stitch, stitch, stitch_surfaces
-from cartpipe.kernels.volume import enclosed_volume
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 from tests.conftest import grid_patch
 
 
@@ -185,7 +185,7 @@ def test_concentric_caps_give_the_shell_volume(ctx):
     cap = 1 - np.cos(np.radians(40.0))
     shell = 2 * np.pi / 3 * (22.0 ** 3 - 20.0 ** 3) * cap
     assert volume == pytest.approx(shell, rel=0.03)  # the caps' ragged borders differ by a few %
-    assert cartilage_area == pytest.approx(cartilage.tm.area) and bone_area == pytest.approx(bone.tm.area)
+    assert cartilage_area == pytest.approx(cartilage.to_trimesh().area) and bone_area == pytest.approx(bone.to_trimesh().area)
     assert np.bincount(closed.face_fields["part"]).tolist() == [
         cartilage.n_faces, bone.n_faces, len(boundary_loops(cartilage.faces)[0]) + len(boundary_loops(bone.faces)[0])]
     assert ctx.report["bone_flipped"] is True and ctx.report["genus"] == 0
@@ -194,7 +194,7 @@ def test_concentric_caps_give_the_shell_volume(ctx):
 def test_bone_wound_the_other_way_is_detected_and_kept(ctx):
     cartilage = grid_patch(n=8, size=4.0, z=1.0, label="cartilage")
     bone = grid_patch(n=6, size=4.0, z=0.0, label="bone")
-    bone = bone.replace(tm=trimesh.Trimesh(bone.vertices, bone.faces[:, ::-1], process=False))
+    bone = bone.replace(vertices=bone.vertices, faces=bone.faces[:, ::-1])
     closed, _, _ = stitch(ctx, cartilage, bone)
     assert enclosed_volume(closed.vertices, closed.faces) == pytest.approx(16.0)
     assert any("face opposite ways" in w for w in ctx.warnings)
@@ -203,7 +203,7 @@ def test_bone_wound_the_other_way_is_detected_and_kept(ctx):
 def test_both_surfaces_inverted_are_turned_outwards(ctx):
     cartilage = grid_patch(n=8, size=4.0, z=1.0, label="cartilage")
     bone = grid_patch(n=6, size=4.0, z=0.0, label="bone")
-    flip = [m.replace(tm=trimesh.Trimesh(m.vertices, m.faces[:, ::-1], process=False)) for m in (cartilage, bone)]
+    flip = [m.replace(vertices=m.vertices, faces=m.faces[:, ::-1]) for m in (cartilage, bone)]
     closed, _, _ = stitch(ctx, *flip)
     assert enclosed_volume(closed.vertices, closed.faces) == pytest.approx(16.0)
     assert any("inward normals" in w for w in ctx.warnings)
@@ -252,7 +252,7 @@ def test_closed_input_is_refused(ctx, sphere):
 
 def test_perpendicular_surfaces_are_refused(ctx):
     wall = grid_patch(n=4, size=4.0, label="cartilage")
-    wall = wall.replace(tm=trimesh.Trimesh(wall.vertices[:, [0, 2, 1]], wall.faces, process=False))
+    wall = wall.replace(vertices=wall.vertices[:, [0, 2, 1]], faces=wall.faces)
     with pytest.raises(KernelError, match="degrees apart"):
         stitch(ctx, wall, grid_patch(n=4, size=4.0, label="bone"))
 

@@ -7,16 +7,16 @@ from cartpipe.errors import KernelError
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from cartpipe.kernels._raycast import ORIGIN_BACKOFF_MM, RayCaster
-from cartpipe.kernels._topology import boundary_vertex_mask
-from cartpipe.kernels._geometry import vertex_areas, vertex_normals
+from cartpipe.geometry.raycast import ORIGIN_BACKOFF_MM, RayCaster
+from cartpipe.geometry.topology import boundary_vertex_mask
+from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
 from cartpipe.kernels.thickness import (
     nearest_thickness,
     normal_ray_thickness,
     repeated_directed_edges,
     thickness,
 )
-from cartpipe.kernels.thickness_stats import field_statistics
+from cartpipe.stats.field_statistics import field_statistics
 from tests.conftest import REPO, grid_patch, icosphere_mesh
 
 DEFAULTS = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is", "normal_radius_mm": 1.0,
@@ -31,13 +31,13 @@ def flipped(mesh, face_mask=None):
     faces = mesh.faces.copy()
     mask = np.ones(len(faces), dtype=bool) if face_mask is None else face_mask
     faces[mask] = faces[mask, ::-1]
-    return mesh.replace(tm=trimesh.Trimesh(mesh.vertices, faces, process=False, validate=False))
+    return mesh.replace(vertices=mesh.vertices, faces=faces)
 
 
 def cartilage_over(size, z, n=6):
     """A flat cartilage patch at height z reaching 1 mm past [0, size]^2 (rays never graze its border)."""
     patch = grid_patch(n=n, size=size + 2.0, z=z, label="cartilage")
-    return patch.replace(tm=trimesh.Trimesh(patch.vertices - [1.0, 1.0, 0.0], patch.faces, process=False))
+    return patch.replace(vertices=patch.vertices - [1.0, 1.0, 0.0], faces=patch.faces)
 
 
 def sphere_cap(radius, min_z_fraction=0.5, subdivisions=4, label="cap"):
@@ -172,7 +172,7 @@ def test_nearest_is_never_longer_than_the_ray(ctx):
     tilted = grid_patch(n=10, size=10.0, label="cartilage")
     vertices = tilted.vertices.copy()
     vertices[:, 2] = 1.0 + 0.3 * vertices[:, 0]
-    cartilage = tilted.replace(tm=trimesh.Trimesh(vertices, tilted.faces, process=False))
+    cartilage = tilted.replace(vertices=vertices, faces=tilted.faces)
     _, ray, _, _ = run(ctx, cartilage, bone)
     _, nearest, _, _ = run(ctx, cartilage, bone, method="nearest")
     ray_values, nearest_values = ray.vertex_fields["thickness"], nearest.vertex_fields["thickness"]

@@ -6,14 +6,10 @@ from hypothesis.extra.numpy import arrays
 
 from cartpipe.errors import KernelError
 from cartpipe.values import Scalar
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels._geometry import vertex_areas
-from cartpipe.kernels.thickness_stats import (
-    STAT_NAMES,
-    field_statistics,
-    thickness_stats,
-    weighted_percentiles,
-)
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.vertex_geometry import vertex_areas
+from cartpipe.stats.field_statistics import STAT_NAMES, field_statistics, weighted_percentiles
+from cartpipe.kernels.thickness_stats import thickness_stats
 from tests.conftest import grid_patch, icosphere_mesh
 
 

@@ -3,8 +3,8 @@ import pytest
 
 from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels._geometry import vertex_normals
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.vertex_geometry import vertex_normals
 from cartpipe.kernels.transform import RIGID_TOLERANCE, read_matrix, transform
 from tests.conftest import grid_patch
 
@@ -59,7 +59,7 @@ def test_a_scale_is_refused_unless_allowed(ctx, tmp_path):
     with pytest.raises(KernelError, match="not rigid"):
         transform(ctx, mesh, matrix=path, allow_scale=False)
     scaled = transform(ctx, mesh, matrix=path, allow_scale=True)
-    assert scaled.tm.area == pytest.approx(mesh.tm.area * 1.001 ** 2)
+    assert scaled.to_trimesh().area == pytest.approx(mesh.to_trimesh().area * 1.001 ** 2)
     assert any("areas scale by about 1.002" in w for w in ctx.warnings)
 
 

@@ -4,8 +4,8 @@ import pytest
 from cartpipe.errors import KernelError
 from cartpipe.stack import Stack, StackError
 from cartpipe.values import Mesh
-from cartpipe.kernels._boundary import boundary_loops
-from cartpipe.kernels.area import triangle_areas
+from cartpipe.geometry.boundary import boundary_loops
+from cartpipe.geometry.areas import triangle_areas
 from cartpipe.kernels.distance import distance
 from cartpipe.kernels.trim_correspondence import trim_correspondence_kernel
 from tests.conftest import grid_patch

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from cartpipe.errors import KernelError
-from cartpipe.kernels.volume import enclosed_volume, volume
+from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.kernels.volume import volume
 from tests.conftest import grid_patch, icosphere_mesh
 
 
@@ -29,11 +30,11 @@ def test_flipped_patch_is_refused(ctx):
     faces = sphere.faces.copy()
     faces[:5] = faces[:5, ::-1]
     with pytest.raises(KernelError, match="inconsistent winding"):
-        volume(ctx, sphere.replace(tm=type(sphere.tm)(sphere.vertices, faces, process=False)))
+        volume(ctx, sphere.replace(vertices=sphere.vertices, faces=faces))
 
 
 def test_inside_out_sphere_warns_and_reports_magnitude(ctx):
     sphere = icosphere_mesh(subdivisions=2)
-    inverted = sphere.replace(tm=type(sphere.tm)(sphere.vertices, sphere.faces[:, ::-1], process=False))
+    inverted = sphere.replace(vertices=sphere.vertices, faces=sphere.faces[:, ::-1])
     assert volume(ctx, inverted) == pytest.approx(volume(ctx, sphere), rel=1e-12)
     assert any("inward-facing" in w for w in ctx.warnings)

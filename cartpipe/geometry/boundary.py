@@ -12,10 +12,10 @@ import numpy as np
 from scipy.sparse import bmat, coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from cartpipe.kernels._topology import directed_edges, edge_table, remembered
+from cartpipe.geometry.topology import directed_edges, edge_table
 
 
-def boundary_loops(faces: np.ndarray) -> list:
+def boundary_loops(faces: np.ndarray, edge_of: np.ndarray | None = None) -> list:
     """Closed boundary loops of a consistently oriented triangle mesh.
 
     A boundary edge is an edge used by exactly one face. Each loop lists its
@@ -34,6 +34,8 @@ def boundary_loops(faces: np.ndarray) -> list:
     faces : (m, 3) int ndarray
         Consistently oriented; edges shared by more than two faces are not allowed
         at pinched boundary vertices.
+    edge_of : (3m,) int ndarray, optional
+        ``edge_table(faces)[0]``, when already at hand.
 
     Returns
     -------
@@ -58,7 +60,8 @@ def boundary_loops(faces: np.ndarray) -> list:
     if len(faces) == 0:
         return []
     directed = directed_edges(faces)
-    edge_of, _ = edge_table(faces)
+    if edge_of is None:
+        edge_of, _ = edge_table(faces)
     boundary_rows = np.flatnonzero(np.bincount(edge_of)[edge_of] == 1)
     if len(boundary_rows) == 0:
         return []
@@ -245,7 +248,7 @@ def unpinched_faces(faces: np.ndarray, keep: np.ndarray | None = None,
         edge_use -= np.bincount(face_edges[dropped].ravel(), minlength=len(edge_use))
 
 
-def edge_connected_face_labels(faces: np.ndarray) -> np.ndarray:
+def edge_connected_face_labels(faces: np.ndarray, edge_of: np.ndarray | None = None) -> np.ndarray:
     """Component label of every face, faces being connected when they share an edge.
 
     Unlike vertex connectivity, two pieces touching at a single vertex are apart.
@@ -253,25 +256,23 @@ def edge_connected_face_labels(faces: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     faces : (m, 3) int ndarray
+    edge_of : (3m,) int ndarray, optional
+        ``edge_table(faces)[0]``, when already at hand.
 
     Returns
     -------
     (m,) int ndarray
-        Labels 0..k-1 (read-only: remembered for these faces, see
-        :func:`cartpipe.kernels._topology.remembered`).
+        Labels 0..k-1 (read-only).
 
     Examples
     --------
     >>> edge_connected_face_labels(np.array([[0, 1, 2], [0, 2, 3], [0, 4, 5]])).tolist()
     [0, 0, 1]
     """
-    return remembered(np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3), "edge_connected_face_labels",
-                      _label_edge_connected_faces)
-
-
-def _label_edge_connected_faces(faces):
+    faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     n_faces = len(faces)
-    edge_of, _ = edge_table(faces)
+    if edge_of is None:
+        edge_of, _ = edge_table(faces)
     # Faces that use the same edge are neighbours: sort the directed edges by their
     # undirected edge and link each face to the next one on the same edge.
     order = np.argsort(edge_of, kind="stable")

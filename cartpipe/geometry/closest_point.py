@@ -32,6 +32,8 @@ import fcpw
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cartpipe.geometry.topology import boundary_vertex_mask, edge_report
+
 #: Bound of :meth:`TriangleMeshIndex.exact`'s float32 face search: a face nearer than the
 #: one found is nearer by at most this times (half extent of the mesh + the distance).
 #: 2**-19: float32 rounding (2**-24) of the point and of the corners, and of the distance
@@ -556,3 +558,79 @@ def _morton_order(points):
     low = points.min(axis=0)
     scale = (2.0 ** _MORTON_BITS - 1) / extent
     return np.argsort(_morton_code(((points - low) * scale).astype(np.uint64)), kind="stable")
+
+
+# Barycentric tolerance for "the closest point lies on a boundary edge or vertex".
+BOUNDARY_TOLERANCE = 1e-9
+
+
+def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPoints:
+    """Closest point on a triangle mesh to every point.
+
+    Parameters
+    ----------
+    points : (n, 3) float ndarray
+    vertices : (v, 3) float ndarray
+    faces : (m, 3) int ndarray
+        At least one face.
+    method : {"exact", "paper"}
+        ``"exact"``: the minimum over all triangles (fcpw's BVH, float32 face search,
+        float64 distance; see :meth:`cartpipe.geometry.closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
+        al.'s nearest vertex, then the triangles around it; can overestimate (their Fig. 5).
+
+    Returns
+    -------
+    ClosestPoints
+        ``distance``, ``point``, ``face``, ``barycentric`` and ``nearest_vertex`` per point.
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [4, 0, 0], [0, 4, 0]])
+    >>> found = closest_points_on_mesh(np.array([[1., 1, 3]]), v, np.array([[0, 1, 2]]))
+    >>> found.distance, found.point
+    (array([3.]), array([[1., 1., 0.]]))
+    """
+    return TriangleMeshIndex(vertices, faces).closest_points(points, method)
+
+
+def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=BOUNDARY_TOLERANCE, edges=None):
+    """Whether each closest point lies on the boundary (an open border or hole rim) of its mesh.
+
+    A closest point is on the boundary when it is on a boundary edge of its face (the
+    barycentric weight of the opposite corner is at most ``tolerance``) or at a boundary
+    vertex (that corner's weight is at least ``1 - tolerance``); the vertex test catches
+    points at a boundary vertex reported on a face whose own edges there are interior.
+
+    Parameters
+    ----------
+    faces : (m, 3) int ndarray
+        The mesh the closest points lie on.
+    n_vertices : int
+    closest_face : (n,) int ndarray
+    barycentric : (n, 3) float ndarray
+        Weights of the closest points with respect to their faces' corners.
+    tolerance : float
+        Relative (barycentric) tolerance.
+    edges : cartpipe.geometry.topology.EdgeReport, optional
+        The :func:`~cartpipe.geometry.topology.edge_report` of ``faces``, when the caller has it.
+
+    Returns
+    -------
+    (n,) bool ndarray
+
+    Examples
+    --------
+    >>> closest_on_boundary(np.array([[0, 1, 2]]), 3, np.array([0, 0]),
+    ...                     np.array([[0.2, 0.3, 0.5], [0.5, 0.5, 0.0]]))
+    array([False,  True])
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    edges = edges or edge_report(faces)
+    # directed_edges order: edges (0,1), (1,2), (2,0) of every face, i.e. opposite corners 2, 0, 1.
+    edge_on_boundary = edges.boundary_edge.reshape(3, -1)[:, closest_face].T
+    opposite = barycentric[:, [2, 0, 1]] <= tolerance
+    corner_on_boundary = boundary_vertex_mask(faces, n_vertices, edges)[faces[closest_face]]
+    at_corner = barycentric >= 1.0 - tolerance
+    return (edge_on_boundary & opposite).any(axis=1) | (corner_on_boundary & at_corner).any(axis=1)
+
+

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpipe.kernels._topology import directed_edges
-from cartpipe.kernels.area import normal_lengths, triangle_areas, triangle_normals
+from cartpipe.geometry.areas import normal_lengths, triangle_areas, triangle_normals
+from cartpipe.geometry.topology import directed_edges
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.ndarray | None = None) -> np.ndarray:

@@ -1,38 +1,15 @@
-"""Edge-level topology facts shared by several kernels (vectorized, no per-face loops)."""
+"""Edge-level topology of a triangle mesh: directed and undirected edges, and the edge report that
+decides whether a mesh is a closed oriented 2-manifold (vectorized, no per-face loops).
+
+These functions compute; they remember nothing. :class:`cartpipe.Mesh` owns the results for its
+faces (``mesh.edge_table``, ``mesh.edge_report``), computed once, and passes them back in.
+"""
 
 from __future__ import annotations
 
-import hashlib
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-
-# Edge tables, edge reports and components of the most recently seen face arrays, by
-# content digest. A pipeline asks for the same mesh's edges in many steps
-# (largest_component, fill_holes, distance, trimming, stitch: 18 tables and 6 reports for
-# the volume pipeline, 1.8 s at 2 x 300k faces), mostly for the two surfaces it is working
-# on; two entries keep that reuse (volume pipeline, 2 x 300k: same time as four) and
-# 20-30 MB less at the peak (each is about 20 MB at 300k faces, 35 MB for a stitched 600k).
-_REMEMBERED: OrderedDict = OrderedDict()
-_REMEMBERED_MESHES = 2
-
-
-def remembered(faces: np.ndarray, what: str, compute):
-    """``compute(faces)``, or its result from an earlier call with the same face array contents.
-
-    For facts that depend on the faces alone (``faces`` a C-contiguous int64 (m, 3) array);
-    ``what`` names the fact. Results are shared between callers: return read-only arrays.
-    """
-    key = (hashlib.blake2b(faces.data, digest_size=20).digest(), faces.shape[0])
-    entry = _REMEMBERED.setdefault(key, {})
-    _REMEMBERED.move_to_end(key)
-    if len(_REMEMBERED) > _REMEMBERED_MESHES:
-        _REMEMBERED.popitem(last=False)
-    if what not in entry:
-        entry[what] = compute(faces)
-    return entry[what]
-
 
 def _read_only(array: np.ndarray) -> np.ndarray:
     array.flags.writeable = False
@@ -88,8 +65,7 @@ def directed_edges(faces: np.ndarray) -> np.ndarray:
 def edge_table(faces: np.ndarray, n_vertices: int | None = None):
     """Undirected edges of a face array, found through integer keys (no row-wise ``unique``).
 
-    Tables of recently seen face arrays are remembered by a digest of their contents, so
-    asking again for the same faces costs only the digest; the arrays returned are read-only.
+    The arrays returned are read-only (a Mesh shares them with its sub-meshes).
 
     Parameters
     ----------
@@ -117,24 +93,23 @@ def edge_table(faces: np.ndarray, n_vertices: int | None = None):
     if n_vertices is None:
         n_vertices = int(faces.max()) + 1 if faces.size else 0
 
-    def compute(faces):
-        directed = directed_edges(faces)
-        low = directed.min(axis=1)
-        high = directed.max(axis=1)
-        unique_keys, edge_of = np.unique(low * n_vertices + high, return_inverse=True)
-        edges = np.stack([unique_keys // n_vertices, unique_keys % n_vertices], axis=1)
-        return _read_only(edge_of.ravel()), _read_only(edges)
-
+    directed = directed_edges(faces)
+    low = directed.min(axis=1)
+    high = directed.max(axis=1)
     # Any bound above the largest index orders the keys alike: the table depends on the faces only.
-    return remembered(faces, "edge_table", compute)
+    unique_keys, edge_of = np.unique(low * n_vertices + high, return_inverse=True)
+    edges = np.stack([unique_keys // n_vertices, unique_keys % n_vertices], axis=1)
+    return _read_only(edge_of.ravel()), _read_only(edges)
 
 
-def edge_report(faces: np.ndarray) -> EdgeReport:
+def edge_report(faces: np.ndarray, edge_of: np.ndarray | None = None) -> EdgeReport:
     """Count boundary, non-manifold and inconsistently wound edges.
 
     Parameters
     ----------
     faces : (m, 3) int ndarray
+    edge_of : (3m,) int ndarray, optional
+        ``edge_table(faces)[0]``, when already at hand.
 
     Returns
     -------
@@ -146,12 +121,8 @@ def edge_report(faces: np.ndarray) -> EdgeReport:
     3
     """
     faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
-    return remembered(faces, "edge_report", _count_edges)
-
-
-def _count_edges(faces: np.ndarray) -> EdgeReport:
     directed = directed_edges(faces)
-    ids, _ = edge_table(faces)
+    ids = edge_table(faces)[0] if edge_of is None else edge_of
     counts = np.bincount(ids) if len(ids) else np.zeros(0, dtype=np.int64)
     # +1 when the edge is walked low->high, -1 otherwise: a consistently wound
     # interior edge sums to 0 over its two faces.

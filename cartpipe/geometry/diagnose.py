@@ -6,12 +6,16 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from cartpipe.kernels._boundary import edge_connected_face_labels
-from cartpipe.kernels._topology import boundary_edge_mask, directed_edges, edge_report
-from cartpipe.kernels.area import triangle_areas
-from cartpipe.kernels.io import METRE_SUSPICION_EXTENT, MIN_EXTENT_MM, MIN_SURFACE_FACES, measured_extent
-from cartpipe.kernels.volume import enclosed_volume
-
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.boundary import edge_connected_face_labels
+from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.topology import boundary_edge_mask, directed_edges, edge_report
+from cartpipe.geometry.units import (
+    METRE_SUSPICION_EXTENT,
+    MIN_EXTENT_MM,
+    MIN_SURFACE_FACES,
+    measured_extent,
+)
 
 
 def count_boundary_loops(faces: np.ndarray, n_vertices: int) -> int:

@@ -1,0 +1,71 @@
+"""Least-squares rigid transform between two matched point sets (Kabsch/Horn)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Targets whose spread perpendicular to their main line is below this fraction of their
+# size do not fix the rotation about that line.
+COLLINEAR_RATIO = 1e-6
+
+
+def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
+    """Least-squares rotation and translation that carry ``moving`` points onto ``fixed``.
+
+    Minimises ``sum |R @ moving_i + t - fixed_i|^2`` over proper rotations
+    (``det R = +1``): the SVD solution of the cross-covariance matrix, with the last
+    singular direction reversed when the unconstrained optimum would be a reflection.
+
+    Parameters
+    ----------
+    moving : (k, 3) float ndarray
+        Target coordinates in the frame to be moved.
+    fixed : (k, 3) float ndarray
+        The same targets, same order, in the reference frame.
+
+    Returns
+    -------
+    R : (3, 3) float ndarray
+        Proper rotation matrix.
+    t : (3,) float ndarray
+        Translation; ``fixed ~ moving @ R.T + t``.
+    rms : float
+        Root-mean-square distance between the transformed moving targets and the fixed ones.
+
+    Raises
+    ------
+    ValueError
+        Fewer than three targets, mismatched shapes, or collinear targets (the
+        rotation about their line would be undetermined).
+
+    Examples
+    --------
+    >>> moving = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> R, t, rms = rigid_fit(moving, moving + [1, 2, 3])
+    >>> np.allclose(R, np.eye(3)), t.round(12).tolist(), rms < 1e-12
+    (True, [1.0, 2.0, 3.0], True)
+    """
+    moving = np.asarray(moving, dtype=np.float64)
+    fixed = np.asarray(fixed, dtype=np.float64)
+    if moving.ndim != 2 or moving.shape[1] != 3 or moving.shape != fixed.shape:
+        raise ValueError(f"need two (k, 3) arrays of corresponding points, got {moving.shape} and {fixed.shape}")
+    if len(moving) < 3:
+        raise ValueError(f"{len(moving)} targets cannot fix a rigid transform: at least 3 non-collinear are needed")
+    for name, points in (("moving", moving), ("fixed", fixed)):
+        spread = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+        if spread[1] <= COLLINEAR_RATIO * max(spread[0], np.finfo(float).tiny):
+            raise ValueError(f"the {name} targets are collinear (or coincide): the rotation about their line "
+                             "is undetermined; at least 3 non-collinear targets are needed")
+    moving_centre, fixed_centre = moving.mean(axis=0), fixed.mean(axis=0)
+    covariance = (fixed - fixed_centre).T @ (moving - moving_centre)
+    u, _, vt = np.linalg.svd(covariance)
+    correction = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
+    rotation = u @ correction @ vt
+    translation = fixed_centre - rotation @ moving_centre
+    residual = moving @ rotation.T + translation - fixed
+    rms = float(np.sqrt((residual ** 2).sum(axis=1).mean()))
+    return rotation, translation, rms
+
+
+
+

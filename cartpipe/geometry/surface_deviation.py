@@ -1,0 +1,162 @@
+"""Deviation of a scanned surface from a reference surface, along its normals or to the closest point."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from cartpipe.geometry.closest_point import TriangleMeshIndex, closest_on_boundary
+from cartpipe.geometry.raycast import RayCaster
+from cartpipe.geometry.vertex_geometry import vertex_normals
+
+DEVIATION_METHODS = ("ray", "closest")
+
+
+@dataclass(frozen=True)
+class SurfaceDeviation:
+    """Thickness vectors from the vertices of one scan to another scan (one row per vertex).
+
+    Attributes
+    ----------
+    distance : (n,) ndarray
+        Signed length: positive where the target lies on the side the source normals
+        point to; NaN where the vertex was excluded.
+    vector : (n, 3) ndarray
+        Thickness vector, tip on the target minus the vertex (NaN rows where excluded).
+    corner_weight_square : (n,) ndarray
+        Sum of the squared barycentric weights of the tip in its target triangle: 1 on a
+        target vertex, 1/3 at a triangle centre (NaN where excluded).
+    excluded_far : int
+        Vertices whose target lies farther than the limit (or that no ray reached).
+    excluded_rim : int
+        Vertices whose closest target point lies on the target's boundary (method
+        ``closest``: the scans do not overlap there), and vertices no face uses (both
+        methods) or without a normal (``ray``).
+    """
+
+    distance: np.ndarray
+    vector: np.ndarray
+    corner_weight_square: np.ndarray
+    excluded_far: int
+    excluded_rim: int
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.distance)
+
+
+def deviation_index(vertices, faces, method="ray"):
+    """The query structure :func:`surface_deviation` needs of a target scan, to build once.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+    method : {"ray", "closest"}
+
+    Returns
+    -------
+    RayCaster or TriangleMeshIndex
+    """
+    if method == "ray":
+        return RayCaster(vertices, faces)
+    if method == "closest":
+        return TriangleMeshIndex(vertices, faces)
+    raise ValueError(f"method must be one of {DEVIATION_METHODS}, not {method!r}")
+
+
+def surface_deviation(vertices, faces, target_vertices, target_faces, *, method="ray", max_distance=1.0,
+                      target_index=None) -> SurfaceDeviation:
+    """The thickness vector from every vertex of a scan to a second scan of the same surface.
+
+    Ateshian et al. (1991) compare two scans of one surface by the "thickness" between
+    them, which would be zero everywhere for a perfect system. ``method="ray"`` follows
+    the vertex normal both ways (the paper's thickness vector, their eq. 4);
+    ``method="closest"`` takes the exact closest point on the target (as the ``distance``
+    kernel does), signed by the target face normal; closest points on a target's border
+    are non-overlap (:func:`cartpipe.kernels.distance.closest_on_boundary`).
+
+    On a rough (noisy) target the closest point is drawn to the crests, i.e. to edges
+    and vertices, so :func:`node_precision` from ``closest`` deviations comes out 2-5 %
+    low; the ray deviations follow the interpolation model it assumes.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+        The source scan (consistently wound); its vertices used by no face are excluded.
+    target_vertices : (p, 3) float ndarray
+    target_faces : (q, 3) int ndarray
+        The target scan, in the same frame.
+    method : {"ray", "closest"}
+    max_distance : float
+        Deviations larger than this (either sign) are excluded as non-overlap.
+    target_index : RayCaster or TriangleMeshIndex, optional
+        :func:`deviation_index` of the target for ``method`` (build it once per target).
+
+    Returns
+    -------
+    SurfaceDeviation
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [10, 0, 0], [0, 10, 0]]); f = np.array([[0, 1, 2]])
+    >>> inner = np.array([[2., 2, 0], [4, 2, 0], [2, 4, 0]])
+    >>> surface_deviation(inner, f, v + [0, 0, 0.1], f).distance.round(9).tolist()
+    [0.1, 0.1, 0.1]
+    >>> surface_deviation(inner, f, v - [0, 0, 0.1], f, method="closest").distance.round(9).tolist()
+    [-0.1, -0.1, -0.1]
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    target_vertices = np.asarray(target_vertices, dtype=np.float64)
+    target_faces = np.asarray(target_faces, dtype=np.int64)
+    tips = {"ray": _ray_tips, "closest": _closest_tips}.get(method)
+    if tips is None:
+        raise ValueError(f"method must be one of {DEVIATION_METHODS}, not {method!r}")
+    tip, face, signed, far, rim = tips(vertices, faces, target_vertices, target_faces, max_distance, target_index)
+    valid = ~(far | rim)
+    distance = np.where(valid, signed, np.nan)
+    vector = np.where(valid[:, None], tip - vertices, np.nan)
+    weights = np.clip(trimesh.triangles.points_to_barycentric(target_vertices[target_faces[face[valid]]],
+                                                              tip[valid]), 0.0, 1.0)
+    weight_square = np.full(len(vertices), np.nan)
+    weight_square[valid] = np.sum(weights ** 2, axis=1) / np.sum(weights, axis=1) ** 2
+    return SurfaceDeviation(distance, vector, weight_square, int(np.count_nonzero(far & ~rim)),
+                            int(np.count_nonzero(rim)))
+
+
+def _ray_tips(vertices, faces, target_vertices, target_faces, max_distance, caster):
+    """Tips of the rays along each vertex normal, cast from ``max_distance`` behind the vertex.
+
+    Returns tips, hit faces, signed distances along the normal, and the far / rim masks.
+    """
+    caster = caster or RayCaster(target_vertices, target_faces)
+    normals = vertex_normals(vertices, faces)
+    rim = ~np.any(normals != 0.0, axis=1)
+    along, face = np.full(len(vertices), np.nan), np.full(len(vertices), -1, dtype=np.int64)
+    cast = ~rim
+    along[cast], face[cast] = caster.first_hit(vertices[cast] - max_distance * normals[cast], normals[cast],
+                                               2.0 * max_distance)
+    signed = along - max_distance
+    return vertices + signed[:, None] * normals, face, signed, face < 0, rim
+
+
+def _closest_tips(vertices, faces, target_vertices, target_faces, max_distance, index):
+    """Exact closest target points; those on the target's boundary mark non-overlap.
+
+    Returns tips, closest faces, distances signed by the target face normal, and the far / rim masks.
+    """
+    index = index or TriangleMeshIndex(target_vertices, target_faces)
+    found = index.exact(vertices, with_nearest_vertex=False)
+    rim = closest_on_boundary(target_faces, len(target_vertices), found.face, found.barycentric)
+    rim |= ~np.isin(np.arange(len(vertices)), faces)
+    corners = target_vertices[target_faces[found.face]]
+    face_normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    side = np.sign(np.einsum("ij,ij->i", found.point - vertices, face_normal))
+    far = ~(found.distance <= max_distance)
+    return found.point, found.face, side * found.distance, far, rim
+
+

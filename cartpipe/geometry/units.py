@@ -1,0 +1,75 @@
+"""Units of a loaded mesh: scale factors to mm, and the measured extent that tells metres from mm."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.boundary import edge_connected_face_labels
+
+SCALE_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+
+
+# A joint surface in mm spans tens of mm; the same surface in metres spans hundredths.
+METRE_SUSPICION_EXTENT = 1.0
+
+
+# Human joint surfaces span 20-100 mm: 10 mm catches every such surface exported in cm
+# (2-10 units); a smaller specimen (a small animal) lowers min_extent_mm.
+MIN_EXTENT_MM = 10.0
+
+
+# No joint surface spans 2 m: a file that would is in a smaller unit than declared.
+MAX_EXTENT_MM = 2000.0
+
+
+# A tetrahedron is the smallest closed surface; fewer faces cannot be a scan of a joint.
+MIN_SURFACE_FACES = 4
+
+
+def measured_extent(vertices: np.ndarray, faces: np.ndarray, face_labels: np.ndarray | None = None) -> float:
+    """Largest bounding-box side of the largest pieces of a mesh that hold half its area.
+
+    Pieces are edge-connected, taken largest (by area) first: usually the first alone
+    is the surface, and a stray vertex or speck of debris far away does not count. An
+    unmerged export (every triangle a piece of its own) counts half its triangles,
+    so it is still judged on its full size.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+        At least one face; unreferenced vertices do not count.
+    face_labels : (m,) int ndarray, optional
+        ``edge_connected_face_labels(faces)``, when already at hand.
+
+    Returns
+    -------
+    float
+        In the file's units.
+
+    Examples
+    --------
+    A unit triangle and a speck 1000 units away: the speck does not count.
+
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1000, 0, 0], [1000.1, 0, 0], [1000, 0.1, 0]])
+    >>> measured_extent(v, np.array([[0, 1, 2], [3, 4, 5]]))
+    1.0
+    """
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    labels = edge_connected_face_labels(faces) if face_labels is None else face_labels
+    area = np.bincount(labels, weights=triangle_areas(vertices, faces))
+    by_area = np.argsort(-area, kind="stable")
+    needed = int(np.searchsorted(np.cumsum(area[by_area]), 0.5 * area.sum())) + 1
+    counted = np.zeros(len(area), dtype=bool)
+    counted[by_area[:needed]] = True
+    return span(vertices, faces[counted[labels]])
+
+
+def span(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Largest bounding-box side of the vertices the faces use (a mask, not np.unique: 2M faces in 0.1 s)."""
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces.ravel()] = True
+    return float(np.ptp(vertices[used], axis=0).max())
+
+

@@ -1,0 +1,113 @@
+"""What several kernels share that is not geometry: refusals that raise KernelError, target files,
+field lookups and field names. Kernels import this module; it imports no kernel."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from cartpipe import KernelError
+from cartpipe.geometry.components import components_joined_by_coincident_vertices
+
+
+def refuse_unmerged_export(mesh, pieces: str, consequence: str, step: str):
+    """Exit 2 when a mesh's pieces touch through duplicate vertices (an unmerged export), naming the fix."""
+    coincident = components_joined_by_coincident_vertices(mesh.vertices, mesh.faces)
+    if coincident:
+        raise KernelError(
+            f"mesh {mesh.label!r} falls apart into {pieces} that touch through {coincident} duplicate vertices "
+            f"(an unmerged export: faces do not share their corners); {consequence}",
+            hint=f"add a `repair` step before {step} (it merges duplicate vertices)")
+
+
+PIECE_FIELD = "piece"
+
+
+def vertex_scalar_field(mesh, field: str, kernel_name: str) -> np.ndarray:
+    """The per-vertex field ``field`` of ``mesh`` as float64 values, or a KernelError saying why not."""
+    if field not in mesh.vertex_fields:
+        raise KernelError(f"mesh {mesh.label!r} has no vertex field {field!r}",
+                          hint=f"its vertex fields: {', '.join(mesh.vertex_fields) or 'none'}")
+    values = np.asarray(mesh.vertex_fields[field], dtype=np.float64)
+    if values.ndim != 1:
+        raise KernelError(f"vertex field {field!r} has shape {values.shape}; {kernel_name} needs one value per vertex")
+    return values
+
+
+def read_targets(path) -> tuple:
+    """Read target coordinates from a CSV file.
+
+    Rows are ``x, y, z`` or ``name, x, y, z``; a first row that is not numeric is a
+    header and skipped. Blank lines and lines starting with ``#`` are ignored.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    names : list of str or None
+        Target names when the file has a name column, else None.
+    points : (k, 3) float ndarray
+
+    Raises
+    ------
+    KernelError
+        Missing file, or a row that is not 3 numbers (optionally after a name).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise KernelError(f"target file {path} not found", hint="check moving_csv / fixed_csv")
+    names, points = [], []
+    with open(path, newline="") as handle:
+        rows = [row for row in csv.reader(handle) if row and any(c.strip() for c in row)
+                and not row[0].lstrip().startswith("#")]
+    for number, row in enumerate(rows, start=1):
+        cells = [c.strip() for c in row if c.strip() != ""]
+        named = len(cells) == 4
+        try:
+            xyz = [float(c) for c in cells[-3:]] if len(cells) in (3, 4) else None
+        except ValueError:
+            xyz = None
+        if xyz is None:
+            if number == 1:
+                continue
+            raise KernelError(f"{path}: row {number} is {','.join(row)!r}, not 'x,y,z' or 'name,x,y,z'")
+        names.append(cells[0] if named else None)
+        points.append(xyz)
+    if not points:
+        raise KernelError(f"{path}: no target coordinates found", hint="one target per row: name,x,y,z or x,y,z")
+    has_names = all(n is not None for n in names)
+    return (names if has_names else None), np.array(points, dtype=np.float64).reshape(-1, 3)
+
+
+def match_targets(moving_names, moving, fixed_names, fixed):
+    """Pair the targets of two files: by name when both have names, else by row order.
+
+    Returns
+    -------
+    moving, fixed : (k, 3) float ndarray
+        Corresponding rows.
+    names : list of str
+        Names of the paired targets (row numbers when unnamed).
+    unmatched : list of str
+        Names found in only one of the files (left out of the fit).
+    """
+    if moving_names is None or fixed_names is None:
+        if len(moving) != len(fixed):
+            raise KernelError(f"the target files list {len(moving)} and {len(fixed)} targets",
+                              hint="list the same targets in the same order, or add a name column to both")
+        return moving, fixed, [str(i + 1) for i in range(len(moving))], []
+    for names, which in ((moving_names, "moving"), (fixed_names, "fixed")):
+        if len(set(names)) != len(names):
+            raise KernelError(f"the {which} target file names a target twice")
+    common = [name for name in moving_names if name in set(fixed_names)]
+    unmatched = sorted(set(moving_names).symmetric_difference(fixed_names))
+    moving_index = {n: i for i, n in enumerate(moving_names)}
+    fixed_index = {n: i for i, n in enumerate(fixed_names)}
+    return (moving[[moving_index[n] for n in common]], fixed[[fixed_index[n] for n in common]], common,
+            unmatched)
+
+
