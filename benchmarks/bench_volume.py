@@ -3,6 +3,7 @@
 Run by hand from the repository root::
 
     python benchmarks/bench_volume.py [--faces 300000 100000] [--repeat 3]
+    python benchmarks/bench_volume.py --scaling [--faces 75000 150000 300000 600000 1200000]
 
 For each size, writes a synthetic ``layer`` specimen (bone overhang, holes, loose
 fragments, scan noise and thick rim tissue, so every cleaning step has work to do),
@@ -16,12 +17,20 @@ before every step, so the document's ``peak_memory_mb`` and the child's
 ``ru_maxrss`` only cover the last step. Writes everything to
 ``benchmarks/results/volume.txt``. The machine is shared: the load average is printed
 with the figures; rerun when it is low.
+
+``--scaling`` runs the sizes from 75 k to 1.2 M faces per surface instead (default
+``--repeat 1``) and writes one row per size: the whole process, peak RSS, the Table 1 rows,
+and the growth exponent from the previous size (1 is linear). It writes
+``benchmarks/results/volume_scaling.txt`` and the log-log plot ``docs/images/volume-scaling.png``
+(matplotlib, from the ``bench`` extra). Issue #18's targets: 2 x 300 kT in at most 2.0 s and
+300 MB, and 2 x 1.2 MT in at most 4.4 times that and 1 GB.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import subprocess
@@ -34,6 +43,11 @@ from _common import Report, cartpipe_command, load_average  # benchmarks/ is on 
 REPOSITORY = Path(__file__).resolve().parents[1]
 PIPELINE = REPOSITORY / "pipelines" / "volume.yaml"
 RESULTS = Path(__file__).resolve().parent / "results" / "volume.txt"
+SCALING_RESULTS = RESULTS.with_name("volume_scaling.txt")
+SCALING_PLOT = REPOSITORY / "docs" / "images" / "volume-scaling.png"
+SCALING_SIZES = [75_000, 150_000, 300_000, 600_000, 1_200_000]
+# Issue #18: the largest size may cost this many times the 300 kT run (linear would be 4), in this much memory.
+SCALING_TARGET_RATIO, SCALING_TARGET_MB = 4.4, 1000.0
 SPECIMEN_OPTIONS = ["--overhang", "1.5", "--holes", "4", "--fragments", "3", "--noise", "0.01",
                     "--tissue", "2.5", "--seed", "7"]
 
@@ -49,7 +63,8 @@ TABLE_1 = [
     ("output", ("save",), 1.35),
 ]
 PAPER_TOTAL = 15.53
-TARGET_STEPS_S, TARGET_PROCESS_S, TARGET_MEMORY_MB = 1.5, 3.0, 400.0
+# Issue #18: the whole process at 2 x 300 kT in 2.0 s and 300 MB (steps alone: 1.5 s).
+TARGET_STEPS_S, TARGET_PROCESS_S, TARGET_MEMORY_MB = 1.5, 2.0, 300.0
 
 # (pipeline result, truth.json name)
 ACCURACY = [
@@ -161,12 +176,88 @@ def bench_size(say, faces, repeat, workdir):
     say()
 
 
+def scaling(say, sizes, repeat, workdir):
+    """One row per size: whole process, peak RSS, Table 1 rows, and the growth exponent."""
+    rows = []
+    for faces in sizes:
+        specimen = Path(workdir) / f"layer_{faces}"
+        write_specimen(specimen, faces)
+        runs = [timed_run(specimen, Path(workdir) / f"out_{faces}_{attempt}") for attempt in range(repeat)]
+        wall, _, document = min(runs, key=lambda run: run[0])
+        peak_mb = max([document["peak_memory_mb"]] + [s["peak_memory_mb"] for s in document["steps"]])
+        table, _ = table_1_rows(document)
+        rows.append((faces, wall, peak_mb, {row: seconds for row, _, seconds, _ in table}, load_average()))
+    names = [row for row, _, _ in TABLE_1]
+    say(f"| faces per surface | whole process (s) | x previous | exponent | peak RSS (MB) | "
+        f"{' | '.join(names)} | load |")
+    say("|---:|---:|---:|---:|---:|" + "---:|" * len(names) + "---|")
+    previous = None
+    for faces, wall, peak_mb, table, load in rows:
+        if previous:
+            ratio = wall / previous[1]
+            growth = f"{ratio:.2f} | {math.log(ratio) / math.log(faces / previous[0]):.2f}"
+        else:
+            growth = "- | -"
+        say(f"| {faces:,} | {wall:.2f} | {growth} | {peak_mb:.0f} | "
+            f"{' | '.join(f'{table[n]:.2f}' for n in names)} | {load} |")
+        previous = (faces, wall)
+    by_size = {faces: (wall, peak_mb) for faces, wall, peak_mb, _, _ in rows}
+    if 300_000 in by_size and max(by_size) > 300_000:
+        largest = max(by_size)
+        ratio = by_size[largest][0] / by_size[300_000][0]
+        say()
+        say(f"2 x {largest:,} / 2 x 300,000: {ratio:.2f}x the time (target <= {SCALING_TARGET_RATIO}x: "
+            f"{verdict(ratio <= SCALING_TARGET_RATIO)}), peak {by_size[largest][1]:.0f} MB "
+            f"(target <= {SCALING_TARGET_MB:.0f} MB: {verdict(by_size[largest][1] <= SCALING_TARGET_MB)})")
+    return rows
+
+
+def plot_scaling(rows, path):
+    """Log-log plot of the whole process time and peak RSS against the mesh size, with a linear guide."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    faces = [row[0] for row in rows]
+    figure, (time_axis, memory_axis) = plt.subplots(1, 2, figsize=(9, 3.6), dpi=120)
+    for axis, values, label in ((time_axis, [row[1] for row in rows], "whole process (s)"),
+                                (memory_axis, [row[2] for row in rows], "peak RSS (MB)")):
+        axis.loglog(faces, values, "o-", label="cartpipe volume.yaml")
+        axis.loglog(faces, [values[0] * f / faces[0] for f in faces], "--", color="grey", label="linear")
+        axis.set_xlabel("faces per surface")
+        axis.set_ylabel(label)
+        axis.grid(True, which="both", alpha=0.3)
+        axis.legend()
+    figure.suptitle("Volume pipeline scaling (synth layer, all artefacts, 2-core machine)")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    plt.close(figure)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--faces", type=int, nargs="+", default=[300_000, 100_000],
+    parser.add_argument("--faces", type=int, nargs="+", default=None,
                         help="target faces per surface, one benchmark per value")
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=None, help="runs per size (the fastest counts)")
+    parser.add_argument("--scaling", action="store_true",
+                        help="the scaling table and log-log plot from 75 k to 1.2 M faces per surface")
     args = parser.parse_args()
+    say = Report()
+    if args.scaling:
+        say("bench_volume --scaling: `cartpipe run pipelines/volume.yaml` as a subprocess, by mesh size")
+        say(f"machine: {platform.platform()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+            f"load average before: {load_average()}")
+        say()
+        with tempfile.TemporaryDirectory() as workdir:
+            rows = scaling(say, args.faces or SCALING_SIZES, args.repeat or 1, workdir)
+        plot_scaling(rows, SCALING_PLOT)
+        say(f"plot: {SCALING_PLOT.relative_to(REPOSITORY)}; load average after: {load_average()}")
+        say.save(SCALING_RESULTS)
+        return
+    args.faces = args.faces or [300_000, 100_000]
+    args.repeat = args.repeat or 3
     say = Report()
     say("bench_volume: Grabner et al. 2007 Table 1, `cartpipe run pipelines/volume.yaml` as a subprocess")
     say(f"machine: {platform.platform()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
