@@ -9,7 +9,7 @@ Prints, per pair size, the time of each stage of the ``contact`` kernel (best of
 busy, the contact step's seconds in ``--repeat`` runs of ``cartpipe run
 pipelines/contact.yaml`` (first call in a fresh process), and the contact area against
 the analytic truth; then the
-accuracy tables of the README section "Contact area": convergence of the clipped and the
+accuracy tables of docs/methods/contact.md: convergence of the clipped and the
 per-triangle area with the mesh spacing, the effect of scan noise, and the paper's
 Table 3 (contact fraction against denoising passes). Writes everything to
 ``benchmarks/results/contact.txt``. The machine is shared: the

@@ -1,4 +1,4 @@
-"""The Python API (cartpipe.run, cartpipe.batch) as a notebook user calls it, and the README example."""
+"""The Python API (cartpipe.run, cartpipe.batch) as a notebook user calls it, and the manual's example (docs/python-api.md)."""
 
 from __future__ import annotations
 
@@ -158,16 +158,16 @@ def test_import_cartpipe_is_cheap():
     assert completed.stdout.split("\n")[:2] == ["[]", "True"]
 
 
-def readme_python_example() -> str:
-    text = (REPO / "README.md").read_text()
-    section = text.split("\n## Python API\n", 1)[1]
-    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+def manual_python_example() -> str:
+    text = (REPO / "docs" / "python-api.md").read_text()
+    return re.search(r"```python\n(.*?)```", text, re.S).group(1)
 
 
-def test_readme_example(tmp_path, monkeypatch):
-    """The README's Python API example, run as a doctest in an empty folder."""
+def test_manual_example(tmp_path, monkeypatch):
+    """The Python API page's example (docs/python-api.md), run as a doctest in an empty folder."""
     monkeypatch.chdir(tmp_path)
-    test = doctest.DocTestParser().get_doctest(readme_python_example(), {}, "README.md#python-api", "README.md", 0)
+    test = doctest.DocTestParser().get_doctest(manual_python_example(), {}, "docs/python-api.md",
+                                                "docs/python-api.md", 0)
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS)
     output = []
     runner.run(test, out=output.append)

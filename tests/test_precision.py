@@ -176,7 +176,7 @@ def test_type2_closest_points_agree_with_rays(type2_results):
     assert closest["precision_index"]["value"]["normal"] == pytest.approx(ray["precision_index"]["value"]["normal"],
                                                                           rel=0.03)
     # Closest points on a rough mesh favour its edges and vertices: the node index comes
-    # out a few per cent low (README "Precision", benchmarks/results/precision.txt).
+    # out a few per cent low (docs/methods/precision.md, benchmarks/results/precision.txt).
     assert closest["node_precision_index"]["value"] == pytest.approx(NOISE_MM, rel=0.15)
 
 

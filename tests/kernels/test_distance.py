@@ -274,7 +274,7 @@ def test_patellar_cartilage_over_bone_on_real_data(real_data, ctx):
         meshes.append(Mesh.from_arrays(1000.0 * tm.vertices, tm.faces, label=name.split("-")[3]))
     cartilage, _ = distance(ctx, *meshes, method="exact", both=False)
     thickness = cartilage.vertex_fields["distance"]
-    # README: ~2.0 mm median, 4.1 mm max over the patella bone.
+    # docs/methods/thickness.md, thickness on real joints: the patella about 2 mm median, 4 mm max.
     assert np.median(thickness) == pytest.approx(2.0, abs=0.3) and thickness.max() == pytest.approx(4.1, abs=0.3)
     sample = np.random.default_rng(0).choice(cartilage.n_vertices, 200, replace=False)
     brute = brute_force_distance(cartilage.vertices[sample], meshes[1].vertices, meshes[1].faces)
