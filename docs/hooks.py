@@ -37,6 +37,10 @@ _specs: list = []
 _LINK_TARGET = re.compile(r"\]\(docs/methods/")
 _MENTION = re.compile(r"`{0,2}(?<![\w./])docs/methods/([\w-]+\.md(?:#[\w-]+)?)`{0,2}")
 _DOCSTRING_MARKER = re.compile(r"^<!-- docstring: ([\w.]+) -->$", re.M)
+# A numpy docstring's section heading ("Method" underlined with dashes), as a heading under the page's own.
+_NUMPY_SECTION = re.compile(r"^(\S.*)\n-{3,}$", re.M)
+# Sphinx roles (:func:`x`, :class:`~x`) read as code.
+_SPHINX_ROLE = re.compile(r":(?:func|class|meth|mod|attr|data|obj):`~?")
 
 
 def builtin_kernels():
@@ -81,7 +85,7 @@ def module_docstring(name: str) -> str:
     doc = inspect.getdoc(module)
     if not doc:
         raise PluginError(f"docs: <!-- docstring: {name} -->: {name} has no docstring")
-    return doc
+    return _NUMPY_SECTION.sub(r"### \1", _SPHINX_ROLE.sub("`", doc))
 
 
 def site_links(text: str) -> str:
@@ -96,7 +100,7 @@ def kernel_page(spec) -> str:
     # help_text() = declaration, the docstring, "Defined in: module"; the docstring is shown as text.
     cut = help_text.rfind(f"\n\n{doc}\n\n")
     declaration = help_text[:cut] if cut >= 0 else help_text
-    body = site_links(doc) if cut >= 0 else ""
+    body = site_links(_SPHINX_ROLE.sub("`", doc)) if cut >= 0 else ""
     source = Path(spec.path).resolve() if spec.path else None
     where = f"`{spec.module}`"
     if source and source.is_relative_to(ROOT):
