@@ -3,7 +3,6 @@
 # snippet includes (--8<-- "pipelines/volume.yaml") at the repository root.
 site_name: cartpipe
 site_description: Cartilage geometry from scanned joint surfaces
-repo_url: ""
 docs_dir: docs
 theme:
   name: mkdocs
@@ -29,11 +28,14 @@ validation:
   anchors: warn
 nav:
   - Overview: index.md
-  - Getting started: getting-started.md
-  - Pipelines: pipelines.md
-  - Writing a kernel: writing-kernels.md
-  - Command line: cli.md
-  - Python API: python-api.md
+  - Guide:
+      - Getting started: getting-started.md
+      - Pipelines: pipelines.md
+      - Command line: cli.md
+      - Python API: python-api.md
+      - Writing a kernel: writing-kernels.md
+      - Troubleshooting: troubleshooting.md
+      - Installing: installing.md
   - Methods:
       - Units and loading: methods/units.md
       - Components and parts: methods/components.md
@@ -52,9 +54,8 @@ nav:
       - Thickness maps: methods/render-map.md
       - Precision statistics: methods/precision.md
   # The kernel reference (kernels/) is appended here by docs/hooks.py.
-  - Synthetic specimens: synth.md
-  - Precision studies: precision-app.md
-  - Benchmarks: benchmarks.md
-  - Troubleshooting: troubleshooting.md
-  - Installing: installing.md
+  - Studies:
+      - Synthetic specimens: synth.md
+      - Precision studies: precision-app.md
+      - Benchmarks: benchmarks.md
   - Development: development.md
