@@ -3,6 +3,7 @@ every method page a docstring links exists, the example kernel works, and the RE
 
 import html
 import importlib.util
+import json
 import os
 import re
 import subprocess
@@ -11,8 +12,6 @@ from pathlib import Path
 
 import plyfile
 import pytest
-
-from cartpipe.registry import default_registry
 
 REPO = Path(__file__).resolve().parent.parent
 METHOD_LINK = re.compile(r"docs/methods/([\w-]+\.md)")
@@ -24,8 +23,20 @@ SETUP_COMMANDS = [
 ]
 
 
+# In a fresh process: other tests register kernels of their own in this one's registry.
+KERNELS_SCRIPT = """
+import json
+from cartpipe.registry import default_registry
+print(json.dumps([{"name": s.name, "signature": s.signature(), "params": [[p.name, p.type_name] for p in s.params]}
+                  for s in default_registry() if s.module.startswith("cartpipe.kernels")]))
+"""
+
+
 def builtin_kernels():
-    return [spec for spec in default_registry() if spec.module.startswith("cartpipe.kernels")]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
+    completed = subprocess.run([sys.executable, "-c", KERNELS_SCRIPT], capture_output=True, text=True, cwd=REPO,
+                               env=env, check=True)
+    return json.loads(completed.stdout)
 
 
 @pytest.fixture(scope="module")
@@ -47,14 +58,15 @@ def test_every_kernel_has_its_generated_reference_page(site):
     assert len(specs) >= 25
     index = (site / "kernels" / "index.html").read_text()
     for spec in specs:
-        page = site / "kernels" / spec.name / "index.html"
-        assert page.is_file(), f"no reference page for kernel {spec.name}"
+        name = spec["name"]
+        page = site / "kernels" / name / "index.html"
+        assert page.is_file(), f"no reference page for kernel {name}"
         text = page.read_text()
         # The declaration block is what `cartpipe kernels NAME` prints: signature and every parameter.
-        assert html.escape(f"{spec.name} {spec.signature()}", quote=False) in text, spec.name
-        for param in spec.params:
-            assert f"  {param.name} ({param.type_name}, default" in text, (spec.name, param.name)
-        assert f'href="{spec.name}/"' in index, spec.name
+        assert html.escape(f"{name} {spec['signature']}", quote=False) in text, name
+        for param, type_name in spec["params"]:
+            assert f"  {param} ({type_name}, default" in text, (name, param)
+        assert f'href="{name}/"' in index, name
 
 
 def test_pipeline_excerpts_are_the_files(site):
