@@ -26,7 +26,7 @@ from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.raycast import RayCaster
-from cartpipe.geometry.colormaps import lookup_table
+from cartpipe.geometry.raster.colormaps import lookup_table
 from cartpipe.kernels.render_map import map_figure, render_view
 from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
 from cartpipe.kernels.thickness import nearest_thickness, thickness

@@ -10,11 +10,12 @@ from matplotlib.image import imread
 
 from cartpipe.context import KernelContext
 from cartpipe.errors import KernelError
-from cartpipe.geometry.colormaps import NAMES, lookup_table
-from cartpipe.geometry.raster import project, rasterize, view_axes
+from cartpipe.geometry.raster.colormaps import NAMES, lookup_table
+from cartpipe.geometry.raster.zbuffer import project, rasterize, view_axes
 from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
 from cartpipe.values import Mesh
-from cartpipe.kernels.render_map import NO_VALUE_RGB, auto_view, render_map, render_view
+from cartpipe.geometry.raster.field_map import NO_VALUE_RGB, auto_view, render_view
+from cartpipe.kernels.render_map import render_map
 from tests.conftest import grid_patch, icosphere_mesh
 
 PARAMS = dict(field="thickness", path="map.png", views=["top"], vmin=None, vmax=None, colormap="viridis",
@@ -41,7 +42,7 @@ def test_chunking_does_not_change_the_image(monkeypatch):
     sphere = icosphere_mesh(subdivisions=3)
     xy, depth, shape = project(sphere.vertices, view_axes((0, 0, 1), (0, 1, 0)), 120)
     whole = rasterize(xy, depth, sphere.faces, shape)
-    monkeypatch.setattr("cartpipe.geometry.raster.CHUNK_CANDIDATES", 50)
+    monkeypatch.setattr("cartpipe.geometry.raster.zbuffer.CHUNK_CANDIDATES", 50)
     chunked = rasterize(xy, depth, sphere.faces, shape)
     assert np.array_equal(whole.face, chunked.face)
 
@@ -193,7 +194,7 @@ def test_pdf_is_a_vector_pdf_with_the_text_and_the_views(tmp_path):
     view = np.asarray(images[0].image)
     assert max(view.shape[:2]) == pytest.approx(200, abs=1)  # size_px, at full resolution
     # Journals want the fonts embedded: the text's font file travels in the PDF.
-    from cartpipe.geometry.figure import font_file
+    from cartpipe.geometry.raster.figure import font_file
 
     font = page["/Resources"]["/Font"]["/F1"].get_object()
     if font_file() is not None:
@@ -258,7 +259,7 @@ def test_bad_parameters_are_refused(ctx, change, message):
 def test_without_matplotlibs_font_file_the_figures_use_helvetica_and_pillows_font(tmp_path, monkeypatch):
     from PIL import Image
 
-    from cartpipe.geometry import figure as _figure
+    from cartpipe.geometry.raster import figure as _figure
 
     monkeypatch.setattr(_figure, "font_file", lambda bold=False: None)
     for cached in (_figure._measuring_face, _figure._pdf_font):
