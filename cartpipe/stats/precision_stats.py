@@ -1,5 +1,26 @@
-"""Precision and accuracy statistics of a measurement system (Ateshian et al. 1991, Tables 2-5):
-coverage factors, pooled SDs, precision indices, Welch-Satterthwaite degrees of freedom."""
+"""Accuracy and precision of a measurement system (Ateshian et al. 1991, equations (10) to (15)).
+
+The estimators behind ``cartpipe precision``:
+
+* accuracy against calibrated check points, after the least-squares rigid alignment
+  of the two point sets: per-direction mean error and SD (eq. 10), the 95 % uncertainty
+  ``U_i = t sigma_i`` (eq. 11), repeated sets pooled by RMS (Tables 1 to 3);
+* the precision index of N repeated measurements from all N(N-1)/2 pairwise differences
+  with ``(n - 1)(N - 1)`` degrees of freedom (eqs. 12 and 13; Type I for points, Type II
+  for surfaces compared through the thickness vector between them);
+* the thickness precision ``s_t = sqrt(s_b^2 + s_c^2)`` with Welch-Satterthwaite degrees of
+  freedom (eqs. 14 and 15, Table 5).
+
+For surfaces, :func:`cartpipe.geometry.surface_deviation.surface_deviation` gives the
+thickness vector from every vertex of one scan to another scan, and :func:`node_precision`
+turns the deviations into the scanner's per-vertex noise, correcting for the interpolation
+on the target mesh (see its Notes). Lengths are in whatever unit the inputs are in (mm in cartpipe).
+
+References
+----------
+Ateshian GA, Soslowsky LJ, Mow VC (1991). Quantitation of articular surface topography and
+cartilage thickness in knee joints using stereophotogrammetry. J Biomech 24(8):761-776.
+"""
 
 from __future__ import annotations
 

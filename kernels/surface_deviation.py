@@ -1,68 +1,13 @@
-"""Accuracy and precision of a measurement system (Ateshian et al. 1991, equations (10) to (15)).
+"""``surface_deviation``: the deviation map between two scans of one surface (Ateshian et al. 1991, Type II).
 
-Pure estimators behind ``cartpipe precision``, and one kernel, ``surface_deviation``
-(the deviation map between two scans of one surface, for a pipeline):
-
-* accuracy against calibrated check points, after the least-squares rigid alignment
-  of the two point sets: per-direction mean error and SD (eq. 10), the 95 % uncertainty
-  ``U_i = t sigma_i`` (eq. 11), repeated sets pooled by RMS (Tables 1 to 3);
-* the precision index of N repeated measurements from all N(N-1)/2 pairwise differences
-  with ``(n - 1)(N - 1)`` degrees of freedom (eqs. 12 and 13; Type I for points, Type II
-  for surfaces compared through the thickness vector between them);
-* the thickness precision ``s_t = sqrt(s_b^2 + s_c^2)`` with Welch-Satterthwaite degrees of
-  freedom (eqs. 14 and 15, Table 5).
-
-For surfaces, :func:`surface_deviation` gives the thickness vector from every vertex of
-one scan to another scan, and :func:`node_precision` turns the deviations into the
-scanner's per-vertex noise, correcting for the interpolation on the target mesh (see its
-Notes). Lengths are in whatever unit the inputs are in (mm in cartpipe).
+Method: docs/methods/precision.md. The precision index over N scans is ``cartpipe precision``
+(estimators in :mod:`cartpipe.stats.precision_stats`).
 """
 
 from __future__ import annotations
 
-
-
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.surface_deviation import DEVIATION_METHODS, surface_deviation
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 
 
 @kernel(

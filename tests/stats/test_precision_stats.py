@@ -1,24 +1,28 @@
 """Estimators of Ateshian et al. (1991), eqs. (10) to (15), against the paper's tables and known noise."""
 
-import json
-
 import numpy as np
 import pytest
-import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cartpipe.errors import KernelError
 from cartpipe.precision_synth import random_rigid_motion
 from cartpipe.stats.precision_stats import check_point_errors, coverage_factor, expanded_uncertainty, node_precision, pairwise_precision, pooled_sd, precision_dof, precision_index, thickness_precision, welch_satterthwaite
-from cartpipe.geometry.surface_deviation import surface_deviation
-from cartpipe.kernels.precision_stats import surface_deviation_kernel
-from tests.conftest import grid_patch
+
 
 # Ateshian et al. 1991, Tables 1 and 2: sigma_1 and sigma_3 of the six sets (micrometres;
 # the sigma_2 column did not survive the scan of the paper) and their RMS rows.
 TABLE1_SIGMA1, TABLE1_SIGMA3 = [33, 29, 36, 33, 34, 33], [48, 48, 42, 48, 41, 45]
+
+
 TABLE2_SIGMA1, TABLE2_SIGMA3 = [32, 30, 26, 31, 24, 28], [31, 48, 36, 39, 31, 39]
+
+
+def _two_way_residual_sd(measurements):
+    """Residual mean square of a points x sets analysis of variance, per component."""
+    residual = (measurements - measurements.mean(axis=0, keepdims=True) - measurements.mean(axis=1, keepdims=True)
+                + measurements.mean(axis=(0, 1), keepdims=True))
+    n_sets, n_points = measurements.shape[:2]
+    return np.sqrt(np.sum(residual ** 2, axis=(0, 1)) / ((n_sets - 1) * (n_points - 1)))
 
 
 def test_coverage_factor_is_the_two_tailed_student_t():
@@ -82,14 +86,6 @@ def test_check_point_variance_is_biased_low_by_the_six_fitted_parameters():
     assert np.mean(ratios) == pytest.approx(26 / 27, rel=0.02)
 
 
-def _two_way_residual_sd(measurements):
-    """Residual mean square of a points x sets analysis of variance, per component."""
-    residual = (measurements - measurements.mean(axis=0, keepdims=True) - measurements.mean(axis=1, keepdims=True)
-                + measurements.mean(axis=(0, 1), keepdims=True))
-    n_sets, n_points = measurements.shape[:2]
-    return np.sqrt(np.sum(residual ** 2, axis=(0, 1)) / ((n_sets - 1) * (n_points - 1)))
-
-
 @settings(max_examples=40, deadline=None)
 @given(n_sets=st.integers(2, 7), n_points=st.integers(3, 30), seed=st.integers(0, 2 ** 31))
 def test_pairwise_precision_is_the_two_way_residual_sd(n_sets, n_points, seed):
@@ -139,58 +135,6 @@ def test_thickness_precision_reproduces_table_5():
         thickness_precision([1.0, 2.0], 10, [1.0], 10)
 
 
-def _flat(n=20, size=10.0, z=0.0):
-    patch = grid_patch(n=n, size=size, z=z)
-    return patch.vertices, patch.faces
-
-
-@pytest.mark.parametrize("method", ["ray", "closest"])
-def test_surface_deviation_between_parallel_patches(method):
-    vertices, faces = _flat()
-    inner = (vertices[:, 0] > 1) & (vertices[:, 0] < 9) & (vertices[:, 1] > 1) & (vertices[:, 1] < 9)
-    for offset in (0.07, -0.07):
-        target = vertices + [0.013, 0.029, offset]  # shifted so the tips fall inside triangles
-        found = surface_deviation(vertices, faces, target, faces, method=method, max_distance=0.5)
-        assert np.allclose(found.distance[inner], offset, atol=1e-9)
-        assert np.allclose(found.vector[inner], [0, 0, offset], atol=1e-9)
-        assert np.all((found.corner_weight_square[inner] > 1 / 3 - 1e-9) & (found.corner_weight_square[inner] < 1))
-    far = surface_deviation(vertices, faces, vertices + [0.013, 0.029, 0.7], faces, method=method, max_distance=0.5)
-    assert not far.valid.any() and far.excluded_far > 0
-    assert far.excluded_far + far.excluded_rim == len(vertices)
-
-
-def test_surface_deviation_corner_weights_are_1_on_target_vertices_and_a_third_at_centroids():
-    vertices, faces = _flat()
-    on_vertices = surface_deviation(vertices, faces, vertices + [0, 0, 0.05], faces, method="closest")
-    # Tips on the target's rim vertices count as non-overlap; the 19 x 19 interior ones remain.
-    assert np.count_nonzero(on_vertices.valid) == 19 * 19
-    assert np.allclose(on_vertices.corner_weight_square[on_vertices.valid], 1.0)
-    centroids = vertices[faces].mean(axis=1)
-    points = np.concatenate([vertices, centroids])
-    source_faces = np.concatenate([faces, len(vertices) + np.arange(len(centroids))[:, None].repeat(3, 1)])
-    at_centroids = surface_deviation(points, source_faces, vertices + [0, 0, 0.05], faces, method="closest")
-    assert np.allclose(at_centroids.corner_weight_square[len(vertices):], 1 / 3)
-
-
-def test_closest_deviation_leaves_out_vertices_past_the_target_rim():
-    vertices, faces = _flat(n=20, size=10.0)
-    target_vertices, target_faces = _flat(n=10, size=5.0)
-    shift = np.array([0.013, 0.029, 0.05])
-    target_vertices = target_vertices + shift
-    inside = np.all((vertices[:, :2] > shift[:2]) & (vertices[:, :2] < 5 + shift[:2]), axis=1)
-    found = surface_deviation(vertices, faces, target_vertices, target_faces, method="closest")
-    assert np.array_equal(found.valid, inside)
-    assert found.excluded_rim == np.count_nonzero(~inside) and found.excluded_far == 0
-    ray = surface_deviation(vertices, faces, target_vertices, target_faces, method="ray")
-    assert np.array_equal(ray.valid, inside) and ray.excluded_far == np.count_nonzero(~inside)
-
-
-def test_surface_deviation_rejects_unknown_methods():
-    vertices, faces = _flat(n=2)
-    with pytest.raises(ValueError):
-        surface_deviation(vertices, faces, vertices, faces, method="normal")
-
-
 @pytest.mark.parametrize("rho", [0.0, 0.5, 1.0])
 def test_node_precision_recovers_vertex_noise_for_any_corner_correlation(rho):
     # d = e_k - sum w e_l with corners correlated by rho: Var = s^2 (1 + rho) + s^2 (1 - rho) g.
@@ -218,34 +162,3 @@ def test_node_precision_of_scans_sharing_their_vertices_is_half_the_mean_square(
     assert node.index == pytest.approx(np.sqrt(np.var(deviation, ddof=1) / 2), rel=1e-9)
     with pytest.raises(ValueError):
         node_precision([], [])
-
-
-def test_surface_deviation_kernel_maps_one_pair(ctx):
-    scan = grid_patch(n=20, size=10.0, label="scan")
-    reference = scan.replace(vertices=scan.vertices + [0.013, 0.029, 0.05], faces=scan.faces,
-                             label="reference")
-    measured, kept, mean, sd, overlap = surface_deviation_kernel(ctx, scan, reference, method="ray", max_mm=1.0)
-    assert kept is reference and measured.label == "scan"
-    deviation = measured.vertex_fields["deviation"]
-    assert np.allclose(deviation[np.isfinite(deviation)], 0.05) and mean == pytest.approx(0.05) and sd < 1e-9
-    assert overlap == pytest.approx(100.0 * np.isfinite(deviation).sum() / scan.n_vertices) and 80 < overlap < 100
-    with pytest.raises(KernelError, match="overlap"):
-        surface_deviation_kernel(ctx, scan, reference, method="closest", max_mm=0.01)
-
-
-def test_surface_deviation_kernel_in_a_pipeline(tmp_path, capsys):
-    from cartpipe.cli import main
-
-    scan = grid_patch(n=20, size=10.0)
-    scan.to_trimesh().export(tmp_path / "scan.ply")
-    trimesh.Trimesh(scan.vertices + [0.013, 0.029, -0.02], scan.faces).export(tmp_path / "reference.ply")
-    (tmp_path / "deviation.yaml").write_text(
-        "name: deviation\ninputs:\n  scan: {}\n  reference: {}\nsteps:\n"
-        "  - load: {path: '${scan}'}\n  - load: {path: '${reference}'}\n"
-        "  - surface_deviation: {method: closest}\n  - drop\n  - save: {path: deviation.ply}\n"
-        "results: [deviation_mean, deviation_sd, deviation_overlap]\n")
-    assert main(["run", str(tmp_path / "deviation.yaml"), str(tmp_path / "scan.ply"), str(tmp_path / "reference.ply"),
-                 "--out", str(tmp_path / "out"), "--json"]) == 0
-    results = json.loads(capsys.readouterr().out)["results"]
-    assert results["deviation_mean"] == {"value": pytest.approx(-0.02), "unit": "mm"}
-    assert (tmp_path / "out" / "deviation.ply").is_file()
