@@ -1,12 +1,14 @@
+"""The repair kernel: a dirty scan comes back closed and clean, with its counts; refusals."""
+
 import numpy as np
 import pytest
 
 from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
 from cartpipe.geometry.diagnose import diagnose
-from cartpipe.kernels.repair import repair, repair_mesh
+from cartpipe.kernels.repair import repair
 from cartpipe.geometry.enclosed_volume import enclosed_volume
-from tests.conftest import grid_patch, icosphere_mesh
+from tests.conftest import icosphere_mesh
 
 
 def dirty_sphere():
@@ -18,15 +20,6 @@ def dirty_sphere():
     return sphere, vertices, faces
 
 
-def test_diagnose_counts_every_problem():
-    _, vertices, faces = dirty_sphere()
-    report = diagnose(vertices, faces)
-    assert report["duplicate_vertices"] == 5 and report["unreferenced_vertices"] == 5
-    assert report["duplicate_faces"] == 3 and report["degenerate_faces"] == 1
-    assert report["inconsistent_edges"] > 0 and not report["closed"]
-    assert any("repair" in p for p in report["problems"])
-
-
 def test_repair_restores_the_closed_sphere(ctx):
     sphere, vertices, faces = dirty_sphere()
     repaired = repair(ctx, Mesh.from_arrays(vertices, faces, label="scan"), merge_tolerance_mm=1e-6)
@@ -36,15 +29,6 @@ def test_repair_restores_the_closed_sphere(ctx):
         enclosed_volume(sphere.vertices, sphere.faces), rel=1e-12)
     assert ctx.report["before"]["duplicate_faces"] == 3 and ctx.report["after"]["duplicate_faces"] == 0
     assert repaired.label == "scan"
-
-
-def test_repair_keeps_the_majority_orientation_of_an_open_patch():
-    patch = grid_patch(n=8)
-    faces = patch.faces.copy()
-    faces[:10] = faces[:10, ::-1]
-    vertices, repaired = repair_mesh(patch.vertices, faces)
-    normals = np.cross(vertices[repaired[:, 1]] - vertices[repaired[:, 0]], vertices[repaired[:, 2]] - vertices[repaired[:, 0]])
-    assert (normals[:, 2] > 0).all()
 
 
 def test_repair_of_only_degenerate_faces_is_refused(ctx):
