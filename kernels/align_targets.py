@@ -2,27 +2,18 @@
 
 The specimen carries alignment targets that do not move relative to the bone; their
 coordinates measured in both scans give the rigid motion between the two frames
-(least squares, Spoor & Veldpaus 1980; here through the SVD of the cross-covariance,
-Kabsch 1976, with a guard against reflections).
+(:func:`cartpipe.geometry.rigid_fit.rigid_fit`). Method: docs/methods/transform-align.md.
 """
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.geometry.units import SCALE_TO_MM
-from cartpipe.kernels._support import match_targets
 from cartpipe.geometry.rigid_fit import rigid_fit
-from cartpipe.kernels._support import read_targets
-
-
-
-
-
-
-
+from cartpipe.geometry.rigid_motion import rotation_angle_deg
+from cartpipe.geometry.units import SCALE_TO_MM
+from cartpipe.kernels._support import match_targets, read_targets
 
 
 @kernel(
@@ -45,9 +36,9 @@ def align_targets(ctx, mesh, *, moving_csv, fixed_csv, units):
     bone, and bring both into one frame through targets fixed to the specimen. Given
     the target coordinates in both frames (two CSV files, one target per row,
     ``name,x,y,z`` or ``x,y,z``; paired by name when both files have names, else by
-    row order), this computes the least-squares rigid transform (SVD, proper
-    rotation, never a reflection), applies it to the mesh on the stack and pushes
-    the RMS residual of the targets, which is the registration error to report.
+    row order), this finds the least-squares rigid transform (a proper rotation,
+    never a reflection), applies it to the mesh on the stack and pushes the RMS
+    residual of the targets, which is the registration error to report.
 
     At least three non-collinear targets are required (twelve in the paper). The
     target coordinates must be in ``units`` (converted to mm); the mesh is in mm.
@@ -64,9 +55,9 @@ def align_targets(ctx, mesh, *, moving_csv, fixed_csv, units):
         raise KernelError(f"cannot align with these targets: {exc}",
                           hint="measure at least 3 targets that are not on one line, in both scans") from None
     residuals = np.linalg.norm(moving @ rotation.T + translation - fixed, axis=1)
-    angle = np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0)))
     worst = int(np.argmax(residuals))
-    ctx.note(targets=len(names), rotation_deg=round(float(angle), 6), translation_mm=translation.round(6).tolist(),
+    ctx.note(targets=len(names), rotation_deg=round(rotation_angle_deg(rotation), 6), translation_mm=translation.round(6).tolist(),
              rotation_matrix=rotation.round(9).tolist(), worst_target=names[worst],
              worst_residual_mm=round(float(residuals[worst]), 6))
-    return mesh.replace(vertices=mesh.vertices @ rotation.T + translation, step=f"align_targets ({len(names)} targets, rms {rms:.4g} mm)"), rms
+    return (mesh.replace(vertices=mesh.vertices @ rotation.T + translation,
+                         step=f"align_targets ({len(names)} targets, rms {rms:.4g} mm)"), rms)

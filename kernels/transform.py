@@ -4,6 +4,7 @@ Contact area needs the two relaxed cartilage scans in their loaded relative posi
 the rigid motion measured under load (photo targets on the bones) is written to a
 matrix file and applied here. A measured motion is rigid, so anything else (a scale,
 a shear, a mirror) is refused unless asked for: it would change areas silently.
+Method: docs/methods/transform-align.md; the motions are :mod:`cartpipe.geometry.rigid_motion`.
 """
 
 from __future__ import annotations
@@ -13,10 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-
-# Largest entry of |R^T R - I| and largest |det R - 1| accepted as rigid. A rotation
-# printed with 6 decimals is off by up to ~3e-6; 1e-5 distorts a 100 mm joint by 1 um.
-RIGID_TOLERANCE = 1e-5
+from cartpipe.geometry.rigid_motion import RIGID_TOLERANCE, apply_transform, rigidity_error, rotation_angle_deg
 
 
 def read_matrix(path) -> np.ndarray:
@@ -83,46 +81,6 @@ def read_matrix(path) -> np.ndarray:
     return matrix
 
 
-def rigidity_error(linear: np.ndarray) -> float:
-    """How far a 3x3 matrix is from a proper rotation: max of |R^T R - I| and |det R - 1|.
-
-    Examples
-    --------
-    >>> rigidity_error(np.eye(3)), round(rigidity_error(2 * np.eye(3)), 9)
-    (0.0, 7.0)
-    """
-    orthonormality = np.abs(linear.T @ linear - np.eye(3)).max()
-    return float(max(orthonormality, abs(np.linalg.det(linear) - 1.0)))
-
-
-def apply_transform(vertices: np.ndarray, faces: np.ndarray, matrix: np.ndarray):
-    """Move vertices by a homogeneous matrix (column vectors: ``x' = R x + t``).
-
-    A mirror (negative determinant) would turn every face inside out, so the winding
-    is reversed with it: normals keep pointing to the same side of the surface.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float ndarray
-    faces : (m, 3) int ndarray
-    matrix : (4, 4) float ndarray
-
-    Returns
-    -------
-    vertices : (n, 3) float ndarray
-    faces : (m, 3) int ndarray
-
-    Examples
-    --------
-    >>> m = np.eye(4); m[:3, 3] = [1, 2, 3]
-    >>> apply_transform(np.zeros((1, 3)), np.zeros((0, 3), int), m)[0].tolist()
-    [[1.0, 2.0, 3.0]]
-    """
-    linear, translation = matrix[:3, :3], matrix[:3, 3]
-    moved = vertices @ linear.T + translation
-    return moved, (faces[:, ::-1] if np.linalg.det(linear) < 0 else faces)
-
-
 @kernel(
     "transform",
     pops=[Input("mesh", description="mesh to move")],
@@ -170,8 +128,7 @@ def transform(ctx, mesh, *, matrix, allow_scale):
         ctx.warn(f"non-rigid transform: areas scale by about {abs(determinant) ** (2 / 3):.6g}"
                  + (" and the mesh is mirrored (winding reversed)" if determinant < 0 else ""))
     vertices, faces = apply_transform(mesh.vertices, mesh.faces, homogeneous)
-    cosine = np.clip((np.trace(linear) - 1.0) / 2.0, -1.0, 1.0)
     ctx.note(matrix=str(matrix), rigidity_error=error, determinant=determinant,
-             rotation_deg=float(np.degrees(np.arccos(cosine))) if error <= RIGID_TOLERANCE else None,
+             rotation_deg=rotation_angle_deg(linear) if error <= RIGID_TOLERANCE else None,
              translation_mm=homogeneous[:3, 3].tolist())
     return mesh.replace(vertices=vertices, faces=faces, step=f"transform ({Path(matrix).name})")

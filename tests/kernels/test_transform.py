@@ -5,7 +5,8 @@ from cartpipe.errors import KernelError
 from cartpipe.values import Mesh
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.vertex_geometry import vertex_normals
-from cartpipe.kernels.transform import RIGID_TOLERANCE, read_matrix, transform
+from cartpipe.geometry.rigid_motion import RIGID_TOLERANCE
+from cartpipe.kernels.transform import read_matrix, transform
 from tests.conftest import grid_patch
 
 

@@ -1,0 +1,88 @@
+"""Rigid motions given as 4x4 homogeneous matrices: how rigid a matrix is, its rotation angle, applying it.
+
+A measured pose (photo targets on the bones, Grabner et al. 2007, Section 3.8) is a
+rigid motion ``x' = R x + t`` with ``R`` a proper rotation. A matrix that is not (a
+scale, a shear, a mirror) changes areas; :func:`rigidity_error` measures how far it is
+from a rotation, and :data:`RIGID_TOLERANCE` is what a rotation printed with six
+decimals stays within.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Largest entry of |R^T R - I| and largest |det R - 1| accepted as rigid. A rotation
+# printed with 6 decimals is off by up to ~3e-6; 1e-5 distorts a 100 mm joint by 1 um.
+RIGID_TOLERANCE = 1e-5
+
+
+def rigidity_error(linear: np.ndarray) -> float:
+    """How far a 3x3 matrix is from a proper rotation: max of |R^T R - I| and |det R - 1|.
+
+    Parameters
+    ----------
+    linear : (3, 3) float ndarray
+        The linear part ``R`` of a homogeneous matrix.
+
+    Returns
+    -------
+    float
+        0 for a proper rotation; compare with :data:`RIGID_TOLERANCE`.
+
+    Examples
+    --------
+    >>> rigidity_error(np.eye(3)), round(rigidity_error(2 * np.eye(3)), 9)
+    (0.0, 7.0)
+    """
+    orthonormality = np.abs(linear.T @ linear - np.eye(3)).max()
+    return float(max(orthonormality, abs(np.linalg.det(linear) - 1.0)))
+
+
+def apply_transform(vertices: np.ndarray, faces: np.ndarray, matrix: np.ndarray):
+    """Move vertices by a homogeneous matrix (column vectors: ``x' = R x + t``).
+
+    A mirror (negative determinant) would turn every face inside out, so the winding
+    is reversed with it: normals keep pointing to the same side of the surface.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+    matrix : (4, 4) float ndarray
+
+    Returns
+    -------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Examples
+    --------
+    >>> m = np.eye(4); m[:3, 3] = [1, 2, 3]
+    >>> apply_transform(np.zeros((1, 3)), np.zeros((0, 3), int), m)[0].tolist()
+    [[1.0, 2.0, 3.0]]
+    """
+    linear, translation = matrix[:3, :3], matrix[:3, 3]
+    moved = vertices @ linear.T + translation
+    return moved, (faces[:, ::-1] if np.linalg.det(linear) < 0 else faces)
+
+
+def rotation_angle_deg(rotation: np.ndarray) -> float:
+    """Angle of a rotation about its axis, in degrees: ``arccos((trace R - 1) / 2)``.
+
+    Parameters
+    ----------
+    rotation : (3, 3) float ndarray
+        A proper rotation (the trace is clipped to the valid range, for rounding).
+
+    Returns
+    -------
+    float
+        In [0, 180].
+
+    Examples
+    --------
+    >>> quarter = np.array([[0., -1, 0], [1, 0, 0], [0, 0, 1]])
+    >>> rotation_angle_deg(quarter), rotation_angle_deg(np.eye(3))
+    (90.0, 0.0)
+    """
+    return float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0))))
