@@ -1,12 +1,14 @@
-"""``pair_parts``: pair each part of a cartilage surface with the bone part under it."""
+"""``pair_parts``: pair each part of a cartilage surface with the bone part under it.
+
+Method: docs/methods/components.md; the pairing is :mod:`cartpipe.geometry.part_pairing`.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.geometry.part_pairing import pair_parts as pair_surface_parts
-from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.part_pairing import pair_numbers, pair_parts as pair_surface_parts, parts_by_decreasing_area
 from cartpipe.kernels._support import PIECE_FIELD
 
 PAIR_FIELD = "pair"
@@ -17,23 +19,13 @@ MIN_OVERLAP = 0.5
 MAX_NAMED = 3
 
 
-def part_labels(mesh) -> np.ndarray:
-    """Edge-connected part of every face of ``mesh``, numbered by decreasing area."""
-    labels = mesh.face_labels
-    area = np.bincount(labels, weights=mesh.face_areas)
-    rank = np.empty(len(area), dtype=np.int64)
-    rank[np.argsort(-area, kind="stable")] = np.arange(len(area))
-    return rank[labels]
-
-
 def _one_piece(mesh):
     return PIECE_FIELD in mesh.face_fields and not np.any(mesh.face_fields[PIECE_FIELD])
 
 
 def _describe(mesh, labels, part):
-    faces = mesh.faces[labels == part]
-    area = float(triangle_areas(mesh.vertices, faces).sum())
-    centre = mesh.vertices[np.unique(faces)].mean(axis=0)
+    area = float(mesh.face_areas[labels == part].sum())
+    centre = mesh.vertices[np.unique(mesh.faces[labels == part])].mean(axis=0)
     return (f"{mesh.label} part {part + 1} of {int(labels.max()) + 1} ({area:.4g} mm^2, centred at "
             f"({centre[0]:.1f}, {centre[1]:.1f}, {centre[2]:.1f}) mm)")
 
@@ -78,8 +70,8 @@ def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
     surfaces do not lie over each other. One part on each side is paired as it is.
     """
     # A surface drop_debris left in one piece is still one (fill_holes pads `piece` with 0).
-    labels = tuple(np.zeros(m.n_faces, dtype=np.int64) if _one_piece(m) else part_labels(m)
-                   for m in (surface, reference))
+    labels = tuple(np.zeros(m.n_faces, dtype=np.int64) if _one_piece(m)
+                   else parts_by_decreasing_area(m.face_labels, m.face_areas) for m in (surface, reference))
     counts = tuple(int(lab.max()) + 1 for lab in labels)
     if counts == (1, 1):
         partner_1 = np.array([0])
@@ -109,16 +101,8 @@ def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
     if len(lonely) > MAX_NAMED:
         ctx.warn(f"{len(lonely) - MAX_NAMED} more parts without a partner are not measured (the step report "
                  "names them all)")
-    # Pairs are numbered by the cartilage parts (already by decreasing area); a bone part
-    # shared by several cartilage parts takes the number of the first.
     paired = np.flatnonzero(partner_1 >= 0)
-    pair_of_1 = np.full(counts[0], -1)
-    pair_of_1[paired] = np.arange(len(paired))
-    pair_of_2 = np.full(counts[1], -1)
-    for i in paired[::-1]:
-        pair_of_2[partner_1[i]] = pair_of_1[i]
-    if not one_to_one:
-        pair_of_1[paired] = pair_of_2[partner_1[paired]]
+    pair_of_1, pair_of_2 = pair_numbers(partner_1, counts[1], one_to_one)
     outputs = [_with_pairs(mesh, pair_of[lab]) for mesh, pair_of, lab in
                ((surface, pair_of_1, labels[0]), (reference, pair_of_2, labels[1]))]
     ctx.note(surface_parts=counts[0], reference_parts=counts[1],

@@ -1,4 +1,11 @@
-"""Pair the parts of a layer's two surfaces: each cartilage part with the bone part under it."""
+"""Pair the parts of a layer's two surfaces: each cartilage part with the bone part under it.
+
+A layer measured pair by pair (the two tibial plateaus over their two bone patches) needs to
+know which part of the cartilage lies over which part of the bone. A part lies *over* another
+where its vertices' nearest vertices on the other surface are interior vertices of that part
+(:func:`pair_parts`); the pairs are then numbered by decreasing cartilage area
+(:func:`parts_by_decreasing_area`, :func:`pair_numbers`).
+"""
 
 from __future__ import annotations
 
@@ -6,6 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from cartpipe.geometry.topology import boundary_vertex_mask
+from cartpipe.geometry.vertex_geometry import vertex_areas
 
 
 @dataclass(frozen=True)
@@ -99,15 +109,14 @@ def pair_parts(vertices_1, faces_1, part_1, vertices_2, faces_2, part_2, *, min_
 def _footprint_shares(vertices, faces, part, k, other_vertices, other_faces, other_part, other_k):
     """(k, other_k) share of each part's area whose nearest other vertex is interior to each other part."""
     vertices, other_vertices = np.asarray(vertices, float), np.asarray(other_vertices, float)
-    corner_area = np.repeat(_face_areas(vertices, faces) / 3.0, 3)
-    vertex_area = np.bincount(faces.ravel(), weights=corner_area, minlength=len(vertices))
+    vertex_area = vertex_areas(vertices, faces)
     vertex_part = np.zeros(len(vertices), dtype=np.int64)
     vertex_part[faces.ravel()] = np.repeat(part, 3)
     used = np.flatnonzero(vertex_area > 0)
     other_used = np.unique(other_faces)
     other_vertex_part = np.zeros(len(other_vertices), dtype=np.int64)
     other_vertex_part[other_faces.ravel()] = np.repeat(other_part, 3)
-    interior = ~_border_vertex_mask(other_faces, len(other_vertices))
+    interior = ~boundary_vertex_mask(other_faces, len(other_vertices))
     _, nearest = cKDTree(other_vertices[other_used]).query(vertices[used])
     nearest = other_used[nearest]
     over = interior[nearest]
@@ -117,15 +126,66 @@ def _footprint_shares(vertices, faces, part, k, other_vertices, other_faces, oth
     return shares / np.maximum(part_area, np.finfo(float).tiny)[:, None]
 
 
-def _face_areas(vertices, faces):
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+def parts_by_decreasing_area(face_labels: np.ndarray, face_areas: np.ndarray) -> np.ndarray:
+    """Renumber the parts of a surface so that part 0 is the largest by area.
+
+    Parameters
+    ----------
+    face_labels : (m,) int ndarray
+        Part of every face, ``0..k-1`` (e.g. edge-connected components).
+    face_areas : (m,) float ndarray
+
+    Returns
+    -------
+    (m,) int ndarray
+        The part of every face, numbered by decreasing area (ties keep their order).
+
+    Examples
+    --------
+    >>> parts_by_decreasing_area(np.array([0, 1, 1, 2]), np.array([1.0, 1.0, 1.0, 5.0])).tolist()
+    [2, 1, 1, 0]
+    """
+    area = np.bincount(face_labels, weights=face_areas)
+    rank = np.empty(len(area), dtype=np.int64)
+    rank[np.argsort(-area, kind="stable")] = np.arange(len(area))
+    return rank[face_labels]
 
 
-def _border_vertex_mask(faces, n_vertices):
-    """Vertices on an edge used by one face only."""
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    unique, counts = np.unique(edges, axis=0, return_counts=True)
-    mask = np.zeros(n_vertices, dtype=bool)
-    mask[unique[counts == 1].ravel()] = True
-    return mask
+def pair_numbers(partner_1: np.ndarray, k2: int, one_to_one: bool = True):
+    """Number the pairs of :func:`pair_parts` by the parts of surface 1 (by decreasing area, 0, 1, ...).
+
+    A part of surface 2 shared by several parts of surface 1 (``one_to_one`` off) takes
+    the number of the first of them, and so do they all.
+
+    Parameters
+    ----------
+    partner_1 : (k1,) int ndarray
+        :attr:`PartPairing.partner_1`: the partner of every part of surface 1, or -1.
+    k2 : int
+        Number of parts of surface 2.
+    one_to_one : bool
+        As given to :func:`pair_parts`.
+
+    Returns
+    -------
+    pair_of_1 : (k1,) int ndarray
+        Pair number of every part of surface 1, -1 where unpaired.
+    pair_of_2 : (k2,) int ndarray
+        Pair number of every part of surface 2, -1 where unpaired.
+
+    Examples
+    --------
+    >>> [p.tolist() for p in pair_numbers(np.array([1, -1, 0]), 3)]
+    [[0, -1, 1], [1, 0, -1]]
+    >>> [p.tolist() for p in pair_numbers(np.array([0, 0]), 1, one_to_one=False)]
+    [[0, 0], [0]]
+    """
+    paired = np.flatnonzero(partner_1 >= 0)
+    pair_of_1 = np.full(len(partner_1), -1)
+    pair_of_1[paired] = np.arange(len(paired))
+    pair_of_2 = np.full(k2, -1)
+    for i in paired[::-1]:
+        pair_of_2[partner_1[i]] = pair_of_1[i]
+    if not one_to_one:
+        pair_of_1[paired] = pair_of_2[partner_1[paired]]
+    return pair_of_1, pair_of_2
