@@ -1,5 +1,13 @@
-"""What several kernels share that is not geometry: refusals that raise KernelError, target files,
-field lookups and field names. Kernels import this module; it imports no kernel."""
+"""What several kernels share that is not geometry: refusals, field lookups and target files.
+
+No kernel imports another kernel (issue #17), so what two kernels share lives in
+:mod:`cartpipe.geometry` when it is numbers and here when it is engine-level: a check
+that refuses an input with a :class:`~cartpipe.errors.KernelError` naming the fix
+(:func:`refuse_unmerged_export`, :func:`vertex_scalar_field`), a field name two kernels
+must agree on (:data:`PIECE_FIELD`), and the alignment-target CSV files of
+``align_targets`` and ``cartpipe precision`` (:func:`read_targets`, :func:`match_targets`).
+It imports the engine and the geometry library, never a kernel.
+"""
 
 from __future__ import annotations
 
@@ -22,6 +30,7 @@ def refuse_unmerged_export(mesh, pieces: str, consequence: str, step: str):
             hint=f"add a `repair` step before {step} (it merges duplicate vertices)")
 
 
+# Face field of the pieces drop_debris keeps (0, 1, ... by area), read by pair_parts.
 PIECE_FIELD = "piece"
 
 

@@ -1,16 +1,11 @@
-"""``area``: total surface area of a mesh (Grabner et al. 2007, Section 3.7)."""
+"""``area``: total surface area of a mesh (Grabner et al. 2007, Section 3.7).
+
+Method: docs/methods/volume-area.md.
+"""
 
 from __future__ import annotations
 
-
 from cartpipe import Input, Output, kernel
-from cartpipe.geometry.areas import triangle_areas
-
-
-
-
-
-
 
 
 @kernel(
@@ -24,4 +19,4 @@ def area(ctx, mesh):
     Works on open and closed meshes. Use ``as:`` to name the result
     (``- area: {as: cartilage_area}``).
     """
-    return float(triangle_areas(mesh.vertices, mesh.faces).sum())
+    return mesh.area

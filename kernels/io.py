@@ -1,14 +1,17 @@
-"""``load`` and ``save``: mesh files in and out of the stack, in millimetres."""
+"""``load`` and ``save``: mesh files in and out of the stack, in millimetres.
+
+Method: docs/methods/units.md; how the units are judged is :mod:`cartpipe.geometry.units`.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.geometry.units import (MAX_EXTENT_MM, METRE_SUSPICION_EXTENT, MIN_EXTENT_MM, MIN_SURFACE_FACES,
+                                     SCALE_TO_MM, measured_extent, span)
 from cartpipe.meshio import read_mesh, write_mesh
 from cartpipe.values import Mesh
-from cartpipe.geometry.units import MAX_EXTENT_MM, METRE_SUSPICION_EXTENT, MIN_EXTENT_MM, MIN_SURFACE_FACES, SCALE_TO_MM, measured_extent, span
 
 
 
@@ -47,7 +50,7 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
                           hint="check that the file is the full export, not a fragment or a placeholder")
     # The mesh is made first so that the components found here stay with it for the next steps.
     read = Mesh(vertices, faces)
-    extent = measured_extent(read.vertices, read.faces, read.face_labels)
+    extent = measured_extent(read.vertices, read.faces, read.face_labels, read.face_areas)
     extent_mm = extent * SCALE_TO_MM[units]
     pieces = "" if extent == span(vertices, faces) else \
         " (its largest pieces; stray vertices and small pieces are not counted)"
@@ -73,10 +76,6 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
     step = f"load {path} ({units}" + (", scaled to mm)" if units != "mm" else ")")
     scaled = read.vertices * SCALE_TO_MM[units] if units != "mm" else read.vertices
     return read.replace(vertices=scaled, label=name, step=step)
-
-
-
-
 
 
 @kernel(

@@ -1,4 +1,12 @@
-"""Triangle normals and areas, and the vector area of a surface or of a closed loop."""
+"""Triangle normals and areas, and the vector area of a surface or of a closed loop.
+
+The primitives every measurement is built on: the cross product of a triangle's edges
+(:func:`triangle_normals`) is its normal, twice its area long, so summing it weights by
+area (vertex normals, the mean orientation of a surface) and its length gives the area
+(:func:`triangle_areas`, the ``area`` of Grabner et al. 2007, Section 3.7). A mesh caches
+both (``Mesh.face_normals``, ``Mesh.face_areas``); compute them here only for arrays that
+are not a mesh.
+"""
 
 from __future__ import annotations
 
@@ -57,6 +65,14 @@ def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
 def normal_lengths(normals: np.ndarray) -> np.ndarray:
     """Euclidean length of every row of an (m, 3) array (of :func:`triangle_normals`: twice the areas).
 
+    Parameters
+    ----------
+    normals : (m, 3) float ndarray
+
+    Returns
+    -------
+    (m,) float ndarray
+
     Examples
     --------
     >>> normal_lengths(np.array([[3.0, 4.0, 0.0]]))
@@ -68,13 +84,23 @@ def normal_lengths(normals: np.ndarray) -> np.ndarray:
 def vector_area(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Sum of the area-weighted face normals; for an open surface it depends only on its border.
 
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Returns
+    -------
+    (3,) float ndarray
+        Its direction is the surface's mean orientation; its length, the area of the
+        surface projected on the plane normal to it.
+
     Examples
     --------
     >>> vector_area(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])).tolist()
     [0.0, 0.0, 0.5]
     """
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    return 0.5 * np.cross(b - a, c - a).sum(axis=0)
+    return 0.5 * triangle_normals(vertices, faces).sum(axis=0)
 
 
 def loop_vector_area(points: np.ndarray) -> np.ndarray:
@@ -83,6 +109,15 @@ def loop_vector_area(points: np.ndarray) -> np.ndarray:
     By Stokes' theorem it equals :func:`vector_area` of any surface the polygon bounds
     (wound the same way), so it gives the mean orientation of a disk from its border
     alone, without touching its faces.
+
+    Parameters
+    ----------
+    points : (k, 3) float ndarray
+        The polygon's corners in order; the last joins the first.
+
+    Returns
+    -------
+    (3,) float ndarray
 
     Examples
     --------

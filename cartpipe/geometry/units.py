@@ -1,4 +1,12 @@
-"""Units of a loaded mesh: scale factors to mm, and the measured extent that tells metres from mm."""
+"""Units of a loaded mesh: scale factors to mm, and the measured extent that tells metres from mm.
+
+Mesh files carry no unit. A joint surface spans 20-100 mm, so its size tells the unit it
+was written in: read as mm, one in metres spans less than :data:`METRE_SUSPICION_EXTENT`,
+one in cm less than :data:`MIN_EXTENT_MM`, and none spans more than :data:`MAX_EXTENT_MM`.
+The size is judged on the surface that will be measured (:func:`measured_extent`: the
+largest pieces holding half the area), so that a stray vertex or a speck of debris far away
+cannot make a file in metres look like millimetres.
+"""
 
 from __future__ import annotations
 
@@ -9,25 +17,22 @@ from cartpipe.geometry.boundary import edge_connected_face_labels
 
 SCALE_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 
-
 # A joint surface in mm spans tens of mm; the same surface in metres spans hundredths.
 METRE_SUSPICION_EXTENT = 1.0
-
 
 # Human joint surfaces span 20-100 mm: 10 mm catches every such surface exported in cm
 # (2-10 units); a smaller specimen (a small animal) lowers min_extent_mm.
 MIN_EXTENT_MM = 10.0
 
-
 # No joint surface spans 2 m: a file that would is in a smaller unit than declared.
 MAX_EXTENT_MM = 2000.0
-
 
 # A tetrahedron is the smallest closed surface; fewer faces cannot be a scan of a joint.
 MIN_SURFACE_FACES = 4
 
 
-def measured_extent(vertices: np.ndarray, faces: np.ndarray, face_labels: np.ndarray | None = None) -> float:
+def measured_extent(vertices: np.ndarray, faces: np.ndarray, face_labels: np.ndarray | None = None,
+                    face_areas: np.ndarray | None = None) -> float:
     """Largest bounding-box side of the largest pieces of a mesh that hold half its area.
 
     Pieces are edge-connected, taken largest (by area) first: usually the first alone
@@ -42,6 +47,8 @@ def measured_extent(vertices: np.ndarray, faces: np.ndarray, face_labels: np.nda
         At least one face; unreferenced vertices do not count.
     face_labels : (m,) int ndarray, optional
         ``edge_connected_face_labels(faces)``, when already at hand.
+    face_areas : (m,) float ndarray, optional
+        ``triangle_areas(vertices, faces)``, when already at hand.
 
     Returns
     -------
@@ -58,7 +65,7 @@ def measured_extent(vertices: np.ndarray, faces: np.ndarray, face_labels: np.nda
     """
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     labels = edge_connected_face_labels(faces) if face_labels is None else face_labels
-    area = np.bincount(labels, weights=triangle_areas(vertices, faces))
+    area = np.bincount(labels, weights=triangle_areas(vertices, faces) if face_areas is None else face_areas)
     by_area = np.argsort(-area, kind="stable")
     needed = int(np.searchsorted(np.cumsum(area[by_area]), 0.5 * area.sum())) + 1
     counted = np.zeros(len(area), dtype=bool)
@@ -67,9 +74,25 @@ def measured_extent(vertices: np.ndarray, faces: np.ndarray, face_labels: np.nda
 
 
 def span(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Largest bounding-box side of the vertices the faces use (a mask, not np.unique: 2M faces in 0.1 s)."""
+    """Largest bounding-box side of the vertices the faces use.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+        At least one face.
+
+    Returns
+    -------
+    float
+        In the unit of ``vertices``; vertices no face uses do not count.
+
+    Examples
+    --------
+    >>> span(np.array([[0., 0, 0], [2, 0, 0], [0, 1, 0], [50, 50, 50]]), np.array([[0, 1, 2]]))
+    2.0
+    """
+    # A mask, not np.unique: 2M faces in 0.1 s.
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.ravel()] = True
     return float(np.ptp(vertices[used], axis=0).max())
-
-

@@ -1,13 +1,10 @@
+"""The area kernel: patches, spheres, and invariance under rigid motion."""
+
 import numpy as np
 import pytest
 
 from cartpipe.kernels.area import area
-from cartpipe.geometry.areas import triangle_areas
 from tests.conftest import grid_patch, icosphere_mesh
-
-
-def test_triangle_areas_of_a_unit_square():
-    assert triangle_areas(grid_patch(n=1, size=1.0).vertices, grid_patch(n=1, size=1.0).faces).tolist() == [0.5, 0.5]
 
 
 def test_area_of_a_patch_and_a_sphere(ctx):
