@@ -1,4 +1,16 @@
-"""Deviation of a scanned surface from a reference surface, along its normals or to the closest point."""
+"""Deviation of a scanned surface from a reference surface, along its normals or to the closest point.
+
+Ateshian et al. (1991) judge a measurement system by scanning one surface several times and
+comparing the scans through the "thickness" between them (their Type II precision), which is
+zero everywhere for a perfect scanner. :func:`surface_deviation` gives that thickness vector
+at every vertex of one scan; :func:`cartpipe.stats.precision_stats.node_precision` turns the
+deviations of N scans into the scanner's per-vertex noise.
+
+References
+----------
+Ateshian GA, Soslowsky LJ, Mow VC (1991). Quantitation of articular surface topography and
+cartilage thickness in knee joints using stereophotogrammetry. J Biomech 24(8):761-776.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
+from cartpipe.geometry.areas import triangle_normals
 from cartpipe.geometry.closest_point import TriangleMeshIndex, closest_on_boundary
 from cartpipe.geometry.raycast import RayCaster
 from cartpipe.geometry.vertex_geometry import vertex_normals
@@ -20,6 +33,8 @@ class SurfaceDeviation:
 
     Attributes
     ----------
+    valid : (n,) bool ndarray
+        Vertices compared (finite ``distance``).
     distance : (n,) ndarray
         Signed length: positive where the target lies on the side the source normals
         point to; NaN where the vertex was excluded.
@@ -34,6 +49,12 @@ class SurfaceDeviation:
         Vertices whose closest target point lies on the target's boundary (method
         ``closest``: the scans do not overlap there), and vertices no face uses (both
         methods) or without a normal (``ray``).
+
+    Examples
+    --------
+    >>> found = SurfaceDeviation(np.array([0.1, np.nan]), np.zeros((2, 3)), np.ones(2), 1, 0)
+    >>> found.valid.tolist()
+    [True, False]
     """
 
     distance: np.ndarray
@@ -44,6 +65,7 @@ class SurfaceDeviation:
 
     @property
     def valid(self) -> np.ndarray:
+        """Vertices compared: those with a finite distance."""
         return np.isfinite(self.distance)
 
 
@@ -59,6 +81,12 @@ def deviation_index(vertices, faces, method="ray"):
     Returns
     -------
     RayCaster or TriangleMeshIndex
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]); f = np.array([[0, 1, 2]])
+    >>> type(deviation_index(v, f, "closest")).__name__
+    'TriangleMeshIndex'
     """
     if method == "ray":
         return RayCaster(vertices, faces)
@@ -76,10 +104,10 @@ def surface_deviation(vertices, faces, target_vertices, target_faces, *, method=
     the vertex normal both ways (the paper's thickness vector, their eq. 4);
     ``method="closest"`` takes the exact closest point on the target (as the ``distance``
     kernel does), signed by the target face normal; closest points on a target's border
-    are non-overlap (:func:`cartpipe.kernels.distance.closest_on_boundary`).
+    are non-overlap (:func:`cartpipe.geometry.closest_point.closest_on_boundary`).
 
     On a rough (noisy) target the closest point is drawn to the crests, i.e. to edges
-    and vertices, so :func:`node_precision` from ``closest`` deviations comes out 2-5 %
+    and vertices, so :func:`~cartpipe.stats.precision_stats.node_precision` from ``closest`` deviations comes out 2-5 %
     low; the ray deviations follow the interpolation model it assumes.
 
     Parameters
@@ -153,8 +181,7 @@ def _closest_tips(vertices, faces, target_vertices, target_faces, max_distance, 
     found = index.exact(vertices, with_nearest_vertex=False)
     rim = closest_on_boundary(target_faces, len(target_vertices), found.face, found.barycentric)
     rim |= ~np.isin(np.arange(len(vertices)), faces)
-    corners = target_vertices[target_faces[found.face]]
-    face_normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    face_normal = triangle_normals(target_vertices, target_faces[found.face])
     side = np.sign(np.einsum("ij,ij->i", found.point - vertices, face_normal))
     far = ~(found.distance <= max_distance)
     return found.point, found.face, side * found.distance, far, rim

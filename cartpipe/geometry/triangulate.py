@@ -4,7 +4,7 @@ Two Python bindings wrap the same Triangle 1.6 C library: ``triangle`` (preferre
 numpy arrays straight through) and MeshPy's ``meshpy.triangle`` (wheels for Linux aarch64
 and CPython 3.14, where ``triangle`` has none; it copies points one by one, about 4x slower
 on 100k points). Given the same switches both return the same points and triangles, bit
-for bit (``tests/test_triangulate.py``). pyproject.toml installs exactly one of them per
+for bit (``tests/geometry/test_triangulate.py``). pyproject.toml installs exactly one of them per
 platform.
 """
 
@@ -62,7 +62,22 @@ def triangulate(vertices, segments, switches: str, holes=None, binding=None):
 
 
 def available_binding() -> str:
-    """``"triangle"`` or ``"meshpy"``: the first Triangle binding that imports."""
+    """The first Triangle binding that imports.
+
+    Returns
+    -------
+    {"triangle", "meshpy"}
+
+    Raises
+    ------
+    ImportError
+        Neither is installed (the message says how to install one).
+
+    Examples
+    --------
+    >>> available_binding() in ("triangle", "meshpy")
+    True
+    """
     for name, module in (("triangle", "triangle"), ("meshpy", "meshpy.triangle")):
         try:
             __import__(module)
