@@ -1,4 +1,11 @@
-"""What is wrong with a mesh, in counts a user can act on (``cartpipe inspect``, ``repair``)."""
+"""What is wrong with a mesh, in counts a user can act on (``cartpipe inspect``, ``repair``).
+
+A scan exported from a scanner or a segmentation tool can hold duplicate vertices (an
+unmerged export), zero-area and duplicate faces, edges shared by three or more faces,
+flipped patches, several pieces, or be written in metres. :func:`diagnose` counts each
+of these and says in one sentence per problem which step fixes it; ``repair`` reports the
+same counts before and after its clean-up, so a paper can state what was changed.
+"""
 
 from __future__ import annotations
 
@@ -16,10 +23,29 @@ from cartpipe.geometry.units import (
     MIN_SURFACE_FACES,
     measured_extent,
 )
+from cartpipe.geometry.vertex_geometry import mean_edge_length
 
 
 def count_boundary_loops(faces: np.ndarray, n_vertices: int) -> int:
-    """Number of connected chains of boundary edges (holes plus outer borders)."""
+    """Number of connected chains of boundary edges (holes plus outer borders).
+
+    Two loops that touch at a vertex count as one chain.
+
+    Parameters
+    ----------
+    faces : (m, 3) int ndarray
+    n_vertices : int
+
+    Returns
+    -------
+    int
+        0 for a closed surface.
+
+    Examples
+    --------
+    >>> count_boundary_loops(np.array([[0, 1, 2], [0, 2, 3]]), 4)
+    1
+    """
     edges = directed_edges(faces)[boundary_edge_mask(faces)]
     if not len(edges):
         return 0
@@ -61,7 +87,6 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
     unreferenced = n - len(np.unique(faces))
     components = len(np.unique(edge_connected_face_labels(faces)))  # as largest_component counts them
     measured = measured_extent(vertices, faces) if len(faces) else extent
-    d = directed_edges(faces)
     report = {
         "vertices": n,
         "faces": len(faces),
@@ -78,7 +103,7 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
         "bbox_max": vertices.max(axis=0).tolist(),
         "extent": extent,
         "area": float(areas.sum()),
-        "mean_edge_length": float(np.linalg.norm(vertices[d[:, 0]] - vertices[d[:, 1]], axis=1).mean()),
+        "mean_edge_length": mean_edge_length(vertices, faces),
         "closed": edges.is_closed_oriented_manifold,
         # judged like `load` does: on the largest pieces, not on stray vertices or specks
         "measured_extent": measured,

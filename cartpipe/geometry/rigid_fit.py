@@ -1,4 +1,22 @@
-"""Least-squares rigid transform between two matched point sets (Kabsch/Horn)."""
+"""Least-squares rigid transform between two matched point sets (Kabsch/Horn).
+
+Two scans of a specimen are brought into one frame through targets fixed to it and
+measured in both (Ateshian et al. 1991, "Surface realignment"); check points measured
+against their calibrated positions are compared the same way. The motion that fits them
+best in the least-squares sense is the SVD solution of their cross-covariance, constrained
+to a proper rotation so that a mirror-image set never yields a reflection.
+
+References
+----------
+Kabsch W (1976). A solution for the best rotation to relate two sets of vectors. Acta
+Crystallogr A 32:922-923.
+
+Spoor CW, Veldpaus FE (1980). Rigid body motion calculated from spatial co-ordinates of
+markers. J Biomech 13(4):391-393.
+
+Ateshian GA, Soslowsky LJ, Mow VC (1991). Quantitation of articular surface topography and
+cartilage thickness in knee joints using stereophotogrammetry. J Biomech 24(8):761-776.
+"""
 
 from __future__ import annotations
 
@@ -65,7 +83,3 @@ def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
     residual = moving @ rotation.T + translation - fixed
     rms = float(np.sqrt((residual ** 2).sum(axis=1).mean()))
     return rotation, translation, rms
-
-
-
-

@@ -1,4 +1,10 @@
-"""Per-vertex geometry shared by several kernels: normals, barycentric areas, edge length."""
+"""Per-vertex geometry: area-weighted vertex normals, barycentric vertex areas, the mean edge length.
+
+Vertex normals are the plain (scale-free) ones: the mean of the adjacent faces' normals,
+weighted by their areas. For normals at a declared scale (``normal_radius_mm``) see
+:mod:`cartpipe.geometry.normals`. A vertex's area (a third of each adjacent face's) weights
+per-vertex statistics by the surface they stand for, as thickness and precision maps need.
+"""
 
 from __future__ import annotations
 
@@ -16,7 +22,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.nda
     vertices : (n, 3) float ndarray
     faces : (m, 3) int ndarray
     face_normals : (m, 3) float ndarray, optional
-        :func:`cartpipe.kernels.area.triangle_normals` of ``faces``, when the caller has them.
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``faces``, when the caller has them.
 
     Returns
     -------
@@ -41,6 +47,16 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.nda
 def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """A third of the area of every face, given to each of its vertices (barycentric areas).
 
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Returns
+    -------
+    (n,) float ndarray
+        Sums to the total area; 0 for vertices no face uses.
+
     Examples
     --------
     >>> vertex_areas(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])).round(6).tolist()
@@ -55,6 +71,16 @@ def mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:
 
     Interior edges count once per face, so they weigh twice as much as border edges:
     the same spacing estimate without finding the unique edges.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+        At least one face.
+
+    Returns
+    -------
+    float
 
     Examples
     --------
