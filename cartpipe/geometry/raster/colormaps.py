@@ -185,6 +185,18 @@ _TABLES = (
 def lookup_table(name: str):
     """The (256, 3) uint8 RGB table of colormap ``name`` (``name_r``: reversed), or None if matplotlib has no such map.
 
+    The maps of :data:`NAMES` are built in (matplotlib is not imported for them); any
+    other name is looked up in matplotlib, when it is installed.
+
+    Parameters
+    ----------
+    name : str
+        A matplotlib colormap name, optionally ending in ``_r``.
+
+    Returns
+    -------
+    (256, 3) uint8 ndarray or None
+
     Examples
     --------
     >>> lookup_table("gray")[[0, 255]].tolist()

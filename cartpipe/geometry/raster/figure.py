@@ -55,6 +55,18 @@ def text_width(text: str, size: float, bold: bool = False) -> float:
     DejaVu Sans (bold) as measured by FreeType when the font file is there, else
     Helvetica's metrics.
 
+    Parameters
+    ----------
+    text : str
+    size : float
+        Font size in points.
+    bold : bool
+
+    Returns
+    -------
+    float
+        Advance width in points.
+
     Examples
     --------
     >>> text_width("mm", 10.0) == 2 * text_width("m", 10.0) > 0
@@ -72,7 +84,23 @@ def text_width(text: str, size: float, bold: bool = False) -> float:
 
 
 def font_file(bold: bool = False):
-    """DejaVu Sans (Bold) from matplotlib's data folder, found without importing matplotlib, or None."""
+    """DejaVu Sans (Bold) from matplotlib's data folder, found without importing matplotlib.
+
+    Parameters
+    ----------
+    bold : bool
+
+    Returns
+    -------
+    Path or None
+        None when matplotlib or its font file is not installed.
+
+    Examples
+    --------
+    >>> path = font_file()
+    >>> path is None or path.name == "DejaVuSans.ttf"
+    True
+    """
     spec = importlib.util.find_spec("matplotlib")
     if spec is None or not spec.submodule_search_locations:
         return None
@@ -102,6 +130,23 @@ class Figure:
     Colours are (r, g, b) tuples of 0..255 ints; images are (h, w, 3) uint8 arrays.
     Text ``anchor`` is ``start``, ``middle`` or ``end`` of the baseline at (x, y);
     ``rotate=90`` runs the text upwards.
+
+    Parameters
+    ----------
+    width, height : float
+        Page size in points (1/72 inch).
+    items : list
+        The drawing commands, in order; added by the methods below.
+
+    Examples
+    --------
+    >>> import io
+    >>> page = Figure(100.0, 50.0)
+    >>> page.rect(10, 10, 20, 20, fill=(255, 0, 0))
+    >>> page.text(50, 30, "1 mm", 8.0)
+    >>> out = io.BytesIO(); page.save("map.svg", out, dpi=72)
+    >>> out.getvalue().startswith(b"<?xml") and b"1 mm" in out.getvalue()
+    True
     """
 
     width: float
@@ -136,6 +181,17 @@ def png_bytes(pixels, dpi=None) -> bytes:
     Every row uses PNG's Sub filter (each byte minus the one a pixel to its left),
     which leaves smooth maps mostly zeros, so zlib's fastest level packs them well:
     three times faster than Pillow's encoder at the same size.
+
+    Parameters
+    ----------
+    pixels : (h, w, 3) uint8 array_like
+    dpi : float, optional
+        Stored as the pHYs chunk (pixels per metre), so viewers print at that size.
+
+    Returns
+    -------
+    bytes
+        The whole file.
 
     Examples
     --------
@@ -397,6 +453,18 @@ def _write_svg(figure, stream, dpi):
 def nice_ticks(low: float, high: float, target: int = 5) -> np.ndarray:
     """Round tick values (steps of 1, 2, 2.5 or 5 x 10^k) covering [low, high], about ``target`` of them.
 
+    Parameters
+    ----------
+    low, high : float
+        The ends of the colour bar.
+    target : int
+        About how many ticks.
+
+    Returns
+    -------
+    (k,) float ndarray
+        Within [low, high]; ``[low]`` when the range is empty.
+
     Examples
     --------
     >>> nice_ticks(0.0, 3.78).tolist()
@@ -417,6 +485,15 @@ def nice_ticks(low: float, high: float, target: int = 5) -> np.ndarray:
 
 def tick_labels(ticks) -> list:
     """Tick values with the fewest decimals that tell them apart (``['0', '0.5', '1']`` style, all alike).
+
+    Parameters
+    ----------
+    ticks : sequence of float
+
+    Returns
+    -------
+    list of str
+        All with the same number of decimals (at most 6, else ``%g``).
 
     Examples
     --------

@@ -40,6 +40,12 @@ class Raster:
     weights : (k, 3) float ndarray
         Barycentric coordinates of the centres of the k covered pixels (``face >= 0``,
         in row-major order) in their triangles.
+
+    Examples
+    --------
+    >>> raster = Raster(np.array([[0, -1]]), np.array([[0.2, 0.3, 0.5]]))
+    >>> raster.barycentric.tolist()
+    [[[0.2, 0.3, 0.5], [0.0, 0.0, 0.0]]]
     """
 
     face: np.ndarray
@@ -108,6 +114,12 @@ def project(vertices, axes, size_px, margin=0.04, scale=None):
         Distance along the view direction (smaller is nearer).
     shape : (int, int)
         Image height and width.
+
+    Examples
+    --------
+    >>> xy, depth, shape = project(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), view_axes((0, 0, 1), (0, 1, 0)), 100)
+    >>> shape, xy.round(3).tolist()
+    ((101, 101), [[4.5, 96.5], [96.5, 96.5], [4.5, 4.5]])
     """
     screen = vertices @ axes.T
     low, high = screen[:, :2].min(axis=0), screen[:, :2].max(axis=0)
@@ -122,7 +134,26 @@ def project(vertices, axes, size_px, margin=0.04, scale=None):
 
 
 def pixels_per_unit(vertices, axes, size_px, margin=0.04) -> float:
-    """Pixels per mesh unit (mm) of :func:`project`'s image: the longer side fills ``size_px`` less the margins."""
+    """Pixels per mesh unit (mm) of :func:`project`'s image: the longer side fills ``size_px`` less the margins.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    axes : (3, 3) float ndarray
+        From :func:`view_axes`.
+    size_px : int
+    margin : float
+        Empty border, as a fraction of ``size_px``.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> pixels_per_unit(np.array([[0., 0, 0], [10, 0, 0]]), view_axes((0, 0, 1), (0, 1, 0)), 100)
+    9.2
+    """
     screen = vertices @ axes[:2].T
     extent = max(float(np.ptp(screen, axis=0).max()), 1e-12)
     return size_px * (1 - 2 * margin) / extent
