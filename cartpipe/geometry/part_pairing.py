@@ -35,6 +35,13 @@ class PartPairing:
         interior (non-border) vertex of part j: the footprint of i on j.
     overlap_2 : (k2, k1) float ndarray
         The same from surface 2 onto surface 1.
+
+    Examples
+    --------
+    >>> pairing = PartPairing(np.array([1, -1]), np.array([-1, 0]), np.array([[0.1, 0.9], [0.2, 0.1]]),
+    ...                       np.array([[0.1, 0.2], [0.8, 0.1]]))
+    >>> int(pairing.partner_2[pairing.partner_1[0]])
+    0
     """
 
     partner_1: np.ndarray

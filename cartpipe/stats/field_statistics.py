@@ -122,6 +122,14 @@ def region_statistics(values, vertices, faces, face_region, *, weighting="area")
     -------
     dict
         Region label (as str) -> statistics dict.
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+    >>> f = np.array([[0, 1, 2], [1, 3, 2]])
+    >>> stats = region_statistics(np.array([1.0, 2.0, 3.0, 4.0]), v, f, ["lateral", "medial"])
+    >>> sorted(stats), stats["medial"]["mean"]
+    (['lateral', 'medial'], 3.0)
     """
     face_region = np.asarray(face_region)
     per_region = {}

@@ -113,6 +113,12 @@ class CheckPointErrors:
     rotation : (3, 3) ndarray
     translation : (3,) ndarray
         The alignment, ``aligned = measured @ rotation.T + translation``.
+
+    Examples
+    --------
+    >>> calibrated = np.array([[0., 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]])
+    >>> check_point_errors(calibrated + [1, 2, 3], calibrated).translation.round(9).tolist()
+    [-1.0, -2.0, -3.0]
     """
 
     errors: np.ndarray
@@ -230,7 +236,24 @@ def precision_index(pair_variances, n_sets):
 
 
 def precision_dof(n_points, n_sets) -> float:
-    """Degrees of freedom ``(n - 1)(N - 1)`` of a precision index (Ateshian et al. 1991)."""
+    """Degrees of freedom ``(n - 1)(N - 1)`` of a precision index (Ateshian et al. 1991, eq. 13).
+
+    Parameters
+    ----------
+    n_points : int
+        Points (or vertices) measured in every set.
+    n_sets : int
+        Repeated measurement sets.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> precision_dof(12, 3)
+    22.0
+    """
     return float((n_points - 1) * (n_sets - 1))
 
 
@@ -248,6 +271,12 @@ class PairwisePrecision:
         The set pairs ``(k, l)``, ``k < l`` (0-based).
     pair_sd : (P, c) ndarray
         SD of the differences of each pair (``sqrt 2`` times the index when all agree).
+
+    Examples
+    --------
+    >>> sets = np.array([[[0.0], [1.0]], [[0.1], [1.0]], [[0.0], [1.1]]])
+    >>> pairwise_precision(sets).pairs.tolist()
+    [[0, 1], [0, 2], [1, 2]]
     """
 
     index: np.ndarray
@@ -334,7 +363,20 @@ def welch_satterthwaite(sds, dofs):
 
 @dataclass(frozen=True)
 class ThicknessPrecision:
-    """Result of :func:`thickness_precision` (per component)."""
+    """Result of :func:`thickness_precision` (per component).
+
+    Attributes
+    ----------
+    index : (c,) ndarray
+        Precision of the thickness, ``sqrt(s_b^2 + s_c^2)``.
+    dof : (c,) ndarray
+        Its Welch-Satterthwaite degrees of freedom.
+
+    Examples
+    --------
+    >>> thickness_precision([3.0], 100, [4.0], 100).index.tolist()
+    [5.0]
+    """
 
     index: np.ndarray
     dof: np.ndarray
@@ -389,6 +431,15 @@ class NodePrecision:
         corner weight square ``g`` of the tip (units: length squared).
     mean_corner_weight_square : float
         Mean ``g`` over the deviations (1/2 for tips uniformly spread over triangles).
+
+    Examples
+    --------
+    Scans that share their vertices (``g = 1`` everywhere): a deviation is the difference of
+    two vertex errors, so its variance is twice the vertex variance:
+
+    >>> result = node_precision([np.array([0.1, -0.1, 0.1, -0.1])], [np.ones(4)])
+    >>> round(result.index, 6), round(result.mean_corner_weight_square, 6)
+    (0.08165, 1.0)
     """
 
     index: float

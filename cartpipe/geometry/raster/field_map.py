@@ -230,6 +230,17 @@ def value_range(values, vmin, vmax):
 def extend_of(values, low, high) -> str:
     """Which ends of the colour range clip values: ``neither``, ``min``, ``max`` or ``both`` (matplotlib's words).
 
+    Parameters
+    ----------
+    values : (n,) float ndarray
+        NaN where there is no value (ignored).
+    low, high : float
+        The colour range.
+
+    Returns
+    -------
+    {"neither", "min", "max", "both"}
+
     Examples
     --------
     >>> extend_of(np.array([0.5, 3.0, np.nan]), 0.0, 2.0)
