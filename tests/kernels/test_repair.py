@@ -9,15 +9,7 @@ from cartpipe.geometry.diagnose import diagnose
 from cartpipe.kernels.repair import repair
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from tests.conftest import icosphere_mesh
-
-
-def dirty_sphere():
-    sphere = icosphere_mesh(subdivisions=3)
-    faces = sphere.faces.copy()
-    faces[:20] = faces[:20, ::-1]  # a flipped patch
-    vertices = np.vstack([sphere.vertices, sphere.vertices[:5]])  # unreferenced duplicates
-    faces = np.vstack([faces, faces[30:33], [[0, 0, 1]]])  # duplicate faces and a degenerate one
-    return sphere, vertices, faces
+from tests.geometry.test_diagnose import dirty_sphere
 
 
 def test_repair_restores_the_closed_sphere(ctx):
