@@ -1,22 +1,20 @@
 """A shaded, orthographic view of a mesh coloured by a per-vertex field (a thickness map).
 
-The camera either looks along a named axis (``top``/``bottom`` look along -z/+z,
-``front``/``back`` along +y/-y, ``left``/``right`` along +x/-x of the mesh coordinates) or,
-for ``auto``, straight at the part of the surface that has values (:func:`auto_view`).
-Every view is drawn by the z-buffer of :mod:`cartpipe.geometry.raster.zbuffer`; each
-pixel takes the colour of its interpolated value (:func:`field_colors`) under Lambert
-shading with an ambient floor, so surfaces seen edge-on stay readable. Vertices without
-a value (NaN: rays that missed) are grey. The colour range defaults to 0 (or the minimum,
-if negative) .. the 99th percentile (:func:`value_range`), so a few rim outliers do not
-wash the map out; values beyond it take the end colours, and :func:`extend_of` says which
-ends clip, for the colour bar's arrows.
+The camera looks along one of :data:`NAMED_VIEWS` or, for ``auto``, along the
+area-weighted mean normal of the faces that have values (:func:`auto_view`). The
+triangles are z-buffered (:mod:`cartpipe.geometry.raster.zbuffer`); every pixel takes the
+colour of its value interpolated from the corners of its triangle (:func:`field_colors`)
+under Lambert shading with an ambient floor, so that surfaces seen edge-on stay readable.
+The colour range (:func:`value_range`) leaves out the top percent, so that a few rim
+outliers do not wash the map out; :func:`extend_of` says which ends clip.
 
 References
 ----------
 Ateshian GA, Soslowsky LJ, Mow VC (1991). Quantitation of articular surface topography and
 cartilage thickness in knee joints using stereophotogrammetry. J Biomech 24(8):761-776, Fig. 6.
 
-Grabner G, et al. (2007). Cartilage thickness maps, Fig. 11.
+Grabner M, Trobin W, Rüther M, Bischof H, Wozelka R, Millington S, Jammernegg A (2007). Measurement of
+human cartilage geometry. Institute for Computer Graphics and Vision, TU Graz; Fig. 11.
 """
 
 from __future__ import annotations
