@@ -1,5 +1,26 @@
-"""Precision and accuracy statistics of a measurement system (Ateshian et al. 1991, Tables 2-5):
-coverage factors, pooled SDs, precision indices, Welch-Satterthwaite degrees of freedom."""
+"""Accuracy and precision of a measurement system (Ateshian et al. 1991, equations (10) to (15)).
+
+The estimators behind ``cartpipe precision``:
+
+* accuracy against calibrated check points, after the least-squares rigid alignment
+  of the two point sets: per-direction mean error and SD (eq. 10), the 95 % uncertainty
+  ``U_i = t sigma_i`` (eq. 11), repeated sets pooled by RMS (Tables 1 to 3);
+* the precision index of N repeated measurements from all N(N-1)/2 pairwise differences
+  with ``(n - 1)(N - 1)`` degrees of freedom (eqs. 12 and 13; Type I for points, Type II
+  for surfaces compared through the thickness vector between them);
+* the thickness precision ``s_t = sqrt(s_b^2 + s_c^2)`` with Welch-Satterthwaite degrees of
+  freedom (eqs. 14 and 15, Table 5).
+
+For surfaces, :func:`cartpipe.geometry.surface_deviation.surface_deviation` gives the
+thickness vector from every vertex of one scan to another scan, and :func:`node_precision`
+turns the deviations into the scanner's per-vertex noise, correcting for the interpolation
+on the target mesh (see its Notes). Lengths are in whatever unit the inputs are in (mm in cartpipe).
+
+References
+----------
+Ateshian GA, Soslowsky LJ, Mow VC (1991). Quantitation of articular surface topography and
+cartilage thickness in knee joints using stereophotogrammetry. J Biomech 24(8):761-776.
+"""
 
 from __future__ import annotations
 
@@ -92,6 +113,12 @@ class CheckPointErrors:
     rotation : (3, 3) ndarray
     translation : (3,) ndarray
         The alignment, ``aligned = measured @ rotation.T + translation``.
+
+    Examples
+    --------
+    >>> calibrated = np.array([[0., 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]])
+    >>> check_point_errors(calibrated + [1, 2, 3], calibrated).translation.round(9).tolist()
+    [-1.0, -2.0, -3.0]
     """
 
     errors: np.ndarray
@@ -209,7 +236,24 @@ def precision_index(pair_variances, n_sets):
 
 
 def precision_dof(n_points, n_sets) -> float:
-    """Degrees of freedom ``(n - 1)(N - 1)`` of a precision index (Ateshian et al. 1991)."""
+    """Degrees of freedom ``(n - 1)(N - 1)`` of a precision index (Ateshian et al. 1991, eq. 13).
+
+    Parameters
+    ----------
+    n_points : int
+        Points (or vertices) measured in every set.
+    n_sets : int
+        Repeated measurement sets.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> precision_dof(12, 3)
+    22.0
+    """
     return float((n_points - 1) * (n_sets - 1))
 
 
@@ -227,6 +271,12 @@ class PairwisePrecision:
         The set pairs ``(k, l)``, ``k < l`` (0-based).
     pair_sd : (P, c) ndarray
         SD of the differences of each pair (``sqrt 2`` times the index when all agree).
+
+    Examples
+    --------
+    >>> sets = np.array([[[0.0], [1.0]], [[0.1], [1.0]], [[0.0], [1.1]]])
+    >>> pairwise_precision(sets).pairs.tolist()
+    [[0, 1], [0, 2], [1, 2]]
     """
 
     index: np.ndarray
@@ -313,7 +363,20 @@ def welch_satterthwaite(sds, dofs):
 
 @dataclass(frozen=True)
 class ThicknessPrecision:
-    """Result of :func:`thickness_precision` (per component)."""
+    """Result of :func:`thickness_precision` (per component).
+
+    Attributes
+    ----------
+    index : (c,) ndarray
+        Precision of the thickness, ``sqrt(s_b^2 + s_c^2)``.
+    dof : (c,) ndarray
+        Its Welch-Satterthwaite degrees of freedom.
+
+    Examples
+    --------
+    >>> thickness_precision([3.0], 100, [4.0], 100).index.tolist()
+    [5.0]
+    """
 
     index: np.ndarray
     dof: np.ndarray
@@ -368,6 +431,15 @@ class NodePrecision:
         corner weight square ``g`` of the tip (units: length squared).
     mean_corner_weight_square : float
         Mean ``g`` over the deviations (1/2 for tips uniformly spread over triangles).
+
+    Examples
+    --------
+    Scans that share their vertices (``g = 1`` everywhere): a deviation is the difference of
+    two vertex errors, so its variance is twice the vertex variance:
+
+    >>> result = node_precision([np.array([0.1, -0.1, 0.1, -0.1])], [np.ones(4)])
+    >>> round(result.index, 6), round(result.mean_corner_weight_square, 6)
+    (0.08165, 1.0)
     """
 
     index: float
