@@ -198,9 +198,14 @@ class Mesh:
     @property
     def face_normals(self) -> np.ndarray:
         """(m, 3) float: unit normal of every triangle, by the winding (zero for degenerate ones)."""
-        from cartpipe.geometry.areas import triangle_normals
+        from cartpipe.geometry.areas import normal_lengths, triangle_normals
 
-        return self.fact("face_normals", lambda: _read_only(triangle_normals(self.vertices, self.faces)))
+        def compute():
+            normals = triangle_normals(self.vertices, self.faces)
+            length = normal_lengths(normals)[:, None]
+            return _read_only(np.divide(normals, length, out=np.zeros_like(normals), where=length > 0))
+
+        return self.fact("face_normals", compute)
 
     # --- new meshes from this one ------------------------------------------------------------
 
