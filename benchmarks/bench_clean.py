@@ -39,7 +39,7 @@ from cartpipe.context import KernelContext  # noqa: E402
 from cartpipe.executor import run_pipeline  # noqa: E402
 from cartpipe.pipeline import load_pipeline  # noqa: E402
 from cartpipe.registry import default_registry  # noqa: E402
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth  # noqa: E402
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth  # noqa: E402
 from cartpipe.values import Mesh  # noqa: E402
 from cartpipe.geometry.boundary import boundary_loops
 from cartpipe.geometry.areas import triangle_areas

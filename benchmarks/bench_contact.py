@@ -34,7 +34,7 @@ from _common import Report, best_of, cartpipe_command  # benchmarks/ is on sys.p
 
 from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.closest_point import TriangleMeshIndex
 from cartpipe.geometry.topology import edge_report

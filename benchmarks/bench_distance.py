@@ -5,7 +5,7 @@ Run by hand (not collected by pytest)::
     pip install ".[bench]"      # Open3D, for comparison only
     python benchmarks/bench_distance.py [--faces 300000] [--repeats 3]
 
-Generates synthetic specimens with ``cartpipe.synth``, then times, in this one process and
+Generates synthetic specimens with ``cartpipe.apps.synth``, then times, in this one process and
 interleaved round by round (the machine is shared, so loads drift), the distance from
 every vertex of each surface to the other surface, both directions:
 
@@ -44,7 +44,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from _common import Report  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
-from cartpipe.synth import SpecimenParams, generate_specimen  # noqa: E402
+from cartpipe.apps.synth import SpecimenParams, generate_specimen  # noqa: E402
 from cartpipe.geometry.closest_point import TriangleMeshIndex
 
 PAPER_ERROR_MM = 1e-9

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cartpipe.cli import main
-from cartpipe.precision_synth import RescanOptions, make_rescans
+from cartpipe.apps.cli import main
+from cartpipe.apps.precision_synth import RescanOptions, make_rescans
 from cartpipe.stats.precision_stats import coverage_factor
 
 RESULTS = Path(__file__).resolve().parent / "results" / "precision.txt"

@@ -23,7 +23,7 @@ import trimesh
 from _common import best_of  # benchmarks/ is on sys.path when run as a script
 from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.raycast import RayCaster
 from cartpipe.geometry.colormaps import lookup_table

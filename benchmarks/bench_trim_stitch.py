@@ -26,7 +26,7 @@ import numpy as np
 from _common import best_of  # benchmarks/ is on sys.path when run as a script
 from cartpipe.context import KernelContext
 from cartpipe.meshio import read_mesh
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh, Scalar
 from cartpipe.geometry.topology import edge_report
 from cartpipe.kernels.distance import distance

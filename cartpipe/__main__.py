@@ -1,5 +1,5 @@
 import sys
 
-from cartpipe.cli import main
+from cartpipe.apps.cli import main
 
 sys.exit(main())

@@ -9,7 +9,7 @@ message the command line prints.
 Examples
 --------
 >>> import tempfile, cartpipe
->>> from cartpipe.synth import SpecimenParams, generate_specimen
+>>> from cartpipe.apps.synth import SpecimenParams, generate_specimen
 >>> folder = generate_specimen(SpecimenParams.create("layer", faces=2000, seed=1), tempfile.mkdtemp())
 >>> r = cartpipe.run("area", surface=folder / "bone.ply")
 >>> list(r.results), r.units["area"], list(r.meshes)
@@ -107,7 +107,7 @@ class Result:
         return frame
 
     def __repr__(self):
-        from cartpipe.cli import format_results
+        from cartpipe.terminal import format_results
 
         return format_results(self.document)
 
@@ -159,7 +159,7 @@ def run(pipeline, specimen=None, /, *, out=None, kernels=(), progress=False, **v
         Bad pipeline, input, param or a kernel refusing its input; ``str(error)`` is the
         message ``cartpipe run`` prints.
     """
-    from cartpipe.cli import bind_folder
+    from cartpipe.bindings import bind_folder
     from cartpipe.executor import run_pipeline
     from cartpipe.pipeline import load_pipeline
     from cartpipe.registry import default_registry

@@ -68,7 +68,7 @@ def configure_parser(parser):
 
 def discover(pipeline, folder) -> list:
     """Specimen subfolders of ``folder`` (sorted), each bound to the pipeline's inputs or with the reason it is not."""
-    from cartpipe.cli import bind_folder
+    from cartpipe.bindings import bind_folder
 
     folder = Path(folder)
     if not folder.is_dir():

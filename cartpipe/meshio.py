@@ -19,7 +19,6 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
-import trimesh
 
 from cartpipe.errors import MeshFileError
 
@@ -113,6 +112,8 @@ def read_mesh(path):
 
 
 def _read_with_trimesh(path, suffix):
+    import trimesh  # imported on use: it costs more than the rest of the engine together
+
     kind = suffix[1:].upper()
     try:
         data = path.read_bytes()
@@ -390,6 +391,8 @@ def mesh_to_trimesh(mesh):
     PLY type (:func:`portable_field`). A field ``color`` of (n, 4) uint8 RGBA
     (``render_map`` adds it) becomes the vertex colours, so any PLY viewer shows the map.
     """
+    import trimesh
+
     tm = trimesh.Trimesh(vertices=mesh.vertices, faces=mesh.faces, process=False, validate=False)
     colors = _colors(mesh)
     vertex_fields = {k: v for k, v in mesh.vertex_fields.items() if not (k == COLOR_FIELD and colors is not None)}

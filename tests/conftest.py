@@ -15,7 +15,8 @@ import trimesh
 from cartpipe.values import Mesh
 
 REPO = Path(__file__).resolve().parents[1]
-REAL_DATA = REPO.parent / "shared" / "real-data"
+# A worktree is not next to shared/: CARTPIPE_REAL_DATA names the folder then.
+REAL_DATA = Path(os.environ.get("CARTPIPE_REAL_DATA", REPO.parent / "shared" / "real-data"))
 SYNTHETIC = REPO / "data" / "synthetic"
 
 

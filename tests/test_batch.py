@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from tests.conftest import REPO
 
 AREA_PIPELINE = """\

@@ -16,7 +16,7 @@ import resource
 
 import pytest
 
-from cartpipe.cli import main
+from cartpipe.apps.cli import main
 from tests.conftest import REPO, run_cli
 from tests.corpus.build import PAIR_CASES, SINGLE_FILE_CASES, build_case, clean_pairs, write_large_mesh
 

@@ -14,7 +14,7 @@ import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from cartpipe.synth import SpecimenParams, generate_specimen
+from cartpipe.apps.synth import SpecimenParams, generate_specimen
 from tests.conftest import REPO
 
 VOLUME = REPO / "pipelines" / "volume.yaml"

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 import cartpipe
-from cartpipe.cli import main
+from cartpipe.apps.cli import main
 from cartpipe.meshio import file_sha256, read_mesh
-from cartpipe.precision_synth import RescanOptions, make_rescans
-from cartpipe.synth import load_truth
+from cartpipe.apps.precision_synth import RescanOptions, make_rescans
+from cartpipe.apps.synth import load_truth
 from cartpipe.kernels._support import read_targets
 from cartpipe.stats.precision_stats import coverage_factor
 

@@ -15,12 +15,12 @@ import scipy.sparse
 import scipy.sparse.csgraph
 import trimesh
 
-import cartpipe.synth
-import cartpipe.synth.geometry
-import cartpipe.synth.meshing
-import cartpipe.synth.specimens
+import cartpipe.apps.synth
+import cartpipe.apps.synth.geometry
+import cartpipe.apps.synth.meshing
+import cartpipe.apps.synth.specimens
 from cartpipe.errors import UserError
-from cartpipe.synth import (
+from cartpipe.apps.synth import (
     CONTACT_TABLE,
     SpecimenParams,
     configure_parser,
@@ -29,8 +29,8 @@ from cartpipe.synth import (
     load_truth,
     run,
 )
-from cartpipe.synth.geometry import polar_quadrature
-from cartpipe.synth.specimens import CONTACT_RESOLUTION, LAYER_RESOLUTION, ContactModel, LayerModel, build_model
+from cartpipe.apps.synth.geometry import polar_quadrature
+from cartpipe.apps.synth.specimens import CONTACT_RESOLUTION, LAYER_RESOLUTION, ContactModel, LayerModel, build_model
 
 COMMITTED = Path(__file__).resolve().parents[1] / "data" / "synthetic"
 SCAN_ARTIFACTS = dict(noise_mm=0.01, holes=3, fragments=2, overhang_mm=1.5, tissue_mm=2.5)
@@ -258,7 +258,7 @@ def test_clean_scans_are_irregular_independent_single_patches_facing_out(specime
         assert components(mesh) == 1 and len(boundary_loops(mesh)) == 1
         assert np.unique(np.sort(mesh.edges, axis=1), axis=0, return_counts=True)[1].max() == 2  # manifold
         # Winding agrees with the analytic normals (out of the tissue) on every face.
-        _, _, foot = cartpipe.synth.geometry.closest_parameters(truth.model.surface(name), mesh.triangles_center)
+        _, _, foot = cartpipe.apps.synth.geometry.closest_parameters(truth.model.surface(name), mesh.triangles_center)
         assert np.min(np.sum(mesh.face_normals * foot.normals, axis=1)) > 0.99
         valence = np.bincount(mesh.edges_unique.ravel())
         interior = np.setdiff1d(np.arange(len(mesh.vertices)), boundary_loops(mesh)[0])
@@ -325,7 +325,7 @@ def test_thickness_at_is_the_exact_field_along_the_bone_normal(clean_layer):
     assert np.all(np.isfinite(thickness))  # float32 rim vertices still count as inside
     assert thickness.min() == pytest.approx(clean_layer["thickness_min"], abs=1e-5)  # rim vertices
     assert clean_layer["thickness_max"] - 0.05 < thickness.max() <= clean_layer["thickness_max"]
-    _, _, foot = cartpipe.synth.geometry.closest_parameters(clean_layer.model.bone, bone.vertices)
+    _, _, foot = cartpipe.apps.synth.geometry.closest_parameters(clean_layer.model.bone, bone.vertices)
     tips = foot.points + thickness[:, None] * foot.normals
     assert np.max(np.abs(clean_layer.distance_to_true_surface(tips, "cartilage"))) < 1e-9
     with pytest.raises(UserError):
@@ -413,6 +413,6 @@ def test_committed_specimens_stay_small():
     assert sum(f.stat().st_size for f in COMMITTED.rglob("*") if f.is_file()) < 5e6
 
 
-@pytest.mark.parametrize("module", [cartpipe.synth.geometry, cartpipe.synth.meshing, cartpipe.synth.specimens])
+@pytest.mark.parametrize("module", [cartpipe.apps.synth.geometry, cartpipe.apps.synth.meshing, cartpipe.apps.synth.specimens])
 def test_docstring_examples_run(module):
     assert doctest.testmod(module, optionflags=doctest.ELLIPSIS).failed == 0

@@ -10,7 +10,7 @@ import pytest
 import cartpipe
 from cartpipe.geometry import triangulate as triangulate_module
 from cartpipe.geometry.triangulate import available_binding, triangulate
-from cartpipe.synth import SpecimenParams, generate_specimen
+from cartpipe.apps.synth import SpecimenParams, generate_specimen
 from tests.conftest import SYNTHETIC
 
 # triangle has no wheels for CPython 3.14 or Linux aarch64, where pyproject.toml installs

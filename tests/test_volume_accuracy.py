@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe.meshio import read_mesh
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.geometry.boundary import boundary_loops
 from tests.conftest import REPO
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cartpipe.synth import configure_parser, run
+from cartpipe.apps.synth import configure_parser, run
 
 HERE = Path(__file__).resolve().parent
 

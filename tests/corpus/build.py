@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from cartpipe.synth import SpecimenParams, generate_specimen
+from cartpipe.apps.synth import SpecimenParams, generate_specimen
 
 PLY_HEADER = ("ply\nformat ascii 1.0\nelement vertex {nv}\nproperty float x\nproperty float y\nproperty float z\n"
               "element face {nf}\nproperty list uchar int vertex_indices\nend_header\n")

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from cartpipe.cli import main
+from cartpipe.apps.cli import main
 from tests.conftest import REPO, SYNTHETIC
 from tests.corpus.build import _ascii_ply
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 import trimesh
 
-from cartpipe.cli import main
+from cartpipe.apps.cli import main
 from cartpipe.outdir import JOURNAL, RESULT_FILE, STAGING_PREFIX, FolderLock, recover_stale
 from tests.conftest import REPO
 
@@ -260,7 +260,7 @@ def _alive(pid):
 
 @pytest.fixture(scope="module")
 def shells(tmp_path_factory):
-    from cartpipe.synth import SpecimenParams, generate_specimen
+    from cartpipe.apps.synth import SpecimenParams, generate_specimen
 
     root = tmp_path_factory.mktemp("shells")
     for k in range(4):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from cartpipe.cli import main
+from cartpipe.apps.cli import main
 from cartpipe.errors import KernelError
 from cartpipe.meshio import read_mesh
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.contact_clip import ConvexPolygons
 from cartpipe.geometry.topology import boundary_edge_mask, directed_edges, edge_report

@@ -7,7 +7,7 @@ import trimesh
 from cartpipe.executor import run_pipeline
 from cartpipe.pipeline import load_pipeline
 from cartpipe.registry import default_registry
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.kernels.denoise import (

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from cartpipe.errors import KernelError
-from cartpipe.synth import SpecimenParams, generate_specimen
+from cartpipe.apps.synth import SpecimenParams, generate_specimen
 from cartpipe.values import Mesh
 from cartpipe.geometry.closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
 from cartpipe.kernels.distance import FIELDS, distance

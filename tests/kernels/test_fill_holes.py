@@ -5,7 +5,7 @@ import pytest
 import trimesh
 
 from cartpipe.errors import KernelError
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.boundary import boundary_loops
 from cartpipe.geometry.topology import edge_report

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cartpipe.errors import KernelError
-from cartpipe.precision_synth import random_rigid_motion
+from cartpipe.apps.precision_synth import random_rigid_motion
 from cartpipe.stats.precision_stats import check_point_errors, coverage_factor, expanded_uncertainty, node_precision, pairwise_precision, pooled_sd, precision_dof, precision_index, thickness_precision, welch_satterthwaite
 from cartpipe.geometry.surface_deviation import surface_deviation
 from cartpipe.kernels.precision_stats import surface_deviation_kernel
@@ -234,7 +234,7 @@ def test_surface_deviation_kernel_maps_one_pair(ctx):
 
 
 def test_surface_deviation_kernel_in_a_pipeline(tmp_path, capsys):
-    from cartpipe.cli import main
+    from cartpipe.apps.cli import main
 
     scan = grid_patch(n=20, size=10.0)
     scan.to_trimesh().export(tmp_path / "scan.ply")

@@ -5,7 +5,7 @@ from scipy.spatial import cKDTree
 
 from cartpipe.errors import KernelError
 from cartpipe.meshio import read_mesh
-from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.raycast import ORIGIN_BACKOFF_MM, RayCaster
 from cartpipe.geometry.topology import boundary_vertex_mask

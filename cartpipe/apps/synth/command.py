@@ -13,8 +13,8 @@ import numpy as np
 import cartpipe
 from cartpipe.errors import UserError
 from cartpipe.meshio import atomic_write
-from cartpipe.synth.meshing import scan_mesh, write_ply
-from cartpipe.synth.specimens import KINDS, SpecimenParams, build_model
+from cartpipe.apps.synth.meshing import scan_mesh, write_ply
+from cartpipe.apps.synth.specimens import KINDS, SpecimenParams, build_model
 
 TRUTH_SCHEMA = "cartpipe.synth.truth/1"
 

@@ -338,7 +338,7 @@ def study_rescans(args) -> int:
     misplacement) with alignment targets digitised with noise, calibrated target
     coordinates and N Type I sets: the folder layout is in cartpipe/precision_synth.py.
     """
-    from cartpipe.precision_synth import RescanOptions, make_rescans
+    from cartpipe.apps.precision_synth import RescanOptions, make_rescans
 
     options = RescanOptions(kind=args.kind, scans=args.n, faces=args.faces, noise_mm=args.noise,
                             digitising_noise_mm=args.digitising_noise, targets=args.targets,

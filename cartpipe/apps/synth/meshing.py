@@ -20,7 +20,7 @@ import trimesh
 from cartpipe.errors import UserError
 from cartpipe.geometry.triangulate import triangulate
 from cartpipe.meshio import atomic_write
-from cartpipe.synth.geometry import EllipseDomain, domain_parameter_area, polar_coordinates, polar_quadrature
+from cartpipe.apps.synth.geometry import EllipseDomain, domain_parameter_area, polar_coordinates, polar_quadrature
 
 # Lattice points move by at most this fraction of the spacing, so no two come closer than
 # (1 - 2 x 0.4) = 0.2 spacing: the Delaunay connectivity is irregular (about 36 % of the

@@ -8,7 +8,7 @@ mesh. See the README section "Synthetic specimens" for the kinds, options and tr
 Examples
 --------
 >>> import tempfile
->>> from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
+>>> from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 >>> folder = generate_specimen(SpecimenParams.create("layer", faces=2000, seed=1), tempfile.mkdtemp())
 >>> sorted(path.name for path in folder.iterdir())
 ['bone.ply', 'cartilage.ply', 'truth.json']
@@ -17,8 +17,8 @@ Examples
 1495.37
 """
 
-from cartpipe.synth.command import configure_parser, generate_specimen, params_from_args, run
-from cartpipe.synth.specimens import (
+from cartpipe.apps.synth.command import configure_parser, generate_specimen, params_from_args, run
+from cartpipe.apps.synth.specimens import (
     CONTACT_TABLE,
     DEFAULT_EPS1_MM,
     DEFAULT_EPS2_MM,

@@ -19,57 +19,6 @@ from cartpipe.errors import UserError
 EXIT_OK, EXIT_INTERNAL, EXIT_USER = 0, 1, 2
 
 
-def bind_inputs(pipeline, arguments):
-    """Map command-line input arguments to the pipeline's declared inputs.
-
-    Parameters
-    ----------
-    pipeline : Pipeline
-    arguments : list of str
-        Either paths in declared order, ``name=path`` items, or one specimen folder
-        whose files are matched by each input's ``glob`` (default ``*name*``).
-
-    Returns
-    -------
-    dict
-        Input name -> Path.
-    """
-    names = [decl.name for decl in pipeline.inputs]
-    if len(arguments) == 1 and Path(arguments[0]).is_dir():
-        return bind_folder(pipeline, Path(arguments[0]))
-    bindings, positional = {}, []
-    for argument in arguments:
-        name, sep, path = argument.partition("=")
-        if sep and name in names:
-            if name in bindings:
-                raise UserError(f"input {name} is given twice")
-            bindings[name] = Path(path)
-        elif sep and not Path(argument).exists():
-            raise UserError(f"{argument}: the pipeline has no input {name!r} (inputs: {', '.join(names) or 'none'})")
-        else:
-            positional.append(Path(argument))
-    free = [n for n in names if n not in bindings]
-    if len(positional) > len(free):
-        raise UserError(f"{len(positional)} input files given, the pipeline takes {len(names)} "
-                        f"({', '.join(names) or 'none'})")
-    bindings.update(zip(free, positional))
-    return bindings
-
-
-def bind_folder(pipeline, folder):
-    """Bind each input to the one file in ``folder`` matching its glob (none or several is an error)."""
-    bindings = {}
-    for decl in pipeline.inputs:
-        pattern = decl.glob or f"*{decl.name}*"
-        matches = sorted(p for p in folder.glob(pattern) if p.is_file() and not p.name.startswith("."))
-        if len(matches) != 1:
-            found = ", ".join(p.name for p in matches) or "no file"
-            raise UserError(f"{folder}: input {decl.name} (glob {pattern!r}) matches {found}",
-                            hint="exactly one file must match; rename files or pass NAME=PATH")
-        bindings[decl.name] = matches[0]
-    return bindings
-
-
 def _registry(args):
     from cartpipe.registry import default_registry
 
@@ -77,9 +26,11 @@ def _registry(args):
 
 
 def cmd_run(args):
+    from cartpipe.bindings import bind_inputs
     from cartpipe.check import parse_overrides
     from cartpipe.executor import RESULT_FILE, run_pipeline
     from cartpipe.pipeline import load_pipeline
+    from cartpipe.terminal import format_results
 
     if args.help or not args.pipeline:
         return _run_help(args)
@@ -113,34 +64,6 @@ def _run_help(args):
     return EXIT_OK
 
 
-def format_results(document) -> str:
-    """The result document as a short table for a terminal."""
-    rows = [(name, _format_value(r["value"]), r["unit"]) for name, r in document["results"].items()]
-    width = max([len(r[0]) for r in rows] + [6])
-    lines = [f"{document['pipeline']['name']}  (cartpipe {document['cartpipe_version']}, "
-             f"{document['seconds_total']:.2f} s, peak {document['peak_memory_mb']:.0f} MB)"]
-    for name, info in document["inputs"].items():
-        lines.append(f"  input {name}: {info['path']}")
-    lines.append("")
-    lines += [f"  {name:<{width}}  {value:>14}  {unit}" for name, value, unit in rows] or ["  (no results)"]
-    # Per-part tables (volume of surfaces in several pairs of parts): one line per pair.
-    for step in document["steps"]:
-        table = step["report"].get("parts")
-        if isinstance(table, list):
-            lines.append(f"  per pair of parts ({step['kernel']}):")
-            lines += ["    " + ", ".join(f"{k} {_format_value(v) if isinstance(v, float) else v}"
-                                         for k, v in row.items()) for row in table]
-    for warning in document["warnings"]:
-        lines.append(f"  warning: {warning}")
-    return "\n".join(lines)
-
-
-def _format_value(value):
-    if value is None:
-        return "n/a"
-    return f"{value:.6g}" if abs(value) < 1e6 else f"{value:.6e}"
-
-
 def cmd_validate(args):
     from cartpipe.check import check, parse_overrides
     from cartpipe.pipeline import load_pipeline
@@ -169,7 +92,8 @@ def cmd_kernels(args):
     return EXIT_OK
 
 
-def build_parser():
+def build_parser(selected=None):
+    """The argument parser; with ``selected``, only that command's module is imported (all when None)."""
     parser = argparse.ArgumentParser(prog="cartpipe", description="Measure articular cartilage from surface scans.")
     parser.add_argument("--version", action="version", version=f"cartpipe {cartpipe.__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks for every error")
@@ -205,6 +129,10 @@ def build_parser():
     kernels.set_defaults(handler=cmd_kernels)
 
     for command, module_name, summary in _MODULE_COMMANDS:
+        if selected not in (None, command):
+            # Listed in `cartpipe --help`, never parsed: argparse only parses the chosen command.
+            commands.add_parser(command, help=summary)
+            continue
         module = importlib.import_module(module_name)
         sub = commands.add_parser(command, help=summary, description=module.__doc__,
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -214,19 +142,25 @@ def build_parser():
 
 
 # Commands that live next to the code they drive; each module provides
-# configure_parser(parser) and run(args) -> exit code.
+# configure_parser(parser) and run(args) -> exit code. Only the module of the command
+# given is imported, so that `cartpipe --version` or `cartpipe kernels` loads none of them.
 _MODULE_COMMANDS = [
     ("pipelines", "cartpipe.catalog", "list the built-in pipelines, show one, or copy one to edit"),
     ("batch", "cartpipe.batch", "run a pipeline over every specimen folder (parallel, resumable)"),
-    ("synth", "cartpipe.synth", "write a synthetic specimen with analytic ground truth"),
-    ("inspect", "cartpipe.inspect", "report what is wrong with a mesh file (topology, duplicates, units)"),
-    ("precision", "cartpipe.precision", "accuracy and precision of a scanner and pipeline (Ateshian et al. 1991)"),
+    ("synth", "cartpipe.apps.synth", "write a synthetic specimen with analytic ground truth"),
+    ("inspect", "cartpipe.apps.inspect", "report what is wrong with a mesh file (topology, duplicates, units)"),
+    ("precision", "cartpipe.apps.precision", "accuracy and precision of a scanner and pipeline (Ateshian et al. 1991)"),
 ]
 
 
+def _command_in(argv):
+    """The command word of ``argv``: its first item that is not an option ("" when there is none)."""
+    return next((item for item in argv if not item.startswith("-")), "")
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_command_in(argv))
     # Files after `--` are inputs even if they start with '-': argparse drops a `--` that
     # follows an option such as --quiet and then refuses the files as unknown options.
     args, extra = parser.parse_known_args(argv)

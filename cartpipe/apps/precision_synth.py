@@ -1,6 +1,6 @@
 """N re-scans of one synthetic specimen, so that a precision study runs without a lab.
 
-Each re-scan is the same analytic specimen (:mod:`cartpipe.synth`) triangulated anew with
+Each re-scan is the same analytic specimen (:mod:`cartpipe.apps.synth`) triangulated anew with
 fresh vertex noise, then misplaced by a small random rigid motion, as a specimen is when
 it is put back into a scanner. Alignment targets fixed to the specimen (around it, at
 several heights, like the paper's target rods) are "digitised" in every scan with
@@ -29,7 +29,7 @@ import numpy as np
 import cartpipe
 from cartpipe.errors import UserError
 from cartpipe.meshio import atomic_write, read_mesh, write_mesh
-from cartpipe.synth import SpecimenParams, generate_specimen
+from cartpipe.apps.synth import SpecimenParams, generate_specimen
 from cartpipe.values import Mesh
 from cartpipe.stats.precision_stats import coverage_factor
 
@@ -217,7 +217,7 @@ def make_rescans(options: RescanOptions, out_dir) -> dict:
         type1.append(str(path.relative_to(out)))
     accuracy_dof = options.scans * (options.targets - 1)
     manifest = {
-        "schema": "cartpipe.precision.rescans/1",
+        "schema": "cartpipe.apps.precision.rescans/1",
         "cartpipe_version": cartpipe.__version__,
         "options": dataclasses.asdict(options),
         "scans": scans,

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cartpipe.errors import UserError
-from cartpipe.synth.geometry import (
+from cartpipe.apps.synth.geometry import (
     DomeThickness,
     EllipseDomain,
     EllipsoidSurface,
@@ -36,7 +36,7 @@ from cartpipe.synth.geometry import (
     rotation_about_y,
     signed_distance,
 )
-from cartpipe.synth.meshing import ScanSurface
+from cartpipe.apps.synth.meshing import ScanSurface
 
 KINDS = ("layer", "contact", "sphere-shell")
 
@@ -136,7 +136,7 @@ class LayerGeometry:
     thickness_center_mm, thickness_rim_mm : float
         Thickness at the region's centre and along its whole rim.
     thickness_asymmetry : (float, float, float)
-        ``(a1, a2, a3)`` of :class:`~cartpipe.synth.geometry.DomeThickness`.
+        ``(a1, a2, a3)`` of :class:`~cartpipe.apps.synth.geometry.DomeThickness`.
     """
 
     semi_axes_mm: tuple = (24.0, 20.0, 17.0)
@@ -774,7 +774,7 @@ class SpecimenTruth:
         Examples
         --------
         >>> import tempfile, trimesh
-        >>> from cartpipe.synth import generate_specimen
+        >>> from cartpipe.apps.synth import generate_specimen
         >>> truth = load_truth(generate_specimen(SpecimenParams.create("layer", faces=2000, seed=1),
         ...                                      tempfile.mkdtemp()))
         >>> bone = trimesh.load(truth.path("bone"), process=False)
@@ -807,7 +807,7 @@ class SpecimenTruth:
         A scan with 0.02 mm noise along the normals is 0.02 mm (RMS) off its true surface:
 
         >>> import tempfile, trimesh
-        >>> from cartpipe.synth import generate_specimen
+        >>> from cartpipe.apps.synth import generate_specimen
         >>> params = SpecimenParams.create("layer", faces=2000, seed=1, noise_mm=0.02)
         >>> truth = load_truth(generate_specimen(params, tempfile.mkdtemp()))
         >>> cartilage = trimesh.load(truth.path("cartilage"), process=False)
@@ -853,7 +853,7 @@ def load_truth(directory) -> SpecimenTruth:
     Examples
     --------
     >>> import tempfile
-    >>> from cartpipe.synth import generate_specimen
+    >>> from cartpipe.apps.synth import generate_specimen
     >>> truth = load_truth(generate_specimen(SpecimenParams.create("layer", faces=2000), tempfile.mkdtemp()))
     >>> round(truth["cartilage_volume"], 2)
     1495.37

@@ -1,0 +1,58 @@
+"""Binding input files to a pipeline's declared inputs (``cartpipe run``, ``cartpipe batch``, ``cartpipe.run``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cartpipe.errors import UserError
+
+
+def bind_inputs(pipeline, arguments):
+    """Map command-line input arguments to the pipeline's declared inputs.
+
+    Parameters
+    ----------
+    pipeline : Pipeline
+    arguments : list of str
+        Either paths in declared order, ``name=path`` items, or one specimen folder
+        whose files are matched by each input's ``glob`` (default ``*name*``).
+
+    Returns
+    -------
+    dict
+        Input name -> Path.
+    """
+    names = [decl.name for decl in pipeline.inputs]
+    if len(arguments) == 1 and Path(arguments[0]).is_dir():
+        return bind_folder(pipeline, Path(arguments[0]))
+    bindings, positional = {}, []
+    for argument in arguments:
+        name, sep, path = argument.partition("=")
+        if sep and name in names:
+            if name in bindings:
+                raise UserError(f"input {name} is given twice")
+            bindings[name] = Path(path)
+        elif sep and not Path(argument).exists():
+            raise UserError(f"{argument}: the pipeline has no input {name!r} (inputs: {', '.join(names) or 'none'})")
+        else:
+            positional.append(Path(argument))
+    free = [n for n in names if n not in bindings]
+    if len(positional) > len(free):
+        raise UserError(f"{len(positional)} input files given, the pipeline takes {len(names)} "
+                        f"({', '.join(names) or 'none'})")
+    bindings.update(zip(free, positional))
+    return bindings
+
+
+def bind_folder(pipeline, folder):
+    """Bind each input to the one file in ``folder`` matching its glob (none or several is an error)."""
+    bindings = {}
+    for decl in pipeline.inputs:
+        pattern = decl.glob or f"*{decl.name}*"
+        matches = sorted(p for p in folder.glob(pattern) if p.is_file() and not p.name.startswith("."))
+        if len(matches) != 1:
+            found = ", ".join(p.name for p in matches) or "no file"
+            raise UserError(f"{folder}: input {decl.name} (glob {pattern!r}) matches {found}",
+                            hint="exactly one file must match; rename files or pass NAME=PATH")
+        bindings[decl.name] = matches[0]
+    return bindings
