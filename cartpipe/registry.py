@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import importlib.machinery
 import importlib.metadata
 import importlib.util
 import inspect
 import math
 import pkgutil
+import re
 import sys
 import textwrap
 from dataclasses import dataclass, field
@@ -328,6 +330,10 @@ class Registry:
                                 hint="`cartpipe kernels` lists them") from None
 
     # Loading -----------------------------------------------------------------
+    # Built-in kernels, entry-point packages and --kernels folders all load the same way:
+    # a package whose public modules (not ``_*``, not ``test_*``) are imported, each
+    # registering its kernels; ``_*`` modules are the package's helpers, imported by its
+    # kernels (``from ._helpers import x``).
     def load_builtin(self):
         """Import every kernel module of the built-in ``cartpipe.kernels`` package."""
         import cartpipe.kernels as package
@@ -336,11 +342,23 @@ class Registry:
         self.loaded_sources.append("builtin")
 
     @staticmethod
-    def _load_package(package):
-        """Import every public module of a kernel package (they register themselves)."""
+    def _load_package(package, plugin=None):
+        """Import every public module of a kernel package; ``plugin`` names a third-party source for errors."""
         for info in pkgutil.iter_modules(package.__path__):
-            if not info.name.startswith("_"):
-                importlib.import_module(f"{package.__name__}.{info.name}")
+            if info.name.startswith(("_", "test_")):
+                continue
+            name = f"{package.__name__}.{info.name}"
+            if plugin is None:
+                importlib.import_module(name)  # a built-in kernel that fails to import is a bug
+                continue
+            try:
+                importlib.import_module(name)
+            except UserError:
+                raise
+            except Exception as exc:  # a broken plugin file: say which, never a traceback
+                where = Path(info.module_finder.path) / (info.name if info.ispkg else f"{info.name}.py")
+                raise UserError(f"{where}: kernel file failed to import: {type(exc).__name__}: {exc}",
+                                hint=f"fix it, or leave {plugin} out") from exc
 
     def load_entry_points(self):
         """Import what installed distributions register under ``cartpipe.kernels``.
@@ -350,38 +368,82 @@ class Registry:
         this way too (``builtin = "cartpipe.kernels"`` in pyproject.toml).
         """
         for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-            if ep.value == "cartpipe.kernels" and "builtin" in self.loaded_sources:
+            if ep.value == "cartpipe.kernels":
+                if "builtin" not in self.loaded_sources:
+                    self.load_builtin()
                 continue
             try:
                 loaded = ep.load()
                 if hasattr(loaded, "__path__"):
-                    self._load_package(loaded)
+                    self._load_package(loaded, plugin=f"the plugin {ep.name!r}")
             except UserError:
                 raise
             except Exception as exc:  # a broken plugin must not hide the built-in kernels
                 raise UserError(f"kernel plugin {ep.name!r} ({ep.value}) failed to load: {exc}",
                                 hint="fix or uninstall that package") from exc
-            self.loaded_sources.append("builtin" if ep.value == "cartpipe.kernels" else f"entry point {ep.name}")
+            self.loaded_sources.append(f"entry point {ep.name}")
 
     def load_directory(self, directory):
-        """Import every ``*.py`` file in ``directory`` (not ``_*`` or ``test_*``) as kernel code."""
+        """Import the folder ``directory`` as a package and every public ``*.py`` in it as kernel code.
+
+        The package is ``cartpipe_plugins.<folder name>`` (``my_kernels/`` ->
+        ``cartpipe_plugins.my_kernels``; characters other than letters, digits and ``_``
+        become ``_``), so its kernels import its helper modules as ``from ._helpers import
+        x`` or ``from cartpipe_plugins.my_kernels._helpers import x``. A second folder of
+        the same name is refused: one package name for two folders would import the
+        wrong helper. Kernels of the same name from two files are refused by ``add``.
+        """
         directory = Path(directory)
         if not directory.is_dir():
             raise UserError(f"--kernels {directory}: not a directory")
-        for path in sorted(directory.glob("*.py")):
-            if path.name.startswith(("_", "test_")):
-                continue
-            module_name = f"cartpipe_local_kernels.{path.stem}"
-            spec = importlib.util.spec_from_file_location(module_name, path)
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[module_name] = module
-            try:
-                spec.loader.exec_module(module)
-            except UserError:
-                raise
-            except Exception as exc:
-                raise UserError(f"{path}: kernel file failed to import: {type(exc).__name__}: {exc}") from exc
+        directory = directory.resolve()
+        if str(directory) in self.loaded_sources:
+            return
+        package = _folder_package(directory)
+        self._load_package(package, plugin=f"--kernels {directory}")
         self.loaded_sources.append(str(directory))
+
+
+# The namespace of the ``--kernels`` folders' packages: a private one, so that a folder
+# named like a module (``kernels`` in a checkout, ``io``) shadows nothing.
+PLUGIN_NAMESPACE = "cartpipe_plugins"
+
+
+def _folder_package(directory: Path):
+    """The package module of a ``--kernels`` folder (created, or the one already imported from it)."""
+    if PLUGIN_NAMESPACE not in sys.modules:
+        namespace = importlib.util.module_from_spec(importlib.machinery.ModuleSpec(PLUGIN_NAMESPACE, None,
+                                                                                    is_package=True))
+        namespace.__path__ = []  # holds only the folders' packages, set below
+        sys.modules[PLUGIN_NAMESPACE] = namespace
+    folder_name = re.sub(r"\W", "_", directory.name)
+    folder_name = f"_{folder_name}" if folder_name[:1].isdigit() else folder_name
+    name = f"{PLUGIN_NAMESPACE}.{folder_name}"
+    existing = sys.modules.get(name)
+    if existing is not None:
+        if [str(directory)] == list(existing.__path__):
+            return existing
+        raise UserError(f"--kernels {directory}: a folder of the same name was loaded before "
+                        f"({existing.__path__[0]}); both would be the package {name}",
+                        hint="rename one of the two folders")
+    init = directory / "__init__.py"
+    if init.is_file():
+        spec = importlib.util.spec_from_file_location(name, init, submodule_search_locations=[str(directory)])
+    else:
+        spec = importlib.machinery.ModuleSpec(name, None, is_package=True)
+        spec.submodule_search_locations = [str(directory)]
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    setattr(sys.modules[PLUGIN_NAMESPACE], folder_name, module)
+    if spec.loader is not None:
+        try:
+            spec.loader.exec_module(module)
+        except UserError:
+            raise
+        except Exception as exc:
+            del sys.modules[name]
+            raise UserError(f"{init}: kernel package failed to import: {type(exc).__name__}: {exc}") from exc
+    return module
 
 
 REGISTRY = Registry()
@@ -458,6 +520,5 @@ def default_registry(kernel_dirs=()) -> Registry:
         if "builtin" not in REGISTRY.loaded_sources:  # not installed: a bare source checkout
             REGISTRY.load_builtin()
     for directory in kernel_dirs:
-        if str(Path(directory)) not in REGISTRY.loaded_sources:
-            REGISTRY.load_directory(directory)
+        REGISTRY.load_directory(directory)
     return REGISTRY
