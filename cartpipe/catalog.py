@@ -222,5 +222,5 @@ def run(args) -> int:
         # the part of the first sentence before its colon says what the pipeline measures
         summary = first_sentence(pipeline.description).split(": ", 1)[0].rstrip(".")
         print(f"{name:<{width}}  {inputs[name]:<{input_width}}  {summary}")
-    print(f"\n`cartpipe run NAME --help` describes one; `cartpipe pipelines copy NAME DIR` copies it to edit.")
+    print("\n`cartpipe run NAME --help` describes one; `cartpipe pipelines copy NAME DIR` copies it to edit.")
     return 0

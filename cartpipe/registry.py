@@ -40,6 +40,8 @@ from cartpipe.errors import PipelineError, UserError
 from cartpipe.values import Mesh, Scalar
 
 ENTRY_POINT_GROUP = "cartpipe.kernels"
+# Loaded by name, like any plugin package: the engine does not import the kernels.
+BUILTIN_KERNELS = "cartpipe.kernels"
 
 
 class _Required:
@@ -336,9 +338,7 @@ class Registry:
     # kernels (``from ._helpers import x``).
     def load_builtin(self):
         """Import every kernel module of the built-in ``cartpipe.kernels`` package."""
-        import cartpipe.kernels as package
-
-        self._load_package(package)
+        self._load_package(importlib.import_module(BUILTIN_KERNELS))
         self.loaded_sources.append("builtin")
 
     @staticmethod
@@ -368,7 +368,7 @@ class Registry:
         this way too (``builtin = "cartpipe.kernels"`` in pyproject.toml).
         """
         for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-            if ep.value == "cartpipe.kernels":
+            if ep.value == BUILTIN_KERNELS:
                 if "builtin" not in self.loaded_sources:
                     self.load_builtin()
                 continue
