@@ -116,8 +116,13 @@ def imports_of(module) -> list:
             for target, line, top in found]
 
 
+# The names apps had before they moved to cartpipe.apps (the README named them): each
+# re-exports its app with a DeprecationWarning, and so belongs to the apps.
+MOVED_APPS = {"cartpipe.synth": "cartpipe.apps.synth", "cartpipe.precision_synth": "cartpipe.apps.precision_synth"}
+
+
 def layer(module) -> str:
-    if module == "cartpipe.__main__" or module == "cartpipe.apps" or module.startswith("cartpipe.apps."):
+    if module in ("cartpipe.__main__", "cartpipe.apps", *MOVED_APPS) or module.startswith("cartpipe.apps."):
         return "apps"  # __main__ is `python -m cartpipe`, the command line
     if module == "cartpipe.kernels" or module.startswith("cartpipe.kernels."):
         return "kernels"
@@ -230,3 +235,16 @@ def test_version_and_the_engine_import_nothing_heavy():
     engine = [m for m in MODULES if layer(m) == "engine" and m != "cartpipe.__main__"]
     loaded = imported_after("\n".join(f"import {m}" for m in engine))
     assert not loaded & set(HEAVY), f"the engine imports {sorted(loaded & set(HEAVY))} at import time"
+
+
+@pytest.mark.parametrize(("old", "new"), sorted(MOVED_APPS.items()))
+def test_a_moved_app_keeps_its_old_name_with_a_warning(old, new):
+    import importlib
+
+    sys.modules.pop(old, None)
+    with pytest.warns(DeprecationWarning, match=f"{old} moved to {new}"):
+        alias = importlib.import_module(old)
+    app = importlib.import_module(new)
+    public = [name for name in dir(app) if not name.startswith("_") and callable(getattr(app, name))
+              and getattr(getattr(app, name), "__module__", "").startswith(new)]
+    assert public and all(getattr(alias, name) is getattr(app, name) for name in public)
