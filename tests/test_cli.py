@@ -157,3 +157,31 @@ def test_internal_errors_exit_1_without_traceback(cli, tmp_path, closed_stl):
 def test_peak_memory_is_the_largest_step_peak(cli, closed_stl):
     document = cli("run", SOLID, closed_stl, "--json", check_json=True)
     assert document["peak_memory_mb"] >= max(step["peak_memory_mb"] for step in document["steps"])
+
+
+MODULE_COMMANDS = ["pipelines", "batch", "synth", "inspect", "precision"]
+
+
+def test_help_lists_every_command_and_version_prints(cli):
+    from cartpipe import __version__
+
+    listing = cli("--help")
+    assert listing.returncode == 0
+    for command in ["run", "validate", "kernels", *MODULE_COMMANDS]:
+        assert f"    {command}" in listing.stdout
+    version = cli("--version")
+    assert version.returncode == 0 and version.stdout.strip() == f"cartpipe {__version__}"
+
+
+# An argument each command's own parser has (the placeholder of an unchosen command has none).
+OWN_ARGUMENT = {"pipelines": "ACTION", "batch": "--resume", "synth": "--faces", "inspect": "--json",
+                "precision": "STUDY"}
+
+
+@pytest.mark.parametrize("command", MODULE_COMMANDS)
+def test_each_command_module_is_configured_when_chosen(cli, command):
+    """Only the chosen command's module is imported; its own arguments must still be there."""
+    for argv in ([command, "--help"], ["--debug", command, "--help"]):
+        completed = cli(*argv)
+        assert completed.returncode == 0, completed.stderr
+        assert completed.stdout.startswith(f"usage: cartpipe {command} ") and OWN_ARGUMENT[command] in completed.stdout
