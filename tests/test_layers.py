@@ -248,3 +248,16 @@ def test_a_moved_app_keeps_its_old_name_with_a_warning(old, new):
     public = [name for name in dir(app) if not name.startswith("_") and callable(getattr(app, name))
               and getattr(getattr(app, name), "__module__", "").startswith(new)]
     assert public and all(getattr(alias, name) is getattr(app, name) for name in public)
+
+
+def test_listing_the_kernels_imports_only_what_pending_modules_still_import():
+    """`cartpipe kernels` imports every kernel module: the heavy libraries it loads are those of PENDING_LAZY only.
+
+    Once PENDING_LAZY is empty, listing the kernels imports no heavy library at all.
+    """
+    found = heavy_at_top()
+    pending = sorted({lib for module in PENDING_LAZY for lib in found.get(module, [])})
+    # and what those libraries import themselves (trimesh imports PIL)
+    allowed = imported_after("\n".join(f"import {lib}" for lib in pending)) & set(HEAVY) if pending else set()
+    loaded = imported_after("from cartpipe.registry import default_registry\ndefault_registry()")
+    assert loaded & set(HEAVY) <= allowed, f"imported for the listing: {sorted(loaded & set(HEAVY) - allowed)}"
