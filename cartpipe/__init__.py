@@ -1,9 +1,10 @@
 """cartpipe: a stack machine for meshes that measures articular cartilage.
 
-The engine lives here (values, registry, pipeline loading, executor, I/O, CLI), the
-numerical library in ``cartpipe.geometry``, the kernels in ``cartpipe.kernels`` (the
-repository's top-level ``kernels/`` folder) and the built-in pipelines in
-``cartpipe.pipelines`` (``pipelines/``).
+The engine lives here (values, registry, pipeline loading, executor, I/O, batch, the
+Python API), the numerical library in ``cartpipe.geometry`` and ``cartpipe.stats``, the
+kernels in ``cartpipe.kernels`` (the repository's top-level ``kernels/`` folder), the
+applications (command line, synth, precision, inspect) in ``cartpipe.apps`` and the
+built-in pipelines in ``cartpipe.pipelines`` (``pipelines/``).
 """
 
 from importlib.metadata import PackageNotFoundError, version as _dist_version
@@ -46,7 +47,7 @@ except PackageNotFoundError:  # running from a source checkout that is not insta
 from cartpipe.errors import CartpipeError, KernelError, UserError
 
 # Everything else is imported on first use (module __getattr__), so that `import cartpipe`
-# stays cheap: the kernel-writing names pull in trimesh, the Python API the engine.
+# stays cheap: the kernel-writing names pull in numpy, the Python API the engine.
 _LAZY = {
     "Input": "cartpipe.registry",
     "Output": "cartpipe.registry",
