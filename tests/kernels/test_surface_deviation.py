@@ -25,7 +25,7 @@ def test_surface_deviation_kernel_maps_one_pair(ctx):
 
 
 def test_surface_deviation_kernel_in_a_pipeline(tmp_path, capsys):
-    from cartpipe.cli import main
+    from cartpipe.apps.cli import main
 
     scan = grid_patch(n=20, size=10.0)
     scan.to_trimesh().export(tmp_path / "scan.ply")

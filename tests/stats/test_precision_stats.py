@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cartpipe.precision_synth import random_rigid_motion
+from cartpipe.apps.precision_synth import random_rigid_motion
 from cartpipe.stats.precision_stats import check_point_errors, coverage_factor, expanded_uncertainty, node_precision, pairwise_precision, pooled_sd, precision_dof, precision_index, thickness_precision, welch_satterthwaite
 
 
