@@ -10,8 +10,6 @@ same counts before and after its clean-up, so a paper can state what was changed
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.boundary import edge_connected_face_labels
@@ -46,6 +44,9 @@ def count_boundary_loops(faces: np.ndarray, n_vertices: int) -> int:
     >>> count_boundary_loops(np.array([[0, 1, 2], [0, 2, 3]]), 4)
     1
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     edges = directed_edges(faces)[boundary_edge_mask(faces)]
     if not len(edges):
         return 0

@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cartpipe.geometry.topology import boundary_vertex_mask
 from cartpipe.geometry.vertex_geometry import vertex_areas
@@ -115,6 +114,8 @@ def pair_parts(vertices_1, faces_1, part_1, vertices_2, faces_2, part_2, *, min_
 
 def _footprint_shares(vertices, faces, part, k, other_vertices, other_faces, other_part, other_k):
     """(k, other_k) share of each part's area whose nearest other vertex is interior to each other part."""
+    from scipy.spatial import cKDTree
+
     vertices, other_vertices = np.asarray(vertices, float), np.asarray(other_vertices, float)
     vertex_area = vertex_areas(vertices, faces)
     vertex_part = np.zeros(len(vertices), dtype=np.int64)

@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import trimesh
 
 from cartpipe.geometry.areas import triangle_normals
 from cartpipe.geometry.closest_point import TriangleMeshIndex, closest_on_boundary
@@ -137,6 +136,8 @@ def surface_deviation(vertices, faces, target_vertices, target_faces, *, method=
     >>> surface_deviation(inner, f, v - [0, 0, 0.1], f, method="closest").distance.round(9).tolist()
     [-0.1, -0.1, -0.1]
     """
+    import trimesh
+
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     target_vertices = np.asarray(target_vertices, dtype=np.float64)
