@@ -1,343 +1,21 @@
-"""``stitch``: close the gap between a cartilage and a bone surface (Grabner et al. 2007, 3.6)."""
+"""``stitch``: close the gap between a cartilage and a bone surface (Grabner et al. 2007, 3.6).
+
+Method: docs/methods/stitching.md (cartpipe.geometry.stitching).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import manifold3d
 import numpy as np
-from scipy.spatial import cKDTree
 
-from cartpipe import Input, KernelError, Mesh, Output, kernel
-from cartpipe.geometry.boundary import edge_connected_face_labels, loop_lengths, unpinched_faces
-from cartpipe.geometry.areas import triangle_areas
-from cartpipe.geometry.enclosed_volume import enclosed_volume
-from cartpipe.geometry.areas import loop_vector_area
-from cartpipe.geometry.topology import edge_report
+from cartpipe import Input, KernelError, Mesh, Output, Param, kernel
+from cartpipe.geometry.boundary import loop_lengths, unpinched_faces
+from cartpipe.geometry.stitching import border_piece, manifold_status, stitch_surfaces
+from cartpipe.geometry.topology import EdgeReport, prove_closed_manifold
 
-# Below this |cos| between the two surfaces' vector areas, their relative orientation is
-# not decidable from the borders (e.g. two patches meeting at a right angle).
-MIN_ORIENTATION_COSINE = 0.5
 # Separate pieces dropped before stitching are warned about when they hold more than this
 # share of the surface's area (below, specks that trimming cut off; the step report has them).
 DROPPED_PIECES_WARNING_FRACTION = 1e-3
-# Face field of pair_parts: which pair of parts a face belongs to.
-PAIR_FIELD = "pair"
-
-
-def recursive_stitch(points_p: np.ndarray, points_r: np.ndarray) -> np.ndarray:
-    """Triangulate the strip between two closed polygons by recursive subdivision (Algorithm 1).
-
-    Both polygons are cut open at their closest vertex pair, then the larger segment
-    (in vertices) is split at its middle vertex and the smaller one at its vertex
-    closest to that middle, recursively, until the larger segment is a single edge:
-    one triangle if the smaller is a single vertex, two (over the shorter diagonal) if
-    it is an edge. Unlike greedy stitching (always taking the shorter next rung), a
-    vertex that is close to many vertices of the other polygon cannot capture them all
-    (Fig. 7). The cut pair is never chosen as a split again, so the strip cannot wrap
-    over the cut (one vertex taking the whole other polygon). The recursion runs level
-    by level over all segments at once, so it is vectorized and has no depth limit; the
-    larger segment at least halves each level, so there are at most ``~2.5 log2(n + m)``
-    levels.
-
-    Parameters
-    ----------
-    points_p : (n, 3) float ndarray
-        First polygon, n >= 3.
-    points_r : (m, 3) float ndarray
-        Second polygon, m >= 3, running around in the same sense as the first.
-
-    Returns
-    -------
-    (n + m, 3) int ndarray
-        Triangles indexing the stacked polygons (``0..n-1``: P, ``n..n+m-1``: R). Every
-        edge of P is used once, walked backwards (``P[i+1] -> P[i]``), every edge of R
-        once, walked forwards, so the strip continues, with consistent winding, a surface
-        whose border runs along P forwards and along R backwards.
-
-    Examples
-    --------
-    >>> square = np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
-    >>> recursive_stitch(square + [0, 0, 1], square).tolist()
-    [[1, 0, 4], [3, 2, 6], [2, 1, 5], [0, 3, 7], [4, 5, 1], [6, 7, 3], [5, 6, 2], [7, 4, 0]]
-    """
-    points_p = np.asarray(points_p, dtype=np.float64)
-    points_r = np.asarray(points_r, dtype=np.float64)
-    n, m = len(points_p), len(points_r)
-    if min(n, m) < 3:
-        raise ValueError(f"each polygon needs at least 3 vertices, got {n} and {m}")
-    gap, nearest = cKDTree(points_r).query(points_p)
-    start_p = int(np.argmin(gap))
-    start_r = int(nearest[start_p])
-    # Unrolled polygons: position k is vertex (start + k) % size, positions 0 and size coincide.
-    label_p = (start_p + np.arange(n + 1)) % n
-    label_r = (start_r + np.arange(m + 1)) % m
-    unrolled_p, unrolled_r = points_p[label_p], points_r[label_r]
-
-    lo_p, hi_p = np.array([0]), np.array([n])
-    lo_r, hi_r = np.array([0]), np.array([m])
-    triangles = []
-    while len(lo_p):
-        size_p, size_r = hi_p - lo_p, hi_r - lo_r
-        split_p = (size_p > size_r) & (size_p >= 2)
-        split_r = (size_p <= size_r) & (size_r >= 2)
-        leaf = ~(split_p | split_r)
-        triangles.append(_leaf_triangles(lo_p[leaf], hi_p[leaf], lo_r[leaf], hi_r[leaf],
-                                         unrolled_p, unrolled_r, n))
-        mid_p = (lo_p + hi_p) // 2
-        mid_r = (lo_r + hi_r) // 2
-        # Never split again at the cut (positions 0 and n are both P's start vertex): a
-        # rung from there would let one vertex take the whole other polygon and the strip
-        # would run over the cut a second time.
-        mid_r[split_p] = _closest_in_range(unrolled_p[mid_p[split_p]], unrolled_r,
-                                           np.maximum(lo_r[split_p], 1), np.minimum(hi_r[split_p], m - 1))
-        mid_p[split_r] = _closest_in_range(unrolled_r[mid_r[split_r]], unrolled_p,
-                                           np.maximum(lo_p[split_r], 1), np.minimum(hi_p[split_r], n - 1))
-        split = ~leaf
-        lo_p, hi_p = np.r_[lo_p[split], mid_p[split]], np.r_[mid_p[split], hi_p[split]]
-        lo_r, hi_r = np.r_[lo_r[split], mid_r[split]], np.r_[mid_r[split], hi_r[split]]
-    strip = np.concatenate(triangles)
-    # Back from unrolled positions (R's n + 1 after P's) to polygon indices (R stacked after P).
-    stacked = np.r_[label_p, n + label_r]
-    return stacked[strip]
-
-
-def _closest_in_range(targets, points, lo, hi):
-    """For each target, the index in ``lo[i]..hi[i]`` (inclusive) of the closest of ``points``.
-
-    Ties go to the lowest index. One segmented reduction over all ranges at once.
-    """
-    if len(lo) == 0:
-        return lo
-    lengths = hi - lo + 1
-    owner = np.repeat(np.arange(len(lo)), lengths)
-    first = np.cumsum(lengths) - lengths
-    index = lo[owner] + np.arange(lengths.sum()) - first[owner]
-    d2 = np.sum((points[index] - targets[owner]) ** 2, axis=1)
-    best = np.minimum.reduceat(d2, first)
-    hits = np.flatnonzero(d2 == best[owner])
-    first_hit = hits[np.r_[True, owner[hits][1:] != owner[hits][:-1]]]
-    return index[first_hit]
-
-
-def _leaf_triangles(lo_p, hi_p, lo_r, hi_r, unrolled_p, unrolled_r, n):
-    """Triangles of the segments whose larger side is one edge, in unrolled positions (R after P)."""
-    r_lo, r_hi = n + 1 + lo_r, n + 1 + hi_r
-    edge_p = hi_p > lo_p
-    edge_r = hi_r > lo_r
-    both = edge_p & edge_r
-    only_p = edge_p & ~edge_r
-    only_r = edge_r & ~edge_p
-    # Quad P[lo] P[hi] R[hi] R[lo]: cut along the shorter diagonal.
-    diagonal_lo_hi = (np.sum((unrolled_p[lo_p] - unrolled_r[hi_r]) ** 2, axis=1)
-                      < np.sum((unrolled_p[hi_p] - unrolled_r[lo_r]) ** 2, axis=1))
-    a = both & diagonal_lo_hi
-    b = both & ~diagonal_lo_hi
-    return np.concatenate([
-        np.c_[hi_p[only_p], lo_p[only_p], r_lo[only_p]],
-        np.c_[r_lo[only_r], r_hi[only_r], lo_p[only_r]],
-        np.c_[hi_p[a], lo_p[a], r_hi[a]], np.c_[r_lo[a], r_hi[a], lo_p[a]],
-        np.c_[hi_p[b], lo_p[b], r_lo[b]], np.c_[r_lo[b], r_hi[b], hi_p[b]],
-    ]).astype(np.int64)
-
-
-
-
-
-
-@dataclass(frozen=True)
-class StitchedSurface:
-    """A closed surface made of two open surfaces and the strip between their borders.
-
-    Attributes
-    ----------
-    vertices : (n1 + n2, 3) float ndarray
-        Vertices of surface 1, then of surface 2.
-    faces : (m1 + m2 + k1 + k2, 3) int ndarray
-        Faces of surface 1, of surface 2, then the strip; outward normals.
-    part : (len(faces),) int ndarray
-        0 for faces of surface 1, 1 for surface 2, 2 for the strip.
-    second_flipped : bool
-        Whether surface 2 was flipped (the two surfaces were oriented the same way).
-    inverted : bool
-        Whether all faces were reversed at the end to make the normals point outwards.
-    volume : float
-        Enclosed volume (positive).
-    """
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    part: np.ndarray
-    second_flipped: bool
-    inverted: bool
-    volume: float
-
-
-def stitch_surfaces(vertices_1, faces_1, loop_1, vertices_2, faces_2, loop_2) -> StitchedSurface:
-    """Close two facing open surfaces into one surface, with a strip between their borders.
-
-    The orientation is detected, not assumed: when the two surfaces' vector areas
-    (:func:`loop_vector_area` of their borders) point the same way (cartilage normals
-    away from the bone, bone normals towards the cartilage), surface 2 is flipped; when
-    they point opposite ways it is kept.
-    The strip (:func:`recursive_stitch`) is wound to match, and if the closed surface
-    then has a negative volume every face is reversed.
-
-    Parameters
-    ----------
-    vertices_1, vertices_2 : (n_i, 3) float ndarray
-    faces_1, faces_2 : (m_i, 3) int ndarray
-    loop_1, loop_2 : (k_i,) int ndarray
-        The border of each surface, ordered along its face winding (:func:`boundary_loops`).
-
-    Returns
-    -------
-    StitchedSurface
-
-    Raises
-    ------
-    ValueError
-        When the relative orientation of the two surfaces cannot be decided (their
-        vector areas are nearly perpendicular or zero).
-
-    Examples
-    --------
-    Two unit squares one above the other close into a unit cube:
-
-    >>> square = np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
-    >>> faces = np.array([[0, 1, 2], [0, 2, 3]])
-    >>> loop = np.array([0, 1, 2, 3])
-    >>> cube = stitch_surfaces(square + [0, 0, 1], faces, loop, square, faces, loop)
-    >>> round(cube.volume, 12), cube.second_flipped, len(cube.faces)
-    (1.0, True, 12)
-    """
-    vertices_1 = np.asarray(vertices_1, dtype=np.float64)
-    vertices_2 = np.asarray(vertices_2, dtype=np.float64)
-    faces_1 = np.asarray(faces_1, dtype=np.int64)
-    faces_2 = np.asarray(faces_2, dtype=np.int64)
-    # Relative to the loop's first vertex, so that a far-away origin costs no digits.
-    area_1 = loop_vector_area(vertices_1[loop_1] - vertices_1[loop_1[0]])
-    area_2 = loop_vector_area(vertices_2[loop_2] - vertices_2[loop_2[0]])
-    norms = np.linalg.norm(area_1) * np.linalg.norm(area_2)
-    cosine = float(area_1 @ area_2 / norms) if norms > 0 else 0.0
-    if abs(cosine) < MIN_ORIENTATION_COSINE:
-        raise ValueError(
-            f"cannot tell how the two surfaces face each other: their mean normals are "
-            f"{np.degrees(np.arccos(np.clip(cosine, -1, 1))):.0f} degrees apart")
-    second_flipped = cosine > 0
-    # The strip walks surface 1's border backwards; it must walk surface 2's border (as
-    # wound in the closed surface) backwards too, which is the original loop if flipped.
-    loop_r = np.asarray(loop_2) if second_flipped else np.asarray(loop_2)[::-1]
-    n_1 = len(vertices_1)
-    strip = np.r_[loop_1, n_1 + loop_r][recursive_stitch(vertices_1[loop_1], vertices_2[loop_r])]
-    faces = np.concatenate([faces_1, (faces_2[:, ::-1] if second_flipped else faces_2) + n_1, strip])
-    vertices = np.concatenate([vertices_1, vertices_2])
-    volume = enclosed_volume(vertices, faces)
-    inverted = volume < 0
-    if inverted:
-        faces = faces[:, ::-1]
-    part = np.repeat([0, 1, 2], [len(faces_1), len(faces_2), len(strip)])
-    return StitchedSurface(vertices, np.ascontiguousarray(faces), part, bool(second_flipped),
-                           bool(inverted), abs(volume))
-
-
-def manifold_status(vertices: np.ndarray, faces: np.ndarray):
-    """Whether manifold3d accepts a mesh as a closed oriented 2-manifold, and its genus.
-
-    The mesh is handed over in float64 (``Mesh64``) with its own vertex indices, so
-    nothing is merged or rounded: the check is on exactly this topology.
-
-    Returns
-    -------
-    problem : str or None
-        manifold3d's error status when it refuses the mesh, else None.
-    genus : int
-
-    Examples
-    --------
-    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
-    >>> manifold_status(v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
-    (None, 0)
-    >>> manifold_status(v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2]]))
-    ('manifold3d status NotManifold', 0)
-    """
-    mesh = manifold3d.Mesh64(vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
-                             tri_verts=np.ascontiguousarray(faces, dtype=np.uint32))
-    # manifold3d 3.x returns a Manifold with an error status; 4.x raises ManifoldError instead.
-    refused = getattr(manifold3d, "ManifoldError", None) or ()
-    try:
-        solid = manifold3d.Manifold(mesh)
-    except refused as exc:
-        return f"manifold3d status {_status_name(exc)}", 0
-    status = solid.status()
-    if status != manifold3d.Error.NoError or solid.is_empty():
-        return f"manifold3d status {status.name}", 0
-    return None, int(solid.genus())
-
-
-def _status_name(error) -> str:
-    """The manifold3d 3.x status name for a 4.x ManifoldError ('Not manifold' -> 'NotManifold')."""
-    return "".join(word[:1].upper() + word[1:] for word in str(error).split()) or type(error).__name__
-
-
-def _borders(mesh: Mesh) -> list:
-    try:
-        return mesh.boundary_loops
-    except ValueError as exc:
-        raise KernelError(f"{mesh.label}: {exc}", hint="repair the mesh orientation first") from None
-
-
-def _single_border(ctx, mesh: Mesh):
-    """The mesh reduced to the piece bounded by its longest border, and that border.
-
-    Returns
-    -------
-    piece : Mesh
-    loop : (k,) int ndarray
-        Border of ``piece``, along its winding.
-    facts : dict
-        What was dropped, for the step report.
-    """
-    loops = _borders(mesh)
-    if not loops:
-        raise KernelError(f"{mesh.label} is closed: there is no border to stitch",
-                          hint="stitch joins two open surfaces (a cartilage scan and the bone under it)")
-    facts = {"pinch_faces_dropped": 0}
-    border_vertices = np.concatenate(loops)
-    if len(np.unique(border_vertices)) < len(border_vertices):
-        # A border touching itself at a vertex would make that vertex non-manifold once closed.
-        unpinched = unpinched_faces(mesh.faces)
-        facts["pinch_faces_dropped"] = int(np.count_nonzero(~unpinched))
-        mesh = mesh.submesh(unpinched, step="stitch: faces hanging on by one border vertex dropped")
-        loops = _borders(mesh)
-    if len(loops) > 1:
-        lengths = loop_lengths(mesh.vertices, loops)
-        longest = loops[int(np.argmax(lengths))]
-        faces = mesh.faces
-        # The face walking the border's first edge lies in the piece the border encloses.
-        walks = np.any((faces == longest[0]) & (np.roll(faces, -1, axis=1) == longest[1]), axis=1)
-        labels = edge_connected_face_labels(faces)
-        keep = labels == labels[np.flatnonzero(walks)[0]]
-        facts.update(borders=len(loops), longest_border_mm=float(lengths.max()))
-        if not keep.all():
-            dropped = int(np.count_nonzero(~keep))
-            dropped_area = float(triangle_areas(mesh.vertices, faces[~keep]).sum())
-            pieces = len(np.unique(labels[~keep]))
-            message = (f"{mesh.label} has {len(loops)} borders: stitching the longest ({lengths.max():.1f} mm) "
-                       f"and dropping {pieces} separate piece(s) of {dropped} faces ({dropped_area:.3g} mm^2)")
-            if dropped_area > DROPPED_PIECES_WARNING_FRACTION * float(triangle_areas(mesh.vertices, faces).sum()):
-                ctx.warn(message)
-            else:
-                ctx.log(message)
-            facts.update(pieces_dropped=pieces, faces_dropped=dropped, area_dropped_mm2=dropped_area)
-            mesh = mesh.submesh(keep, step="stitch: piece inside the longest border")
-            loops = _borders(mesh)
-    if len(loops) > 1:
-        raise KernelError(
-            f"{mesh.label} has {len(loops) - 1} hole(s) inside its border: the stitched surface "
-            "would not be closed",
-            hint="fill the holes first (fill_holes, before trim_correspondence)")
-    return mesh, loops[0], facts
+PAIR_FIELD = "pair"  # face field of pair_parts: which pair of parts a face belongs to
 
 
 @kernel(
@@ -351,82 +29,69 @@ def _single_border(ctx, mesh: Mesh):
         Output("cartilage_area", unit="mm^2", description="area of the cartilage surface as stitched"),
         Output("bone_area", unit="mm^2", description="area of the bone surface as stitched"),
     ],
+    params=[Param("verify", bool, False, description="also have manifold3d check the closed surface (slower)")],
 )
-def stitch(ctx, cartilage, bone):
-    """Join a cartilage and a bone surface into one closed surface (Grabner et al. 2007, 3.6).
+def stitch(ctx, cartilage, bone, *, verify=False):
+    """Join a cartilage and a bone surface into one closed surface, with a strip between their borders.
 
-    The closed surface is the cartilage surface, the bone surface flipped, and a strip
-    of triangles between their borders made by recursive subdivision (Algorithm 1): the
-    borders are cut at their closest vertex pair, the one with more vertices is split in
-    the middle and the other at its vertex closest to that point, recursively. This
-    stays correct where greedy stitching gets stuck on one vertex (Fig. 7). Run
-    ``trim_correspondence`` first, so that the two borders run side by side.
-
-    Each surface must be a disk: one border. Faces hanging on by a single border vertex
-    (where the border touches itself) are dropped. When a surface has several borders
-    the longest is used and separate pieces are dropped (counted in the step report, and
-    warned about when they hold more than 0.1 % of the surface's area: smaller ones are
-    specks that trimming cut off); holes inside the border are refused, since the result would not be closed (fill them first).
-    The orientation is checked rather than assumed: the bone is flipped only if both
-    surfaces face the same way, and all normals are reversed if the volume comes out
-    negative (both with a warning). The result must be a closed, consistently oriented
-    2-manifold with positive volume (checked by edge counts and by manifold3d) or the
+    Run ``trim_correspondence`` first, so that the two borders run side by side. Each
+    surface must be a disk (one border): faces hanging on by a single border vertex are
+    dropped; of a surface with several borders the piece inside the longest is kept and
+    separate pieces are dropped (counted in the step report, warned about above 0.1 % of
+    the area); holes inside the border are refused (fill them first). The bone is flipped
+    only if both surfaces face the same way, and all normals are reversed if the volume
+    comes out negative (both with a warning). The result is proven a closed, consistently
+    oriented surface with positive volume (``verify: true`` asks manifold3d too) or the
     step fails. Its face field ``part`` is 0 on cartilage, 1 on bone, 2 on the strip.
-
-    Also pushes the areas of the two surfaces as stitched: ``A1`` and ``A2`` of the
-    mean thickness ``2V / (A1 + A2)`` (``mean_thickness``).
-
-    Surfaces in several pairs of parts (``pair_parts``: e.g. two tibial plateaus over
-    their bone patches) are stitched pair by pair: the closed surface is one closed piece
-    per pair, with a face field ``pair``; the areas pushed are the totals and the report
-    lists every pair's facts.
+    Also pushes the areas of the two surfaces as stitched (``A1``, ``A2`` of ``mean_thickness``).
+    Surfaces in several pairs of parts (``pair_parts``) are stitched pair by pair: one closed
+    piece per pair, face field ``pair``, the areas pushed are the totals.
+    See docs/methods/stitching.md.
     """
-    if not _paired(cartilage, bone):
-        closed, cartilage, bone, facts = _stitch_pair(ctx, cartilage, bone)
-        ctx.note(**facts)
-        mesh = Mesh.from_arrays(closed.vertices, closed.faces, label="closed", face_fields={"part": closed.part},
-                                history=(f"stitch({cartilage.label}, {bone.label})",))
-        return mesh, _area(cartilage), _area(bone)
-    pairs = np.unique(np.r_[cartilage.face_fields[PAIR_FIELD], bone.face_fields[PAIR_FIELD]])
-    vertices, faces, part, pair_of_face, reports, areas, offset = [], [], [], [], [], [0.0, 0.0], 0
-    for pair in pairs:
-        empty = [f"{mesh.label} of pair {pair + 1}" for mesh in (cartilage, bone)
-                 if not np.any(mesh.face_fields[PAIR_FIELD] == pair)]
-        if empty:
-            raise KernelError(f"pair {pair + 1} of {len(pairs)}: nothing is left of {' and '.join(empty)} "
-                              f"after trimming, so this pair cannot be closed and measured",
-                              hint="see the trim_correspondence report for this pair; if the part does not "
-                                   "belong to the specimen, give the files without it")
-    for pair in pairs:
-        sides = [mesh.submesh(mesh.face_fields[PAIR_FIELD] == pair, step=f"stitch: pair {pair + 1}")
-                 .replace(label=f"{mesh.label} of pair {pair + 1}") for mesh in (cartilage, bone)]
-        closed, pair_cartilage, pair_bone, facts = _stitch_pair(ctx, *sides)
+    pairs = np.unique(np.r_[cartilage.face_fields[PAIR_FIELD], bone.face_fields[PAIR_FIELD]]) \
+        if all(PAIR_FIELD in m.face_fields for m in (cartilage, bone)) else np.zeros(1, dtype=np.int64)
+    if len(pairs) == 1:
+        pieces = [(None, cartilage, bone)]
+    else:
+        for pair in pairs:
+            empty = [f"{m.label} of pair {pair + 1}" for m in (cartilage, bone)
+                     if not np.any(m.face_fields[PAIR_FIELD] == pair)]
+            if empty:
+                raise KernelError(f"pair {pair + 1} of {len(pairs)}: nothing is left of {' and '.join(empty)} "
+                                  f"after trimming, so this pair cannot be closed and measured",
+                                  hint="see the trim_correspondence report for this pair; if the part does not "
+                                       "belong to the specimen, give the files without it")
+        pieces = [(pair, *(m.submesh(m.face_fields[PAIR_FIELD] == pair, step=f"stitch: pair {pair + 1}")
+                           .replace(label=f"{m.label} of pair {pair + 1}") for m in (cartilage, bone)))
+                  for pair in pairs]
+    vertices, faces, part, pair_of_face, reports, areas, volume, offset = [], [], [], [], [], [0.0, 0.0], 0.0, 0
+    for pair, side_1, side_2 in pieces:
+        closed, side_1, side_2, facts = _stitch_pair(ctx, side_1, side_2, verify)
         vertices.append(closed.vertices)
         faces.append(closed.faces + offset)
         offset += len(closed.vertices)
         part.append(closed.part)
-        pair_of_face.append(np.full(len(closed.faces), pair, dtype=np.int64))
-        reports.append({"pair": int(pair), **facts})
-        areas[0] += _area(pair_cartilage)
-        areas[1] += _area(pair_bone)
-    ctx.note(pairs=reports)
-    mesh = Mesh.from_arrays(np.vstack(vertices), np.vstack(faces), label="closed",
-                            face_fields={"part": np.concatenate(part), PAIR_FIELD: np.concatenate(pair_of_face)},
-                            history=(f"stitch({cartilage.label}, {bone.label}), {len(pairs)} pairs",))
+        pair_of_face.append(np.full(len(closed.faces), 0 if pair is None else pair, dtype=np.int64))
+        reports.append(facts if pair is None else {"pair": int(pair), **facts})
+        areas[0] += side_1.area
+        areas[1] += side_2.area
+        volume += closed.volume
+    fields = {"part": np.concatenate(part)}
+    if len(pieces) > 1:
+        fields[PAIR_FIELD] = np.concatenate(pair_of_face)
+        ctx.note(pairs=reports)
+    else:
+        ctx.note(**reports[0])
+    mesh = Mesh.from_arrays(np.vstack(vertices), np.vstack(faces), label="closed", face_fields=fields,
+                            history=(f"stitch({cartilage.label}, {bone.label})"
+                                     + (f", {len(pieces)} pairs" if len(pieces) > 1 else ""),))
+    # What the proof established, for `volume`: no second edge table of the closed surface.
+    mesh.fact("edge_report", lambda: EdgeReport(0, 0, 0, np.zeros(3 * mesh.n_faces, dtype=bool)))
+    mesh.fact("enclosed_volume", lambda: volume)
     return mesh, areas[0], areas[1]
 
 
-def _paired(cartilage, bone):
-    """Whether both surfaces carry ``pair_parts``' labels with more than one pair."""
-    return (all(PAIR_FIELD in m.face_fields for m in (cartilage, bone))
-            and len(np.unique(np.r_[cartilage.face_fields[PAIR_FIELD], bone.face_fields[PAIR_FIELD]])) > 1)
-
-
-def _area(mesh):
-    return float(triangle_areas(mesh.vertices, mesh.faces).sum())
-
-
-def _stitch_pair(ctx, cartilage, bone):
+def _stitch_pair(ctx, cartilage, bone, verify):
     """Stitch one cartilage surface and the bone under it; the closed surface, both as stitched, report facts."""
     (cartilage, cartilage_loop, cartilage_facts), (bone, bone_loop, bone_facts) = (
         _single_border(ctx, cartilage), _single_border(ctx, bone))
@@ -444,12 +109,12 @@ def _stitch_pair(ctx, cartilage, bone):
                  f"normals read; either the two files are swapped (then the areas of {cartilage.label} and "
                  f"{bone.label} are exchanged; volume and mean thickness are not affected) or both scans are "
                  "oriented opposite to the convention; reversed all faces")
-    # Both checks are needed: manifold3d pairs the four half-edges of an edge shared by
-    # four faces and accepts it (corpus case nonmanifold_edges), the edge counts do not.
-    report = edge_report(closed.faces)
-    problems = [report.problems()] if not report.is_closed_oriented_manifold else []
-    problem, genus = manifold_status(closed.vertices, closed.faces)
-    problems += [problem] if problem else []
+    proof = prove_closed_manifold(closed.vertices, closed.faces)
+    problems = list(proof.problems)
+    genus = proof.genus
+    if verify:
+        problem, genus = manifold_status(closed.vertices, closed.faces)
+        problems += [problem] if problem else []
     problems += ["zero volume"] if closed.volume <= 0 else []
     if problems:
         raise KernelError(f"stitching {cartilage.label} and {bone.label} did not give a closed, "
@@ -457,10 +122,51 @@ def _stitch_pair(ctx, cartilage, bone):
                           hint="check that both surfaces are clean disks (largest_component, fill_holes, "
                                "trim_correspondence)")
     if genus != 0:
-        ctx.warn(f"the stitched surface has genus {genus}, not 0 (a sphere-like closed surface)")
+        ctx.warn(f"the stitched surface has genus {genus}, not 0 (a sphere-like closed surface)"
+                 + (f"; {proof.pinched_vertices} vertices where closed pieces touch" if proof.pinched_vertices else ""))
     facts = dict(cartilage_border_vertices=len(cartilage_loop), bone_border_vertices=len(bone_loop),
                  strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus,
                  bone_flipped=closed.second_flipped,
                  **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
                  **{f"bone_{k}": v for k, v in bone_facts.items()})
     return closed, cartilage, bone, facts
+
+
+def _single_border(ctx, mesh: Mesh):
+    """The mesh reduced to the piece bounded by its longest border, that border, and what was dropped."""
+    loops = _borders(mesh)
+    if not loops:
+        raise KernelError(f"{mesh.label} is closed: there is no border to stitch",
+                          hint="stitch joins two open surfaces (a cartilage scan and the bone under it)")
+    facts = {"pinch_faces_dropped": 0}
+    border_vertices = np.concatenate(loops)
+    if len(np.unique(border_vertices)) < len(border_vertices):
+        # A border touching itself at a vertex would make that vertex non-manifold once closed.
+        unpinched = unpinched_faces(mesh.faces)
+        facts["pinch_faces_dropped"] = int(np.count_nonzero(~unpinched))
+        mesh = mesh.submesh(unpinched, step="stitch: faces hanging on by one border vertex dropped")
+        loops = _borders(mesh)
+    if len(loops) > 1:
+        lengths = loop_lengths(mesh.vertices, loops)
+        keep = border_piece(mesh.faces, loops, lengths, mesh.face_labels)
+        facts.update(borders=len(loops), longest_border_mm=float(lengths.max()))
+        if not keep.all():
+            dropped, dropped_area = int(np.count_nonzero(~keep)), float(mesh.face_areas[~keep].sum())
+            pieces = len(np.unique(mesh.face_labels[~keep]))
+            message = (f"{mesh.label} has {len(loops)} borders: stitching the longest ({lengths.max():.1f} mm) "
+                       f"and dropping {pieces} separate piece(s) of {dropped} faces ({dropped_area:.3g} mm^2)")
+            (ctx.warn if dropped_area > DROPPED_PIECES_WARNING_FRACTION * mesh.area else ctx.log)(message)
+            facts.update(pieces_dropped=pieces, faces_dropped=dropped, area_dropped_mm2=dropped_area)
+            mesh = mesh.submesh(keep, step="stitch: piece inside the longest border")
+            loops = _borders(mesh)
+    if len(loops) > 1:
+        raise KernelError(f"{mesh.label} has {len(loops) - 1} hole(s) inside its border: the stitched surface "
+                          "would not be closed", hint="fill the holes first (fill_holes, before trim_correspondence)")
+    return mesh, loops[0], facts
+
+
+def _borders(mesh: Mesh) -> list:
+    try:
+        return mesh.boundary_loops
+    except ValueError as exc:
+        raise KernelError(f"{mesh.label}: {exc}", hint="repair the mesh orientation first") from None

@@ -40,7 +40,7 @@ def volume(ctx, mesh):
             hint="stitch the cartilage and bone surfaces first (pipelines/volume.yaml), "
                  "or fill holes / repair the mesh",
         )
-    signed = enclosed_volume(mesh.vertices, mesh.faces)
+    signed = mesh.fact("enclosed_volume", lambda: enclosed_volume(mesh.vertices, mesh.faces))
     if signed < 0:
         ctx.warn(f"mesh {mesh.label!r} has inward-facing normals; reporting |volume|")
     if PAIR_FIELD in mesh.face_fields and PART_FIELD in mesh.face_fields:

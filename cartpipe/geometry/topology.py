@@ -154,3 +154,163 @@ def boundary_vertex_mask(faces: np.ndarray, n_vertices: int, edges: EdgeReport |
         mask[faces[on_boundary[k], k]] = True
         mask[faces[on_boundary[k], (k + 1) % 3]] = True
     return mask
+
+
+
+@dataclass(frozen=True)
+class ClosedManifoldProof:
+    """The outcome of :func:`prove_closed_manifold`.
+
+    Attributes
+    ----------
+    problems : tuple of str
+        Why the mesh is not a closed, oriented surface (empty when it is).
+    genus : int
+        ``1 - (V - E + F) / 2``, a vertex counted once per fan of faces around it (0 for a
+        sphere, 1 for a torus, -1 for two separate spheres); 0 when there are problems.
+    pinched_vertices : int
+        Vertices whose faces form more than one fan: closed pieces touching at a vertex.
+    opposite_pairs : int
+        Pairs of faces on the same three vertices with opposite windings (a flat sheet
+        that encloses nothing), left out of the genus.
+    """
+
+    problems: tuple
+    genus: int = 0
+    pinched_vertices: int = 0
+    opposite_pairs: int = 0
+
+    @property
+    def proven(self) -> bool:
+        return not self.problems
+
+
+def prove_closed_manifold(vertices: np.ndarray, faces: np.ndarray) -> ClosedManifoldProof:
+    """Prove that a triangle mesh is a closed, consistently oriented surface, or say why not.
+
+    The proof, in linear time and without a global sort:
+
+    1. every coordinate is finite and every index names a vertex;
+    2. every directed edge ``a -> b`` of a face occurs exactly once, and its reverse
+       ``b -> a`` exactly once, and no face uses a vertex twice: the mesh is closed,
+       edge-manifold and consistently wound (what :func:`edge_report` counts);
+    3. the faces around every vertex are split into fans (cycles of faces, each
+       sharing an edge with the next); a vertex with more than one fan is where closed
+       pieces touch (``pinched_vertices``), and it counts once per fan in the genus;
+    4. pairs of faces on the same three vertices with opposite windings pass step 2
+       but enclose nothing: they are left out (``opposite_pairs``), and a mesh made of
+       nothing else is refused.
+
+    Steps 2 and 3 use one sparse transpose: the directed edges are the entries of an
+    (n, n) matrix, and step 2 holds exactly when that matrix and its transpose have the
+    same entries. The transpose's entry at ``a -> b`` is the number of ``b -> a``, which
+    gives every corner its successor around its vertex; the fans are the cycles of that
+    permutation, found by pointer doubling.
+
+    This accepts and refuses what ``manifold3d.Manifold(Mesh64(...))`` together with
+    :func:`edge_report` did (manifold3d also splits pinched vertices and drops opposite
+    pairs), in a fraction of the time and memory.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+
+    Returns
+    -------
+    ClosedManifoldProof
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> prove_closed_manifold(v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])).genus
+    0
+    >>> prove_closed_manifold(v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2]])).problems
+    ('3 boundary edges (holes or an open border)',)
+
+    References
+    ----------
+    Botsch, M., Kobbelt, L., Pauly, M., Alliez, P., Levy, B. (2010). Polygon Mesh Processing,
+    Section 1.3 (two-manifolds, halfedge pairing, Euler formula).
+    """
+    from scipy.sparse import csr_matrix
+
+    vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    n, m = len(vertices), len(faces)
+    if m == 0:
+        return ClosedManifoldProof(("no faces",))
+    finite = np.isfinite(vertices).all(axis=1)
+    if not finite.all():
+        return ClosedManifoldProof((f"{int(np.count_nonzero(~finite))} vertices with non-finite coordinates",))
+    if faces.min() < 0 or faces.max() >= n:
+        return ClosedManifoldProof((f"face indices outside 0..{n - 1}",))
+    index = np.int32 if 3 * m < np.iinfo(np.int32).max else np.int64
+    # Corner 3 f + c: the corner c of face f, and the directed edge leaving it. Face-major
+    # numbering keeps the corners of neighbouring faces close in memory.
+    tail, head = faces.ravel(), faces[:, [1, 2, 0]].ravel()
+    # Entries hold corner number + 1; a repeated directed edge is summed into one entry.
+    forward = csr_matrix((np.arange(1, 3 * m + 1, dtype=index), (tail, head)), shape=(n, n))
+    backward = forward.T.tocsr()
+    backward.sort_indices()
+    matched = (forward.nnz == 3 * m and not np.any(tail == head)
+               and np.array_equal(forward.indptr, backward.indptr)
+               and np.array_equal(forward.indices, backward.indices))
+    if not matched:
+        report = edge_report(faces)
+        if not report.is_closed_oriented_manifold:
+            return ClosedManifoldProof((report.problems(),))
+        degenerate = int(np.count_nonzero((tail == head).reshape(m, 3).any(axis=1)))
+        return ClosedManifoldProof((f"{degenerate} faces that use a vertex twice",))
+    reverse = np.empty(3 * m, dtype=index)
+    reverse[forward.data - 1] = backward.data - 1
+    across = (reverse // 3).reshape(m, 3)  # the face across each edge of every face
+    opposite = (across[:, 0] == across[:, 1]) | (across[:, 1] == across[:, 2]) | (across[:, 0] == across[:, 2])
+    if opposite.any():
+        pairs = int(np.count_nonzero(opposite)) // 2
+        if opposite.all():
+            return ClosedManifoldProof((f"the surface is {pairs} pairs of opposite faces on the same three "
+                                        "vertices: it encloses nothing",))
+        rest = prove_closed_manifold(vertices, faces[~opposite])
+        return ClosedManifoldProof(rest.problems, rest.genus, rest.pinched_vertices, pairs + rest.opposite_pairs)
+    # Around the vertex at corner c of face f, the next corner is where the reverse of the
+    # edge entering corner c (the edge leaving corner c + 2) leaves the same vertex.
+    successor = reverse.reshape(m, 3)[:, [2, 0, 1]].ravel()
+    valence = np.diff(forward.indptr)
+    used = np.flatnonzero(valence)
+    # Row v of the matrix lists the corners at vertex v: its first entry starts the walk.
+    start = forward.data[forward.indptr[used]] - 1
+    single = _single_fans(successor, start, valence[used])
+    fans = len(used) if single else _count_cycles(successor, int(valence.max()))
+    euler = fans - 3 * m // 2 + m
+    return ClosedManifoldProof((), 1 - euler // 2, fans - len(used))
+
+
+def _single_fans(successor: np.ndarray, start: np.ndarray, count: np.ndarray) -> bool:
+    """Whether the cycle of ``successor`` through each ``start`` has exactly ``count`` elements.
+
+    ``count`` is the number of corners at the vertex of ``start``, so a shorter cycle means
+    that the vertex has more than one fan. All walks run at once, ``sum(count)`` steps in all.
+    """
+    corner, steps = start, 0
+    while len(corner):
+        corner = successor[corner]
+        steps += 1
+        if np.any((corner == start) & (steps < count)):
+            return False
+        going = count > steps + 1
+        corner, start, count = corner[going], start[going], count[going]
+    return True
+
+
+def _count_cycles(successor: np.ndarray, longest: int) -> int:
+    """Number of cycles of a permutation whose cycles have at most ``longest`` elements."""
+    cycle_min = np.arange(len(successor), dtype=successor.dtype)
+    step = successor
+    rounds = max(1, (longest - 1).bit_length())
+    # After k rounds every element holds the smallest element within 2^k steps: its whole cycle.
+    for round_ in range(rounds):
+        np.minimum(cycle_min, np.take(cycle_min, step), out=cycle_min)
+        if round_ + 1 < rounds:
+            step = np.take(step, step)
+    return int(np.count_nonzero(cycle_min == np.arange(len(successor), dtype=successor.dtype)))
