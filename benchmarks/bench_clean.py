@@ -45,7 +45,8 @@ from cartpipe.geometry.boundary import boundary_loops
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.kernels.contact import contact
 from cartpipe.geometry.vertex_geometry import mean_edge_length
-from cartpipe.kernels.denoise import bilateral_denoise, border_vertex_mask, neighbour_pairs  # noqa: E402
+from cartpipe.geometry.denoise import bilateral_denoise, neighbour_pairs  # noqa: E402
+from cartpipe.geometry.topology import boundary_vertex_mask as border_vertex_mask  # noqa: E402
 from cartpipe.kernels.fill_holes import fill_holes, triangle_min_angles  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "clean.txt"

@@ -31,7 +31,8 @@ from cartpipe.values import Mesh, Scalar
 from cartpipe.geometry.topology import edge_report
 from cartpipe.kernels.distance import distance
 from cartpipe.kernels.mean_thickness import mean_thickness
-from cartpipe.kernels.stitch import manifold_status, recursive_stitch, stitch
+from cartpipe.geometry.stitching import manifold_status, recursive_stitch
+from cartpipe.kernels.stitch import stitch
 from cartpipe.kernels.trim_correspondence import trim_correspondence_kernel
 from cartpipe.kernels.volume import volume
 

@@ -10,15 +10,10 @@ from cartpipe.registry import default_registry
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.areas import triangle_areas
-from cartpipe.kernels.denoise import (
-    bilateral_denoise,
-    border_vertex_mask,
-    denoise,
-    mean_edge_length,
-    shape_change,
-    vertex_areas,
-    vertex_normals,
-)
+from cartpipe.geometry.denoise import bilateral_denoise, shape_change
+from cartpipe.geometry.topology import boundary_vertex_mask as border_vertex_mask
+from cartpipe.geometry.vertex_geometry import mean_edge_length, vertex_areas, vertex_normals
+from cartpipe.kernels.denoise import denoise
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from tests.conftest import REPO, grid_patch, icosphere_mesh
 
