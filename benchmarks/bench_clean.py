@@ -47,7 +47,8 @@ from cartpipe.kernels.contact import contact
 from cartpipe.geometry.vertex_geometry import mean_edge_length
 from cartpipe.geometry.denoise import bilateral_denoise, neighbour_pairs  # noqa: E402
 from cartpipe.geometry.topology import boundary_vertex_mask as border_vertex_mask  # noqa: E402
-from cartpipe.kernels.fill_holes import fill_holes, triangle_min_angles  # noqa: E402
+from cartpipe.geometry.hole_filling import fill_holes  # noqa: E402
+from cartpipe.geometry.hole_filling.polygons import triangle_min_angles  # noqa: E402
 
 RESULTS = REPO / "benchmarks" / "results" / "clean.txt"
 HOLE_RADII_MM = (1.0, 3.0)

@@ -14,7 +14,7 @@ from cartpipe.geometry.topology import edge_report
 from cartpipe.kernels.contact import OpposingSurface, measure_contact
 from cartpipe.geometry.denoise import bilateral_denoise
 from cartpipe.geometry.closest_point import closest_points_on_mesh
-from cartpipe.kernels.fill_holes import fill_holes
+from cartpipe.geometry.hole_filling import fill_holes
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.components import largest_component_mask
 from cartpipe.geometry.enclosed_volume import enclosed_volume

@@ -11,15 +11,10 @@ from cartpipe.geometry.boundary import boundary_loops
 from cartpipe.geometry.topology import edge_report
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.closest_point import closest_points_on_mesh
-from cartpipe.kernels.fill_holes import (
-    PLANE_FIT,
-    corner_angles,
-    fill_holes,
-    fill_holes_kernel,
-    fit_height_field,
-    polygon_is_simple,
-    triangle_min_angles,
-)
+from cartpipe.geometry.hole_filling import PLANE_FIT, fill_holes
+from cartpipe.geometry.hole_filling.height_field import fit_height_field
+from cartpipe.geometry.hole_filling.polygons import corner_angles, polygon_is_simple, triangle_min_angles
+from cartpipe.kernels.fill_holes import fill_holes_kernel
 from tests.conftest import REPO, grid_patch, icosphere_mesh
 
 KERNEL_DEFAULTS = {p.name: p.default for p in fill_holes_kernel.kernel_spec.params}
