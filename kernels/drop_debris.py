@@ -1,12 +1,15 @@
-"""``drop_debris``: keep every substantial part of a scan, drop loose fragments by size."""
+"""``drop_debris``: keep every substantial part of a scan, drop loose fragments by size.
+
+Method: docs/methods/components.md (cartpipe.geometry.components).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from cartpipe import Input, Output, Param, kernel
-from cartpipe.kernels._support import refuse_unmerged_export
-from cartpipe.kernels._support import PIECE_FIELD
+from cartpipe.geometry.components import substantial_pieces
+from cartpipe.kernels._support import PIECE_FIELD, refuse_unmerged_export
 
 # A tibial plateau is about half the tibial cartilage; scanner debris and the synthetic
 # fragments (0.6-2 mm across) hold well under 2 % of a joint surface's area.
@@ -36,12 +39,11 @@ def drop_debris(ctx, mesh, *, min_part_fraction):
     bone part under it). The step report lists the parts kept (faces, area) and what was
     dropped. If most faces would be dropped, or the largest piece holds under a quarter
     of the area, and the pieces touch through duplicate vertices (an unmerged export),
-    the mesh is refused: run ``repair`` first.
+    the mesh is refused: run ``repair`` first. See docs/methods/components.md.
     """
     labels = mesh.face_labels
-    area = np.bincount(labels, weights=mesh.face_areas)
-    kept_parts = np.flatnonzero(area >= min_part_fraction * area.max())
-    keep = np.isin(labels, kept_parts)
+    kept_parts, rank, area = substantial_pieces(labels, mesh.face_areas, min_part_fraction)
+    keep = rank[labels] >= 0
     dropped_faces = int(mesh.n_faces - keep.sum())
     # A scan is its largest pieces plus specks; many pieces of similar size are an unmerged export.
     if dropped_faces > mesh.n_faces / 2 or area.max() < UNMERGED_SUSPICION_SHARE * area.sum():
@@ -56,8 +58,6 @@ def drop_debris(ctx, mesh, *, min_part_fraction):
         ctx.log(f"{mesh.label}: kept {len(kept_parts)} parts of " + ", ".join(
             f"{area[p]:.4g}" for p in kept_parts) + " mm^2")
     # Each kept face's piece, largest first: lets pair_parts skip labelling a one-piece surface.
-    rank = np.full(len(area), -1)
-    rank[kept_parts[np.argsort(-area[kept_parts], kind="stable")]] = np.arange(len(kept_parts))
     labelled = mesh.with_fields(face={PIECE_FIELD: rank[labels]})
     if dropped_faces:
         ctx.log(f"{mesh.label}: dropped {len(area) - len(kept_parts)} pieces of debris ({dropped_faces} faces)")

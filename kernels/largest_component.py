@@ -1,19 +1,13 @@
-"""``largest_component``: keep the mesh of interest (Grabner et al. 2007, Section 3.1)."""
+"""``largest_component``: keep the mesh of interest (Grabner et al. 2007, Section 3.1).
+
+Method: docs/methods/components.md (cartpipe.geometry.components).
+"""
 
 from __future__ import annotations
-
 
 from cartpipe import Input, Output, kernel
 from cartpipe.geometry.components import largest_component_mask
 from cartpipe.kernels._support import refuse_unmerged_export
-
-
-
-
-
-
-
-
 
 
 @kernel("largest_component", pops=[Input("mesh")], pushes=[Output("mesh", like="mesh")])
@@ -25,7 +19,7 @@ def largest_component(ctx, mesh):
     at a single vertex is dropped like any other fragment. The step report says how many
     components and faces were dropped. If most faces would be dropped and the
     components touch through duplicate vertices (an unmerged export), the mesh is
-    refused: run ``repair`` first.
+    refused: run ``repair`` first. See docs/methods/components.md.
     """
     mask, n_components = largest_component_mask(mesh.faces, mesh.n_vertices, mesh.face_labels)
     dropped_faces = int(mesh.n_faces - mask.sum())

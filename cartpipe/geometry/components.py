@@ -88,3 +88,36 @@ def components_joined_by_coincident_vertices(vertices: np.ndarray, faces: np.nda
     return int(np.count_nonzero(used & (smallest[position] != vertex_label)))
 
 
+
+def substantial_pieces(face_labels: np.ndarray, face_areas: np.ndarray, min_part_fraction: float):
+    """The pieces holding at least ``min_part_fraction`` of the largest piece's area.
+
+    Parameters
+    ----------
+    face_labels : (m,) int ndarray
+        Piece of every face, 0..k-1 (e.g. ``edge_connected_face_labels``).
+    face_areas : (m,) float ndarray
+    min_part_fraction : float
+        0 keeps every piece, 1 only the largest (and any of equal area).
+
+    Returns
+    -------
+    kept : (j,) int ndarray
+        Labels of the pieces kept, ascending.
+    rank : (k,) int ndarray
+        Of every piece, its place among the kept pieces by decreasing area (0: the
+        largest; ties keep label order), -1 for the others.
+    area : (k,) float ndarray
+        Area of every piece.
+
+    Examples
+    --------
+    >>> kept, rank, area = substantial_pieces(np.array([0, 0, 1, 2]), np.array([1.0, 1.0, 0.05, 1.5]), 0.05)
+    >>> kept.tolist(), rank.tolist()
+    ([0, 2], [0, -1, 1])
+    """
+    area = np.bincount(face_labels, weights=face_areas)
+    kept = np.flatnonzero(area >= min_part_fraction * area.max())
+    rank = np.full(len(area), -1)
+    rank[kept[np.argsort(-area[kept], kind="stable")]] = np.arange(len(kept))
+    return kept, rank, area
