@@ -64,27 +64,25 @@ def stitch(ctx, cartilage, bone, *, verify=False):
         pieces = [(pair, *(m.submesh(m.face_fields[PAIR_FIELD] == pair, step=f"stitch: pair {pair + 1}")
                            .replace(label=f"{m.label} of pair {pair + 1}") for m in (cartilage, bone)))
                   for pair in pairs]
-    vertices, faces, part, pair_of_face, reports, areas, volume, offset = [], [], [], [], [], [0.0, 0.0], 0.0, 0
+    closed, areas, reports = [], [0.0, 0.0], []
     for pair, side_1, side_2 in pieces:
-        closed, side_1, side_2, facts = _stitch_pair(ctx, side_1, side_2, verify)
-        vertices.append(closed.vertices)
-        faces.append(closed.faces + offset)
-        offset += len(closed.vertices)
-        part.append(closed.part)
-        pair_of_face.append(np.full(len(closed.faces), 0 if pair is None else pair, dtype=np.int64))
+        surface, side_1, side_2, facts = _stitch_pair(ctx, side_1, side_2, verify)
+        closed.append(surface)
+        areas = [areas[0] + side_1.area, areas[1] + side_2.area]
         reports.append(facts if pair is None else {"pair": int(pair), **facts})
-        areas[0] += side_1.area
-        areas[1] += side_2.area
-        volume += closed.volume
-    fields = {"part": np.concatenate(part)}
-    if len(pieces) > 1:
-        fields[PAIR_FIELD] = np.concatenate(pair_of_face)
+    offsets = np.cumsum([0] + [len(surface.vertices) for surface in closed[:-1]])
+    fields = {"part": np.concatenate([surface.part for surface in closed])}
+    if len(closed) > 1:
+        fields[PAIR_FIELD] = np.repeat(pairs.astype(np.int64), [len(surface.faces) for surface in closed])
         ctx.note(pairs=reports)
     else:
         ctx.note(**reports[0])
-    mesh = Mesh.from_arrays(np.vstack(vertices), np.vstack(faces), label="closed", face_fields=fields,
+    mesh = Mesh.from_arrays(np.vstack([surface.vertices for surface in closed]),
+                            np.vstack([surface.faces + offset for surface, offset in zip(closed, offsets)]),
+                            label="closed", face_fields=fields,
                             history=(f"stitch({cartilage.label}, {bone.label})"
-                                     + (f", {len(pieces)} pairs" if len(pieces) > 1 else ""),))
+                                     + (f", {len(closed)} pairs" if len(closed) > 1 else ""),))
+    volume = sum(surface.volume for surface in closed)
     # What the proof established, for `volume`: no second edge table of the closed surface.
     mesh.fact("edge_report", lambda: EdgeReport(0, 0, 0, np.zeros(3 * mesh.n_faces, dtype=bool)))
     mesh.fact("enclosed_volume", lambda: volume)

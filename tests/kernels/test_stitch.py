@@ -133,3 +133,47 @@ def test_a_pair_trimmed_away_on_one_side_is_named(ctx):
     bone = bone.with_fields(face={"pair": np.zeros(32, int)})
     with pytest.raises(KernelError, match="pair 2 of 2: nothing is left of bone of pair 2 after trimming"):
         stitch(ctx, cartilage, bone)
+
+
+def test_verify_asks_manifold3d_too_and_agrees(ctx):
+    cartilage = spherical_cap(22.0, 40.0, 5, "cartilage", rotate=rotation(1))
+    bone = spherical_cap(20.0, 40.0, 4, "bone", rotate=rotation(2))
+    plain, area_1, area_2 = stitch(ctx, cartilage, bone)
+    checked, check_1, check_2 = stitch(ctx, cartilage, bone, verify=True)
+    assert np.array_equal(plain.faces, checked.faces) and (area_1, area_2) == (check_1, check_2)
+    assert ctx.report["genus"] == 0
+
+
+def test_the_default_proof_does_not_import_manifold3d():
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    # trimesh imports manifold3d when present: the patches are built from plain arrays here.
+    script = ("import sys\n"
+              "import numpy as np\n"
+              "from cartpipe.context import KernelContext\n"
+              "from cartpipe.kernels.stitch import stitch\n"
+              "from cartpipe.values import Mesh\n"
+              "g = np.arange(5.0)\n"
+              "xy = np.stack(np.meshgrid(g, g, indexing='ij'), axis=-1).reshape(-1, 2)\n"
+              "i, j = np.meshgrid(np.arange(4), np.arange(4), indexing='ij')\n"
+              "k = (5 * i + j).ravel()\n"
+              "faces = np.r_[np.c_[k, k + 5, k + 6], np.c_[k, k + 6, k + 1]]\n"
+              "patch = lambda z, label: Mesh(np.c_[xy, np.full(len(xy), z)], faces, label=label)\n"
+              "stitch(KernelContext(step='t', pipeline_dir='.', quiet=True), patch(1.0, 'cartilage'), patch(0.0, 'bone'))\n"
+              "print('manifold3d' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, cwd=str(REPO))
+    assert out.stdout.strip() == "False"
+
+
+def test_the_closed_surface_carries_its_proof_to_volume(ctx):
+    from cartpipe.kernels.volume import volume
+
+    cartilage = spherical_cap(22.0, 40.0, 5, "cartilage", rotate=rotation(1))
+    bone = spherical_cap(20.0, 40.0, 4, "bone", rotate=rotation(2))
+    closed, _, _ = stitch(ctx, cartilage, bone)
+    fresh = Mesh.from_arrays(closed.vertices, closed.faces)
+    assert closed.edge_report.is_closed_oriented_manifold == edge_report(closed.faces).is_closed_oriented_manifold
+    assert volume(ctx, closed) == pytest.approx(volume(ctx, fresh), rel=1e-12)
