@@ -8,8 +8,8 @@ import trimesh
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from cartpipe.geometry.stitching import border_piece, manifold_status, recursive_stitch, stitch_surfaces
-from cartpipe.geometry.topology import edge_report, prove_closed_manifold
+from cartpipe.geometry.stitching import manifold_status, recursive_stitch, stitch_surfaces
+from cartpipe.geometry.topology import edge_report
 from cartpipe.values import Mesh
 
 
