@@ -77,7 +77,10 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
         sigmas.append(sigma_c)
         n_pairs += len(pairs)
     sigma_c = sigmas[0] if len(sigmas) == 1 else float(np.mean(sigmas))
-    change = shape_change(mesh.vertices, positions, mesh.faces, closed, area_before=mesh.area)
+    denoised = mesh.replace(vertices=positions, step=f"denoise ({iterations} passes, sigma_c {sigma_c:.4g} mm, "
+                                                     f"sigma_s {sigma_s_mm:.4g} mm)")
+    # The denoised mesh keeps its face areas (stitch reports them) and its topology.
+    change = shape_change(mesh.vertices, positions, mesh.faces, closed, area_before=mesh.area, area_after=denoised.area)
     displacement = np.linalg.norm(positions - mesh.vertices, axis=1)
     ctx.note(iterations=iterations, sigma_c_mm=sigma_c, sigma_s_mm=sigma_s_mm, preserve_volume=preserve_volume,
              neighbourhood_radius_mm=2.0 * sigma_c,
@@ -87,6 +90,4 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
              fields_from_before=sorted(mesh.vertex_fields))
     ctx.log(f"{mesh.label}: {iterations} passes, area {change.area_change_percent:+.3f} %, "
             f"swept volume {change.swept_volume:+.4f} mm^3")
-    denoised = mesh.replace(vertices=positions, step=f"denoise ({iterations} passes, sigma_c {sigma_c:.4g} mm, "
-                                        f"sigma_s {sigma_s_mm:.4g} mm)")
     return denoised, change.area_change_percent, change.volume_change_percent, change.swept_volume

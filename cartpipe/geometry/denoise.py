@@ -170,7 +170,7 @@ class ShapeChange:
 
 
 def shape_change(before: np.ndarray, after: np.ndarray, faces: np.ndarray, closed: bool,
-                 area_before: float | None = None) -> ShapeChange:
+                 area_before: float | None = None, area_after: float | None = None) -> ShapeChange:
     """Area and volume change between two vertex positions of one mesh (same boundary).
 
     Parameters
@@ -179,8 +179,8 @@ def shape_change(before: np.ndarray, after: np.ndarray, faces: np.ndarray, close
     faces : (m, 3) int ndarray
     closed : bool
         Whether the mesh is closed (then the relative volume change is defined).
-    area_before : float, optional
-        The area of ``before``, when already at hand.
+    area_before, area_after : float, optional
+        The areas of ``before`` and ``after``, when already at hand.
 
     Returns
     -------
@@ -194,7 +194,7 @@ def shape_change(before: np.ndarray, after: np.ndarray, faces: np.ndarray, close
     700.0
     """
     area_before = triangle_areas(before, faces).sum() if area_before is None else area_before
-    area_after = triangle_areas(after, faces).sum()
+    area_after = triangle_areas(after, faces).sum() if area_after is None else area_after
     # Same apex for both sums, so boundary terms cancel and only the motion is measured.
     centre = 0.5 * (before.min(axis=0) + before.max(axis=0))
     swept = enclosed_volume(after, faces, centre) - enclosed_volume(before, faces, centre)
