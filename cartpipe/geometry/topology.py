@@ -188,7 +188,7 @@ class ClosedManifoldProof:
 def prove_closed_manifold(vertices: np.ndarray, faces: np.ndarray) -> ClosedManifoldProof:
     """Prove that a triangle mesh is a closed, consistently oriented surface, or say why not.
 
-    The proof, in linear time and without a global sort:
+    The proof, in linear time (sorting only within the few edges of each vertex):
 
     1. every coordinate is finite and every index names a vertex;
     2. every directed edge ``a -> b`` of a face occurs exactly once, and its reverse
@@ -205,7 +205,9 @@ def prove_closed_manifold(vertices: np.ndarray, faces: np.ndarray) -> ClosedMani
     (n, n) matrix, and step 2 holds exactly when that matrix and its transpose have the
     same entries. The transpose's entry at ``a -> b`` is the number of ``b -> a``, which
     gives every corner its successor around its vertex; the fans are the cycles of that
-    permutation, found by pointer doubling.
+    permutation. One walk from a corner of every vertex, as many steps as the vertex has
+    faces (``3 m`` steps in all, every vertex at once), proves that each vertex has a
+    single fan; only when it does not are the fans counted, by pointer doubling.
 
     This accepts and refuses what ``manifold3d.Manifold(Mesh64(...))`` together with
     :func:`edge_report` did (manifold3d also splits pinched vertices and drops opposite

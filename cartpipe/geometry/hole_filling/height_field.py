@@ -1,13 +1,6 @@
 """A polynomial height field over a best-fit plane, fitted to the surface around a hole.
 
-References
-----------
-Wang, J., Oliveira, M. M. (2003). A hole-filling strategy for reconstruction of smooth surfaces
-in range images. SIBGRAPI, 11-18.
-Liepa, P. (2003). Filling holes in meshes. Eurographics Symposium on Geometry Processing, 200-205.
-Shewchuk, J. R. (1996). Triangle: engineering a 2D quality mesh generator and Delaunay triangulator.
-Grabner, M., et al. (2007). Measurement of human cartilage geometry, Section 3.2
-(/work/shared/papers/grabner-2007-measurement-of-human-cartilage-geometry.txt).
+References: see :mod:`cartpipe.geometry.hole_filling`.
 """
 
 from __future__ import annotations
