@@ -34,19 +34,15 @@ PAIR_FIELD = "pair"  # face field of pair_parts: which pair of parts a face belo
 def stitch(ctx, cartilage, bone, *, verify=False):
     """Join a cartilage and a bone surface into one closed surface, with a strip between their borders.
 
-    Run ``trim_correspondence`` first, so that the two borders run side by side. Each
-    surface must be a disk (one border): faces hanging on by a single border vertex are
-    dropped; of a surface with several borders the piece inside the longest is kept and
-    separate pieces are dropped (counted in the step report, warned about above 0.1 % of
-    the area); holes inside the border are refused (fill them first). The bone is flipped
-    only if both surfaces face the same way, and all normals are reversed if the volume
-    comes out negative (both with a warning). The result is proven a closed, consistently
-    oriented surface with positive volume (``verify: true`` asks manifold3d too) or the
-    step fails. Its face field ``part`` is 0 on cartilage, 1 on bone, 2 on the strip.
-    Also pushes the areas of the two surfaces as stitched (``A1``, ``A2`` of ``mean_thickness``).
-    Surfaces in several pairs of parts (``pair_parts``) are stitched pair by pair: one closed
-    piece per pair, face field ``pair``, the areas pushed are the totals.
-    See docs/methods/stitching.md.
+    Run ``trim_correspondence`` first, so that the two borders run side by side. Each surface
+    must be a disk: faces hanging on by one border vertex are dropped, so are pieces outside
+    the longest border (warned about above 0.1 % of the area), and holes are refused. The bone
+    is flipped only if both surfaces face the same way, all normals are reversed if the volume
+    comes out negative (both with a warning), and the result is proven a closed, oriented
+    surface of positive volume (``verify: true`` asks manifold3d too) or the step fails. Face
+    field ``part``: 0 cartilage, 1 bone, 2 strip. Also pushes the two areas as stitched (A1, A2
+    of ``mean_thickness``). Pairs of parts (``pair_parts``) are stitched pair by pair (face field
+    ``pair``; the areas are the totals). See docs/methods/stitching.md.
     """
     pairs = np.unique(np.r_[cartilage.face_fields[PAIR_FIELD], bone.face_fields[PAIR_FIELD]]) \
         if all(PAIR_FIELD in m.face_fields for m in (cartilage, bone)) else np.zeros(1, dtype=np.int64)
@@ -131,7 +127,7 @@ def _stitch_pair(ctx, cartilage, bone, verify):
 
 
 def _single_border(ctx, mesh: Mesh):
-    """The mesh reduced to the piece bounded by its longest border, that border, and what was dropped."""
+    """The piece of the mesh inside its longest border, that border, and what was dropped."""
     loops = _borders(mesh)
     if not loops:
         raise KernelError(f"{mesh.label} is closed: there is no border to stitch",
