@@ -107,7 +107,11 @@ def _stitch_pair(ctx, cartilage, bone, verify):
     problems = list(proof.problems)
     genus = proof.genus
     if verify:
-        problem, genus = manifold_status(closed.vertices, closed.faces)
+        try:
+            problem, genus = manifold_status(closed.vertices, closed.faces)
+        except ImportError:
+            raise KernelError("stitch `verify: true` needs manifold3d, which is not installed",
+                              hint="pip install manifold3d, or leave verify off (the numpy proof always runs)") from None
         problems += [problem] if problem else []
     problems += ["zero volume"] if closed.volume <= 0 else []
     if problems:

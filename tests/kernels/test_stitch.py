@@ -177,3 +177,20 @@ def test_the_closed_surface_carries_its_proof_to_volume(ctx):
     fresh = Mesh.from_arrays(closed.vertices, closed.faces)
     assert closed.edge_report.is_closed_oriented_manifold == edge_report(closed.faces).is_closed_oriented_manifold
     assert volume(ctx, closed) == pytest.approx(volume(ctx, fresh), rel=1e-12)
+
+
+def test_verify_without_manifold3d_is_a_clear_refusal(ctx, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_manifold3d(name, *args, **kwargs):
+        if name == "manifold3d":
+            raise ImportError("No module named 'manifold3d'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_manifold3d)
+    cartilage = grid_patch(n=6, size=4.0, z=1.0, label="cartilage")
+    bone = grid_patch(n=5, size=4.0, z=0.0, label="bone")
+    with pytest.raises(KernelError, match="needs manifold3d"):
+        stitch(ctx, cartilage, bone, verify=True)
