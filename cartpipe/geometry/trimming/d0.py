@@ -1,0 +1,111 @@
+"""Criterion (b) of correspondence trimming: borders thicker than d0, where the layer is one-sided (Fig. 6b)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from cartpipe.geometry.trimming.surface import closest_on
+
+#: Criterion (b) peels a border vertex beyond d0 only where the layer, seen back from the
+#: other surface, is thinner than this fraction of the vertex's distance: the surfaces
+#: there diverge by more than 45 degrees at the scale of the thickness (a tissue flap),
+#: while a genuine rim thicker than d0 looks as thick from both sides (cos 45 = 0.71).
+RIM_TILT_COS = float(np.cos(np.radians(45.0)))
+
+
+def thick_border_faces(side, d0: float, everywhere: bool = False):
+    """What peeling the border vertices of ``side`` farther than ``d0`` from the other surface removes.
+
+    Grabner et al. shrink both meshes "until the distance between them is not larger
+    than d0 anywhere at the boundary". Peeling the faces around a far border vertex
+    turns its neighbours into border vertices, so repeated peeling removes exactly the
+    faces around every far vertex connected, through far vertices, to a far border
+    vertex: one connected-components call instead of one iteration per ring. The
+    interior, however thick, stays as long as a closed ring within ``d0`` exists.
+
+    Unless ``everywhere`` (the paper's rule), a vertex counts as far only where the
+    layer is also :func:`one_sided` there: a rim thicker than d0 that is cartilage (a
+    real knee's, up to ~3 mm) stays. That test needs a closest-point search, so it is
+    made only for far vertices connected to the border through far vertices (not, say,
+    a thick centre inside a thin ring).
+
+    Parameters
+    ----------
+    side : TrimmedSurface
+    d0 : float
+        Maximum thickness at the border (mm).
+    everywhere : bool
+        The paper's rule: peel every border vertex beyond ``d0``.
+
+    Returns
+    -------
+    (m,) bool ndarray
+        Faces of ``side`` to remove.
+
+    References
+    ----------
+    Grabner G. et al. (2007), Measurement of human cartilage geometry, Section 3.5, Fig. 6b.
+    """
+    far = reaching_border_vertices(side, side.vertex_alive & (side.facts.distance > d0))
+    if not everywhere and far.any():
+        candidates = np.flatnonzero(far)
+        far[candidates] = one_sided(side, candidates)
+        far = reaching_border_vertices(side, far)
+    return side.face_alive & far[side.faces].any(axis=1)
+
+
+def one_sided(side, vertices) -> np.ndarray:
+    """Whether the layer at ``vertices`` of ``side`` looks thick only from ``side`` (tissue, not cartilage).
+
+    Seen back from its closest point p on the other surface, a vertex at distance D
+    has ``side`` within ``D cos(theta)`` of p, where theta is the angle between the two
+    surfaces over that distance (exactly so for two planes). A genuine layer, however
+    thick, tilts by its thickness gradient only, so p sees it about as thick (the
+    Lenhart femur's rim beyond 2 mm: 0.92-1.0 D); a tissue flap standing on the rim has
+    its foot next to p (the synthetic flaps: 0.05-0.13 D). The test is
+    ``back < D cos 45`` (the wall criterion's default angle), judged at the scale of the
+    thickness instead of a face, so vertex noise cannot move it.
+
+    Parameters
+    ----------
+    side : TrimmedSurface
+    vertices : (k,) int ndarray
+
+    Returns
+    -------
+    (k,) bool ndarray
+    """
+    if len(vertices) == 0:
+        return np.zeros(0, dtype=bool)
+    found, _, _ = closest_on(side, side.facts.closest_point[vertices])
+    return found.distance < RIM_TILT_COS * side.facts.distance[vertices]
+
+
+def reaching_border_vertices(side, mask) -> np.ndarray:
+    """The vertices of ``mask`` connected, through edges between vertices of ``mask``, to a border vertex in it.
+
+    Parameters
+    ----------
+    side : TrimmedSurface
+    mask : (n,) bool ndarray
+
+    Returns
+    -------
+    (n,) bool ndarray
+    """
+    seeds = mask & side.boundary_vertex_mask()
+    if not seeds.any():
+        return np.zeros_like(mask)
+    index = np.flatnonzero(mask)
+    local = np.full(len(mask), -1, dtype=np.int64)
+    local[index] = np.arange(len(index))
+    edges = side.edges[side.edge_use > 0]
+    edges = local[edges[mask[edges].all(axis=1)]]
+    graph = coo_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])),
+                       shape=(len(index), len(index)))
+    _, label = connected_components(graph, directed=False)
+    reached = np.zeros_like(mask)
+    reached[index] = np.isin(label, label[local[seeds]])
+    return reached

@@ -1,0 +1,288 @@
+"""One surface during correspondence trimming: the faces left, and exact facts about the other surface.
+
+Removing faces only updates use counts of edges and vertices, so the border of what is
+left is always one vectorized pass away, without rebuilding a mesh. After a removal,
+only the vertices whose nearest vertex or closest face on the other surface went are
+searched again (:func:`refresh`), and only on the few faces of the other surface that
+can hold their new closest point (:func:`closest_on`): every other fact stays exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, closest_points_on_mesh
+from cartpipe.geometry.normals import face_normals_at_scale
+from cartpipe.geometry.topology import edge_table as build_edge_table
+from cartpipe.geometry.trimming.result import KEPT, Correspondence
+
+# Nearest vertices tried for an alive one before searching the alive vertices only.
+_NEAREST_TRIES = 16
+# Faces whose longest edge exceeds this many times the median are searched apart.
+LONG_FACE_FACTOR = 2.0
+
+
+class TrimmedSurface:
+    """One of the two surfaces while trimming: which faces are left, and facts about the other surface.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+    correspondence : Correspondence
+        Facts about the other (untrimmed) surface for every vertex; copied.
+    normal_radius : float
+        Scale (mm) of the normals the wall criterion locates walls with (0: each face's own).
+    edge_table : (edge_of, edges), optional
+        :func:`cartpipe.geometry.topology.edge_table` of ``faces``, when the caller has it
+        (``Mesh.edge_table``).
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+    >>> facts = Correspondence(np.ones(4), np.zeros(4, int), np.zeros(4, int), v)
+    >>> side = TrimmedSurface(v, np.array([[0, 1, 2], [1, 3, 2]]), facts, 0.0)
+    >>> side.remove(np.array([False, True]), 1), side.vertex_alive.tolist()
+    (1, [True, True, True, False])
+    """
+
+    def __init__(self, vertices, faces, correspondence: Correspondence, normal_radius: float, edge_table=None):
+        self.vertices = np.asarray(vertices, dtype=np.float64)
+        self.faces = np.asarray(faces, dtype=np.int64)
+        self.facts = correspondence.copy()
+        n_vertices, n_faces = len(self.vertices), len(self.faces)
+        self.edge_of, self.edges = edge_table if edge_table is not None else build_edge_table(self.faces, n_vertices)
+        self.face_edges = self.edge_of.reshape(3, n_faces).T
+        self.edge_use = np.bincount(self.edge_of, minlength=len(self.edges))
+        self.vertex_use = np.bincount(self.faces.ravel(), minlength=n_vertices)
+        self.face_alive = np.ones(n_faces, dtype=bool)
+        self.removed_by = np.full(n_faces, KEPT, dtype=np.int8)
+        # Criterion (c) finds walls with the normals at scale, then follows a wall found so
+        # to its foot with the faces' own normals (see cartpipe.geometry.trimming.wall).
+        self.normal_radius = normal_radius
+        self.own_normals = unit_normals(self.vertices, self.faces)
+        self._face_normals = None
+        # Faces around vertex v: _vertex_faces[_vertex_start[v]:][:_vertex_count[v]].
+        self._vertex_faces = np.argsort(self.faces.ravel(), kind="stable") // 3
+        self._vertex_count = self.vertex_use.copy()
+        self._vertex_start = np.cumsum(self._vertex_count) - self._vertex_count
+        self._counterpart_cos = {}
+        self._changed = {True: [], False: []}
+        self._long_faces = None
+        self._vertex_tree = None
+        self._border = None
+
+    @property
+    def face_normals(self):
+        """Face normals at ``normal_radius``: computed on first use, which criterion (c) makes only
+        when some face is steep by its own normal (a diffusion over the whole mesh, ~0.3 s at 300k)."""
+        if self._face_normals is None:
+            self._face_normals = (face_normals_at_scale(self.vertices, self.faces, self.normal_radius)
+                                  if self.normal_radius > 0 else self.own_normals)
+        return self._face_normals
+
+    def faces_around(self, vertices):
+        """All faces (alive or not) with a corner in ``vertices`` (repeats possible)."""
+        count = self._vertex_count[vertices]
+        first = np.repeat(self._vertex_start[vertices] - np.cumsum(count) + count, count)
+        return self._vertex_faces[first + np.arange(count.sum())]
+
+    def counterpart_cos(self, other, at_scale=True):
+        """(m, 3) |cos| of the angle between each face and the other surface's face at each corner's closest point.
+
+        With the normals at scale (``at_scale``) or each face's own. Kept up to date for
+        the faces around vertices whose facts were recomputed since.
+        """
+        if at_scale not in self._counterpart_cos:
+            faces = np.arange(len(self.faces))
+            self._counterpart_cos[at_scale] = np.empty((len(self.faces), 3))
+            self._changed[at_scale] = []
+        elif self._changed[at_scale]:
+            faces = np.unique(self.faces_around(np.concatenate(self._changed[at_scale])))
+        else:
+            return self._counterpart_cos[at_scale]
+        self._changed[at_scale] = []
+        own, counterpart = (self.face_normals, other.face_normals) if at_scale else (self.own_normals, other.own_normals)
+        counterpart = counterpart[self.facts.closest_face[self.faces[faces]]]
+        self._counterpart_cos[at_scale][faces] = np.abs(np.einsum("ij,ikj->ik", own[faces], counterpart))
+        return self._counterpart_cos[at_scale]
+
+    @property
+    def vertex_alive(self):
+        """(n,) bool: vertices used by a face still alive."""
+        return self.vertex_use > 0
+
+    @property
+    def n_faces_alive(self):
+        return int(np.count_nonzero(self.face_alive))
+
+    def boundary_vertex_mask(self):
+        """(n,) bool: vertices on the border of what is left."""
+        if self._border is None:
+            self._border = np.zeros(len(self.vertices), dtype=bool)
+            self._border[self.edges[self.edge_use == 1].ravel()] = True
+        return self._border
+
+    def remove(self, mask, reason):
+        """Remove the faces in ``mask`` (alive ones only) for ``reason``; returns how many."""
+        mask = mask & self.face_alive
+        count = int(np.count_nonzero(mask))
+        if count:
+            self.removed_by[mask] = reason
+            self.face_alive &= ~mask
+            self.edge_use -= np.bincount(self.face_edges[mask].ravel(), minlength=len(self.edges))
+            self.vertex_use -= np.bincount(self.faces[mask].ravel(), minlength=len(self.vertices))
+            self._border = None
+        return count
+
+    def faces_possibly_within(self, points, reach):
+        """Alive faces that may come within ``reach[i]`` of ``points[i]`` for some i (a superset).
+
+        Every point of a triangle is within its longest edge of each corner, so a face is
+        a candidate when a corner is within ``reach`` plus that edge of a point. The few
+        faces much longer than the rest (a tissue wall sampled by a few rows of slivers)
+        are searched apart, by their own length, so that they do not widen the search
+        around every point.
+        """
+        if self._long_faces is None:
+            span = self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]
+            longest = np.sqrt(np.einsum("ij,ij->i", span, span))[self.face_edges].max(axis=1)
+            limit = LONG_FACE_FACTOR * float(np.median(longest))
+            self._long_faces = np.flatnonzero(longest > limit)
+            self._regular_edge = float(longest[longest <= limit].max(initial=0.0))
+            self._long_edge = float(longest[self._long_faces].max(initial=0.0))
+            self._long_face_tree = cKDTree(self.vertices[self.faces[self._long_faces, 0]])
+        near = np.zeros(len(self.vertices), dtype=bool)
+        near[_within(self._all_vertex_tree(), points, reach + self._regular_edge)] = True
+        candidate = near[self.faces].any(axis=1)
+        if len(self._long_faces):
+            candidate[self._long_faces] = False
+            candidate[self._long_faces[_within(self._long_face_tree, points, reach + self._long_edge)]] = True
+        return np.flatnonzero(self.face_alive & candidate)
+
+    def _all_vertex_tree(self):
+        if self._vertex_tree is None:
+            self._vertex_tree = cKDTree(self.vertices)
+        return self._vertex_tree
+
+    def nearest_alive_distance(self, points):
+        """Distance from each point to the nearest vertex still used by an alive face."""
+        k = min(_NEAREST_TRIES, len(self.vertices))
+        distance, index = self._all_vertex_tree().query(points, k=k)
+        distance, index = distance.reshape(len(points), k), index.reshape(len(points), k)
+        alive = self.vertex_alive[index]
+        found = alive.any(axis=1)
+        bound = distance[np.arange(len(points)), np.argmax(alive, axis=1)]
+        if not found.all():
+            # Deep inside a removed region: search the alive vertices themselves.
+            alive_tree = cKDTree(self.vertices[self.vertex_alive])
+            bound[~found] = alive_tree.query(points[~found])[0]
+        return bound
+
+
+def unit_normals(vertices, faces):
+    """Unit normals of faces given as an (..., 3) index array (zero for degenerate faces)."""
+    a, b, c = (vertices[faces[..., i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    length = np.linalg.norm(normal, axis=-1, keepdims=True)
+    return np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
+
+
+def _within(tree, points, radius):
+    """Indices of the tree's points within ``radius[i]`` of some ``points[i]`` (possibly more)."""
+    # Query points come in dense clusters (along a border just trimmed) whose balls
+    # overlap: the balls of the points in one cubic cell lie in the ball around the
+    # cell's centre of their largest radius plus half its diagonal, and far fewer cells
+    # than points need listing.
+    side = max(float(np.median(radius)), np.finfo(float).tiny)
+    cell, group = np.unique(np.floor(points / side).astype(np.int64), axis=0, return_inverse=True)
+    widest = np.zeros(len(cell))
+    np.maximum.at(widest, group.ravel(), radius)
+    balls = tree.query_ball_point((cell + 0.5) * side, widest + side * np.sqrt(3.0) / 2.0, return_sorted=False)
+    return np.concatenate([np.asarray(ball, dtype=np.int64) for ball in balls])
+
+
+def closest_on(other: TrimmedSurface, points):
+    """Exact closest points on what is left of ``other``, searched on a small patch.
+
+    The nearest alive vertex bounds the distance; only alive faces that can come that
+    close are indexed, so the search is exact without indexing the whole surface.
+
+    Parameters
+    ----------
+    other : TrimmedSurface
+    points : (k, 3) float ndarray
+
+    Returns
+    -------
+    found : ClosestPoints
+        On the patch (``found.face`` and ``found.nearest_vertex`` index the patch).
+    face : (k,) int ndarray
+        Face of ``other`` holding each closest point.
+    nearest_vertex : (k,) int ndarray
+        Nearest alive vertex of ``other``.
+    """
+    bound = other.nearest_alive_distance(points)
+    candidates = other.faces_possibly_within(points, bound)
+    used, local = np.unique(other.faces[candidates], return_inverse=True)
+    found = closest_points_on_mesh(points, other.vertices[used], local.reshape(-1, 3), method="exact")
+    return found, candidates[found.face], used[found.nearest_vertex]
+
+
+def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
+    """Recompute the facts of ``side``'s vertices whose nearest vertex or closest face was removed.
+
+    Every other fact is still exact: the nearest vertex (closest point) over all of
+    the other surface is also the nearest over what is left of it, as long as it is left.
+
+    Returns
+    -------
+    (k,) int ndarray
+        The indices of the recomputed vertices.
+    """
+    facts = side.facts
+    stale = side.vertex_alive & ~(other.vertex_alive[facts.nearest_vertex]
+                                  & other.face_alive[facts.closest_face])
+    stale = np.flatnonzero(stale)
+    if len(stale) == 0:
+        return stale
+    found, face, nearest = closest_on(other, side.vertices[stale])
+    facts.distance[stale] = found.distance
+    facts.closest_point[stale] = found.point
+    facts.closest_face[stale] = face
+    facts.nearest_vertex[stale] = nearest
+    for changed in side._changed.values():
+        changed.append(stale)
+    return stale
+
+
+def on_border(other: TrimmedSurface, point, face) -> np.ndarray:
+    """Whether points lying on faces ``face`` of ``other`` lie on its (current) border.
+
+    The rule of :func:`cartpipe.geometry.closest_point.closest_on_boundary` (on a border
+    edge of its face, or at a border vertex, by barycentric weights), with the border
+    read from the live edge use counts instead of recomputed from the faces.
+    """
+    result = np.zeros(len(face), dtype=bool)
+    # Only faces with a corner on the border can hold a border point.
+    touching = np.flatnonzero(other.boundary_vertex_mask()[other.faces[face]].any(axis=1))
+    point, face = point[touching], face[touching]
+    corners = other.vertices[other.faces[face]]
+    ab, ac = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    ap = point - corners[:, 0]
+    ab_ab, ab_ac, ac_ac = (np.einsum("ij,ij->i", x, y) for x, y in ((ab, ab), (ab, ac), (ac, ac)))
+    ab_ap, ac_ap = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    gram = ab_ab * ac_ac - ab_ac ** 2
+    inverse = np.divide(1.0, gram, out=np.zeros_like(gram), where=gram > 0)
+    v = (ac_ac * ab_ap - ab_ac * ac_ap) * inverse
+    w = (ab_ab * ac_ap - ab_ac * ab_ap) * inverse
+    on_edge_of = np.abs(np.c_[1.0 - v - w, v, w]) <= BOUNDARY_TOLERANCE
+    # Corner i's weight vanishes on the edge opposite it, which leaves corner i + 1.
+    border_edge = (other.edge_use == 1)[other.face_edges[face]]
+    opposite_border = border_edge[:, [1, 2, 0]]
+    at_corner = on_edge_of.sum(axis=1) == 2
+    corner = np.argmin(on_edge_of, axis=1)
+    border_vertex = other.boundary_vertex_mask()[other.faces[face, corner]]
+    result[touching] = np.where(at_corner, border_vertex, np.any(on_edge_of & opposite_border, axis=1))
+    return result

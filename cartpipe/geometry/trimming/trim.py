@@ -1,0 +1,213 @@
+"""Correspondence trimming: the rounds of criteria (a), (b) and (c) over two facing surfaces."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.boundary import unpinched_faces
+from cartpipe.geometry.trimming.d0 import thick_border_faces
+from cartpipe.geometry.trimming.extent import extent_faces
+from cartpipe.geometry.trimming.result import EXTENT, PINCH, THICK, WALL, Correspondence, SurfacesVanished, TrimResult
+from cartpipe.geometry.trimming.surface import TrimmedSurface, on_border, refresh
+from cartpipe.geometry.trimming.wall import wall_faces
+
+#: Criterion (c): a layer's surface tilted by more than this from the other one thickens
+#: (or thins) by more than 1 mm per mm; the tissue flaps of Fig. 6b stand at ~80-90 degrees.
+WALL_ANGLE_DEG = 45.0
+#: Criterion (c) locates walls with normals averaged over this radius (mm), so that scanner
+#: noise (0.03 mm at 0.1-0.3 mm spacing tilts one-ring normals by up to ~50 degrees) finds none.
+NORMAL_RADIUS_MM = 1.0
+PAIRS = ((0, 1), (1, 0))
+
+
+def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
+                        vertices_2, faces_2, correspondence_2: Correspondence,
+                        d0: float = 2.0, wall_angle_deg: float = WALL_ANGLE_DEG,
+                        normal_radius: float = NORMAL_RADIUS_MM, d0_everywhere: bool = False,
+                        edge_tables=(None, None)) -> TrimResult:
+    """Remove the non-corresponding parts of two facing surfaces (Grabner et al. 2007, 3.5).
+
+    Two surfaces scanned independently (a cartilage surface and the bone under it) have
+    borders that do not match. Three criteria remove what does not correspond, on both
+    surfaces alike:
+
+    (a) *Different extents* (Fig. 6a; :func:`~cartpipe.geometry.trimming.extent.extent_faces`):
+    a triangle of one surface whose three vertices all have their nearest neighbour on
+    the boundary of the other surface hangs over that border and is removed (e.g. bone
+    scanned beyond the cartilage rim), provided its centroid's closest point is on that
+    border too (faces straddling a border that already matches stay). Both directions
+    are judged on the untrimmed surfaces, in one pass: judged again against a border
+    that trimming has just moved, a layer that thins towards its rim at an angle loses
+    another rim of faces on each pass, the two surfaces eroding each other away.
+
+    (b) *Diverging borders* (Fig. 6b; :func:`~cartpipe.geometry.trimming.d0.thick_border_faces`):
+    both surfaces are shrunk from their boundaries until no boundary vertex is farther
+    than ``d0`` from the other surface (as trimmed so far); the interior, however thick,
+    is untouched as long as a closed ring of vertices within ``d0`` separates it from the
+    border. If a surface vanishes, d0 is too small for the specimen. Unless
+    ``d0_everywhere``, only vertices where the layer looks thick from one side only are
+    peeled (:func:`~cartpipe.geometry.trimming.d0.one_sided`): tissue on the rim diverges
+    from the other surface, while a cartilage rim thicker than ``d0`` (a real knee's, up
+    to ~3 mm) faces it and stays.
+
+    (c) *Tissue walls* (Fig. 6b, below ``d0``; :func:`~cartpipe.geometry.trimming.wall.wall_faces`):
+    (b) leaves the lowest ``d0`` of a tissue flap standing at the rim as a wall, steeper
+    than ``wall_angle_deg`` to the other surface (normals at ``normal_radius``, so that
+    vertex noise stands up no faces). A piece of such faces that reaches the border is
+    removed if it diverges: its border vertices are farther from the other surface, on
+    average, than its vertices where it meets the rest. A layer thinning steeply to its
+    rim converges and stays. The same test removes the other surface's faces that face
+    such a wall (a bone overhang under the flap, whose closest points are on the flap
+    and not on the cartilage border, so (a) cannot see it).
+
+    (b) and (c) are repeated, over both surfaces, until they remove nothing; after each
+    pass that removed something, (a) is judged again, for both surfaces from the same
+    state, but only for faces facing a border that (b) or (c) has just moved (their
+    counterpart was trimmed away or became border), so that borders that already
+    matched are not eroded; with a flap gone this takes the rest of an overhang under
+    it. No criterion punches holes: only pieces reaching the border are removed. What
+    is under a flap is not measured: the cartilage it hides, and the bone under that,
+    go with it (the flap's width of both areas, but little volume, as the layer is thin
+    at its rim). Finally, faces left hanging on by a single border vertex are removed
+    (the border must be a simple loop for stitching; see
+    :func:`cartpipe.geometry.boundary.unpinched_faces`).
+
+    After each removal, the nearest vertex and closest point of the vertices whose
+    nearest vertex or closest face on the other surface was removed are recomputed,
+    exactly, on what is left (:func:`~cartpipe.geometry.trimming.surface.refresh`); all
+    other facts stay exact. The boundary is read from edge use counts each time.
+
+    Parameters
+    ----------
+    vertices_1, vertices_2 : (n_i, 3) float ndarray
+    faces_1, faces_2 : (m_i, 3) int ndarray
+    correspondence_1, correspondence_2 : Correspondence
+        For each vertex of one surface, the facts about the other (``distance`` kernel).
+    d0 : float
+        Maximum thickness at the border, in the units of the vertices (mm).
+    wall_angle_deg : float
+        Criterion (c): faces steeper than this to the other surface are wall (90 turns
+        the criterion off).
+    normal_radius : float
+        Criterion (c) judges face normals at this scale (mm; 0: each face's own normal),
+        see :func:`cartpipe.geometry.normals.face_normals_at_scale`.
+    d0_everywhere : bool
+        Criterion (b) as in the paper: every border vertex beyond ``d0`` is peeled, also
+        where the layer is genuinely that thick.
+    edge_tables : pair of (edge_of, edges) or None
+        :func:`cartpipe.geometry.topology.edge_table` of each surface's faces, when the
+        caller has them (``Mesh.edge_table``).
+
+    Returns
+    -------
+    TrimResult
+
+    Raises
+    ------
+    SurfacesVanished
+        When a surface loses all its faces: by (a), the surfaces do not overlap;
+        by (b), no closed ring within ``d0`` exists and d0 is too small for the specimen;
+        by (c), the surfaces stand across each other instead of facing each other.
+
+    Examples
+    --------
+    Two parallel 0.1 mm grids 0.3 mm apart; the second is 1.5 mm long, the first 1 mm:
+
+    >>> from cartpipe.geometry.closest_point import closest_points_on_mesh
+    >>> from cartpipe.geometry.trimming import EXTENT, THICK
+    >>> def plate(columns, z):
+    ...     x, y = np.meshgrid(np.arange(columns + 1) * 0.1, np.arange(11) * 0.1, indexing="ij")
+    ...     v = np.c_[x.ravel(), y.ravel(), np.full(x.size, z)]
+    ...     a = (np.arange(columns)[:, None] * 11 + np.arange(10)).ravel()
+    ...     return v, np.r_[np.c_[a, a + 11, a + 12], np.c_[a, a + 12, a + 1]]
+    >>> (v1, f1), (v2, f2) = plate(10, 0.3), plate(15, 0.0)
+    >>> def facts(found):
+    ...     return Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
+    >>> result = trim_correspondence(v1, f1, facts(closest_points_on_mesh(v1, v2, f2)),
+    ...                              v2, f2, facts(closest_points_on_mesh(v2, v1, f1)))
+    >>> result.removed(EXTENT), result.removed(THICK)
+    ((0, 100), (0, 0))
+
+    Exactly the 100 faces of the overhang go.
+
+    References
+    ----------
+    Grabner G., Trobin W., Rüther M., Bischof H., Wozelka R. et al. (2007), Measurement of
+    human cartilage geometry, Section 3.5 "Find corresponding surfaces" and Fig. 6.
+    """
+    surfaces = (TrimmedSurface(vertices_1, faces_1, correspondence_1, normal_radius, edge_tables[0]),
+                TrimmedSurface(vertices_2, faces_2, correspondence_2, normal_radius, edge_tables[1]))
+    recomputed = [0, 0]
+
+    def remove(s, mask, criterion):
+        count = surfaces[s].remove(mask, criterion)
+        if surfaces[s].n_faces_alive == 0:
+            raise SurfacesVanished(criterion, s, d0, wall_angle_deg)
+        return count
+
+    def remove_both(masks, criterion):
+        # Both masks were judged from the same state before either surface changes.
+        return sum(remove(s, masks[s], criterion) for s in (0, 1))
+
+    remove_both([extent_faces(surfaces[s], surfaces[o]) for s, o in PAIRS], EXTENT)
+    for s, o in PAIRS:
+        recomputed[s] += len(refresh(surfaces[s], surfaces[o]))
+    # At 90 degrees nothing is steeper: (c) is off.
+    cos_limit = np.cos(np.radians(wall_angle_deg)) if wall_angle_deg < 90.0 else 0.0
+    passes = 0
+    while True:
+        passes += 1
+        border_before = [side.boundary_vertex_mask().copy() for side in surfaces]
+        uncovered = [np.zeros(len(side.vertices), dtype=bool) for side in surfaces]
+
+        def refresh_uncovering(s, o):
+            stale = refresh(surfaces[s], surfaces[o])
+            recomputed[s] += len(stale)
+            uncovered[s][stale] = True
+
+        removed = 0
+        for s, o in PAIRS:
+            refresh_uncovering(s, o)
+            removed += remove(s, thick_border_faces(surfaces[s], d0, d0_everywhere), THICK)
+        for s, o in PAIRS:
+            refresh_uncovering(s, o)
+        removed += remove_both([wall_faces(surfaces[s], surfaces[o], cos_limit) for s, o in PAIRS], WALL)
+        if not removed:
+            break
+        for s, o in PAIRS:
+            refresh_uncovering(s, o)
+        # d0 and the walls can uncover an overhang that a thick rim hid from (a) (the
+        # bone under a flap has its closest points on the flap): re-judge (a), but only
+        # for faces facing a border they have just moved (their counterpart was trimmed
+        # away or became border), so borders that already matched are not eroded again.
+        facing = []
+        for s, o in PAIRS:
+            moved_border = surfaces[o].boundary_vertex_mask() & ~border_before[o]
+            facing_vertex = uncovered[s] | moved_border[surfaces[s].facts.nearest_vertex]
+            facing.append(facing_vertex[surfaces[s].faces].all(axis=1))
+        remove_both([extent_faces(surfaces[s], surfaces[o], facing[s]) for s, o in PAIRS], EXTENT)
+        # What (a) has just moved is caught up on, not counted as uncovered: (a) must not
+        # feed on itself.
+        for s, o in PAIRS:
+            recomputed[s] += len(refresh(surfaces[s], surfaces[o]))
+    # Trimming can leave a few faces hanging on by one border vertex; the stitched
+    # surface would be pinched there, so they go too.
+    for surface in surfaces:
+        surface.remove(~unpinched_faces(surface.faces, surface.face_alive, surface.edge_of), PINCH)
+    for s, o in PAIRS:
+        recomputed[s] += len(refresh(surfaces[s], surfaces[o]))
+    return TrimResult(
+        removed_by=tuple(s.removed_by for s in surfaces),
+        footprint=tuple(_footprint(surfaces[s], surfaces[o]) for s, o in PAIRS),
+        correspondence=tuple(s.facts for s in surfaces),
+        passes=passes,
+        recomputed=tuple(recomputed),
+        closest_on_border=tuple(on_border(surfaces[o], surfaces[s].facts.closest_point, surfaces[s].facts.closest_face)
+                                for s, o in PAIRS),
+    )
+
+
+def _footprint(side, other) -> np.ndarray:
+    """(m,) area of each face of ``side`` projected onto ``other`` (see ``TrimResult.footprint``)."""
+    return triangle_areas(side.vertices, side.faces) * side.counterpart_cos(other, at_scale=False).mean(axis=1)

@@ -1,0 +1,99 @@
+"""Criterion (c) of correspondence trimming: tissue walls standing on the other surface at the border."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cartpipe.geometry.trimming.pieces import pieces
+
+
+def wall_faces(side, other, cos_limit: float):
+    """Pieces of steep faces of ``side`` that diverge from ``other`` at the border.
+
+    What criterion (b) leaves of a tissue flap (its lowest d0) stands on the other
+    surface as a wall, while a layer's two surfaces are tilted to each other only by its
+    thickness gradient (45 degrees is 1 mm of thickness per mm). A face is steep when
+    its normal makes more than ``arccos(cos_limit)`` with the other surface's normal at
+    the closest point of each of its three vertices (the normal of the face holding it),
+    in either orientation, by their own normals, and within ``normal_radius`` of a face
+    that is steep with both normals at that scale. The normals at scale say where a wall
+    is: scanner noise stands up no faces at 1 mm, while one-ring normals tilt by up to
+    ~50 degrees at 0.03 mm noise. They also blur the wall's edges over about the radius
+    (its foot looks flat, the layer next to it steep), so the faces' own normals say
+    which faces it is made of: own-steep faces within the radius of a wall at scale,
+    where the normals at scale lean by at least half the wall angle (a wall's blurred
+    foot; not the layer beside it, where noise alone stands faces up). Of these, the
+    pieces that :func:`diverge <diverging_pieces>` go.
+
+    Parameters
+    ----------
+    side, other : TrimmedSurface
+    cos_limit : float
+        Cosine of the wall angle (0: no face is steeper, the criterion is off).
+
+    Returns
+    -------
+    (m,) bool ndarray
+        Faces of ``side`` to remove.
+
+    References
+    ----------
+    Grabner G. et al. (2007), Measurement of human cartilage geometry, Section 3.5, Fig. 6b
+    (the tissue this criterion removes; the criterion itself is cartpipe's).
+    """
+    own_steep = side.face_alive & (side.counterpart_cos(other, at_scale=False) < cos_limit).all(axis=1)
+    if side.normal_radius == 0 or not own_steep.any():
+        return diverging_pieces(side, own_steep)
+    at_scale = side.counterpart_cos(other)
+    steep_at_scale = side.face_alive & (at_scale < cos_limit).all(axis=1)
+    steep = np.zeros_like(own_steep)
+    # Where the normals at scale lean by less than half the wall angle, the surfaces face
+    # each other at that scale: an own-steep face there is noise, even next to a wall.
+    leaning = (at_scale < np.cos(0.5 * np.arccos(cos_limit))).all(axis=1)
+    if steep_at_scale.any():
+        candidates = np.flatnonzero(own_steep & leaning)
+        wall_vertices = side.vertices[np.unique(side.faces[steep_at_scale])]
+        centroids = side.vertices[side.faces[candidates]].mean(axis=1)
+        reach, _ = cKDTree(wall_vertices).query(centroids, distance_upper_bound=side.normal_radius)
+        steep[candidates[np.isfinite(reach)]] = True
+    return diverging_pieces(side, steep)
+
+
+def diverging_pieces(side, mask):
+    """The faces of ``mask`` in pieces that touch the border and grow apart from the other surface towards it.
+
+    A piece diverges when its vertices on the border are farther from the other surface,
+    on average, than those where it meets the rest of the surface (a flap standing up
+    at the rim); a layer that thins steeply to its rim converges and stays.
+
+    Parameters
+    ----------
+    side : TrimmedSurface
+    mask : (m,) bool ndarray
+
+    Returns
+    -------
+    (m,) bool ndarray
+    """
+    result = np.zeros_like(mask)
+    if not mask.any():
+        return result
+    chosen, vertices, face_piece, vertex_piece = pieces(side, mask)
+    on_border = side.boundary_vertex_mask()[vertices]
+    # Vertices also used by faces outside the piece: where it meets the rest.
+    inner = side.vertex_use[vertices] > np.bincount(side.faces[chosen].ravel(), minlength=len(side.vertices))[vertices]
+    inner &= ~on_border
+    distance = side.facts.distance[vertices]
+    n_pieces = int(face_piece.max()) + 1
+
+    def mean_distance(where):
+        count = np.bincount(vertex_piece[where], minlength=n_pieces)
+        total = np.bincount(vertex_piece[where], weights=distance[where], minlength=n_pieces)
+        return count, np.divide(total, count, out=np.zeros(n_pieces), where=count > 0)
+
+    border_count, border_mean = mean_distance(on_border)
+    inner_count, inner_mean = mean_distance(inner)
+    diverging = (border_count > 0) & ((inner_count == 0) | (border_mean > inner_mean))
+    result[chosen[diverging[face_piece]]] = True
+    return result
