@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe.geometry.trimming.pieces import reaching_border
-from cartpipe.geometry.trimming.surface import closest_on, on_border, unit_normals
+from cartpipe.geometry.trimming.surface import closest_on, on_border
 
 
 def extent_faces(side, other, candidates=None):
@@ -44,7 +44,7 @@ def extent_faces(side, other, candidates=None):
     corners = side.faces[hanging]
     facts = side.facts
     offset = side.vertices[corners] - facts.closest_point[corners]
-    normal = unit_normals(other.vertices, other.faces[facts.closest_face[corners]])
+    normal = other.own_normals[facts.closest_face[corners]]
     lateral = np.linalg.norm(offset - np.sum(offset * normal, axis=2, keepdims=True) * normal, axis=2)
     size = np.linalg.norm(side.vertices[corners] - side.vertices[np.roll(corners, 1, axis=1)], axis=2).max(axis=1)
     corner_on_border = on_border(other, facts.closest_point[corners.ravel()], facts.closest_face[corners.ravel()])

@@ -10,9 +10,11 @@ can hold their new closest point (:func:`closest_on`): every other fact stays ex
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, closest_points_on_mesh
+from cartpipe.geometry.areas import triangle_normals
+from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, TriangleMeshIndex
 from cartpipe.geometry.normals import face_normals_at_scale
 from cartpipe.geometry.topology import edge_table as build_edge_table
 from cartpipe.geometry.trimming.result import KEPT, Correspondence
@@ -63,10 +65,7 @@ class TrimmedSurface:
         self.normal_radius = normal_radius
         self.own_normals = unit_normals(self.vertices, self.faces)
         self._face_normals = None
-        # Faces around vertex v: _vertex_faces[_vertex_start[v]:][:_vertex_count[v]].
-        self._vertex_faces = np.argsort(self.faces.ravel(), kind="stable") // 3
-        self._vertex_count = self.vertex_use.copy()
-        self._vertex_start = np.cumsum(self._vertex_count) - self._vertex_count
+        self._vertex_faces = None
         self._counterpart_cos = {}
         self._changed = {True: [], False: []}
         self._long_faces = None
@@ -83,10 +82,19 @@ class TrimmedSurface:
         return self._face_normals
 
     def faces_around(self, vertices):
-        """All faces (alive or not) with a corner in ``vertices`` (repeats possible)."""
-        count = self._vertex_count[vertices]
-        first = np.repeat(self._vertex_start[vertices] - np.cumsum(count) + count, count)
-        return self._vertex_faces[first + np.arange(count.sum())]
+        """All faces (alive or not) with a corner in ``vertices`` (repeats possible), by vertex, then face."""
+        if self._vertex_faces is None:
+            # The vertex-face incidence in CSR form: scipy's COO -> CSR conversion is a
+            # counting sort that keeps the faces of each vertex in increasing order.
+            n_faces = len(self.faces)
+            incidence = sp.csr_matrix((np.ones(3 * n_faces, dtype=np.int8),
+                                       (self.faces.ravel(), np.repeat(np.arange(n_faces), 3))),
+                                      shape=(len(self.vertices), n_faces))
+            self._vertex_faces = incidence.indices.astype(np.int64, copy=False), incidence.indptr.astype(np.int64)
+        faces, start = self._vertex_faces
+        count = start[vertices + 1] - start[vertices]
+        first = np.repeat(start[vertices] - np.cumsum(count) + count, count)
+        return faces[first + np.arange(count.sum())]
 
     def counterpart_cos(self, other, at_scale=True):
         """(m, 3) |cos| of the angle between each face and the other surface's face at each corner's closest point.
@@ -94,18 +102,16 @@ class TrimmedSurface:
         With the normals at scale (``at_scale``) or each face's own. Kept up to date for
         the faces around vertices whose facts were recomputed since.
         """
+        own, counterpart = (self.face_normals, other.face_normals) if at_scale else (self.own_normals, other.own_normals)
         if at_scale not in self._counterpart_cos:
-            faces = np.arange(len(self.faces))
-            self._counterpart_cos[at_scale] = np.empty((len(self.faces), 3))
             self._changed[at_scale] = []
+            self._counterpart_cos[at_scale] = np.abs(np.einsum(
+                "ij,ikj->ik", own, counterpart[self.facts.closest_face[self.faces]]))
         elif self._changed[at_scale]:
             faces = np.unique(self.faces_around(np.concatenate(self._changed[at_scale])))
-        else:
-            return self._counterpart_cos[at_scale]
-        self._changed[at_scale] = []
-        own, counterpart = (self.face_normals, other.face_normals) if at_scale else (self.own_normals, other.own_normals)
-        counterpart = counterpart[self.facts.closest_face[self.faces[faces]]]
-        self._counterpart_cos[at_scale][faces] = np.abs(np.einsum("ij,ikj->ik", own[faces], counterpart))
+            self._changed[at_scale] = []
+            counterpart = counterpart[self.facts.closest_face[self.faces[faces]]]
+            self._counterpart_cos[at_scale][faces] = np.abs(np.einsum("ij,ikj->ik", own[faces], counterpart))
         return self._counterpart_cos[at_scale]
 
     @property
@@ -155,7 +161,8 @@ class TrimmedSurface:
             self._long_face_tree = cKDTree(self.vertices[self.faces[self._long_faces, 0]])
         near = np.zeros(len(self.vertices), dtype=bool)
         near[_within(self._all_vertex_tree(), points, reach + self._regular_edge)] = True
-        candidate = near[self.faces].any(axis=1)
+        candidate = np.zeros(len(self.faces), dtype=bool)
+        candidate[self.faces_around(np.flatnonzero(near))] = True
         if len(self._long_faces):
             candidate[self._long_faces] = False
             candidate[self._long_faces[_within(self._long_face_tree, points, reach + self._long_edge)]] = True
@@ -166,25 +173,27 @@ class TrimmedSurface:
             self._vertex_tree = cKDTree(self.vertices)
         return self._vertex_tree
 
-    def nearest_alive_distance(self, points):
-        """Distance from each point to the nearest vertex still used by an alive face."""
+    def nearest_alive(self, points):
+        """Distance to, and index of, the nearest vertex still used by an alive face, for each point."""
         k = min(_NEAREST_TRIES, len(self.vertices))
         distance, index = self._all_vertex_tree().query(points, k=k)
         distance, index = distance.reshape(len(points), k), index.reshape(len(points), k)
         alive = self.vertex_alive[index]
         found = alive.any(axis=1)
-        bound = distance[np.arange(len(points)), np.argmax(alive, axis=1)]
+        first = np.argmax(alive, axis=1)
+        rows = np.arange(len(points))
+        bound, nearest = distance[rows, first], index[rows, first]
         if not found.all():
             # Deep inside a removed region: search the alive vertices themselves.
-            alive_tree = cKDTree(self.vertices[self.vertex_alive])
-            bound[~found] = alive_tree.query(points[~found])[0]
-        return bound
+            alive_vertices = np.flatnonzero(self.vertex_alive)
+            bound[~found], local = cKDTree(self.vertices[alive_vertices]).query(points[~found])
+            nearest[~found] = alive_vertices[local]
+        return bound, nearest
 
 
 def unit_normals(vertices, faces):
-    """Unit normals of faces given as an (..., 3) index array (zero for degenerate faces)."""
-    a, b, c = (vertices[faces[..., i]] for i in range(3))
-    normal = np.cross(b - a, c - a)
+    """Unit normals of (m, 3) faces (zero for degenerate faces)."""
+    normal = triangle_normals(vertices, faces)
     length = np.linalg.norm(normal, axis=-1, keepdims=True)
     return np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
 
@@ -217,17 +226,17 @@ def closest_on(other: TrimmedSurface, points):
     Returns
     -------
     found : ClosestPoints
-        On the patch (``found.face`` and ``found.nearest_vertex`` index the patch).
+        On the patch (``found.face`` indexes the patch; no ``nearest_vertex``).
     face : (k,) int ndarray
         Face of ``other`` holding each closest point.
     nearest_vertex : (k,) int ndarray
         Nearest alive vertex of ``other``.
     """
-    bound = other.nearest_alive_distance(points)
+    bound, nearest = other.nearest_alive(points)
     candidates = other.faces_possibly_within(points, bound)
     used, local = np.unique(other.faces[candidates], return_inverse=True)
-    found = closest_points_on_mesh(points, other.vertices[used], local.reshape(-1, 3), method="exact")
-    return found, candidates[found.face], used[found.nearest_vertex]
+    found = TriangleMeshIndex(other.vertices[used], local.reshape(-1, 3)).exact(points, with_nearest_vertex=False)
+    return found, candidates[found.face], nearest
 
 
 def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
