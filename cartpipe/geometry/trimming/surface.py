@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from cartpipe.geometry.areas import triangle_normals
+from cartpipe.geometry.areas import normal_lengths, triangle_normals
 from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, TriangleMeshIndex
 from cartpipe.geometry.normals import face_normals_at_scale
 from cartpipe.geometry.topology import edge_table as build_edge_table
@@ -63,7 +63,9 @@ class TrimmedSurface:
         # Criterion (c) finds walls with the normals at scale, then follows a wall found so
         # to its foot with the faces' own normals (see cartpipe.geometry.trimming.wall).
         self.normal_radius = normal_radius
-        self.own_normals = unit_normals(self.vertices, self.faces)
+        cross = triangle_normals(self.vertices, self.faces)
+        self.face_areas = normal_lengths(cross) / 2.0
+        self.own_normals = _unit(cross)
         self._face_normals = None
         self._vertex_faces = None
         self._counterpart_cos = {}
@@ -191,9 +193,8 @@ class TrimmedSurface:
         return bound, nearest
 
 
-def unit_normals(vertices, faces):
-    """Unit normals of (m, 3) faces (zero for degenerate faces)."""
-    normal = triangle_normals(vertices, faces)
+def _unit(normal):
+    """Rows of ``normal`` scaled to unit length (zero rows stay zero)."""
     length = np.linalg.norm(normal, axis=-1, keepdims=True)
     return np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
 

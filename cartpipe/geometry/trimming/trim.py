@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.boundary import unpinched_faces
 from cartpipe.geometry.trimming.d0 import thick_border_faces
 from cartpipe.geometry.trimming.extent import extent_faces
@@ -210,4 +209,4 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
 
 def _footprint(side, other) -> np.ndarray:
     """(m,) area of each face of ``side`` projected onto ``other`` (see ``TrimResult.footprint``)."""
-    return triangle_areas(side.vertices, side.faces) * side.counterpart_cos(other, at_scale=False).mean(axis=1)
+    return side.face_areas * side.counterpart_cos(other, at_scale=False).mean(axis=1)
