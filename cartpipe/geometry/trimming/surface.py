@@ -172,7 +172,7 @@ class TrimmedSurface:
 
     def _all_vertex_tree(self):
         if self._vertex_tree is None:
-            self._vertex_tree = cKDTree(self.vertices)
+            self._vertex_tree = cKDTree(self.vertices, balanced_tree=False)
         return self._vertex_tree
 
     def nearest_alive(self, points):

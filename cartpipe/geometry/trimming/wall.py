@@ -55,7 +55,7 @@ def wall_faces(side, other, cos_limit: float):
         candidates = np.flatnonzero(own_steep & leaning)
         wall_vertices = side.vertices[np.unique(side.faces[steep_at_scale])]
         centroids = side.vertices[side.faces[candidates]].mean(axis=1)
-        reach, _ = cKDTree(wall_vertices).query(centroids, distance_upper_bound=side.normal_radius)
+        reach, _ = cKDTree(wall_vertices, balanced_tree=False).query(centroids, distance_upper_bound=side.normal_radius)
         steep[candidates[np.isfinite(reach)]] = True
     return diverging_pieces(side, steep)
 
