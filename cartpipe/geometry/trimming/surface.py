@@ -9,6 +9,8 @@ can hold their new closest point (:func:`closest_on`): every other fact stays ex
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
@@ -206,11 +208,25 @@ def _within(tree, points, radius):
     # cell's centre of their largest radius plus half its diagonal, and far fewer cells
     # than points need listing.
     side = max(float(np.median(radius)), np.finfo(float).tiny)
-    cell, group = np.unique(np.floor(points / side).astype(np.int64), axis=0, return_inverse=True)
+    cell, group = _unique_cells(np.floor(points / side).astype(np.int64))
     widest = np.zeros(len(cell))
-    np.maximum.at(widest, group.ravel(), radius)
+    np.maximum.at(widest, group, radius)
     balls = tree.query_ball_point((cell + 0.5) * side, widest + side * np.sqrt(3.0) / 2.0, return_sorted=False)
-    return np.concatenate([np.asarray(ball, dtype=np.int64) for ball in balls])
+    return np.fromiter(itertools.chain.from_iterable(balls), dtype=np.int64)
+
+
+def _unique_cells(cells):
+    """``np.unique(cells, axis=0, return_inverse=True)`` for (k, 3) integer cells, by one integer key per row."""
+    low = cells.min(axis=0) if len(cells) else np.zeros(3, dtype=np.int64)
+    span = (cells.max(axis=0) if len(cells) else low) - low + 1
+    if len(cells) == 0 or float(span[0]) * float(span[1]) * float(span[2]) >= 2.0 ** 62:
+        unique, group = np.unique(cells, axis=0, return_inverse=True)
+        return unique, group.ravel()
+    # Row-major keys order the cells as unique(axis=0) does (lexicographically).
+    shifted = cells - low
+    keys, group = np.unique((shifted[:, 0] * span[1] + shifted[:, 1]) * span[2] + shifted[:, 2], return_inverse=True)
+    unique = np.stack([keys // (span[1] * span[2]), keys // span[2] % span[1], keys % span[2]], axis=1) + low
+    return unique, group.ravel()
 
 
 def closest_on(other: TrimmedSurface, points):
