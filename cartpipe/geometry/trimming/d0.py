@@ -6,6 +6,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from cartpipe.geometry.trimming.corners import any_corner
 from cartpipe.geometry.trimming.surface import closest_on
 
 #: Criterion (b) peels a border vertex beyond d0 only where the layer, seen back from the
@@ -53,7 +54,7 @@ def thick_border_faces(side, d0: float, everywhere: bool = False):
         candidates = np.flatnonzero(far)
         far[candidates] = one_sided(side, candidates)
         far = reaching_border_vertices(side, far)
-    return side.face_alive & far[side.faces].any(axis=1)
+    return side.face_alive & any_corner(far[side.faces])
 
 
 def one_sided(side, vertices) -> np.ndarray:
@@ -102,7 +103,7 @@ def reaching_border_vertices(side, mask) -> np.ndarray:
     local = np.full(len(mask), -1, dtype=np.int64)
     local[index] = np.arange(len(index))
     edges = side.edges[side.edge_use > 0]
-    edges = local[edges[mask[edges].all(axis=1)]]
+    edges = local[edges[mask[edges[:, 0]] & mask[edges[:, 1]]]]
     graph = coo_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])),
                        shape=(len(index), len(index)))
     _, label = connected_components(graph, directed=False)

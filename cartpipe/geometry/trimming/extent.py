@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cartpipe.geometry.trimming.corners import all_corners
 from cartpipe.geometry.trimming.pieces import reaching_border
 from cartpipe.geometry.trimming.surface import closest_on, on_border
 
@@ -37,7 +38,7 @@ def extent_faces(side, other, candidates=None):
     """
     border = other.boundary_vertex_mask()
     considered = side.face_alive if candidates is None else side.face_alive & candidates
-    hanging = np.flatnonzero(considered & border[side.facts.nearest_vertex[side.faces]].all(axis=1))
+    hanging = np.flatnonzero(considered & all_corners(border[side.facts.nearest_vertex[side.faces]]))
     mask = np.zeros(len(side.faces), dtype=bool)
     if len(hanging) == 0:
         return mask
@@ -48,7 +49,7 @@ def extent_faces(side, other, candidates=None):
     lateral = np.linalg.norm(offset - np.sum(offset * normal, axis=2, keepdims=True) * normal, axis=2)
     size = np.linalg.norm(side.vertices[corners] - side.vertices[np.roll(corners, 1, axis=1)], axis=2).max(axis=1)
     corner_on_border = on_border(other, facts.closest_point[corners.ravel()], facts.closest_face[corners.ravel()])
-    clear = (corner_on_border.reshape(-1, 3) & (lateral > size[:, None])).all(axis=1)
+    clear = all_corners(corner_on_border.reshape(-1, 3) & (lateral > size[:, None]))
     mask[hanging[clear]] = True
     near = hanging[~clear]
     if len(near):

@@ -19,6 +19,7 @@ from cartpipe.geometry.areas import normal_lengths, triangle_normals
 from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, TriangleMeshIndex
 from cartpipe.geometry.normals import face_normals_at_scale
 from cartpipe.geometry.topology import edge_table as build_edge_table
+from cartpipe.geometry.trimming.corners import any_corner
 from cartpipe.geometry.trimming.result import KEPT, Correspondence
 
 # Nearest vertices tried for an alive one before searching the alive vertices only.
@@ -157,7 +158,8 @@ class TrimmedSurface:
         """
         if self._long_faces is None:
             span = self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]
-            longest = np.sqrt(np.einsum("ij,ij->i", span, span))[self.face_edges].max(axis=1)
+            edge_length = np.sqrt(np.einsum("ij,ij->i", span, span))[self.face_edges]
+            longest = np.maximum(np.maximum(edge_length[:, 0], edge_length[:, 1]), edge_length[:, 2])
             limit = LONG_FACE_FACTOR * float(np.median(longest))
             self._long_faces = np.flatnonzero(longest > limit)
             self._regular_edge = float(longest[longest <= limit].max(initial=0.0))
@@ -292,7 +294,7 @@ def on_border(other: TrimmedSurface, point, face) -> np.ndarray:
     """
     result = np.zeros(len(face), dtype=bool)
     # Only faces with a corner on the border can hold a border point.
-    touching = np.flatnonzero(other.boundary_vertex_mask()[other.faces[face]].any(axis=1))
+    touching = np.flatnonzero(any_corner(other.boundary_vertex_mask()[other.faces[face]]))
     point, face = point[touching], face[touching]
     corners = other.vertices[other.faces[face]]
     ab, ac = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
@@ -310,5 +312,5 @@ def on_border(other: TrimmedSurface, point, face) -> np.ndarray:
     at_corner = on_edge_of.sum(axis=1) == 2
     corner = np.argmin(on_edge_of, axis=1)
     border_vertex = other.boundary_vertex_mask()[other.faces[face, corner]]
-    result[touching] = np.where(at_corner, border_vertex, np.any(on_edge_of & opposite_border, axis=1))
+    result[touching] = np.where(at_corner, border_vertex, any_corner(on_edge_of & opposite_border))
     return result

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe.geometry.boundary import unpinched_faces
+from cartpipe.geometry.trimming.corners import all_corners
 from cartpipe.geometry.trimming.d0 import thick_border_faces
 from cartpipe.geometry.trimming.extent import extent_faces
 from cartpipe.geometry.trimming.result import EXTENT, PINCH, THICK, WALL, Correspondence, SurfacesVanished, TrimResult
@@ -184,7 +185,7 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
         for s, o in PAIRS:
             moved_border = surfaces[o].boundary_vertex_mask() & ~border_before[o]
             facing_vertex = uncovered[s] | moved_border[surfaces[s].facts.nearest_vertex]
-            facing.append(facing_vertex[surfaces[s].faces].all(axis=1))
+            facing.append(all_corners(facing_vertex[surfaces[s].faces]))
         remove_both([extent_faces(surfaces[s], surfaces[o], facing[s]) for s, o in PAIRS], EXTENT)
         # What (a) has just moved is caught up on, not counted as uncovered: (a) must not
         # feed on itself.

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cartpipe.geometry.trimming.corners import all_corners
 from cartpipe.geometry.trimming.pieces import pieces
 
 
@@ -42,15 +43,15 @@ def wall_faces(side, other, cos_limit: float):
     Grabner G. et al. (2007), Measurement of human cartilage geometry, Section 3.5, Fig. 6b
     (the tissue this criterion removes; the criterion itself is cartpipe's).
     """
-    own_steep = side.face_alive & (side.counterpart_cos(other, at_scale=False) < cos_limit).all(axis=1)
+    own_steep = side.face_alive & all_corners(side.counterpart_cos(other, at_scale=False) < cos_limit)
     if side.normal_radius == 0 or not own_steep.any():
         return diverging_pieces(side, own_steep)
     at_scale = side.counterpart_cos(other)
-    steep_at_scale = side.face_alive & (at_scale < cos_limit).all(axis=1)
+    steep_at_scale = side.face_alive & all_corners(at_scale < cos_limit)
     steep = np.zeros_like(own_steep)
     # Where the normals at scale lean by less than half the wall angle, the surfaces face
     # each other at that scale: an own-steep face there is noise, even next to a wall.
-    leaning = (at_scale < np.cos(0.5 * np.arccos(cos_limit))).all(axis=1)
+    leaning = all_corners(at_scale < np.cos(0.5 * np.arccos(cos_limit)))
     if steep_at_scale.any():
         candidates = np.flatnonzero(own_steep & leaning)
         wall_vertices = side.vertices[np.unique(side.faces[steep_at_scale])]
