@@ -108,5 +108,7 @@ def reaching_border_vertices(side, mask) -> np.ndarray:
                        shape=(len(index), len(index)))
     _, label = connected_components(graph, directed=False)
     reached = np.zeros_like(mask)
-    reached[index] = np.isin(label, label[local[seeds]])
+    seeded = np.zeros(int(label.max()) + 1, dtype=bool)
+    seeded[label[local[seeds]]] = True
+    reached[index] = seeded[label]
     return reached

@@ -55,5 +55,7 @@ def reaching_border(side, mask):
         return result
     chosen, vertices, face_piece, vertex_piece = pieces(side, mask)
     on_border = side.boundary_vertex_mask()[vertices]
-    result[chosen[np.isin(face_piece, vertex_piece[on_border])]] = True
+    touching = np.zeros(len(chosen) + len(vertices), dtype=bool)  # at most one piece per face or vertex
+    touching[vertex_piece[on_border]] = True
+    result[chosen[touching[face_piece]]] = True
     return result

@@ -95,7 +95,7 @@ class TrimmedSurface:
             incidence = sp.csr_matrix((np.ones(3 * n_faces, dtype=np.int8),
                                        (self.faces.ravel(), np.repeat(np.arange(n_faces), 3))),
                                       shape=(len(self.vertices), n_faces))
-            self._vertex_faces = incidence.indices.astype(np.int64, copy=False), incidence.indptr.astype(np.int64)
+            self._vertex_faces = incidence.indices, incidence.indptr.astype(np.int64)
         faces, start = self._vertex_faces
         count = start[vertices + 1] - start[vertices]
         first = np.repeat(start[vertices] - np.cumsum(count) + count, count)

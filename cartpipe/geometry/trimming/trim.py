@@ -210,4 +210,5 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
 
 def _footprint(side, other) -> np.ndarray:
     """(m,) area of each face of ``side`` projected onto ``other`` (see ``TrimResult.footprint``)."""
-    return side.face_areas * side.counterpart_cos(other, at_scale=False).mean(axis=1)
+    cos = side.counterpart_cos(other, at_scale=False)
+    return side.face_areas * ((cos[:, 0] + cos[:, 1] + cos[:, 2]) / 3.0)
