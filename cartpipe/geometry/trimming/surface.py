@@ -268,6 +268,27 @@ def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
     -------
     (k,) int ndarray
         The indices of the recomputed vertices.
+
+    Examples
+    --------
+    With the other surface's faces over x < 1 gone, the vertices above them are
+    searched again, and find the new border 1 mm away sideways:
+
+    >>> from scipy.spatial import Delaunay
+    >>> from cartpipe.geometry.closest_point import closest_points_on_mesh
+    >>> xy = np.stack(np.meshgrid(np.arange(9) * 0.5, np.arange(9) * 0.5), -1).reshape(-1, 2)
+    >>> faces = Delaunay(xy).simplices
+    >>> def facing(vertices, other):
+    ...     found = closest_points_on_mesh(vertices, other, faces)
+    ...     facts = Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
+    ...     return TrimmedSurface(vertices, faces, facts, normal_radius=0.0)
+    >>> bone = np.c_[xy, np.zeros(len(xy))]
+    >>> layer, under = facing(np.c_[xy, np.full(len(xy), 1.0)], bone), facing(bone, np.c_[xy, np.ones(len(xy))])
+    >>> under.remove(bone[faces].mean(axis=1)[:, 0] < 1.0, 1) > 0
+    True
+    >>> stale = refresh(layer, under)
+    >>> float(layer.facts.distance[0]), bool(xy[stale, 0].max() < 1.0)
+    (1.4142135623730951, True)
     """
     facts = side.facts
     stale = side.vertex_alive & ~(other.vertex_alive[facts.nearest_vertex]
