@@ -85,14 +85,15 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
                 "surfaces have at their rim)" if exc.criterion == THICK
                 else "check that both surfaces are in the same frame and units (registration)")
         raise KernelError(exc.message_for(repr(meshes[exc.index].label)), hint=hint) from None
+    trimmed, kept = zip(*(mesh.submesh(keep, step="trim_correspondence", return_vertex_index=True)
+                          for mesh, keep in zip(meshes, result.keep)))
     outputs = []
     for s, o in ((0, 1), (1, 0)):
-        trimmed, kept = meshes[s].submesh(result.keep[s], step="trim_correspondence", return_vertex_index=True)
-        fields = reindexed_correspondence(kept, result.correspondence[s], meshes[o].faces, result.keep[o],
+        fields = reindexed_correspondence(kept[s], result.correspondence[s], kept[o], result.keep[o],
                                           meshes[o].n_vertices)
         if "closest_on_boundary" in meshes[s].vertex_fields:
-            fields["closest_on_boundary"] = result.closest_on_border[s][kept]
-        outputs.append(trimmed.with_fields(vertex=fields))
+            fields["closest_on_boundary"] = result.closest_on_border[s][kept[s]]
+        outputs.append(trimmed[s].with_fields(vertex=fields))
     for mesh, removed_by, recomputed in zip(meshes, result.removed_by, result.recomputed):
         removed = np.flatnonzero(removed_by != KEPT)
         areas = np.bincount(removed_by[removed], weights=triangle_areas(mesh.vertices, mesh.faces[removed]), minlength=len(CRITERIA) + 1)
