@@ -33,15 +33,9 @@ HEAVY = ("scipy", "trimesh", "fcpw", "embreex", "manifold3d", "matplotlib", "PIL
 # rewritten on other branches (issue #17); an entry is removed when its module follows the
 # rule, and the test below fails on a stale entry, so that this list only shrinks.
 PENDING_LAZY = {
-    "cartpipe.geometry.boundary",
     "cartpipe.geometry.closest_point",
-    "cartpipe.geometry.components",
     "cartpipe.geometry.normals",
     "cartpipe.geometry.raycast",
-    "cartpipe.kernels.denoise",
-    "cartpipe.kernels.fill_holes",
-    "cartpipe.kernels.stitch",
-    "cartpipe.kernels.trim_correspondence",
 }
 
 

@@ -9,8 +9,6 @@ or over the steps of a walk around a vertex fan (bounded by the vertex valence).
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import bmat, coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from cartpipe.geometry.topology import directed_edges, edge_table
 
@@ -213,6 +211,9 @@ def unpinched_faces(faces: np.ndarray, keep: np.ndarray | None = None,
     >>> unpinched_faces(np.array([[0, 1, 2], [0, 2, 3], [0, 4, 5]])).tolist()
     [True, True, False]
     """
+    from scipy.sparse import bmat, coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     keep = np.ones(len(faces), dtype=bool) if keep is None else np.array(keep, dtype=bool)
     if len(faces) == 0:
@@ -269,6 +270,9 @@ def edge_connected_face_labels(faces: np.ndarray, edge_of: np.ndarray | None = N
     >>> edge_connected_face_labels(np.array([[0, 1, 2], [0, 2, 3], [0, 4, 5]])).tolist()
     [0, 0, 1]
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     n_faces = len(faces)
     if edge_of is None:

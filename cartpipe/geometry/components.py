@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from cartpipe.geometry.boundary import edge_connected_face_labels
 
@@ -27,6 +25,9 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     >>> face_components(np.array([[0, 1, 2], [3, 4, 5]]), 6).tolist()
     [0, 1]
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     rows = np.concatenate([faces[:, 0], faces[:, 1]])
     cols = np.concatenate([faces[:, 1], faces[:, 2]])
     graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n_vertices, n_vertices))

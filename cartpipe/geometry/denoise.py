@@ -20,8 +20,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.spatial import cKDTree
 
 from cartpipe.geometry.areas import normal_lengths, triangle_areas, triangle_normals
 from cartpipe.geometry.enclosed_volume import enclosed_volume
@@ -38,6 +36,8 @@ def neighbour_pairs(vertices: np.ndarray, radius: float) -> np.ndarray:
     >>> neighbour_pairs(np.array([[0., 0, 0], [1, 0, 0], [5, 0, 0]]), 2.0).tolist()
     [[0, 1]]
     """
+    from scipy.spatial import cKDTree
+
     return cKDTree(vertices).query_pairs(radius, output_type="ndarray")
 
 
@@ -93,6 +93,8 @@ def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=No
     >>> bool(np.allclose(bilateral_denoise(v, f, sigma_c=1.0, sigma_s=1e-6, iterations=3), v))
     True
     """
+    from scipy.sparse import csr_matrix
+
     positions = np.array(vertices, dtype=np.float64)
     if iterations == 0 or len(positions) == 0:
         return positions

@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cartpipe.geometry.areas import loop_vector_area
 from cartpipe.geometry.enclosed_volume import enclosed_volume
@@ -65,6 +64,8 @@ def recursive_stitch(points_p: np.ndarray, points_r: np.ndarray) -> np.ndarray:
     >>> recursive_stitch(square + [0, 0, 1], square).tolist()
     [[1, 0, 4], [3, 2, 6], [2, 1, 5], [0, 3, 7], [4, 5, 1], [6, 7, 3], [5, 6, 2], [7, 4, 0]]
     """
+    from scipy.spatial import cKDTree
+
     points_p = np.asarray(points_p, dtype=np.float64)
     points_r = np.asarray(points_r, dtype=np.float64)
     n, m = len(points_p), len(points_r)

@@ -9,7 +9,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 
 @dataclass(frozen=True)
@@ -92,6 +91,8 @@ def fit_height_field(points: np.ndarray, front: np.ndarray, max_degree: int) -> 
     >>> bool(field.residual < 1e-8)  # a parabola is fitted exactly, up to rounding
     True
     """
+    from scipy.linalg import solve_triangular
+
     origin = points.mean(axis=0)
     _, _, axes = np.linalg.svd(points - origin, full_matrices=False)
     normal = axes[2] if np.dot(axes[2], front) >= 0 else -axes[2]

@@ -17,8 +17,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix, diags, identity
-from scipy.sparse.linalg import spsolve
 
 from cartpipe.geometry.areas import triangle_areas, vector_area
 from cartpipe.geometry.hole_filling.polygons import border_problem, corner_angles, signed_area, triangle_min_angles
@@ -163,6 +161,9 @@ def _fair(vertices, loop, ring_faces, triangles, domain_points):
     have no 3-D position yet). Negative weights (two obtuse opposite angles) are
     clipped so that every row stays a weighted mean of the neighbours.
     """
+    from scipy.sparse import coo_matrix, diags, identity
+    from scipy.sparse.linalg import spsolve
+
     k = len(loop)
     n_new = len(domain_points) - k
     if n_new == 0:

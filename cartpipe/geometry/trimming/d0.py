@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from cartpipe.geometry.trimming.corners import any_corner
 from cartpipe.geometry.trimming.surface import closest_on
@@ -132,6 +130,9 @@ def reaching_border_vertices(side, mask) -> np.ndarray:
     -------
     (n,) bool ndarray
     """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     seeds = mask & side.boundary_vertex_mask()
     if not seeds.any():
         return np.zeros_like(mask)

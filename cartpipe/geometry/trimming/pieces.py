@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import bmat, coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 
 def pieces(side, mask):
@@ -24,6 +22,9 @@ def pieces(side, mask):
     face_piece, vertex_piece : (k,) and (p,) int ndarrays
         Piece label of each chosen face and of each of their vertices.
     """
+    from scipy.sparse import bmat, coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     chosen = np.flatnonzero(mask)
     corners = side.faces[chosen]
     vertices, local = np.unique(corners, return_inverse=True)

@@ -12,8 +12,6 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.spatial import cKDTree
 
 from cartpipe.geometry.areas import normal_lengths, triangle_normals
 from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, TriangleMeshIndex
@@ -88,6 +86,8 @@ class TrimmedSurface:
 
     def faces_around(self, vertices):
         """All faces (alive or not) with a corner in ``vertices`` (repeats possible), by vertex, then face."""
+        import scipy.sparse as sp
+
         if self._vertex_faces is None:
             # The vertex-face incidence in CSR form: scipy's COO -> CSR conversion is a
             # counting sort that keeps the faces of each vertex in increasing order.
@@ -156,6 +156,8 @@ class TrimmedSurface:
         are searched apart, by their own length, so that they do not widen the search
         around every point.
         """
+        from scipy.spatial import cKDTree
+
         if self._long_faces is None:
             span = self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]]
             edge_length = np.sqrt(np.einsum("ij,ij->i", span, span))[self.face_edges]
@@ -175,12 +177,16 @@ class TrimmedSurface:
         return np.flatnonzero(self.face_alive & candidate)
 
     def _all_vertex_tree(self):
+        from scipy.spatial import cKDTree
+
         if self._vertex_tree is None:
             self._vertex_tree = cKDTree(self.vertices, balanced_tree=False)
         return self._vertex_tree
 
     def nearest_alive(self, points):
         """Distance to, and index of, the nearest vertex still used by an alive face, for each point."""
+        from scipy.spatial import cKDTree
+
         k = min(_NEAREST_TRIES, len(self.vertices))
         distance, index = self._all_vertex_tree().query(points, k=k)
         distance, index = distance.reshape(len(points), k), index.reshape(len(points), k)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cartpipe.geometry.trimming.corners import all_corners
 from cartpipe.geometry.trimming.pieces import pieces
@@ -62,6 +61,8 @@ def wall_faces(side, other, cos_limit: float):
     Grabner G. et al. (2007), Measurement of human cartilage geometry, Section 3.5, Fig. 6b
     (the tissue this criterion removes; the criterion itself is cartpipe's).
     """
+    from scipy.spatial import cKDTree
+
     own_steep = side.face_alive & all_corners(side.counterpart_cos(other, at_scale=False) < cos_limit)
     if side.normal_radius == 0 or not own_steep.any():
         return diverging_pieces(side, own_steep)
