@@ -29,7 +29,8 @@ from cartpipe.geometry.raycast import RayCaster
 from cartpipe.geometry.colormaps import lookup_table
 from cartpipe.kernels.render_map import map_figure, render_view
 from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
-from cartpipe.kernels.thickness import nearest_thickness, thickness
+from cartpipe.geometry.thickness import nearest_thickness
+from cartpipe.kernels.thickness import thickness
 from cartpipe.stats.field_statistics import field_statistics
 
 RESULTS = Path(__file__).resolve().parent / "results" / "thickness.txt"

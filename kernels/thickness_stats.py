@@ -1,21 +1,15 @@
-"""``thickness_stats``: summary statistics of a thickness map (Ateshian et al. 1991, Table 6)."""
+"""``thickness_stats``: summary statistics of a thickness map (Ateshian et al. 1991, Table 6).
+
+Method: ``docs/methods/thickness.md`` (statistics of a map); the computation is
+:mod:`cartpipe.stats.field_statistics`.
+"""
 
 from __future__ import annotations
-
 
 from cartpipe import Input, Output, Param, kernel
 from cartpipe.geometry.vertex_geometry import vertex_areas
 from cartpipe.stats.field_statistics import STAT_NAMES, field_statistics, region_statistics
 from cartpipe.kernels._support import vertex_scalar_field
-
-
-
-
-
-
-
-
-
 
 
 @kernel(
@@ -64,7 +58,7 @@ def thickness_stats(ctx, mesh, *, field, weighting):
     name); the results keep the ``thickness_`` names: rename them with ``as:``.
     """
     values = vertex_scalar_field(mesh, field, "thickness_stats")
-    stats = field_statistics(values, vertex_areas(mesh.vertices, mesh.faces), weighting=weighting)
+    stats = field_statistics(values, vertex_areas(mesh.vertices, mesh.faces, mesh.face_areas), weighting=weighting)
     ctx.note(field=field, weighting=weighting, n_valid=stats["n_valid"], n_nan=stats["n_nan"])
     if stats["n_valid"] == 0:
         ctx.warn(f"field {field!r} of mesh {mesh.label!r} holds no valid value: every statistic is NaN")

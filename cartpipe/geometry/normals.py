@@ -27,18 +27,24 @@ Grabner G. et al. (2007): scans with 0.03 mm noise at ~0.3 mm spacing.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import cached_property
+
 import numpy as np
 import scipy.sparse as sp
+
+from cartpipe.geometry.vertex_geometry import area_weighted_normal_sums
 
 # Enough passes for radius / spacing up to ~30; beyond that the radius is effectively capped.
 MAX_PASSES = 400
 
 
-def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes: bool = False):
+def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes: bool = False,
+                            operator: AveragingOperator | None = None):
     """Unit vertex normals of the surface within about ``radius_mm`` of each vertex.
 
-    Inputs
-    ------
+    Parameters
+    ----------
     vertices : (n, 3) float ndarray
     faces : (m, 3) int ndarray
         Consistently wound; the normals follow the winding.
@@ -47,8 +53,10 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
         the raw area-weighted normals of each vertex's one ring.
     return_passes : bool
         Also return how many diffusion passes were made.
+    operator : AveragingOperator, optional
+        :func:`averaging_operator` of the mesh, when the caller keeps one (a mesh fact).
 
-    Outputs
+    Returns
     -------
     normals : (n, 3) float ndarray
         Unit vectors; zero rows for vertices that no non-degenerate face uses.
@@ -71,18 +79,17 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    n = len(vertices)
     field = _area_weighted_sums(vertices, faces)
     passes = 0
     if radius_mm > 0 and len(faces):
-        step, step_variance = _averaging_operator(vertices, faces, n)
-        if step_variance > 0:
-            passes = passes_for_radius(radius_mm, step_variance)
+        operator = operator or averaging_operator(vertices, faces)
+        if operator.step_variance > 0:
+            passes = passes_for_radius(radius_mm, operator.step_variance)
         # A vertex's raw sum scales with its ring's area; diffusing unit vectors weighs every
         # vertex alike, which is the right prior for a surface sampled evenly by a scanner.
         field = _unit(field)
         for _ in range(passes):
-            field = step @ field
+            field = operator.step @ field
     normals = _unit(field)
     return (normals, passes) if return_passes else normals
 
@@ -104,8 +111,8 @@ def passes_for_radius(radius_mm: float, step_variance: float) -> int:
 def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None):
     """Unit face normals at a length scale: the mean of the face's three vertex normals at that scale.
 
-    Inputs
-    ------
+    Parameters
+    ----------
     vertices : (n, 3) float ndarray
     faces : (m, 3) int ndarray
     radius_mm : float
@@ -113,7 +120,7 @@ def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None
     vertex_normals : (n, 3) float ndarray, optional
         :func:`vertex_normals_at_scale` of the mesh at ``radius_mm``, when the caller has them.
 
-    Outputs
+    Returns
     -------
     (m, 3) float ndarray
         Unit vectors (zero where the three vertex normals cancel).
@@ -144,34 +151,126 @@ def tilt_deg(normals, reference) -> np.ndarray:
     return np.where(usable, np.degrees(np.arccos(cosine)), np.nan)
 
 
+def tilt_summary(normals, reference, rows=None) -> dict:
+    """Median, 95th percentile and maximum of :func:`tilt_deg` (degrees, 2 decimals) over ``rows``, for reports.
+
+    Returns an empty dict when no row has both vectors.
+
+    Examples
+    --------
+    >>> tilt_summary(np.array([[0., 0, 1], [0, 1, 0]]), np.array([[0., 0, 1], [0, 0, 1]]))
+    {'median': 45.0, 'p95': 85.5, 'max': 90.0}
+    """
+    if rows is not None:
+        normals, reference = np.asarray(normals)[rows], np.asarray(reference)[rows]
+    tilt = tilt_deg(normals, reference)
+    tilt = tilt[np.isfinite(tilt)]
+    if not len(tilt):
+        return {}
+    median, p95 = np.percentile(tilt, [50, 95])
+    return {"median": round(float(median), 2), "p95": round(float(p95), 2), "max": round(float(tilt.max()), 2)}
+
+
 def _area_weighted_sums(vertices, faces):
     """Sum of the adjacent faces' cross products at every vertex (the raw area-weighted normal, unnormalised)."""
-    a, b, c = (vertices[faces[:, i]] for i in range(3))
-    face_vectors = np.cross(b - a, c - a)  # twice the area times the unit normal
-    corner = faces.ravel()
-    return np.stack([np.bincount(corner, weights=np.repeat(face_vectors[:, axis], 3), minlength=len(vertices))
-                     for axis in range(3)], axis=1)
+    return area_weighted_normal_sums(vertices, faces)
 
 
-def _averaging_operator(vertices, faces, n):
-    """Row-stochastic sparse matrix averaging each vertex with its edge neighbours, and its variance.
+@dataclass(frozen=True)
+class AveragingOperator:
+    """One diffusion pass over a mesh's edge graph, and the spread it has.
 
-    The variance is one pass's mean squared displacement per tangent axis (half the mean
-    over vertices of the weighted squared edge lengths), which sets how many passes make
-    a given radius.
+    Attributes
+    ----------
+    step : (n, n) scipy.sparse.csr_matrix
+        Row-stochastic, float64: row ``i`` averages vertex ``i`` with its edge neighbours
+        (weight ``1 / (degree + 1)`` each). Within a row the columns run from the highest
+        vertex index to the lowest: the order fixes the float rounding of every pass.
+    step_variance : float
+        One pass's mean squared displacement per tangent axis (half the mean over the used
+        vertices of the weighted squared edge lengths), which sets how many passes make a
+        given radius (:func:`passes_for_radius`).
     """
-    rows = faces[:, [0, 1, 2, 1, 2, 0]].ravel()
-    cols = faces[:, [1, 2, 0, 0, 1, 2]].ravel()
-    adjacency = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
-    adjacency.data[:] = 1.0  # an interior edge appears in two faces; count it once
-    adjacency = adjacency + sp.identity(n, format="csr")
-    degree = np.asarray(adjacency.sum(axis=1)).ravel()
-    step = sp.diags(1.0 / degree) @ adjacency
-    coo = step.tocoo()
-    squared = np.sum((vertices[coo.row] - vertices[coo.col]) ** 2, axis=1) * coo.data
+
+    step: sp.csr_matrix
+    step_variance: float
+
+    @cached_property
+    def step_float32(self) -> sp.csr_matrix:
+        """:attr:`step` in float32, for passes whose memory traffic matters more than their last digits."""
+        return self.step.astype(np.float32)
+
+
+def averaging_operator(vertices, faces, edges=None) -> AveragingOperator:
+    """The averaging pass of the diffusion (:data:`AveragingOperator.step`) and its variance.
+
+    Built straight in compressed-row form from the mesh's undirected edges: no sort of the
+    ``6 m`` directed pairs (the mesh's edge table is sorted already; a caller holding a
+    :class:`cartpipe.Mesh` passes ``mesh.edge_table[1]``).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+    edges : (E, 2) int ndarray, optional
+        Undirected edges of ``faces``, smaller vertex first, sorted
+        (:func:`cartpipe.geometry.topology.edge_table`); computed when not given.
+
+    Returns
+    -------
+    AveragingOperator
+
+    Examples
+    --------
+    One triangle: every vertex averages itself and its two neighbours.
+
+    >>> op = averaging_operator(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]))
+    >>> op.step.toarray().round(3).tolist()[0], round(op.step_variance, 4)
+    ([0.333, 0.333, 0.333], 0.4444)
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    n = len(vertices)
+    if edges is None:
+        from cartpipe.geometry.topology import edge_table
+
+        edges = edge_table(faces, n)[1]
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    loop = edges[:, 0] == edges[:, 1]  # a degenerate face's repeated corner: counted on the diagonal
+    upper = edges[~loop]  # (low, high) pairs, sorted by low then high
+    up_count = np.bincount(upper[:, 0], minlength=n)
+    low_count = np.bincount(upper[:, 1], minlength=n)
+    diagonal = 1.0 + np.bincount(edges[loop, 0], minlength=n)
+    row_length = up_count + low_count + 1
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(row_length, out=indptr[1:])
+    degree = (up_count + low_count) + diagonal
+    inverse_degree = 1.0 / degree
+    indices = np.empty(indptr[-1], dtype=np.int64)
+    data = np.empty(indptr[-1], dtype=np.float64)
+    # Row i holds, by decreasing column: its higher neighbours, itself, its lower neighbours.
+    first_up = np.cumsum(up_count) - up_count
+    rank = np.arange(len(upper)) - first_up[upper[:, 0]]
+    at_up = indptr[upper[:, 0]] + (up_count[upper[:, 0]] - 1 - rank)
+    indices[at_up], data[at_up] = upper[:, 1], inverse_degree[upper[:, 0]]
+    at = indptr[:-1] + up_count
+    indices[at], data[at] = np.arange(n), inverse_degree * diagonal
+    order = np.argsort(upper[:, 1], kind="stable")  # lows ascending within each high
+    by_high = upper[order]
+    first_low = np.cumsum(low_count) - low_count
+    rank = np.arange(len(by_high)) - first_low[by_high[:, 1]]
+    at_low = indptr[by_high[:, 1]] + up_count[by_high[:, 1]] + 1 + (low_count[by_high[:, 1]] - 1 - rank)
+    indices[at_low], data[at_low] = by_high[:, 0], inverse_degree[by_high[:, 1]]
+    index_type = np.int32 if n < 2 ** 31 and len(indices) < 2 ** 31 else np.int64
+    step = sp.csr_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
+    # Squared edge lengths once per edge, weighted and summed in the rows' order.
+    edge_squared = np.sum((vertices[upper[:, 0]] - vertices[upper[:, 1]]) ** 2, axis=1)
+    squared = np.zeros(len(indices))
+    squared[at_up] = edge_squared * data[at_up]
+    squared[at_low] = edge_squared[order] * data[at_low]
     used = np.bincount(faces.ravel(), minlength=n) > 0
-    per_vertex = np.bincount(coo.row, weights=squared, minlength=n)[used]
-    return step.tocsr(), float(per_vertex.mean() / 2.0) if len(per_vertex) else 0.0
+    per_vertex = np.bincount(np.repeat(np.arange(n), row_length), weights=squared, minlength=n)[used]
+    return AveragingOperator(step, float(per_vertex.mean() / 2.0) if len(per_vertex) else 0.0)
 
 
 def _unit(vectors):

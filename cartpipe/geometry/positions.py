@@ -26,27 +26,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpipe.geometry.normals import (
-    _area_weighted_sums,
-    _averaging_operator,
-    _unit,
-    passes_for_radius,
-)
+from cartpipe.geometry.normals import AveragingOperator, _area_weighted_sums, _unit, averaging_operator, passes_for_radius
 
 
-def surface_at_scale(vertices, faces, radius_mm: float):
+def surface_at_scale(vertices, faces, radius_mm: float, *, operator: AveragingOperator | None = None,
+                     raw_normals=None):
     """Unit vertex normals and vertex positions of the surface at the scale ``radius_mm``.
 
-    Inputs
-    ------
+    Parameters
+    ----------
     vertices : (n, 3) float ndarray
     faces : (m, 3) int ndarray
         Consistently wound; the normals follow the winding.
     radius_mm : float
         Scale of the estimate, as in :func:`cartpipe.geometry.normals.vertex_normals_at_scale`;
         0 returns the raw area-weighted normals and the vertices unchanged.
+    operator : AveragingOperator, optional
+        :func:`cartpipe.geometry.normals.averaging_operator` of the mesh, when the caller keeps one.
+    raw_normals : (n, 3) float ndarray, optional
+        ``vertex_normals_at_scale(vertices, faces, 0.0)``, when the caller has them.
 
-    Outputs
+    Returns
     -------
     normals : (n, 3) float ndarray
         Equal to ``vertex_normals_at_scale(vertices, faces, radius_mm)``.
@@ -69,19 +69,19 @@ def surface_at_scale(vertices, faces, radius_mm: float):
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    field = _unit(_area_weighted_sums(vertices, faces))
+    field = _unit(_area_weighted_sums(vertices, faces)) if raw_normals is None else raw_normals
     passes = 0
     if radius_mm > 0 and len(faces):
-        step, step_variance = _averaging_operator(vertices, faces, len(vertices))
-        if step_variance > 0:
-            passes = passes_for_radius(radius_mm, step_variance)
+        operator = operator or averaging_operator(vertices, faces)
+        if operator.step_variance > 0:
+            passes = passes_for_radius(radius_mm, operator.step_variance)
     if passes == 0:
         return field, vertices.copy()
     # The passes run in float32 (half the memory traffic of each sparse product) on positions
     # relative to their centre, so rounding is ~1e-7 of the mesh size (a few nanometres on a
     # joint), not of far-away scanner coordinates; the displacements are applied in float64.
     centre = vertices.mean(axis=0)
-    step = step.astype(np.float32)
+    step = operator.step_float32
     stacked = np.hstack([field, vertices - centre]).astype(np.float32)
     # Richardson needs two different pass counts: half and twice that (one extra pass when the
     # count is odd or 1; the normals are taken after exactly ``passes``).

@@ -8,6 +8,35 @@ from cartpipe.geometry.areas import normal_lengths, triangle_areas, triangle_nor
 from cartpipe.geometry.topology import directed_edges
 
 
+def area_weighted_normal_sums(vertices: np.ndarray, faces: np.ndarray,
+                              face_normals: np.ndarray | None = None) -> np.ndarray:
+    """Sum of the adjacent faces' cross products at every vertex: the area-weighted normal, not normalised.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+    face_normals : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``faces`` (twice the area long),
+        when the caller has them (``mesh.face_normals``).
+
+    Returns
+    -------
+    (n, 3) float ndarray
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [2, 0, 0], [0, 1, 0]])
+    >>> area_weighted_normal_sums(v, np.array([[0, 1, 2]]))[0].tolist()
+    [0.0, 0.0, 2.0]
+    """
+    # |cross| is twice the face area, so summing raw cross products weights by area.
+    face_normals = triangle_normals(vertices, faces) if face_normals is None else face_normals
+    corner_vertex = faces.ravel()
+    return np.stack([np.bincount(corner_vertex, weights=np.repeat(face_normals[:, axis], 3),
+                                 minlength=len(vertices)) for axis in range(3)], axis=1)
+
+
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.ndarray | None = None) -> np.ndarray:
     """Unit vertex normals: the area-weighted mean of the adjacent face normals.
 
@@ -16,7 +45,7 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.nda
     vertices : (n, 3) float ndarray
     faces : (m, 3) int ndarray
     face_normals : (m, 3) float ndarray, optional
-        :func:`cartpipe.kernels.area.triangle_normals` of ``faces``, when the caller has them.
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``faces``, when the caller has them.
 
     Returns
     -------
@@ -29,25 +58,24 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.nda
     >>> vertex_normals(v, np.array([[0, 1, 2]]))[0].tolist()
     [0.0, 0.0, 1.0]
     """
-    # |cross| is twice the face area, so summing raw cross products weights by area.
-    face_normals = triangle_normals(vertices, faces) if face_normals is None else face_normals
-    corner_vertex = faces.ravel()
-    normals = np.stack([np.bincount(corner_vertex, weights=np.repeat(face_normals[:, axis], 3),
-                                    minlength=len(vertices)) for axis in range(3)], axis=1)
+    normals = area_weighted_normal_sums(vertices, faces, face_normals)
     length = normal_lengths(normals)[:, None]
     return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
 
-def vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def vertex_areas(vertices: np.ndarray, faces: np.ndarray, face_areas: np.ndarray | None = None) -> np.ndarray:
     """A third of the area of every face, given to each of its vertices (barycentric areas).
+
+    ``face_areas``: :func:`cartpipe.geometry.areas.triangle_areas` of ``faces``, when the caller
+    has them (``mesh.face_areas``).
 
     Examples
     --------
     >>> vertex_areas(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]])).round(6).tolist()
     [0.166667, 0.166667, 0.166667]
     """
-    return np.bincount(faces.ravel(), weights=np.repeat(triangle_areas(vertices, faces) / 3.0, 3),
-                       minlength=len(vertices))
+    face_areas = triangle_areas(vertices, faces) if face_areas is None else face_areas
+    return np.bincount(faces.ravel(), weights=np.repeat(face_areas / 3.0, 3), minlength=len(vertices))
 
 
 def mean_edge_length(vertices: np.ndarray, faces: np.ndarray) -> float:

@@ -10,12 +10,8 @@ from cartpipe.values import Mesh
 from cartpipe.geometry.raycast import ORIGIN_BACKOFF_MM, RayCaster
 from cartpipe.geometry.topology import boundary_vertex_mask
 from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
-from cartpipe.kernels.thickness import (
-    nearest_thickness,
-    normal_ray_thickness,
-    repeated_directed_edges,
-    thickness,
-)
+from cartpipe.geometry.thickness import nearest_thickness, normal_ray_thickness, repeated_directed_edges
+from cartpipe.kernels.thickness import thickness
 from cartpipe.stats.field_statistics import field_statistics
 from tests.conftest import REPO, grid_patch, icosphere_mesh
 

@@ -1,0 +1,210 @@
+"""Thickness of a closed cartilage solid (a segmentation) from the bone vertices under its footprint.
+
+The rays start at the bone vertices, along the bone normals at ``normal_radius_mm``, and the
+thickness is the length of each ray inside the solid, by the rule of
+:mod:`cartpipe.geometry.solid_thickness` (footprint, side wall, exit). The side-wall test
+looks at the solid's face normals at the same scale, diffused over its articular side only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cartpipe.geometry.areas import triangle_areas, triangle_normals
+from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.facing import bone_facing_faces
+from cartpipe.geometry.input_error import InputError
+from cartpipe.geometry.normals import face_normals_at_scale, vertex_normals_at_scale
+from cartpipe.geometry.positions import surface_at_scale
+from cartpipe.geometry.solid_thickness import SolidThickness, solid_thickness_along_normals
+from cartpipe.geometry.thickness.checks import (
+    INTERPENETRATION_SHARE,
+    refuse_coincident,
+    refuse_inconsistent_winding,
+    refuse_small_footprint,
+)
+from cartpipe.geometry.vertex_geometry import vertex_areas
+
+
+@dataclass(frozen=True)
+class ClosedSolidThickness:
+    """Result of :func:`closed_solid_thickness`.
+
+    Attributes
+    ----------
+    rays : SolidThickness
+        Per bone vertex: thickness (NaN unless a sample), category, entry, depth inside.
+    bone_face_mask : (q,) bool ndarray
+        Bone faces whose three vertices are under the footprint (the map's mesh).
+    solid_volume : float
+        Volume of the solid (mm^3, positive).
+    reoriented : bool
+        The solid's faces were wound inwards and have been reversed.
+    directions, raw_directions : (p, 3) float ndarray
+        The ray directions used and the bone's raw one-ring normals.
+    """
+
+    rays: SolidThickness
+    bone_face_mask: np.ndarray
+    solid_volume: float
+    reoriented: bool
+    directions: np.ndarray
+    raw_directions: np.ndarray
+
+    @property
+    def n_rays(self) -> int:
+        return int(self.rays.footprint.sum())
+
+    @property
+    def n_misses(self) -> int:
+        return self.n_rays - self.rays.counts()["sample"]
+
+
+def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_faces, *, solid_report, bone_closed,
+                           max_distance=10.0, max_gap=0.5, wall_angle_deg=60.0, normal_radius_mm=1.0,
+                           positions="as_is", flip=False, bone_operator=None, bone_face_areas=None,
+                           labels=("cartilage", "bone")) -> ClosedSolidThickness:
+    """Thickness of a closed solid along the bone normals, from the bone vertices under its footprint.
+
+    Parameters
+    ----------
+    solid_vertices : (n, 3) float ndarray
+    solid_faces : (m, 3) int ndarray
+        The closed cartilage solid (either winding; an inward one is reversed).
+    bone_vertices : (p, 3) float ndarray
+    bone_faces : (q, 3) int ndarray
+        The bone, normals pointing out of it.
+    solid_report : cartpipe.geometry.topology.EdgeReport
+        The solid's edge report (``mesh.edge_report``).
+    bone_closed : bool
+        Whether the bone is closed (then its volume must exceed the solid's).
+    max_distance, max_gap, wall_angle_deg : float
+        As in :func:`cartpipe.geometry.solid_thickness.solid_thickness_along_normals`.
+    normal_radius_mm : float
+        Scale of the bone normals and of the solid's wall normals.
+    positions : {"as_is", "at_scale"}
+        ``at_scale`` starts the rays at the bone positions at that scale.
+    flip : bool
+        Reverse the bone normals.
+    bone_operator : AveragingOperator, optional
+        :func:`cartpipe.geometry.normals.averaging_operator` of the bone, when the caller keeps one.
+    bone_face_areas : (q,) float ndarray, optional
+        Areas of the bone faces.
+    labels : (str, str)
+        Labels of the solid and the bone, for messages.
+
+    Returns
+    -------
+    ClosedSolidThickness
+
+    Raises
+    ------
+    InputError
+        Inconsistent winding, swapped inputs (the solid encloses more than a closed bone), no or too
+        small a footprint, interpenetration, every ray missing, or a zero median thickness.
+
+    Examples
+    --------
+    A 2 mm slab standing on a bone plate: 2 mm under it.
+
+    >>> import trimesh
+    >>> from cartpipe.geometry.topology import edge_report
+    >>> slab = trimesh.creation.box(extents=(4, 4, 2)); _ = slab.apply_translation((0, 0, 1))
+    >>> plate = trimesh.creation.box(extents=(8, 8, 1), subdivisions=0)
+    >>> plate = trimesh.creation.box(extents=(8, 8, 1)).subdivide().subdivide().subdivide()
+    >>> _ = plate.apply_translation((0, 0, -0.5))
+    >>> r = closed_solid_thickness(slab.vertices, slab.faces, plate.vertices, plate.faces,
+    ...                            solid_report=edge_report(slab.faces), bone_closed=False, normal_radius_mm=0.0)
+    >>> bool(np.allclose(r.rays.thickness[r.rays.footprint & np.isfinite(r.rays.thickness)], 2.0))
+    True
+    """
+    solid_label, bone_label = labels
+    solid_vertices = np.asarray(solid_vertices, dtype=np.float64)
+    bone_vertices = np.asarray(bone_vertices, dtype=np.float64)
+    faces = np.asarray(solid_faces, dtype=np.int64)
+    bone_faces = np.asarray(bone_faces, dtype=np.int64)
+    if solid_report.inconsistent_edges:
+        raise InputError(f"cartilage solid {solid_label!r} has {solid_report.inconsistent_edges} edges with "
+                         "inconsistent winding, so inside and outside are undefined",
+                         hint="re-orient the faces coherently (e.g. MeshLab 'Re-Orient all faces coherently')")
+    volume = enclosed_volume(solid_vertices, faces)
+    reoriented = volume < 0
+    if reoriented:
+        faces, volume = faces[:, ::-1], -volume
+    if bone_closed:
+        bone_volume = abs(enclosed_volume(bone_vertices, bone_faces))
+        if volume >= bone_volume:
+            raise InputError(
+                f"the cartilage solid {solid_label!r} encloses {volume:.4g} mm^3, the bone {bone_label!r} only "
+                f"{bone_volume:.4g} mm^3: the two inputs look swapped",
+                hint="give the cartilage segmentation as `cartilage` and the bone as `bone`")
+    refuse_inconsistent_winding(bone_faces, len(bone_vertices), what=f"bone mesh {bone_label!r}")
+    raw = vertex_normals_at_scale(bone_vertices, bone_faces, 0.0)
+    if positions == "at_scale":
+        used, origins = surface_at_scale(bone_vertices, bone_faces, normal_radius_mm, operator=bone_operator,
+                                         raw_normals=raw)
+    else:
+        used = vertex_normals_at_scale(bone_vertices, bone_faces, normal_radius_mm, operator=bone_operator)
+        origins = bone_vertices
+    if flip:
+        used = -used
+    wall_normals = articular_face_normals(solid_vertices, faces, bone_vertices, bone_faces, normal_radius_mm, max_gap)
+    rays = solid_thickness_along_normals(
+        origins, used, solid_vertices, faces, max_gap=max_gap, max_distance=max_distance,
+        wall_angle_deg=wall_angle_deg, solid_face_normals=wall_normals,
+        bone_vertices=bone_vertices, bone_faces=bone_faces)
+    counts = rays.counts()
+    footprint = rays.footprint
+    n_rays = int(footprint.sum())
+    if n_rays == 0:
+        raise InputError(
+            f"no bone vertex of {bone_label!r} lies under the cartilage solid {solid_label!r} (on it, inside it, "
+            f"or facing it across at most {max_gap:g} mm)",
+            hint="check that the cartilage and bone inputs are not swapped, that they share a frame and units "
+                 "(--set units=m for metres), and that the bone's normals point out of it")
+    # A thin layer's bone side is about half its surface; the footprint should cover most of that.
+    footprint_area = float(vertex_areas(bone_vertices, bone_faces, bone_face_areas)[footprint].sum())
+    refuse_small_footprint(footprint_area, 0.5 * float(triangle_areas(solid_vertices, faces).sum()),
+                           cartilage=solid_label, bone=bone_label)
+    depth = rays.depth_inside[footprint]
+    deep = np.isfinite(depth) & (depth > max_gap)
+    if deep.mean() > INTERPENETRATION_SHARE:
+        raise InputError(
+            f"the bone {bone_label!r} lies inside the cartilage solid {solid_label!r} by more than "
+            f"{max_gap:g} mm at {100 * deep.mean():.0f} % of the footprint: the surfaces "
+            "interpenetrate", hint="check the registration of the two files (same segmentation, same frame)")
+    if counts["sample"] == 0:
+        raise InputError(f"no ray from the bone under {solid_label!r} left the solid by its articular surface "
+                         f"within {max_distance:g} mm ({category_text(counts)})",
+                         hint="raise max_mm or wall_angle_deg, or check the orientation of the bone")
+    refuse_coincident(rays.thickness, cartilage=solid_label, bone=bone_label)
+    return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw)
+
+
+def articular_face_normals(vertices, faces, bone_vertices, bone_faces, radius_mm, max_gap):
+    """Face normals of a closed solid for the side-wall test: at scale over its articular side only.
+
+    Diffusing normals over the whole solid would blend the articular and the bone-facing
+    normals (opposite directions) where the cartilage thins out at the rim, and make the
+    rim look like a wall. The bone-facing faces (split_solid's rule,
+    :func:`cartpipe.geometry.facing.bone_facing_faces`) keep their raw normals.
+
+    Returns
+    -------
+    (m, 3) float ndarray
+        Unit normals.
+    """
+    facing = bone_facing_faces(vertices, faces, bone_vertices, bone_faces, max_gap=max_gap)
+    normals = triangle_normals(vertices, faces)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), np.finfo(float).tiny)
+    articular = np.flatnonzero(~facing)
+    if len(articular):
+        normals[articular] = face_normals_at_scale(vertices, faces[articular], radius_mm)
+    return normals
+
+
+def category_text(counts) -> str:
+    """``"side wall 3, no exit 1"``: the non-zero counts of a category dict, for messages."""
+    return ", ".join(f"{name.replace('_', ' ')} {count}" for name, count in counts.items() if count)

@@ -1,0 +1,245 @@
+"""Thickness between two open surfaces (a scanned articular surface over its bone), along the normals at a scale.
+
+The method
+----------
+For every vertex of the measured surface (the bone, by default; Ateshian et al. 1991) a
+ray is cast along its normal, taken at ``normal_radius_mm``
+(:func:`cartpipe.geometry.normals.vertex_normals_at_scale`) so that scanner noise does not
+tilt it. With ``positions: at_scale`` (``auto`` for open scans) the ray's two ends are taken
+on both surfaces at the same scale too (:func:`cartpipe.geometry.positions.surface_at_scale`).
+The thickness is the distance to the first crossing with the other surface
+(:func:`cartpipe.geometry.thickness.rays.normal_ray_thickness`).
+
+A vertex is under the footprint when its ray meets the other surface forwards or backwards
+within ``max_distance``; the rest (a closed bone's far side) are no rays at all. A
+footprint ray is a miss (NaN, never 0) when it
+
+- crosses the measured surface itself first (``occluded``: a thin, curved rim),
+- meets the other surface only behind the vertex (``hits_behind``),
+- starts on the other surface (``starts_on_cartilage``: ``split_solid``'s shared border),
+- meets it on a face steeper than ``wall_angle_deg`` to the ray (``side_wall``).
+
+Orientation is checked, not guessed: per connected component of the measured surface,
+when more rays hit backwards than forwards its normals point away from the other surface
+(``normals``: ``as_is`` refuses, ``flip`` reverses all, ``auto`` reverses those components).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from cartpipe.geometry.input_error import InputError
+from cartpipe.geometry.normals import face_normals_at_scale, vertex_normals_at_scale
+from cartpipe.geometry.positions import surface_at_scale
+from cartpipe.geometry.raycast import RayCaster
+from cartpipe.geometry.thickness.checks import (
+    INTERPENETRATION_SHARE,
+    refuse_inconsistent_winding,
+    refuse_small_footprint,
+    shared_vertices,
+    vertex_components,
+)
+from cartpipe.geometry.thickness.rays import inverted_components, normal_ray_thickness, side_wall_hits
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.vertex_geometry import vertex_areas
+
+#: What the counts of :attr:`OpenSurfaceThickness.counts` mean.
+CATEGORY_MEANINGS = {
+    "outside_footprint": "the ray meets the cartilage neither forwards nor backwards within max_mm "
+                         "(e.g. a closed bone's far side): not under the cartilage, no ray",
+    "hits_behind": "the cartilage lies behind the vertex (it dips under the bone at the rim): a miss, NaN",
+    "occluded": "the ray crosses the measured surface itself before the other one (thin curved rim): a miss, NaN",
+    "starts_on_cartilage": "the vertex is a vertex of the other surface (split_solid's shared border): a miss, NaN",
+    "side_wall": "the ray meets the other surface on a face steeper than wall_angle_deg to it (a tissue flap's "
+                 "wall or the rim's edge, not the articular surface over the vertex): a miss, NaN",
+}
+
+
+@dataclass(frozen=True)
+class OpenSurfaceThickness:
+    """Result of :func:`open_surface_thickness`.
+
+    Attributes
+    ----------
+    thickness : (n,) float ndarray
+        Per vertex of the measured surface, mm; NaN for misses and vertices outside the footprint.
+    footprint : (n,) bool ndarray
+        Vertices whose ray met the other surface (forwards or backwards): the rays of the map.
+    counts : dict of str to int
+        Rays per category of :data:`CATEGORY_MEANINGS`.
+    components_reversed : int
+        Components whose normals were reversed (``normals="auto"``).
+    reversed_message : str or None
+        What was reversed and why, for a warning.
+    directions, raw_directions : (n, 3) float ndarray
+        The ray directions used and the raw one-ring normals, signed alike.
+    """
+
+    thickness: np.ndarray
+    footprint: np.ndarray
+    counts: dict
+    components_reversed: int
+    reversed_message: str | None
+    directions: np.ndarray
+    raw_directions: np.ndarray
+
+    @property
+    def n_rays(self) -> int:
+        return int(self.footprint.sum())
+
+    @property
+    def n_misses(self) -> int:
+        return int((self.footprint & np.isnan(self.thickness)).sum())
+
+
+def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, measured="bone",
+                           max_distance=10.0, normals="as_is", normal_radius_mm=1.0, positions="auto",
+                           wall_angle_deg=60.0, operators=(None, None), face_areas=None, target_area=None,
+                           labels=("bone", "cartilage")) -> OpenSurfaceThickness:
+    """Thickness at every vertex of an open surface along its normals to the other surface (the rule above).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+        The measured surface, consistently wound.
+    target_vertices : (p, 3) float ndarray
+    target_faces : (q, 3) int ndarray
+        The other surface.
+    measured : {"bone", "cartilage"}
+        Which one is measured: bone normals point towards the cartilage, cartilage normals away from the bone.
+    max_distance : float
+        Hits farther than this (mm) are misses.
+    normals : {"as_is", "flip", "auto"}
+        Orientation policy (module docstring).
+    normal_radius_mm : float
+        Scale of the normals (and, at scale, of the positions).
+    positions : {"auto", "at_scale", "as_is"}
+        ``auto`` and ``at_scale`` take the ray ends on both surfaces at ``normal_radius_mm``.
+    wall_angle_deg : float
+        Steepest hit face still taken as the articular surface over the vertex (90: never a wall).
+    operators : pair of AveragingOperator, callable or None
+        :func:`cartpipe.geometry.normals.averaging_operator` of the measured and the other surface
+        (or callables returning them, e.g. mesh facts, called once), when the caller keeps them.
+    face_areas : (m,) float ndarray, optional
+        Areas of ``faces`` (``mesh.face_areas``).
+    target_area : float, optional
+        Total area of the other surface.
+    labels : (str, str)
+        Labels of the measured and the other surface, for messages.
+
+    Returns
+    -------
+    OpenSurfaceThickness
+
+    Raises
+    ------
+    InputError
+        Inconsistent winding, no normals, normals pointing away (``as_is``/``flip``), too small a
+        footprint (from the bone), or interpenetrating surfaces.
+
+    Examples
+    --------
+    A flat bone 2 mm under a larger flat cartilage patch:
+
+    >>> x, y = np.meshgrid(np.arange(0, 5, 0.5), np.arange(0, 5, 0.5))
+    >>> v = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)]); i = np.arange(x.size).reshape(x.shape)
+    >>> a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, 1:].ravel(), i[1:, :-1].ravel()
+    >>> f = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    >>> r = open_surface_thickness(v, f, 2 * v - [2.5, 2.5, -2], f)
+    >>> round(float(np.nanmax(np.abs(r.thickness - 2.0))), 9), r.n_misses
+    (0.0, 0)
+    """
+    measured_label, target_label = labels
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    target_faces = np.asarray(target_faces, dtype=np.int64)
+    refuse_inconsistent_winding(faces, len(vertices), what=f"{measured} mesh {measured_label!r}")
+    raw = vertex_normals_at_scale(vertices, faces, 0.0)
+    if not np.any(raw):
+        raise InputError(f"{measured} mesh {measured_label!r} has no vertex with a normal",
+                         hint="the mesh has no non-degenerate faces")
+    at_scale = positions in ("auto", "at_scale")
+    # The two surfaces' diffusion passes are independent sparse products that release the GIL.
+    original_target = np.asarray(target_vertices, dtype=np.float64)
+    # The two surfaces are prepared side by side: their diffusion passes (sparse products) and
+    # sorts release the GIL, so on two cores the second surface costs little extra time.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        target = pool.submit(_prepared, original_target, target_faces, normal_radius_mm, operators[1], None, at_scale)
+        used, origins, self_caster = _prepared(vertices, faces, normal_radius_mm, operators[0], raw, at_scale)
+        target_normals, target_vertices, caster = target.result()
+    # Bone normals point towards the cartilage; cartilage normals point away from the bone.
+    sign = np.full(len(vertices), 1.0 if measured == "bone" else -1.0)
+    if normals == "flip":
+        sign = -sign
+    casters = {"caster": caster, "self_caster": self_caster}
+    args = (origins, faces, target_vertices, target_faces)
+    result = normal_ray_thickness(*args, max_distance=max_distance, direction_sign=sign, normals=used, **casters)
+    components = vertex_components(faces, len(vertices))
+    inverted = inverted_components(result, np.maximum(components, 0))
+    message = None
+    if len(inverted):
+        flipped = np.isin(components, inverted)
+        message = (f"{len(inverted)} of {components.max() + 1} components of the {measured} mesh "
+                   f"({int(flipped.sum())} vertices) have normals pointing away from the other surface: "
+                   f"{int(result.hit_behind[flipped].sum())} of their rays hit it backwards, "
+                   f"{int(np.isfinite(result.thickness[flipped]).sum())} forwards")
+        if len(inverted) == components.max() + 1:
+            message += "; all of it points away: check that the cartilage and bone input files are not swapped"
+        if normals == "flip":
+            raise InputError(message, hint="with `normals: flip` these point the wrong way: use `normals: as_is` "
+                                           "or `normals: auto`")
+        if normals == "as_is":
+            raise InputError(message, hint="fix the mesh orientation, or set `normals: flip` "
+                                           "(all) or `normals: auto` (just those components)")
+        message += "; reversed them (normals: auto)"
+        sign[flipped] = -sign[flipped]
+        result = normal_ray_thickness(*args, max_distance=max_distance, direction_sign=sign, normals=used,
+                                      **casters)
+    values = result.thickness.copy()
+    # A ray from a vertex that is also a vertex of the target (where split_solid's two surfaces meet)
+    # starts on its own target and would read 0: it is not a thickness.
+    starts_on_target = shared_vertices(vertices, original_target) & result.cast
+    values[starts_on_target] = np.nan
+    directions = sign[:, None] * used
+    side_wall = side_wall_hits(values, result.hit_face, directions,
+                               lambda hit: face_normals_at_scale(target_vertices, target_faces[hit], normal_radius_mm,
+                                                                 target_normals), wall_angle_deg)
+    values[side_wall] = np.nan
+    footprint = result.cast & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
+                               | starts_on_target)
+    n_rays = int(footprint.sum())
+    if measured == "bone" and n_rays:
+        if target_area is None:
+            target_area = float(triangle_areas(original_target, target_faces).sum())
+        refuse_small_footprint(float(vertex_areas(vertices, faces, face_areas)[footprint].sum()), float(target_area),
+                               cartilage=target_label, bone=measured_label)
+    behind = int((footprint & result.hit_behind).sum())
+    if n_rays and behind > INTERPENETRATION_SHARE * n_rays:
+        raise InputError(
+            f"at {100 * behind / n_rays:.0f} % of the {measured} vertices under the other surface the rays meet "
+            "it behind the vertex: the cartilage and the bone interpenetrate",
+            hint="check the registration of the two scans (same frame, same units), or that the cartilage "
+                 "scan is the articular surface and not the bone side")
+    counts = {"hits_behind": behind, "occluded": int(result.occluded.sum()),
+              "starts_on_cartilage": int(starts_on_target.sum()), "side_wall": int(side_wall.sum()),
+              "outside_footprint": int((result.cast & ~footprint).sum())}
+    return OpenSurfaceThickness(values, footprint, counts, len(inverted), message, directions,
+                                sign[:, None] * raw)
+
+
+def _prepared(vertices, faces, radius, operator, raw, positions_at_scale):
+    """Normals at ``radius``, the ray ends (at that scale too when ``positions_at_scale``) and their caster.
+
+    ``operator``: an AveragingOperator, a callable returning one (a mesh fact), or None.
+    """
+    operator = operator() if callable(operator) else operator
+    if positions_at_scale:
+        normals, positions = surface_at_scale(vertices, faces, radius, operator=operator, raw_normals=raw)
+    else:
+        normals = vertex_normals_at_scale(vertices, faces, radius, operator=operator)
+        positions = np.asarray(vertices, np.float64)
+    return normals, positions, RayCaster(positions, faces)

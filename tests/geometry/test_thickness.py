@@ -1,0 +1,51 @@
+"""Geometry of the thickness maps: shared vertices, the wrong-input checks, the open-surface rule."""
+
+import numpy as np
+import pytest
+
+from cartpipe.geometry.input_error import InputError
+from cartpipe.geometry.thickness import open_surface_thickness, refuse_identical, shared_vertices
+from cartpipe.geometry.thickness.checks import refuse_coincident
+from tests.conftest import grid_patch
+
+
+def reference_shared(points, other):
+    """Bytes of the three coordinates as one key, looked up with numpy's set membership."""
+    def keys(p):
+        return np.ascontiguousarray(p, dtype=np.float64).reshape(-1, 3).view(np.dtype((np.void, 24))).ravel()
+    return np.isin(keys(points), keys(other))
+
+
+def test_shared_vertices_bit_for_bit():
+    rng = np.random.default_rng(7)
+    grid = np.round(rng.random((4000, 3)) * 4) / 4  # many repeated coordinates and points
+    other = np.round(rng.random((2500, 3)) * 4) / 4
+    assert np.array_equal(shared_vertices(grid, other), reference_shared(grid, other))
+    a = rng.random((3000, 3))
+    b = np.vstack([rng.random((1000, 3)), a[::3], a[:10]])
+    assert np.array_equal(shared_vertices(a, b), reference_shared(a, b))
+    # -0.0 is not 0.0 bit for bit; NaN coordinates with the same bits are the same point.
+    assert shared_vertices(np.array([[0.0, -0.0, 1.0]]), np.array([[0.0, 0.0, 1.0]])).tolist() == [False]
+    assert shared_vertices(np.array([[np.nan, 0.0, 1.0]]), np.array([[np.nan, 0.0, 1.0]])).tolist() == [True]
+    assert shared_vertices(np.zeros((0, 3)), a).shape == (0,)
+
+
+def test_identical_and_coincident_inputs_are_refused():
+    patch = grid_patch(n=8, size=4.0)
+    with pytest.raises(InputError, match="same surface"):
+        refuse_identical(patch.vertices, patch.vertices[::-1], cartilage="c", bone="b")
+    refuse_identical(patch.vertices, patch.vertices + 1.0)  # different surfaces: no error
+    with pytest.raises(InputError, match="lies on the bone"):
+        refuse_coincident(np.full(10, 0.001))
+
+
+def test_open_surface_rule_on_parallel_plates():
+    """A bone plate 1.5 mm under a larger cartilage plate: every ray reads 1.5 mm; reversed bone normals are refused."""
+    bone = grid_patch(n=10, size=4.0)
+    cartilage = grid_patch(n=14, size=8.0)
+    lifted = cartilage.vertices - [2.0, 2.0, -1.5]
+    result = open_surface_thickness(bone.vertices, bone.faces, lifted, cartilage.faces, normal_radius_mm=1.0)
+    assert result.n_rays == bone.n_vertices and result.n_misses == 0
+    assert np.allclose(result.thickness, 1.5, atol=1e-9)
+    with pytest.raises(InputError, match="pointing away"):
+        open_surface_thickness(bone.vertices, bone.faces[:, ::-1], lifted, cartilage.faces)
