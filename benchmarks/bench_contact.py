@@ -38,7 +38,8 @@ from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.closest_point import TriangleMeshIndex
 from cartpipe.geometry.topology import edge_report
-from cartpipe.kernels.contact import OpposingSurface, contact, measure_contact
+from cartpipe.geometry.contact import OpposingSurface, measure_contact
+from cartpipe.kernels.contact import contact
 from cartpipe.kernels.denoise import denoise
 from cartpipe.geometry.closest_point import closest_on_boundary
 

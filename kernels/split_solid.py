@@ -2,9 +2,8 @@
 
 The thickness, stitching and contact kernels work on two surfaces, an articular
 (cartilage) surface over a subchondral (bone) surface, as a scanner delivers them
-(Grabner et al. 2007, Ateshian et al. 1991). A segmentation delivers a closed solid
-instead; its faces that lie on the bone, or face the bone across a small gap, are
-the subchondral side, the rest is the articular side.
+(Grabner et al. 2007, Ateshian et al. 1991); a segmentation delivers a closed solid.
+Method: ``docs/methods/solid-thickness.md``.
 """
 
 from __future__ import annotations
@@ -16,8 +15,6 @@ from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.components import face_components
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.facing import bone_facing_faces
-
-
 
 
 @kernel(
@@ -40,32 +37,18 @@ from cartpipe.geometry.facing import bone_facing_faces
 def split_solid(ctx, solid, bone, *, tolerance_mm, max_gap_mm):
     """Split a closed cartilage solid into its articular and bone-facing (subchondral) surfaces.
 
-    MRI and CT segmentations give the cartilage as a closed solid, not as the two
-    surfaces a scanner gives. Rule: a face of the solid is *bone-facing* when a ray
-    from its centroid along its outward normal, started ``tolerance_mm`` behind the
-    face, first meets the bone within ``2 tolerance_mm + max_gap_mm``, on a bone face
-    whose outward normal opposes the solid face's (so a ray that grazes the bone from
-    inside, at the thin rim, does not count). So the face lies within ``tolerance_mm``
-    of the bone (coincident surfaces, as in cartilage generated from CT bone) or looks
-    straight at it across a gap of up to ``max_gap_mm`` (an MRI segmentation a voxel
-    off the bone). All other faces, including the side wall at the rim, form the
-    articular surface.
+    A face is bone-facing when it lies within ``tolerance_mm`` of the bone or looks straight
+    at it across a gap of up to ``max_gap_mm`` (the rule:
+    :func:`cartpipe.geometry.facing.bone_facing_faces`); the others, the side wall at the rim
+    included, form the articular surface. Pushes the articular surface (label ``cartilage``,
+    normals away from the bone), then the bone-facing surface as the ``bone`` (normals towards
+    the cartilage), so ``distance``, ``stitch`` or ``contact`` can follow directly; the original
+    bone is dropped. A solid wound inwards is re-oriented.
 
-    Pushes the articular surface (label ``cartilage``, normals pointing away from the
-    bone) and then the bone-facing surface as the ``bone`` (its winding reversed so
-    its normals point out of the bone towards the cartilage), so ``thickness``,
-    ``distance`` and ``stitch`` can follow directly. The original bone is dropped:
-    the bone-facing surface is the bone exactly under the cartilage. A solid whose
-    normals point inwards is re-oriented (its signed volume says so unambiguously).
-
-    For a thickness map give the closed solid and the bone to ``thickness`` directly
-    (``mri-thickness.yaml``): it casts from the bone under the footprint along the bone
-    normal. ``split_solid`` followed by ``thickness`` measures along the normals of the
-    solid's own bone side instead, which tilt where it rounds into the side wall, and the
-    rays of its border vertices start on the articular surface (``thickness`` makes them
-    NaN). Use that route only when the bone mesh is too rough for its normals but good
-    enough to split the solid; the split is the way to an open articular surface for
-    ``contact``, ``distance`` or ``stitch``.
+    For a thickness map give the solid and the bone to ``thickness`` directly
+    (``mri-thickness.yaml``): it casts along the bone's own normals. After ``split_solid`` the
+    rays follow the solid's bone side, which tilts where it rounds into the side wall; use
+    that route only when the bone mesh is too rough for its normals.
     """
     report = solid.edge_report
     if report.boundary_edges or report.inconsistent_edges:
@@ -94,7 +77,7 @@ def split_solid(ctx, solid, bone, *, tolerance_mm, max_gap_mm):
     subchondral = subchondral.replace(
         faces=subchondral.faces[:, ::-1],
         label="bone")
-    areas = triangle_areas(solid.vertices, faces)
+    areas = solid.face_areas if faces is solid.faces else triangle_areas(solid.vertices, faces)
     ctx.note(
         bone_facing_faces=int(facing.sum()), articular_faces=int((~facing).sum()),
         bone_facing_area_mm2=float(areas[facing].sum()), articular_area_mm2=float(areas[~facing].sum()),

@@ -11,7 +11,7 @@ from cartpipe.values import Mesh
 from cartpipe.geometry.boundary import boundary_loops
 from cartpipe.geometry.closest_point import FLOAT32_SEARCH_SLACK
 from cartpipe.geometry.topology import edge_report
-from cartpipe.kernels.contact import OpposingSurface, measure_contact
+from cartpipe.geometry.contact import OpposingSurface, measure_contact
 from cartpipe.kernels.denoise import bilateral_denoise
 from cartpipe.geometry.closest_point import closest_points_on_mesh
 from cartpipe.kernels.fill_holes import fill_holes

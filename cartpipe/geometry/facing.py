@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cartpipe.geometry.areas import triangle_normals
 from cartpipe.geometry.normals import face_normals_at_scale
 from cartpipe.geometry.raycast import RayCaster
 
@@ -57,7 +58,7 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
     2
     """
     a, b, c = (vertices[faces[:, i]] for i in range(3))
-    normal = np.cross(b - a, c - a)
+    normal = triangle_normals(vertices, faces)
     length = np.linalg.norm(normal, axis=1)
     usable = np.flatnonzero(length > 0)
     unit = normal[usable] / length[usable, None]
@@ -72,8 +73,7 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
     caster = caster or RayCaster(other_vertices, other_faces)
     _, hit = caster.first_hit(centroid - behind * unit, unit, max_distance=behind + max_gap)
     hit_rows = np.flatnonzero(hit >= 0)
-    oa, ob, oc = (other_vertices[other_faces[hit[hit_rows], i]] for i in range(3))
-    opposed = np.einsum("ij,ij->i", np.cross(ob - oa, oc - oa), unit[hit_rows]) < 0
+    opposed = np.einsum("ij,ij->i", triangle_normals(other_vertices, other_faces[hit[hit_rows]]), unit[hit_rows]) < 0
     facing = np.zeros(len(faces), dtype=bool)
     facing[usable[hit_rows[opposed]]] = True
     return facing
@@ -86,7 +86,7 @@ def bone_facing_faces(vertices, faces, bone_vertices, bone_faces, *, tolerance=0
     A face is bone-facing when the ray from its centroid along its outward normal,
     started ``tolerance`` behind the face (inside the solid), first crosses the bone
     within ``2 tolerance + max_gap`` on a bone face whose outward normal opposes its
-    own (:func:`cartpipe.kernels.contact.facing_faces`, the same test contact areas use). That
+    own (:func:`facing_faces`, the same test contact areas use). That
     accepts faces lying on the bone within ``tolerance`` whatever their small tilt
     (coincident, differently triangulated surfaces), and faces separated from the
     bone by a gap of up to ``max_gap`` that look straight at it. Articular faces look

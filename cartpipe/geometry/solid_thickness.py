@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cartpipe.geometry.areas import triangle_normals
 from cartpipe.geometry.raycast import ORIGIN_BACKOFF_MM, RayCaster
 
 SAMPLE, OUTSIDE_FOOTPRINT, SIDE_WALL, NO_EXIT, CROSSES_BONE, ENTERS_TWICE, GRAZING, NO_NORMAL = range(8)
@@ -114,8 +115,8 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
                                   bone_caster=None) -> SolidThickness:
     """Thickness of a closed solid along rays from bone vertices (the rule of this module).
 
-    Inputs
-    ------
+    Parameters
+    ----------
     origins : (n, 3) float ndarray
         Bone vertices.
     directions : (n, 3) float ndarray
@@ -136,7 +137,7 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
     caster, bone_caster : RayCaster, optional
         Prebuilt casters for the solid and the bone.
 
-    Outputs
+    Returns
     -------
     SolidThickness
 
@@ -159,8 +160,7 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
     solid_faces = np.asarray(solid_faces, dtype=np.int64)
     n = len(origins)
     caster = caster or RayCaster(solid_vertices, solid_faces)
-    a, b, c = (solid_vertices[solid_faces[:, i]] for i in range(3))
-    raw_normals = np.cross(b - a, c - a)
+    raw_normals = triangle_normals(solid_vertices, solid_faces)
     if solid_face_normals is None:
         length = np.linalg.norm(raw_normals, axis=1, keepdims=True)
         solid_face_normals = np.divide(raw_normals, length, out=np.zeros_like(raw_normals), where=length > 0)

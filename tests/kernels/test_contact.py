@@ -13,10 +13,11 @@ from cartpipe.errors import KernelError
 from cartpipe.meshio import read_mesh
 from cartpipe.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
-from cartpipe.geometry.contact_clip import ConvexPolygons
+from cartpipe.geometry.contact.clip import ConvexPolygons
 from cartpipe.geometry.topology import boundary_edge_mask, directed_edges, edge_report
 from cartpipe.geometry.areas import triangle_areas
-from cartpipe.kernels.contact import OpposingSurface, contact, contact_region, measure_contact
+from cartpipe.geometry.contact import OpposingSurface, contact_region, measure_contact
+from cartpipe.kernels.contact import contact
 from cartpipe.geometry.facing import facing_faces
 from cartpipe.kernels.denoise import denoise
 from tests.conftest import REPO

@@ -1,0 +1,134 @@
+"""Contact of surface A against surface B: signed gaps, the border margins, the clipped region."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cartpipe.geometry.areas import normal_lengths, triangle_normals
+from cartpipe.geometry.contact.region import ContactRegion, contact_region, corners_flagged
+from cartpipe.geometry.contact.surface import OpposingSurface, across_border, signed_gap
+from cartpipe.geometry.vertex_geometry import vertex_normals
+
+#: Grabner et al. 2007, Section 3.8: "We used eps1 = 0.01 mm and eps2 = 1 mm".
+DEFAULT_EPS1_MM = 0.01
+DEFAULT_EPS2_MM = 1.0
+
+
+@dataclass(frozen=True)
+class ContactResult:
+    """Everything :func:`measure_contact` finds on surface A.
+
+    Attributes
+    ----------
+    region : ContactRegion
+    gap : (n,) float ndarray
+        Signed gap per vertex of A; NaN past B's border and off A's classified faces.
+    in_contact : (n,) bool ndarray
+        Vertices with ``-eps2 < gap < eps1`` inside B's border.
+    past_border : (n,) bool ndarray
+        Vertices whose closest point on B lies on B's border.
+    opposed_fraction : float
+        Among vertices within ``max(eps1, eps2)`` of B inside its border, the share whose
+        normal opposes B's face normal at the closest point (1 when the surfaces face
+        each other as they should; NaN when no vertex is that close).
+    deepest_overlap : float
+        Largest overlap depth inside B's border, also beyond ``eps2`` (mm).
+    too_deep_vertices : int
+        Vertices overlapping B by ``eps2`` or more (not in contact by the rule).
+    seconds : dict
+        Run time of the stages: ``signed_gap`` (normals, closest points on B, border
+        test) and ``classify_and_clip`` (border margins, clipping, sums).
+    """
+
+    region: ContactRegion
+    gap: np.ndarray
+    in_contact: np.ndarray
+    past_border: np.ndarray
+    opposed_fraction: float
+    deepest_overlap: float
+    too_deep_vertices: int
+    seconds: dict
+
+
+def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEFAULT_EPS1_MM,
+                    eps2=DEFAULT_EPS2_MM, method="clip", face_mask_a=None, face_normals_a=None) -> ContactResult:
+    """Contact of surface A against surface B (Grabner et al. 2007, 3.8, Fig. 9, steps 1-3).
+
+    Parameters
+    ----------
+    vertices_a : (n, 3) float ndarray
+    faces_a : (m, 3) int ndarray
+        Surface A, consistently wound; its normals point towards B where they face.
+    surface_b : OpposingSurface
+        Surface B (its border bounds the region, step 3).
+    eps1, eps2 : float
+        Largest gap and largest overlap depth still in contact (mm).
+    method : {"clip", "triangle"}
+        See :func:`contact_region`.
+    face_mask_a : (m,) bool ndarray, optional
+        Faces of A that take part (the facing side of a closed solid); normals are
+        computed from them alone.
+    face_normals_a : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``faces_a`` (``mesh.face_normals``),
+        when the caller has them.
+
+    Returns
+    -------
+    ContactResult
+
+    Examples
+    --------
+    The top of a 10 x 10 mm box 0.005 mm under the bottom of a larger box B:
+
+    >>> import trimesh
+    >>> a = trimesh.creation.box(extents=(10, 10, 1)); b = trimesh.creation.box(extents=(20, 20, 1))
+    >>> top, bottom = a.faces[a.face_normals[:, 2] > 0.5], b.faces[b.face_normals[:, 2] < -0.5]
+    >>> result = measure_contact(a.vertices, top, OpposingSurface(b.vertices + [0, 0, 1.005], bottom))
+    >>> round(result.region.area, 9), round(result.region.mean_overlap, 9)
+    (100.0, 0.0)
+    """
+    vertices_a = np.asarray(vertices_a, dtype=np.float64)
+    faces_a = np.asarray(faces_a, dtype=np.int64)
+    face_mask = np.ones(len(faces_a), dtype=bool) if face_mask_a is None else np.asarray(face_mask_a, dtype=bool)
+    used = np.zeros(len(vertices_a), dtype=bool)
+    used[faces_a[face_mask].ravel()] = True
+    rows = np.flatnonzero(used)
+    started = time.perf_counter()
+    face_normals = triangle_normals(vertices_a, faces_a) if face_normals_a is None else face_normals_a
+    normals = vertex_normals(vertices_a, faces_a[face_mask], face_normals[face_mask])[rows]
+    found = signed_gap(vertices_a[rows], normals, surface_b)
+    gap_found = time.perf_counter()
+
+    gap = np.zeros(len(vertices_a))
+    gap[rows] = found.gap
+    past = np.zeros(len(vertices_a), dtype=bool)
+    past[rows] = found.past_border
+    margin = np.full(len(vertices_a), np.nan)
+    clip_gap = gap.copy()
+    corners_past = corners_flagged(past, faces_a)
+    crossed = face_mask & (corners_past > 0) & (corners_past < 3)
+    if method == "clip" and crossed.any():
+        corners = np.unique(faces_a[crossed])
+        local = np.searchsorted(rows, corners)
+        margin[corners], clip_gap[corners] = across_border(vertices_a[corners], normals[local], found.take(local),
+                                                           surface_b)
+    region = contact_region(vertices_a, faces_a, clip_gap, eps1=eps1, eps2=eps2, past=past, margin=margin,
+                            method=method, face_mask=face_mask, face_areas=normal_lengths(face_normals) / 2.0)
+
+    inside = used & ~past
+    near = ~found.past_border & (np.abs(found.gap) < max(eps1, eps2))
+    opposition = np.einsum("ij,ij->i", normals[near], surface_b.face_normals(found.closest.face[near]))
+    seconds = {"signed_gap": gap_found - started, "classify_and_clip": time.perf_counter() - gap_found}
+    return ContactResult(
+        region=region,
+        gap=np.where(inside, gap, np.nan),
+        in_contact=inside & (gap > -eps2) & (gap < eps1),
+        past_border=past,
+        opposed_fraction=float(np.mean(opposition < 0)) if near.any() else float("nan"),
+        deepest_overlap=float(np.max(-gap[inside], initial=0.0)),
+        too_deep_vertices=int(np.count_nonzero(inside & (gap <= -eps2))),
+        seconds=seconds,
+    )

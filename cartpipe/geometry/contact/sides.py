@@ -1,0 +1,170 @@
+"""Which part of each surface takes part in a contact measurement, and one side measured against the other."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.contact.measure import ContactResult, measure_contact
+from cartpipe.geometry.contact.surface import OpposingSurface
+from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.facing import facing_faces
+from cartpipe.geometry.input_error import InputError
+from cartpipe.geometry.normals import face_normals_at_scale, tilt_summary
+
+
+def outward_faces(vertices, faces, report, *, what="surface"):
+    """Faces wound so that the normals point out of a closed solid (an open scan's as given).
+
+    The side a point overlaps from is read off the normals, so they must be consistent.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+    report : cartpipe.geometry.topology.EdgeReport
+        The edge report of ``faces`` (``mesh.edge_report``).
+    what : str
+        The surface's name in messages.
+
+    Returns
+    -------
+    faces : (m, 3) int ndarray
+    reoriented : bool
+        A closed solid wound inwards had its faces reversed.
+
+    Examples
+    --------
+    >>> import trimesh
+    >>> from cartpipe.geometry.topology import edge_report
+    >>> box = trimesh.creation.box()
+    >>> faces, reoriented = outward_faces(box.vertices, box.faces[:, ::-1], edge_report(box.faces))
+    >>> reoriented, bool((faces == box.faces).all())
+    (True, True)
+    """
+    if report.inconsistent_edges:
+        raise InputError(
+            f"{what} has {report.inconsistent_edges} edges with inconsistent winding: "
+            "the side of a gap (overlap or not) is read off the normals",
+            hint="add a `repair` step after its `load` (it orients the faces consistently)")
+    if report.closed and enclosed_volume(vertices, faces) < 0:
+        return faces[:, ::-1], True  # a closed mesh has no border edges to re-index
+    return faces, False
+
+
+@dataclass(frozen=True)
+class FacingSide:
+    """The faces of one surface that take part: all of an open scan, the facing side of a closed solid.
+
+    Attributes
+    ----------
+    mask : (m,) bool ndarray
+    closed : bool
+    facing_area : float
+        Area of the faces in ``mask`` (mm^2; closed solids only, else NaN).
+    normal_tilt_deg : dict
+        :func:`cartpipe.geometry.normals.tilt_summary` of the facing rule's normals at scale
+        against the faces' own (closed solids with ``normal_radius_mm`` > 0, else empty).
+    """
+
+    mask: np.ndarray
+    closed: bool
+    facing_area: float
+    normal_tilt_deg: dict
+
+
+def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind, reach, normal_radius_mm=0.0,
+                face_areas=None, what="surface") -> FacingSide:
+    """The part of a surface measured for contact: a closed solid's side facing the other surface.
+
+    A face of a closed solid takes part when :func:`cartpipe.geometry.facing.facing_faces`
+    says it faces the other surface: the ray along its outward normal, started ``behind``
+    under it, first meets the other surface within ``behind + reach`` on a face whose normal
+    opposes it. That keeps the articular side and drops the bone side and the far side of a
+    thin solid. Open scans take part whole.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+        Outward wound (:func:`outward_faces`).
+    closed : bool
+    other_vertices, other_faces : ndarray
+        The other surface, outward wound.
+    behind, reach : float
+        Largest overlap looked through (eps2) and largest gap across which a face faces (mm).
+    normal_radius_mm : float
+        The facing rule's normals at this scale (0: each face's own).
+    face_areas : (m,) float ndarray, optional
+        Areas of ``faces``.
+    what : str
+        The surface's name in messages.
+
+    Returns
+    -------
+    FacingSide
+    """
+    if not closed:
+        return FacingSide(np.ones(len(faces), dtype=bool), False, float("nan"), {})
+    mask = facing_faces(vertices, faces, other_vertices, other_faces, behind=behind, max_gap=reach,
+                        normal_radius_mm=normal_radius_mm)
+    if not mask.any():
+        raise InputError(
+            f"no face of the closed {what} faces the other surface within {reach:g} mm (or overlaps it by up to "
+            f"{behind:g} mm)",
+            hint="check that both surfaces are in the loaded pose (transform) and in mm, or raise facing_gap_mm")
+    area = triangle_areas(vertices, faces) if face_areas is None else face_areas
+    tilt = {}
+    if normal_radius_mm > 0:
+        tilt = tilt_summary(face_normals_at_scale(vertices, faces, normal_radius_mm),
+                            face_normals_at_scale(vertices, faces, 0.0))
+    return FacingSide(mask, True, float(area[mask].sum()), tilt)
+
+
+def contact_against(vertices, faces, mask, other_vertices, other_faces, other_mask, *, eps1, eps2, method="clip",
+                    other_edges=None, face_normals=None, names=("surface_a", "surface_b")) -> ContactResult:
+    """Contact of the part ``mask`` of one surface against the part ``other_mask`` of the other.
+
+    Parameters
+    ----------
+    vertices, faces : ndarray
+        The measured surface (A), outward wound; ``mask`` its faces taking part.
+    other_vertices, other_faces : ndarray
+        The other surface (B), outward wound; ``other_mask`` its faces taking part (their
+        border is B's border).
+    eps1, eps2 : float
+    method : {"clip", "triangle"}
+    other_edges : cartpipe.geometry.topology.EdgeReport, optional
+        Edge report of ``other_faces``, used when all of B takes part.
+    face_normals : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``faces``.
+    names : (str, str)
+        The two surfaces' names in messages.
+
+    Returns
+    -------
+    ContactResult
+
+    Raises
+    ------
+    InputError
+        No point of A lies over B (inside its border).
+    """
+    if other_mask.all():
+        opposite = OpposingSurface(other_vertices, other_faces, other_edges)
+    else:
+        kept = np.asarray(other_faces)[other_mask]
+        used = np.zeros(len(other_vertices), dtype=bool)
+        used[kept.ravel()] = True
+        new_index = np.cumsum(used) - 1
+        opposite = OpposingSurface(np.asarray(other_vertices)[used], new_index[kept])
+    result = measure_contact(vertices, faces, opposite, eps1=eps1, eps2=eps2, method=method,
+                             face_mask_a=None if mask.all() else mask, face_normals_a=face_normals)
+    if not np.isfinite(result.gap).any():
+        raise InputError(
+            f"{names[0]} and {names[1]} do not overlap: no point of one lies over the other "
+            "(inside its border), so there is no gap to measure",
+            hint="check that both surfaces are in the same frame, units and loaded pose (transform_a/transform_b)")
+    return result
