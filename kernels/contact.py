@@ -9,15 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.geometry.contact import (
-    DEFAULT_EPS1_MM,
-    DEFAULT_EPS2_MM,
-    METHODS,
-    ContactResult,
-    contact_against,
-    facing_side,
-    outward_faces,
-)
+from cartpipe.geometry.contact import (DEFAULT_EPS1_MM, DEFAULT_EPS2_MM, METHODS, ContactResult, contact_against,
+                                       facing_side, outward_faces)
 from cartpipe.geometry.input_error import InputError
 
 #: Default reach of the facing rule for closed solids (see :func:`cartpipe.geometry.facing.facing_faces`).
@@ -66,20 +59,13 @@ DEFAULT_FACING_GAP_MM = 2.0
 def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing_gap_mm, normal_radius_mm=0.0):
     """Contact area between two opposing cartilage surfaces in their loaded relative pose.
 
-    Where the two relaxed surfaces overlap (``transform`` puts them in the loaded pose) is, by
-    the Winkler elastic foundation model, the contact area under load: the part of A whose
-    signed gap to B lies in ``(-eps2_mm, eps1_mm)`` and whose closest point on B is not on B's
-    border, measured with sub-triangle accuracy (``method: clip``) or by whole triangles as in
-    the paper (``method: triangle``). Closed solids (MRI/CT segmentations) take part with their
-    side facing the other surface (``facing_gap_mm``, ``normal_radius_mm``).
-
-    Pushes B, then A with the per-vertex fields ``gap`` (mm; NaN past B's border),
-    ``in_contact`` and ``overlap`` (``-gap`` in contact, NaN elsewhere: the paper's Fig. 12
-    map), then the contact area, its share of A's area (Table 3), the largest and mean
-    overlap, the region's centroid, and with ``both: true`` the same for B against A. The
-    step notes how many vertices were past B's border and how many faces were clipped, and
-    warns when no contact is found, when A penetrates B deeper than eps2 (not counted) or
-    when the normals of the two surfaces do not oppose each other.
+    The part of A whose signed gap to B lies in ``(-eps2_mm, eps1_mm)`` and whose closest point
+    on B is not on B's border (Winkler's elastic foundation: the contact area under load),
+    sub-triangle accurate (``method: clip``) or by whole triangles (``triangle``, the paper).
+    Closed solids take part with their side facing the other surface. Pushes B, then A with
+    ``gap``, ``in_contact`` and ``overlap`` (the Fig. 12 map), then the area, its share of A
+    (Table 3), the overlaps and the centroid (with ``both: true`` also B against A); warns when
+    no contact is found, when A penetrates B deeper than eps2, or when the normals do not oppose.
     """
     if eps1_mm == 0 and eps2_mm == 0:
         raise KernelError("eps1_mm and eps2_mm are both 0: no point can be in contact",

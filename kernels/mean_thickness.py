@@ -1,7 +1,9 @@
-"""``mean_thickness``: average cartilage thickness from volume and areas (Grabner et al. 2007, 3.7)."""
+"""``mean_thickness``: average cartilage thickness from volume and areas (Grabner et al. 2007, 3.7).
+
+Method: ``docs/methods/volume-area.md``; the formula is :func:`cartpipe.geometry.mean_thickness.mean_thickness_2v`.
+"""
 
 from __future__ import annotations
-
 
 from cartpipe import Input, KernelError, Output, Param, Scalar, kernel
 from cartpipe.geometry.mean_thickness import mean_thickness_2v
@@ -12,8 +14,6 @@ from cartpipe.geometry.mean_thickness import mean_thickness_2v
 # the wrong surface.
 MIN_AREA_MM2, MAX_AREA_MM2 = 1.0, 5.0e4
 MIN_MEAN_THICKNESS_MM, MAX_MEAN_THICKNESS_MM = 0.01, 10.0
-
-
 
 
 @kernel(

@@ -13,13 +13,8 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator, tilt_summary
 from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
-from cartpipe.geometry.thickness import (
-    closed_solid_thickness,
-    nearest_thickness,
-    open_surface_thickness,
-    refuse_identical,
-)
-from cartpipe.geometry.thickness.checks import refuse_coincident
+from cartpipe.geometry.thickness import closed_solid_thickness, nearest_thickness, open_surface_thickness
+from cartpipe.geometry.thickness.checks import refuse_coincident, refuse_identical
 from cartpipe.geometry.thickness.open_surface import CATEGORY_MEANINGS as OPEN_SURFACE_CATEGORIES
 
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
