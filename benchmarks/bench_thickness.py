@@ -74,7 +74,12 @@ def main():
     rows.append(("rays from bone face centroids", rays_300k, len(centroids), "rays"))
     ctx = KernelContext(step="bench", pipeline_dir=Path("."), quiet=True)
     params = {"from": "bone", "method": "ray", "max_mm": 10.0, "normals": "as_is"}
-    kernel_time, pushed = best_of(args.repeat, lambda: thickness(ctx, cartilage, bone, **params))
+    # Fresh meshes for every repeat: a Mesh keeps what it derived (edge table, averaging operator), so
+    # reusing one would time the later repeats without that work, unlike a pipeline run.
+    def fresh(mesh):
+        return Mesh.from_arrays(mesh.vertices, mesh.faces, label=mesh.label)
+
+    kernel_time, pushed = best_of(args.repeat, lambda: thickness(ctx, fresh(cartilage), fresh(bone), **params))
     rows.append(("thickness kernel, ray (all steps)", kernel_time, bone.n_vertices, "vertices"))
 
     reference = trimesh.Trimesh(cartilage.vertices, cartilage.faces, process=False)
