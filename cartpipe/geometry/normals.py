@@ -40,7 +40,7 @@ MAX_PASSES = 400
 
 
 def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes: bool = False,
-                            operator: AveragingOperator | None = None):
+                            operator: AveragingOperator | None = None, face_normals=None):
     """Unit vertex normals of the surface within about ``radius_mm`` of each vertex.
 
     Parameters
@@ -55,6 +55,8 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
         Also return how many diffusion passes were made.
     operator : AveragingOperator, optional
         :func:`averaging_operator` of the mesh, when the caller keeps one (a mesh fact).
+    face_normals : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of the faces, when the caller has them.
 
     Returns
     -------
@@ -79,7 +81,7 @@ def vertex_normals_at_scale(vertices, faces, radius_mm: float, *, return_passes:
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    field = _area_weighted_sums(vertices, faces)
+    field = area_weighted_normal_sums(vertices, faces, face_normals)
     passes = 0
     if radius_mm > 0 and len(faces):
         operator = operator or averaging_operator(vertices, faces)

@@ -43,7 +43,7 @@ from cartpipe.geometry.thickness.checks import (
     vertex_components,
 )
 from cartpipe.geometry.thickness.rays import inverted_components, normal_ray_thickness, side_wall_hits
-from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.areas import normal_lengths, triangle_normals
 from cartpipe.geometry.vertex_geometry import vertex_areas
 
 #: What the counts of :attr:`OpenSurfaceThickness.counts` mean.
@@ -97,7 +97,7 @@ class OpenSurfaceThickness:
 
 def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, measured="bone",
                            max_distance=10.0, normals="as_is", normal_radius_mm=1.0, positions="auto",
-                           wall_angle_deg=60.0, operators=(None, None), face_areas=None, target_area=None,
+                           wall_angle_deg=60.0, operators=(None, None),
                            labels=("bone", "cartilage")) -> OpenSurfaceThickness:
     """Thickness at every vertex of an open surface along its normals to the other surface (the rule above).
 
@@ -124,10 +124,6 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     operators : pair of AveragingOperator, callable or None
         :func:`cartpipe.geometry.normals.averaging_operator` of the measured and the other surface
         (or callables returning them, e.g. mesh facts, called once), when the caller keeps them.
-    face_areas : (m,) float ndarray, optional
-        Areas of ``faces`` (``mesh.face_areas``).
-    target_area : float, optional
-        Total area of the other surface.
     labels : (str, str)
         Labels of the measured and the other surface, for messages.
 
@@ -158,7 +154,8 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     faces = np.asarray(faces, dtype=np.int64)
     target_faces = np.asarray(target_faces, dtype=np.int64)
     refuse_inconsistent_winding(faces, len(vertices), what=f"{measured} mesh {measured_label!r}")
-    raw = vertex_normals_at_scale(vertices, faces, 0.0)
+    face_normals = triangle_normals(vertices, faces)
+    raw = vertex_normals_at_scale(vertices, faces, 0.0, face_normals=face_normals)
     if not np.any(raw):
         raise InputError(f"{measured} mesh {measured_label!r} has no vertex with a normal",
                          hint="the mesh has no non-degenerate faces")
@@ -169,8 +166,8 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     # sorts release the GIL, so on two cores the second surface costs little extra time.
     with ThreadPoolExecutor(max_workers=1) as pool:
         target = pool.submit(_prepared, original_target, target_faces, normal_radius_mm, operators[1], None, at_scale)
-        used, origins, self_caster = _prepared(vertices, faces, normal_radius_mm, operators[0], raw, at_scale)
-        target_normals, target_vertices, caster = target.result()
+        used, origins, self_caster, _ = _prepared(vertices, faces, normal_radius_mm, operators[0], raw, at_scale)
+        target_normals, target_vertices, caster, target_face_normals = target.result()
     # Bone normals point towards the cartilage; cartilage normals point away from the bone.
     sign = np.full(len(vertices), 1.0 if measured == "bone" else -1.0)
     if normals == "flip":
@@ -213,9 +210,9 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
                                | starts_on_target)
     n_rays = int(footprint.sum())
     if measured == "bone" and n_rays:
-        if target_area is None:
-            target_area = float(triangle_areas(original_target, target_faces).sum())
-        refuse_small_footprint(float(vertex_areas(vertices, faces, face_areas)[footprint].sum()), float(target_area),
+        face_areas = normal_lengths(face_normals) / 2.0  # = triangle_areas
+        target_area = float((normal_lengths(target_face_normals) / 2.0).sum())
+        refuse_small_footprint(float(vertex_areas(vertices, faces, face_areas)[footprint].sum()), target_area,
                                cartilage=target_label, bone=measured_label)
     behind = int((footprint & result.hit_behind).sum())
     if n_rays and behind > INTERPENETRATION_SHARE * n_rays:
@@ -232,14 +229,19 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
 
 
 def _prepared(vertices, faces, radius, operator, raw, positions_at_scale):
-    """Normals at ``radius``, the ray ends (at that scale too when ``positions_at_scale``) and their caster.
+    """Normals at ``radius``, the ray ends (at that scale too when ``positions_at_scale``), their caster,
+    and the face normals (when ``raw`` is not given, else None).
 
     ``operator``: an AveragingOperator, a callable returning one (a mesh fact), or None.
     """
     operator = operator() if callable(operator) else operator
+    face_normals = None
+    if raw is None:
+        face_normals = triangle_normals(vertices, faces)
+        raw = vertex_normals_at_scale(vertices, faces, 0.0, face_normals=face_normals)
     if positions_at_scale:
         normals, positions = surface_at_scale(vertices, faces, radius, operator=operator, raw_normals=raw)
     else:
         normals = vertex_normals_at_scale(vertices, faces, radius, operator=operator)
         positions = np.asarray(vertices, np.float64)
-    return normals, positions, RayCaster(positions, faces)
+    return normals, positions, RayCaster(positions, faces), face_normals
