@@ -107,8 +107,10 @@ def _side(ctx, mesh, role):
 
 def _facing(ctx, mesh, role, faces, other, other_faces, facing):
     """The faces of ``mesh`` that take part (all of an open scan); notes a closed solid's facing side."""
-    side = facing_side(mesh.vertices, faces, mesh.edge_report.closed, other.vertices, other_faces, **facing,
-                       face_areas=mesh.face_areas if faces is mesh.faces else None, what=f"{role} {mesh.label!r}")
+    closed = mesh.edge_report.closed
+    side = facing_side(mesh.vertices, faces, closed, other.vertices, other_faces, **facing,
+                       face_areas=mesh.face_areas if closed and faces is mesh.faces else None,
+                       what=f"{role} {mesh.label!r}")
     if side.closed:
         ctx.note(**{f"{role}_closed": True, f"{role}_facing_faces": int(side.mask.sum()),
                     f"{role}_facing_area_mm2": side.facing_area})
