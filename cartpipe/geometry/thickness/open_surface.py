@@ -97,7 +97,7 @@ class OpenSurfaceThickness:
 
 def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, measured="bone",
                            max_distance=10.0, normals="as_is", normal_radius_mm=1.0, positions="auto",
-                           wall_angle_deg=60.0, operators=(None, None),
+                           wall_angle_deg=60.0, operators=(None, None), face_normals=None, face_areas=None,
                            labels=("bone", "cartilage")) -> OpenSurfaceThickness:
     """Thickness at every vertex of an open surface along its normals to the other surface (the rule above).
 
@@ -124,6 +124,9 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     operators : pair of AveragingOperator, callable or None
         :func:`cartpipe.geometry.normals.averaging_operator` of the measured and the other surface
         (or callables returning them, e.g. mesh facts, called once), when the caller keeps them.
+    face_normals, face_areas : (m, 3) and (m,) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` and areas of ``faces``, when the caller has
+        them (``mesh.face_normals``, ``mesh.face_areas``).
     labels : (str, str)
         Labels of the measured and the other surface, for messages.
 
@@ -154,7 +157,7 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     faces = np.asarray(faces, dtype=np.int64)
     target_faces = np.asarray(target_faces, dtype=np.int64)
     refuse_inconsistent_winding(faces, len(vertices), what=f"{measured} mesh {measured_label!r}")
-    face_normals = triangle_normals(vertices, faces)
+    face_normals = triangle_normals(vertices, faces) if face_normals is None else face_normals
     raw = vertex_normals_at_scale(vertices, faces, 0.0, face_normals=face_normals)
     if not np.any(raw):
         raise InputError(f"{measured} mesh {measured_label!r} has no vertex with a normal",
@@ -210,7 +213,8 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
                                | starts_on_target)
     n_rays = int(footprint.sum())
     if measured == "bone" and n_rays:
-        face_areas = normal_lengths(face_normals) / 2.0  # = triangle_areas
+        if face_areas is None:
+            face_areas = normal_lengths(face_normals) / 2.0  # = triangle_areas
         target_area = float((normal_lengths(target_face_normals) / 2.0).sum())
         refuse_small_footprint(float(vertex_areas(vertices, faces, face_areas)[footprint].sum()), target_area,
                                cartilage=target_label, bone=measured_label)
