@@ -49,3 +49,14 @@ def test_open_surface_rule_on_parallel_plates():
     assert np.allclose(result.thickness, 1.5, atol=1e-9)
     with pytest.raises(InputError, match="pointing away"):
         open_surface_thickness(bone.vertices, bone.faces[:, ::-1], lifted, cartilage.faces)
+
+
+def test_mesh_face_normals_are_the_area_weighted_cross_products_the_kernels_pass_in():
+    """thickness and contact hand ``mesh.face_normals`` to area-weighted vertex sums: they must stay twice-area long."""
+    from cartpipe.geometry.areas import triangle_normals
+    from cartpipe.values import Mesh
+
+    patch = grid_patch(n=6, size=3.0)
+    stretched = Mesh(patch.vertices * [1.0, 2.5, 1.0], patch.faces)
+    assert np.array_equal(stretched.face_normals, triangle_normals(stretched.vertices, stretched.faces))
+    assert np.allclose(np.linalg.norm(stretched.face_normals, axis=1) / 2.0, stretched.face_areas)
