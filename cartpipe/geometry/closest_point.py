@@ -10,8 +10,10 @@ thickness). Two layers:
 * :class:`TriangleMeshIndex`: spatial indices over one mesh, built once and queried many
   times, with the Grabner et al. (2007, Section 3.4) nearest-vertex method
   (:meth:`~TriangleMeshIndex.paper`, vectorized numpy) and the minimum over all
-  triangles (:meth:`~TriangleMeshIndex.exact`: fcpw's bounding volume hierarchy picks
-  the face, the point on it is computed here in float64).
+  triangles (:meth:`~TriangleMeshIndex.exact`: a bounding volume hierarchy picks the
+  face, the point on it is computed here in float64). The hierarchy is libigl's AABB
+  tree (float64, every platform) or, where it is installed, fcpw's (float32, faster;
+  see :mod:`cartpipe.geometry.accelerators`).
 
 Examples
 --------
@@ -28,20 +30,25 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import fcpw
 import numpy as np
 from scipy.spatial import cKDTree
 
+from cartpipe.geometry.accelerators import optional_module
 from cartpipe.geometry.topology import boundary_vertex_mask, edge_report
 
-#: Bound of :meth:`TriangleMeshIndex.exact`'s float32 face search: a face nearer than the
-#: one found is nearer by at most this times (half extent of the mesh + the distance).
+#: Bound of :meth:`TriangleMeshIndex.exact`'s float32 face search (fcpw, :class:`_FcpwFaceSearch`):
+#: a face nearer than the one found is nearer by at most this times (half extent of the mesh +
+#: the distance). libigl's float64 search (:class:`_LibiglFaceSearch`) is within float64 rounding.
 #: 2**-19: float32 rounding (2**-24) of the point and of the corners, and of the distance
 #: arithmetic, with room to spare.
 FLOAT32_SEARCH_SLACK = 2.0 ** -19
 #: Faces narrower than this many float32 units (2**-24) of the mesh's half extent are
-#: searched as their longest edge (:class:`_FaceSearch`): fcpw failed below 0.25-4 units.
+#: searched as their longest edge (:class:`_FcpwFaceSearch`): fcpw failed below 0.25-4 units.
 SLIVER_WIDTH_UNITS = 16
+#: Faces narrower than this fraction of their longest edge are searched as that edge by libigl
+#: (:class:`_LibiglFaceSearch`), whose triangle test failed at 3e-15; the face found is then
+#: at most this fraction of an edge length farther than the nearest.
+LIBIGL_SLIVER_RELATIVE_WIDTH = 1e-9
 # Candidate pairs evaluated at once: small enough for the temporaries to stay in cache.
 PAIR_BUDGET = 1 << 15
 # A triangle whose squared sine at corner a is at most this is treated as degenerate: its
@@ -260,7 +267,55 @@ def _batches(sizes, budget):
     return zip(bounds[:-1], bounds[1:])
 
 
-class _FaceSearch:
+def _face_search(vertices, faces, used_vertices):
+    """The face search over ``faces``: fcpw's where fcpw is installed, libigl's everywhere else."""
+    fcpw = optional_module("fcpw")
+    if fcpw is not None:
+        return _FcpwFaceSearch(fcpw, vertices, faces, used_vertices)
+    return _LibiglFaceSearch(vertices, faces)
+
+
+class _LibiglFaceSearch:
+    """The face holding the closest point, over all faces: libigl's AABB tree, in float64.
+
+    libigl (``igl.AABB``) has wheels for every platform cartpipe supports. Its search is
+    float64 branch and bound over the faces' bounding boxes, multithreaded over the query
+    points; it measures degenerate faces as what they are (``(i, j, j)`` as the segment
+    from i to j, a face whose corners coincide as a point), so the face it returns holds
+    the minimum up to float64 rounding. Its triangle test fails on slivers narrower than
+    about 1e-14 of their length (it returned faces 0.1-0.9 mm too far at widths of
+    1e-15-1e-14 mm over 3 mm), so faces narrower than :data:`LIBIGL_SLIVER_RELATIVE_WIDTH`
+    of their longest edge are searched as that edge, and point-like ones as a point.
+    Morton-ordered queries (as
+    :class:`TriangleMeshIndex` sends them) run 10-30 % faster than in file order.
+    Measured at 2 x 300k faces (both directions, trees included): 1.3x the time of
+    :class:`_FcpwFaceSearch` on one core, about the same on two.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64 ndarray
+    faces : (m, 3) int64 ndarray
+    """
+
+    def __init__(self, vertices, faces):
+        # Imported here: libigl's import takes 0.27 s, paid only when a search is built.
+        import igl
+
+        searched, point_like = _slivers_as_edges(vertices, faces, relative_width=LIBIGL_SLIVER_RELATIVE_WIDTH)
+        searched[point_like] = searched[point_like, :1]
+        self.vertices, self.searched = vertices, searched
+        self.tree = igl.AABB()
+        self.tree.init(vertices, searched)
+
+    def nearest_faces(self, points):
+        """Index of the face nearest to every point ((n, 3) float64 array)."""
+        _, face, _ = self.tree.squared_distance(self.vertices, self.searched, points)
+        if len(face) and face.min() < 0:
+            raise ValueError("libigl's closest-point search found no face for some points")
+        return face.astype(np.int64, copy=False)
+
+
+class _FcpwFaceSearch:
     """The face holding the closest point, over all faces: fcpw's BVH, in float32.
 
     fcpw (Sawhney, "Fastest Closest Points in the West") builds its vectorized bounding
@@ -286,13 +341,16 @@ class _FaceSearch:
 
     Parameters
     ----------
+    fcpw : module
+        The fcpw module (an optional import, :func:`~cartpipe.geometry.accelerators.optional_module`).
     vertices : (n, 3) float64 ndarray
     faces : (m, 3) int64 ndarray
     used_vertices : (k,) int ndarray
         The vertices the faces use: the others neither shift nor scale the float32 frame.
     """
 
-    def __init__(self, vertices, faces, used_vertices):
+    def __init__(self, fcpw, vertices, faces, used_vertices):
+        self.fcpw = fcpw
         self.vertices, self.faces = vertices, faces
         used = vertices[used_vertices]
         low, high = used.min(axis=0), used.max(axis=0)
@@ -303,19 +361,19 @@ class _FaceSearch:
         self.triangle_faces = np.flatnonzero(~point_like) if len(self.point_faces) else np.arange(len(faces))
         self.scene = None
         if len(self.triangle_faces):
-            self.scene = fcpw.scene_3D()
+            self.scene = self.fcpw.scene_3D()
             self.scene.set_object_count(1)
             self.scene.set_object_vertices(np.asfortranarray(shifted), 0)
             triangles = searched[self.triangle_faces] if len(self.point_faces) else searched
             self.scene.set_object_triangles(np.asfortranarray(triangles, dtype=np.int32), 0)
-            self.scene.build(fcpw.aggregate_type.bvh_longest_axis_center, True)
+            self.scene.build(self.fcpw.aggregate_type.bvh_longest_axis_center, True)
         self.point_tree = cKDTree(vertices[faces[self.point_faces, 0]]) if len(self.point_faces) else None
 
     def nearest_faces(self, points):
         """Index of the face nearest to every point ((n, 3) float64 array)."""
         face = np.zeros(len(points), dtype=np.int64)
         if self.scene is not None:
-            found = fcpw.interaction_3D_list()
+            found = self.fcpw.interaction_3D_list()
             self.scene.find_closest_points(np.asfortranarray(points - self.centre, dtype=np.float32),
                                            np.full(len(points), np.inf, dtype=np.float32), found)
             local = np.fromiter((hit.primitive_index for hit in found), dtype=np.int64, count=len(points))
@@ -333,13 +391,30 @@ class _FaceSearch:
 
 
 def _as_fcpw_sees_them(shifted, faces, half_extent):
-    """Faces as fcpw should search them, and which ones are points (see :class:`_FaceSearch`).
+    """Faces as fcpw should search them, and which ones are points (see :class:`_FcpwFaceSearch`).
 
-    Returns the (m, 3) faces with every sliver replaced by its longest edge ``(i, j, j)``,
-    and an (m,) bool mask of the faces whose corners coincide in float32. Computed one
-    coordinate at a time on 1-D arrays (5x faster than on (m, 3, 3) corners).
+    Returns the (m, 3) faces with every sliver (narrower than :data:`SLIVER_WIDTH_UNITS`
+    float32 units of the half extent) replaced by its longest edge ``(i, j, j)``, and an
+    (m,) bool mask of the faces whose corners coincide in float32.
     """
-    corner = [[coordinate[faces[:, k]] for k in range(3)] for coordinate in shifted.T]  # [axis][corner]
+    return _slivers_as_edges(shifted, faces, max_width=SLIVER_WIDTH_UNITS * half_extent * 2.0 ** -24)
+
+
+def _slivers_as_edges(coordinates, faces, max_width=0.0, relative_width=0.0):
+    """Faces with every sliver replaced by its longest edge ``(i, j, j)``, and which faces are points.
+
+    A sliver is a face whose width (twice its area over its longest edge) is at most
+    ``max(max_width, relative_width * longest edge)`` without being a point; searching its
+    longest edge instead finds a point at most that width farther. Computed one coordinate
+    at a time on 1-D arrays (5x faster than on (m, 3, 3) corners).
+
+    Returns
+    -------
+    searched : (m, 3) int ndarray
+    point_like : (m,) bool ndarray
+        The faces whose three corners coincide.
+    """
+    corner = [[coordinate[faces[:, k]] for k in range(3)] for coordinate in coordinates.T]  # [axis][corner]
     edge = [[axis[(k + 1) % 3] - axis[k] for axis in corner] for k in range(3)]  # edge k: corner k -> k + 1
     length2 = [sum(component * component for component in edge[k]) for k in range(3)]
     u, w = edge[0], [-component for component in edge[2]]  # corner 0 -> 1 and corner 0 -> 2
@@ -347,9 +422,8 @@ def _as_fcpw_sees_them(shifted, faces, half_extent):
     longest = np.argmax(np.stack(length2), axis=0)
     longest2 = np.maximum.reduce(length2)
     point_like = longest2 == 0
-    width_limit = SLIVER_WIDTH_UNITS * half_extent * 2.0 ** -24
     # width = 2 area / longest edge = |cross| / |longest edge|
-    sliver = ~point_like & (cross2 <= width_limit ** 2 * longest2)
+    sliver = ~point_like & ((cross2 <= max_width ** 2 * longest2) | (cross2 <= relative_width ** 2 * longest2 ** 2))
     searched = faces.copy()
     rows = np.flatnonzero(sliver)
     start, stop = faces[rows, longest[rows]], faces[rows, (longest[rows] + 1) % 3]
@@ -361,8 +435,9 @@ class TriangleMeshIndex:
     """Spatial indices over one triangle mesh for nearest-vertex and closest-point queries.
 
     Build once per mesh and query as often as needed; each index is built on first use:
-    fcpw's bounding volume hierarchy over the triangles, whose branch-and-bound search
-    finds the face of the closest point over all triangles (:class:`_FaceSearch`), and
+    a bounding volume hierarchy over the triangles, whose branch-and-bound search
+    finds the face of the closest point over all triangles (libigl's,
+    :class:`_LibiglFaceSearch`, or fcpw's where installed, :class:`_FcpwFaceSearch`), and
     libigl's AABB tree (``igl.AABB``) over the vertices, for the nearest vertex and the
     paper's method. Query points are processed in Morton (Z-curve) order, so
     consecutive queries descend the same branches (25 % faster than file order at 300k
@@ -409,7 +484,7 @@ class TriangleMeshIndex:
 
     @cached_property
     def _face_search(self):
-        return _FaceSearch(self.vertices, self.faces, self._used_vertices)
+        return _face_search(self.vertices, self.faces, self._used_vertices)
 
     @cached_property
     def _faces_around_vertices(self):
@@ -487,13 +562,15 @@ class TriangleMeshIndex:
     def exact(self, points, with_nearest_vertex=True) -> ClosestPoints:
         """The closest point over all triangles, for every point.
 
-        fcpw's bounding volume hierarchy finds the face (:class:`_FaceSearch`); the
-        point and its barycentric weights on that face are computed here in float64
-        with :func:`closest_point_on_triangles`, so that ``distance``, ``point`` and
-        ``barycentric`` agree exactly with each other and with :meth:`paper` where both
-        choose the same face. The face search runs in float32: at a near tie another
-        face may be nearer by float32 rounding of the coordinates (see :class:`_FaceSearch`;
-        measured: at most 2e-6 mm, at 0.1-3 % of the points of 300k-face specimens).
+        A bounding volume hierarchy finds the face (libigl's in float64,
+        :class:`_LibiglFaceSearch`, or fcpw's in float32 where fcpw is installed,
+        :class:`_FcpwFaceSearch`); the point and its barycentric weights on that face are
+        computed here in float64 with :func:`closest_point_on_triangles`, so that
+        ``distance``, ``point`` and ``barycentric`` agree exactly with each other and with
+        :meth:`paper` where both choose the same face. With fcpw, at a near tie another
+        face may be nearer by float32 rounding of the coordinates (see
+        :data:`FLOAT32_SEARCH_SLACK`; measured: at most 2e-6 mm, at 0.1-3 % of the points
+        of 300k-face specimens).
 
         Parameters
         ----------
@@ -574,8 +651,8 @@ def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPo
     faces : (m, 3) int ndarray
         At least one face.
     method : {"exact", "paper"}
-        ``"exact"``: the minimum over all triangles (fcpw's BVH, float32 face search,
-        float64 distance; see :meth:`cartpipe.geometry.closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
+        ``"exact"``: the minimum over all triangles (a BVH face search, float64
+        distance; see :meth:`cartpipe.geometry.closest_point.TriangleMeshIndex.exact`). ``"paper"``: Grabner et
         al.'s nearest vertex, then the triangles around it; can overestimate (their Fig. 5).
 
     Returns

@@ -1,17 +1,22 @@
-"""First-hit ray queries against a triangle mesh: Embree's BVH, distances refined in float64.
+"""First-hit ray queries against a triangle mesh: a BVH finds the face, the distance is float64.
 
-Embree (through ``embreex``) traces in float32. The mesh is shifted to its
-bounding-box centre before the conversion, so float32 rounding is relative to the
-mesh size rather than to a far-away scanner origin (hip CT data sits ~850 mm from
-it), and every reported distance is recomputed in float64 from the hit triangle's
-plane, so the only float32 effect left is *which* triangle is hit near an edge.
+Two tracers, with the same results up to which of two faces sharing an edge is hit:
+
+* libigl's AABB tree (``igl.AABB.intersect_ray_first``), float64, on every platform;
+* Embree (through ``embreex``), float32, 3x faster per ray, used where embreex is
+  installed (:mod:`cartpipe.geometry.accelerators`). The mesh is shifted to its
+  bounding-box centre before the conversion, so float32 rounding is relative to the
+  mesh size rather than to a far-away scanner origin (hip CT data sits ~850 mm from it).
+
+Either way every reported distance is recomputed in float64 from the hit triangle's
+plane, so the only effect of the tracer left is *which* triangle is hit near an edge.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from embreex import rtcore_scene
-from embreex.mesh_construction import TriangleMesh
+
+from cartpipe.geometry.accelerators import optional_module
 
 # Rays start this far behind their origin so that a surface passing exactly through
 # the origin (cartilage meeting the bone at the rim) is still hit, at distance ~0,
@@ -38,16 +43,45 @@ class RayCaster:
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
-        self.centre = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
-        self._scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(
-            scene=self._scene,
-            vertices=(self.vertices - self.centre).astype(np.float32),
-            indices=self.faces.astype(np.int32),
-        )
+        embreex = optional_module("embreex")
+        self._trace = self._embree_tracer() if embreex is not None else self._libigl_tracer()
         a, b, c = (self.vertices[self.faces[:, i]] for i in range(3))
         self._plane_point = a
         self._plane_normal = np.cross(b - a, c - a)
+
+    def _embree_tracer(self):
+        from embreex import rtcore_scene
+        from embreex.mesh_construction import TriangleMesh
+
+        centre = 0.5 * (self.vertices.min(axis=0) + self.vertices.max(axis=0))
+        scene = rtcore_scene.EmbreeScene()
+        TriangleMesh(scene=scene, vertices=(self.vertices - centre).astype(np.float32),
+                     indices=self.faces.astype(np.int32))
+
+        def trace(start, directions, limit):
+            # float32 slack on the search limit; the exact limit is applied after refinement.
+            limit = np.full(len(start), min(limit * (1 + 1e-5) + 1e-4, np.finfo(np.float32).max), np.float32)
+            result = scene.run((start - centre).astype(np.float32), directions.astype(np.float32),
+                               dists=limit, output=1)
+            return np.asarray(result["primID"], dtype=np.int64), np.asarray(result["tfar"], dtype=np.float64)
+
+        return trace
+
+    def _libigl_tracer(self):
+        import igl
+
+        vertices, faces = np.ascontiguousarray(self.vertices), np.ascontiguousarray(self.faces)
+        tree = igl.AABB()
+        tree.init(vertices, faces)
+
+        def trace(start, directions, limit):
+            # Slack on the limit as for Embree: the exact limit is applied after refinement.
+            face, distance, _ = tree.intersect_ray_first(vertices, faces, np.ascontiguousarray(start),
+                                                        np.ascontiguousarray(directions),
+                                                        min_t=limit * (1 + 1e-9) + 1e-9)
+            return np.asarray(face, dtype=np.int64), np.asarray(distance, dtype=np.float64)
+
+        return trace
 
     def first_hit(self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf):
         """Distance along each ray to the first triangle it crosses.
@@ -71,19 +105,10 @@ class RayCaster:
         origins = np.asarray(origins, dtype=np.float64)
         directions = np.asarray(directions, dtype=np.float64)
         start = origins - ORIGIN_BACKOFF_MM * directions
-        # float32 slack on the search limit; the exact limit is applied after refinement.
-        limit = max_distance + ORIGIN_BACKOFF_MM
-        limit = np.full(len(origins), min(limit * (1 + 1e-5) + 1e-4, np.finfo(np.float32).max), np.float32)
-        result = self._scene.run(
-            (start - self.centre).astype(np.float32),
-            directions.astype(np.float32),
-            dists=limit,
-            output=1,
-        )
-        face = np.asarray(result["primID"], dtype=np.int64)
+        face, traced = self._trace(start, directions, max_distance + ORIGIN_BACKOFF_MM)
         hit = face >= 0
         distance = np.full(len(origins), np.nan)
-        distance[hit] = self._refine(start[hit], directions[hit], face[hit], result["tfar"][hit])
+        distance[hit] = self._refine(start[hit], directions[hit], face[hit], traced[hit])
         distance -= ORIGIN_BACKOFF_MM
         too_far = hit & ~(distance <= max_distance)
         face[too_far] = -1
@@ -91,12 +116,12 @@ class RayCaster:
         np.maximum(distance, 0.0, out=distance)  # NaN stays NaN
         return distance, face
 
-    def _refine(self, start, directions, face, float32_distance):
-        """Ray-plane distance in float64; Embree's value where the ray grazes the plane."""
+    def _refine(self, start, directions, face, traced_distance):
+        """Ray-plane distance in float64; the tracer's value where the ray grazes the plane."""
         normal = self._plane_normal[face]
         denominator = np.einsum("ij,ij->i", directions, normal)
         numerator = np.einsum("ij,ij->i", self._plane_point[face] - start, normal)
         grazing = np.abs(denominator) <= 1e-9 * np.linalg.norm(normal, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             exact = numerator / denominator
-        return np.where(grazing, np.asarray(float32_distance, dtype=np.float64), exact)
+        return np.where(grazing, traced_distance, exact)
