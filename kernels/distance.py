@@ -125,9 +125,10 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
     ``method: paper`` is Grabner et al. (2007) Section 3.4: the nearest vertex, then the
     triangles and edges around it. As their Fig. 5 shows, a triangle passing close by
     with all its corners farther away is missed, so distances can be too large.
-    ``method: exact`` (default) returns the minimum over all triangles: fcpw's bounding
-    volume hierarchy finds the face in float32, the distance to it is float64; at a near
-    tie another face can be nearer by float32 rounding (measured: at most 2e-6 mm).
+    ``method: exact`` (default) returns the minimum over all triangles: a bounding volume
+    hierarchy finds the face (libigl's in float64; fcpw's in float32 where it is
+    installed), the distance to it is float64; with fcpw, at a near tie another face can
+    be nearer by float32 rounding (measured: at most 2e-6 mm).
     ``benchmarks/bench_distance.py`` counts how often and by how much
     the paper method is wrong on the synthetic specimens (0.6 to 1.4 % of the vertices,
     by up to 0.02 mm).

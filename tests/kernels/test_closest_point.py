@@ -5,7 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cartpipe.geometry.closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
+from cartpipe.geometry.accelerators import SWITCH, optional_module
+from cartpipe.geometry.closest_point import (FLOAT32_SEARCH_SLACK, TriangleMeshIndex, _FcpwFaceSearch,
+                                             _LibiglFaceSearch, closest_point_on_triangles)
+
+
+@pytest.fixture(autouse=True, params=["accelerated", "libigl"])
+def face_search(request, monkeypatch):
+    """Every test runs on both face searches: fcpw's where it is installed, and libigl's alone."""
+    if request.param == "libigl":
+        monkeypatch.setenv(SWITCH, "off")
+    elif optional_module("fcpw") is None:
+        pytest.skip("fcpw is not installed here (no wheel for this platform): the libigl run covers it")
+    return request.param
 
 
 def brute_force(points, vertices, faces):
@@ -100,3 +112,33 @@ def test_unused_vertices_do_not_matter():
     vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [np.nan, 0, 0], [1e9, 1e9, 1e9]])
     found = TriangleMeshIndex(vertices, np.array([[0, 1, 2]])).exact(np.array([[0.25, 0.25, 1.0]]))
     assert found.face.tolist() == [0] and found.distance[0] == pytest.approx(1.0)
+
+
+def test_the_face_search_is_the_one_asked_for(face_search):
+    index = TriangleMeshIndex(np.eye(3), np.array([[0, 1, 2]]))
+    index.exact(np.zeros((1, 3)))
+    expected = _LibiglFaceSearch if face_search == "libigl" else _FcpwFaceSearch
+    assert type(index._face_search) is expected
+
+
+def test_slivers_of_every_width_and_point_faces_together(face_search):
+    # libigl's float64 search has no float32 slack: the face it finds is the minimum up to
+    # rounding, degenerate faces included (its triangle test failed below ~1e-14 of the
+    # length, so slivers narrower than 1e-9 of it are searched as their longest edge, at
+    # most that width farther). fcpw's is within FLOAT32_SEARCH_SLACK.
+    rng = np.random.default_rng(5)
+    start = rng.uniform(0, 10, (150, 3))
+    direction = rng.normal(size=(150, 3))
+    across = np.cross(direction, rng.normal(size=(150, 3)))
+    across /= np.linalg.norm(across, axis=1, keepdims=True)
+    widths = np.repeat([0.0, 1e-15, 1e-12, 1e-3, 0.5], 30)[:, None]
+    vertices = np.vstack([start, start + direction, start + 0.5 * direction + widths * across, [[4, 4, 4]] * 3])
+    faces = np.vstack([np.arange(450).reshape(3, 150).T, [[450, 451, 452]]])
+    points = rng.uniform(-1, 11, (1500, 3))
+    found = TriangleMeshIndex(vertices, faces).exact(points)
+    brute = brute_force(points, vertices, faces)
+    assert (found.distance >= brute - 1e-12).all()
+    if face_search == "libigl":
+        assert (found.distance <= brute + 1e-9 * np.linalg.norm(direction, axis=1).max()).all()
+    else:
+        assert (found.distance <= brute + FLOAT32_SEARCH_SLACK * (6 + brute)).all()

@@ -11,6 +11,7 @@ from cartpipe.synth import SpecimenParams, generate_specimen
 from cartpipe.values import Mesh
 from cartpipe.geometry.closest_point import FLOAT32_SEARCH_SLACK, TriangleMeshIndex, closest_point_on_triangles
 from cartpipe.kernels.distance import FIELDS, distance
+from cartpipe.geometry.accelerators import SWITCH
 from cartpipe.geometry.closest_point import closest_on_boundary, closest_points_on_mesh
 from tests.conftest import grid_patch
 
@@ -338,3 +339,20 @@ def test_paired_parts_are_measured_against_their_own_partner_only(ctx):
     plain = [m.replace(vertex_fields={}, face_fields={}) for m in (cartilage, bone)]
     whole, _ = distance(ctx, *plain, method="exact", both=True)
     assert (whole.vertex_fields["distance"][pair_c == 0] < 1.9).any()
+
+
+@pytest.mark.parametrize("direction", ["cartilage_to_bone", "bone_to_cartilage"])
+def test_libigl_alone_gives_the_same_distances_exactly(layer, direction, monkeypatch):
+    # What a machine without fcpw (Linux aarch64) computes: libigl's float64 face search.
+    # It is the minimum to float64 rounding, and fcpw's float32 pick is within its slack.
+    cartilage, bone = layer
+    measured, other = (cartilage, bone) if direction == "cartilage_to_bone" else (bone, cartilage)
+    accelerated = closest_points_on_mesh(measured.vertices, other.vertices, other.faces)
+    monkeypatch.setenv(SWITCH, "off")
+    alone = closest_points_on_mesh(measured.vertices, other.vertices, other.faces)
+    sample = np.random.default_rng(8).choice(measured.n_vertices, 500, replace=False)
+    brute = brute_force_distance(measured.vertices[sample], other.vertices, other.faces)
+    assert np.abs(alone.distance[sample] - brute).max() < ACCURACY_MM
+    assert (alone.distance <= accelerated.distance + 1e-12).all()
+    assert (accelerated.distance <= alone.distance + search_slack(other.vertices, alone.distance)).all()
+    assert np.array_equal(alone.nearest_vertex, accelerated.nearest_vertex)
