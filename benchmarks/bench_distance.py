@@ -10,14 +10,15 @@ interleaved round by round (the machine is shared, so loads drift), the distance
 every vertex of each surface to the other surface, both directions:
 
 * ``exact`` / ``paper``: :class:`cartpipe.geometry.closest_point.TriangleMeshIndex` (index build
-  included). ``exact`` is fcpw's BVH (float32 face search, queries in Morton order) with
-  the point, barycentric weights and distance computed on the face in float64 (what
-  Open3D's call gives is the distance alone); the ``distance`` kernel also finds the
-  nearest vertex (libigl's AABB tree over the vertices), timed as its own row;
+  included). ``exact`` is fcpw's BVH where fcpw is installed (float32 face search, queries
+  in Morton order), and libigl's AABB tree alone (float64; what Linux aarch64 runs, timed
+  as its own row with ``CARTPIPE_ACCELERATORS=off``), with the point, barycentric weights
+  and distance computed on the face in float64 (what Open3D's call gives is the distance
+  alone); the ``distance`` kernel also finds the nearest vertex (libigl's AABB tree over
+  the vertices), timed as its own row;
 * Open3D ``RaycastingScene.compute_distance`` (scene build included; float32);
 * libigl ``point_mesh_squared_distance`` called directly (AABB tree build included;
-  float64; points in file order): the float64 reference for ``exact``'s float32 search,
-  and what cartpipe used before fcpw.
+  float64; points in file order), what cartpipe used before fcpw.
 
 It also reports how often and by how much ``paper`` overestimates the ``exact`` distance
 on several specimens, the agreement with the peers, and the peak memory of a process that
@@ -45,7 +46,8 @@ sys.path.insert(0, str(REPO))
 
 from _common import Report  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 from cartpipe.synth import SpecimenParams, generate_specimen  # noqa: E402
-from cartpipe.geometry.closest_point import TriangleMeshIndex
+from cartpipe.geometry.accelerators import SWITCH  # noqa: E402
+from cartpipe.geometry.closest_point import TriangleMeshIndex  # noqa: E402
 
 PAPER_ERROR_MM = 1e-9
 SPECIMENS = {
@@ -67,8 +69,14 @@ def load_pair(folder, names):
     return meshes
 
 
-def ours(pair, method, with_nearest_vertex=True):
+def ours(pair, method, with_nearest_vertex=True, accelerators=True):
     """Both directions, by default as the kernel computes them: the distances per direction."""
+    if not accelerators:
+        os.environ[SWITCH] = "off"
+        try:
+            return ours(pair, method, with_nearest_vertex)
+        finally:
+            del os.environ[SWITCH]
     (va, fa), (vb, fb) = pair
     directions = ((va, (vb, fb)), (vb, (va, fa)))
     if method == "exact":
@@ -165,6 +173,7 @@ def main(argv=None):
         say(f"# timed specimen: {TIMED}, {len(fa)} + {len(fb)} faces, {len(va)} + {len(vb)} vertices")
 
         runners = {"exact (ours)": lambda: ours(pairs[TIMED], "exact", with_nearest_vertex=False),
+                   "exact, libigl alone (every platform)": lambda: ours(pairs[TIMED], "exact", False, False),
                    "exact + nearest vertex (the kernel)": lambda: ours(pairs[TIMED], "exact"),
                    "paper (ours)": lambda: ours(pairs[TIMED], "paper")}
         if available("open3d"):
@@ -187,9 +196,11 @@ def main(argv=None):
             say(f"{name:38s} {min(times[name]):7.2f} {statistics.median(times[name]):7.2f}  "
                 + " ".join(f"{x:.1f}" for x in loads[name]))
         if "Open3D compute_distance" in times:
-            ratio = min(times["exact (ours)"]) / min(times["Open3D compute_distance"])
-            verdict = "met" if ratio <= 1.0 else "NOT met"
-            say(f"target 'exact both ways no slower than Open3D': {verdict} (exact / Open3D = {ratio:.1f}x, best times)")
+            for name in ("exact (ours)", "exact, libigl alone (every platform)"):
+                ratio = min(times[name]) / min(times["Open3D compute_distance"])
+                verdict = "met" if ratio <= 0.5 else "NOT met"
+                say(f"target 'exact both ways at most 0.5x Open3D' ({name}): {verdict} "
+                    f"({ratio:.2f}x, best times)")
         exact = results["exact (ours)"]
         say()
         say("## Agreement of exact with the peers (max |difference|, mm, per direction)")

@@ -25,6 +25,8 @@ import os
 
 #: Environment variable that turns the accelerators off (value ``off``, ``0`` or ``no``).
 SWITCH = "CARTPIPE_ACCELERATORS"
+# Modules found missing once: a failed import is not retried at every index built.
+_MISSING: set = set()
 
 
 def accelerators_enabled() -> bool:
@@ -44,9 +46,10 @@ def optional_module(name: str):
     -------
     module or None
     """
-    if not accelerators_enabled():
+    if not accelerators_enabled() or name in _MISSING:
         return None
     try:
         return importlib.import_module(name)
     except ImportError:
+        _MISSING.add(name)
         return None
