@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from cartpipe.values import Mesh
 from cartpipe.geometry.boundary import boundary_loops
+from cartpipe.geometry.accelerators import SWITCH
 from cartpipe.geometry.closest_point import FLOAT32_SEARCH_SLACK
 from cartpipe.geometry.topology import edge_report
 from cartpipe.kernels.contact import OpposingSurface, measure_contact
@@ -79,18 +80,22 @@ def brute_force_distances(points, vertices, faces):
     return np.linalg.norm(closest - repeated, axis=1).reshape(len(points), len(faces)).min(axis=1)
 
 
+@pytest.mark.parametrize("accelerators", ["on", "off"])
 @SETTINGS
 @given(seed=st.integers(0, 2 ** 31), lift=st.floats(0.01, 3.0))
-def test_exact_distance_never_exceeds_the_brute_force_minimum(seed, lift):
+def test_exact_distance_never_exceeds_the_brute_force_minimum(accelerators, seed, lift):
     rng = np.random.default_rng(seed)
     wavy = PATCH.vertices.copy()
     wavy[:, 2] = 0.4 * np.sin(wavy[:, 0]) * np.cos(wavy[:, 1])
     points = rng.uniform([-1, -1, -lift], [9, 9, lift], size=(40, 3))
-    found = closest_points_on_mesh(points, wavy, PATCH.faces, method="exact")
+    # "off": libigl's float64 search alone, as on platforms without fcpw.
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(SWITCH, accelerators)
+        found = closest_points_on_mesh(points, wavy, PATCH.faces, method="exact")
     brute = brute_force_distances(points, wavy, PATCH.faces)
     half_extent = np.ptp(wavy, axis=0).max() / 2
-    # The face search runs in float32 (cartpipe.geometry.closest_point._FaceSearch); measured in float64.
-    slack = FLOAT32_SEARCH_SLACK * (half_extent + brute)
+    # fcpw's face search runs in float32 (FLOAT32_SEARCH_SLACK), libigl's in float64; measured in float64.
+    slack = FLOAT32_SEARCH_SLACK * (half_extent + brute) if accelerators == "on" else 1e-12
     assert (found.distance >= brute - 1e-12).all()
     assert (found.distance <= brute + slack).all()
 
