@@ -22,6 +22,17 @@ from cartpipe.geometry.accelerators import optional_module
 # the origin (cartilage meeting the bone at the rim) is still hit, at distance ~0,
 # instead of slipping past by float32 rounding.
 ORIGIN_BACKOFF_MM = 1e-3
+# libigl's tracer also casts every ray from three origins this far across it (relative to
+# the mesh size, at least 1 mm): far above float64 rounding, far below any mesh feature.
+PERTURBATION_RELATIVE = 1e-9
+
+
+def _across(directions):
+    """Two unit vectors perpendicular to each (unit) direction and to each other, as (2, k, 3)."""
+    helper = np.where(np.abs(directions[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    first = np.cross(directions, helper)
+    first /= np.maximum(np.linalg.norm(first, axis=1, keepdims=True), np.finfo(float).tiny)
+    return np.stack([first, np.cross(directions, first)])
 
 
 class RayCaster:
@@ -74,12 +85,33 @@ class RayCaster:
         tree = igl.AABB()
         tree.init(vertices, faces)
 
+        # libigl's ray-triangle test is not watertight: a ray through a vertex or along an
+        # edge can slip between the faces there (it missed 2 of 537 hits, and found a far
+        # wall instead of the surface at the origin for 36 more, on a 2.5k-face solid whose
+        # rays start at its own vertices). Embree's test is watertight. So each ray is also
+        # cast from three origins shifted by PERTURBATION_RELATIVE of the mesh size across
+        # it, and the nearest hit of the four is kept: a shifted ray through the same spot
+        # crosses a face interior, and its face's plane gives the exact distance below.
+        size = float(np.ptp(vertices, axis=0).max()) if len(vertices) else 0.0
+        shift = PERTURBATION_RELATIVE * max(size, 1.0)
+
+        def cast(start, directions, limit):
+            face, distance, _ = tree.intersect_ray_first(vertices, faces, np.ascontiguousarray(start),
+                                                        np.ascontiguousarray(directions), min_t=limit)
+            face = np.asarray(face, dtype=np.int64)
+            return face, np.where(face >= 0, np.asarray(distance, dtype=np.float64), np.inf)
+
         def trace(start, directions, limit):
             # Slack on the limit as for Embree: the exact limit is applied after refinement.
-            face, distance, _ = tree.intersect_ray_first(vertices, faces, np.ascontiguousarray(start),
-                                                        np.ascontiguousarray(directions),
-                                                        min_t=limit * (1 + 1e-9) + 1e-9)
-            return np.asarray(face, dtype=np.int64), np.asarray(distance, dtype=np.float64)
+            limit = limit * (1 + 1e-9) + 1e-9
+            face, distance = cast(start, directions, limit)
+            across = _across(directions)
+            for angle in (0.0, 2.0 * np.pi / 3, 4.0 * np.pi / 3):
+                offset = shift * (np.cos(angle) * across[0] + np.sin(angle) * across[1])
+                other_face, other = cast(start + offset, directions, limit)
+                nearer = other < distance
+                face[nearer], distance[nearer] = other_face[nearer], other[nearer]
+            return face, distance
 
         return trace
 
