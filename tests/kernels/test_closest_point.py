@@ -16,7 +16,8 @@ def face_search(request, monkeypatch):
     if request.param == "libigl":
         monkeypatch.setenv(SWITCH, "off")
     elif optional_module("fcpw") is None:
-        pytest.skip("fcpw is not installed here (no wheel for this platform) or CARTPIPE_ACCELERATORS is off: the libigl run covers it")
+        pytest.skip("fcpw is not installed here (no wheel for this platform) or CARTPIPE_ACCELERATORS "
+                    "is off: the libigl run covers it")
     return request.param
 
 
