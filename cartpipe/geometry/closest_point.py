@@ -286,11 +286,10 @@ class _LibiglFaceSearch:
     about 1e-14 of their length (it returned faces 0.1-0.9 mm too far at widths of
     1e-15-1e-14 mm over 3 mm), so faces narrower than :data:`LIBIGL_SLIVER_RELATIVE_WIDTH`
     of their longest edge are searched as that edge, and point-like ones as a point.
-    Morton-ordered queries (as :class:`TriangleMeshIndex` sends them) run 10-20 % faster
-    than libigl's own call in file order. Measured at 2 x 300k faces, both directions,
-    trees included, on a loaded 2-core machine: 1.3-1.8x the wall time of
-    :class:`_FcpwFaceSearch` (1.3-1.5x its CPU time), 0.5-0.7x Open3D's
-    ``compute_distance``. At a tie (the closest point on an edge or vertex shared by
+    Measured at 2 x 300k faces, both directions, trees included, on a 2-core machine at
+    load 2.5: 1.4-1.5x the wall time of :class:`_FcpwFaceSearch` (1.4x its CPU time),
+    0.97-1.04x Open3D's ``compute_distance``, and no faster in Morton order than in file
+    order (it was 10-20 % faster at load 5-7). At a tie (the closest point on an edge or vertex shared by
     several faces: 80 % of the points of a noisy 300k-face layer) it may report another
     of the tied faces than fcpw does, at the same distance.
 
