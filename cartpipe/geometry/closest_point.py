@@ -590,7 +590,70 @@ class TriangleMeshIndex:
         nearest = self._nearest_vertices_in_order(sorted_points)[1] if with_nearest_vertex else None
         point, barycentric = closest_point_on_triangles(
             sorted_points, *(self.vertices[self.faces[face, i]] for i in range(3)))
+        face, point, barycentric = self._first_of_the_tied_faces(sorted_points, face, point, barycentric)
         return _found(sorted_points, point, face, barycentric, nearest).take(_inverse(order))
+
+    def _first_of_the_tied_faces(self, points, face, point, barycentric):
+        """At a closest point on a vertex or an edge, the face reported is chosen by a rule, not by the search.
+
+        Where the closest point lies on a vertex or an edge, every face sharing that feature
+        whose Voronoi region of the feature holds the query point is at the same distance,
+        and which one a BVH returns depends on the library (libigl and fcpw differ at most
+        such ties; on a noisy scan 98 % of the closest points lie on a vertex or an edge).
+        Callers read the face (trimming: its normal, whether it is still present), so the
+        choice must not depend on the library: the tied face with the smallest index. The
+        point stays; its barycentric weights are those of the chosen face.
+        """
+        weight_zero = barycentric == 0.0
+        rows = np.flatnonzero(weight_zero.any(axis=1))
+        if rows.size == 0:
+            return face, point, barycentric
+        corners = self.faces[face[rows]]
+        weights = barycentric[rows]
+        on_feature = ~weight_zero[rows]
+        k = np.arange(len(rows))
+        # The feature's first corner anchors the candidates (its fan of faces); on an edge
+        # the other endpoint must be a corner of the candidate too.
+        first = np.argmax(on_feature, axis=1)
+        anchor = corners[k, first]
+        rest = on_feature.copy()
+        rest[k, first] = False
+        on_edge = rest.any(axis=1)
+        other = np.where(on_edge, corners[k, np.argmax(rest, axis=1)], -1)
+        vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
+        position, owner = _expand(vertex_start[anchor], vertex_count[anchor])
+        candidate = vertex_faces[position]
+        candidate_corners = self.faces[candidate]
+        holds_edge = (candidate_corners == other[owner][:, None]).any(axis=1)
+        keep = ~on_edge[owner] | holds_edge
+        candidate, owner, candidate_corners = candidate[keep], owner[keep], candidate_corners[keep]
+        offset = points[rows[owner]] - point[rows[owner]]
+        # The query point is in the feature's region of the candidate when no edge of the
+        # candidate leaving the feature points towards it (on an edge: the candidate's third
+        # corner; at a vertex: both other corners).
+        at = self.vertices[anchor[owner]]
+        towards = np.zeros(len(candidate), dtype=bool)
+        for corner in range(3):
+            vertex = candidate_corners[:, corner]
+            is_feature = (vertex == anchor[owner]) | (vertex == other[owner])
+            direction = self.vertices[vertex] - at
+            towards |= ~is_feature & (_dot(direction.T, offset.T) > 0.0)
+        in_region = ~towards
+        # Per row: the smallest candidate index in the region (the searched face always is).
+        winner = np.full(len(rows), np.iinfo(np.int64).max)
+        np.minimum.at(winner, owner, np.where(in_region, candidate, np.iinfo(np.int64).max))
+        found = winner < np.iinfo(np.int64).max
+        face = face.copy()
+        changed = rows[found & (winner != face[rows])]
+        if changed.size:
+            barycentric = barycentric.copy()
+            moved = found & (winner != face[rows])
+            new_corners = self.faces[winner[moved]]
+            old_corners, old_weights = corners[moved], weights[moved]
+            barycentric[changed] = np.stack(
+                [(old_weights * (old_corners == new_corners[:, [j]])).sum(axis=1) for j in range(3)], axis=1)
+            face[changed] = winner[moved]
+        return face, point, barycentric
 
 
 def _inverse(order):
