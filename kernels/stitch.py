@@ -1,7 +1,4 @@
-"""``stitch``: close the gap between a cartilage and a bone surface (Grabner et al. 2007, 3.6).
-
-Method: docs/methods/stitching.md (cartpipe.geometry.stitching).
-"""
+"""``stitch``: close the gap between a cartilage and a bone surface. Method: docs/methods/stitching.md."""
 
 from __future__ import annotations
 
@@ -9,8 +6,8 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Mesh, Output, Param, kernel
 from cartpipe.geometry.boundary import loop_lengths, unpinched_faces
-from cartpipe.geometry.stitching import border_piece, manifold_status, stitch_surfaces
-from cartpipe.geometry.topology import EdgeReport, prove_closed_manifold
+from cartpipe.geometry.stitching import border_piece, closed_surface_problems, concatenate_surfaces, stitch_surfaces
+from cartpipe.geometry.topology import EdgeReport
 
 # Separate pieces dropped before stitching are warned about when they hold more than this
 # share of the surface's area (below, specks that trimming cut off; the step report has them).
@@ -34,15 +31,11 @@ PAIR_FIELD = "pair"  # face field of pair_parts: which pair of parts a face belo
 def stitch(ctx, cartilage, bone, *, verify=False):
     """Join a cartilage and a bone surface into one closed surface, with a strip between their borders.
 
-    Run ``trim_correspondence`` first, so that the two borders run side by side. Each surface
-    must be a disk: faces hanging on by one border vertex are dropped, so are pieces outside
-    the longest border (warned about above 0.1 % of the area), and holes are refused. The bone
-    is flipped only if both surfaces face the same way, all normals are reversed if the volume
-    comes out negative (both with a warning), and the result is proven a closed, oriented
-    surface of positive volume (``verify: true`` asks manifold3d too) or the step fails. Face
-    field ``part``: 0 cartilage, 1 bone, 2 strip. Also pushes the two areas as stitched (A1, A2
-    of ``mean_thickness``). Pairs of parts (``pair_parts``) are stitched pair by pair (face field
-    ``pair``; the areas are the totals). See docs/methods/stitching.md.
+    Run ``trim_correspondence`` first. Each surface must be a disk: pieces outside its
+    longest border are dropped, holes are refused; the result is closed and outward, or the
+    step fails. Face field ``part``: 0 cartilage, 1 bone, 2 strip; pairs of parts
+    (``pair_parts``) are stitched pair by pair (face field ``pair``). Also pushes the two
+    areas as stitched. Method: docs/methods/stitching.md.
     """
     pairs = np.unique(np.r_[cartilage.face_fields[PAIR_FIELD], bone.face_fields[PAIR_FIELD]]) \
         if all(PAIR_FIELD in m.face_fields for m in (cartilage, bone)) else np.zeros(1, dtype=np.int64)
@@ -66,16 +59,14 @@ def stitch(ctx, cartilage, bone, *, verify=False):
         closed.append(surface)
         areas = [areas[0] + side_1.area, areas[1] + side_2.area]
         reports.append(facts if pair is None else {"pair": int(pair), **facts})
-    offsets = np.cumsum([0] + [len(surface.vertices) for surface in closed[:-1]])
+    vertices, faces = concatenate_surfaces([(surface.vertices, surface.faces) for surface in closed])
     fields = {"part": np.concatenate([surface.part for surface in closed])}
     if len(closed) > 1:
         fields[PAIR_FIELD] = np.repeat(pairs.astype(np.int64), [len(surface.faces) for surface in closed])
         ctx.note(pairs=reports)
     else:
         ctx.note(**reports[0])
-    mesh = Mesh.from_arrays(np.vstack([surface.vertices for surface in closed]),
-                            np.vstack([surface.faces + offset for surface, offset in zip(closed, offsets)]),
-                            label="closed", face_fields=fields,
+    mesh = Mesh.from_arrays(vertices, faces, label="closed", face_fields=fields,
                             history=(f"stitch({cartilage.label}, {bone.label})"
                                      + (f", {len(closed)} pairs" if len(closed) > 1 else ""),))
     volume = sum(surface.volume for surface in closed)
@@ -103,17 +94,11 @@ def _stitch_pair(ctx, cartilage, bone, verify):
                  f"normals read; either the two files are swapped (then the areas of {cartilage.label} and "
                  f"{bone.label} are exchanged; volume and mean thickness are not affected) or both scans are "
                  "oriented opposite to the convention; reversed all faces")
-    proof = prove_closed_manifold(closed.vertices, closed.faces)
-    problems = list(proof.problems)
-    genus = proof.genus
-    if verify:
-        try:
-            problem, genus = manifold_status(closed.vertices, closed.faces)
-        except ImportError:
-            raise KernelError("stitch `verify: true` needs manifold3d, which is not installed",
-                              hint="pip install manifold3d, or leave verify off (the numpy proof always runs)") from None
-        problems += [problem] if problem else []
-    problems += ["zero volume"] if closed.volume <= 0 else []
+    try:
+        problems, genus, pinched = closed_surface_problems(closed, verify)
+    except ImportError:
+        raise KernelError("stitch `verify: true` needs manifold3d, which is not installed",
+                          hint="pip install manifold3d, or leave verify off (the numpy proof always runs)") from None
     if problems:
         raise KernelError(f"stitching {cartilage.label} and {bone.label} did not give a closed, "
                           f"oriented 2-manifold: {'; '.join(problems)}",
@@ -121,13 +106,11 @@ def _stitch_pair(ctx, cartilage, bone, verify):
                                "trim_correspondence)")
     if genus != 0:
         ctx.warn(f"the stitched surface has genus {genus}, not 0 (a sphere-like closed surface)"
-                 + (f"; {proof.pinched_vertices} vertices where closed pieces touch" if proof.pinched_vertices else ""))
+                 + (f"; {pinched} vertices where closed pieces touch" if pinched else ""))
     facts = dict(cartilage_border_vertices=len(cartilage_loop), bone_border_vertices=len(bone_loop),
-                 strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus,
-                 bone_flipped=closed.second_flipped,
-                 **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
-                 **{f"bone_{k}": v for k, v in bone_facts.items()})
-    return closed, cartilage, bone, facts
+                 strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus, bone_flipped=closed.second_flipped)
+    return closed, cartilage, bone, {**facts, **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
+                                     **{f"bone_{k}": v for k, v in bone_facts.items()}}
 
 
 def _single_border(ctx, mesh: Mesh):

@@ -1,11 +1,10 @@
 """Stitching two facing open surfaces into one closed surface (Grabner et al. 2007, Section 3.6).
 
-The closed surface is the first surface, the second one (flipped when both face the same
-way), and a strip of triangles between their borders made by recursive subdivision
-(:func:`recursive_stitch`, the paper's Algorithm 1). :func:`border_piece` picks the part of a
-surface that its longest border encloses. Whether the result is a closed, oriented surface
-is proven by :func:`cartpipe.geometry.topology.prove_closed_manifold`; :func:`manifold_status`
-asks manifold3d the same question, as an optional second opinion.
+:func:`stitch_surfaces` closes them with a strip made by :func:`recursive_stitch` (the
+paper's Algorithm 1); :func:`border_piece` picks the part of a surface that its longest
+border encloses; :func:`manifold_status` asks manifold3d whether the result is closed, as an
+optional second opinion to :func:`cartpipe.geometry.topology.prove_closed_manifold`.
+Method: docs/methods/stitching.md
 
 References
 ----------
@@ -22,6 +21,7 @@ import numpy as np
 
 from cartpipe.geometry.areas import loop_vector_area
 from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.topology import prove_closed_manifold
 
 # Below this |cos| between the two surfaces' vector areas, their relative orientation is
 # not decidable from the borders (e.g. two patches meeting at a right angle).
@@ -31,17 +31,7 @@ MIN_ORIENTATION_COSINE = 0.5
 def recursive_stitch(points_p: np.ndarray, points_r: np.ndarray) -> np.ndarray:
     """Triangulate the strip between two closed polygons by recursive subdivision (Algorithm 1).
 
-    Both polygons are cut open at their closest vertex pair, then the larger segment
-    (in vertices) is split at its middle vertex and the smaller one at its vertex
-    closest to that middle, recursively, until the larger segment is a single edge:
-    one triangle if the smaller is a single vertex, two (over the shorter diagonal) if
-    it is an edge. Unlike greedy stitching (always taking the shorter next rung), a
-    vertex that is close to many vertices of the other polygon cannot capture them all
-    (Fig. 7). The cut pair is never chosen as a split again, so the strip cannot wrap
-    over the cut (one vertex taking the whole other polygon). The recursion runs level
-    by level over all segments at once, so it is vectorized and has no depth limit; the
-    larger segment at least halves each level, so there are at most ``~2.5 log2(n + m)``
-    levels.
+    Method: docs/methods/stitching.md#algorithm-1
 
     Parameters
     ----------
@@ -177,12 +167,9 @@ class StitchedSurface:
 def stitch_surfaces(vertices_1, faces_1, loop_1, vertices_2, faces_2, loop_2) -> StitchedSurface:
     """Close two facing open surfaces into one surface, with a strip between their borders.
 
-    The orientation is detected, not assumed: when the two surfaces' vector areas
-    (:func:`loop_vector_area` of their borders) point the same way (cartilage normals
-    away from the bone, bone normals towards the cartilage), surface 2 is flipped; when
-    they point opposite ways it is kept.
-    The strip (:func:`recursive_stitch`) is wound to match, and if the closed surface
-    then has a negative volume every face is reversed.
+    Surface 2 is flipped when both face the same way, and every face is reversed when the
+    closed surface's volume comes out negative.
+    Method: docs/methods/stitching.md#orientation
 
     Parameters
     ----------
@@ -240,6 +227,69 @@ def stitch_surfaces(vertices_1, faces_1, loop_1, vertices_2, faces_2, loop_2) ->
     part = np.repeat([0, 1, 2], [len(faces_1), len(faces_2), len(strip)])
     return StitchedSurface(vertices, np.ascontiguousarray(faces), part, bool(second_flipped),
                            bool(inverted), abs(volume))
+
+
+def closed_surface_problems(surface: StitchedSurface, verify: bool = False):
+    """Why a stitched surface is not a closed, oriented surface of positive volume, if it is not.
+
+    Parameters
+    ----------
+    surface : StitchedSurface
+    verify : bool
+        Also ask manifold3d (:func:`manifold_status`); its genus is then the one returned.
+
+    Returns
+    -------
+    problems : list of str
+        Empty when the surface is proven closed, oriented and of positive volume.
+    genus : int
+    pinched_vertices : int
+        Vertices where closed pieces touch (:func:`~cartpipe.geometry.topology.prove_closed_manifold`).
+
+    Raises
+    ------
+    ImportError
+        With ``verify`` when manifold3d is not installed.
+
+    Examples
+    --------
+    >>> square = np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    >>> faces, loop = np.array([[0, 1, 2], [0, 2, 3]]), np.array([0, 1, 2, 3])
+    >>> closed_surface_problems(stitch_surfaces(square + [0, 0, 1], faces, loop, square, faces, loop))
+    ([], 0, 0)
+    """
+    proof = prove_closed_manifold(surface.vertices, surface.faces)
+    problems, genus = list(proof.problems), proof.genus
+    if verify:
+        problem, genus = manifold_status(surface.vertices, surface.faces)
+        problems += [problem] if problem else []
+    problems += ["zero volume"] if surface.volume <= 0 else []
+    return problems, genus, proof.pinched_vertices
+
+
+def concatenate_surfaces(surfaces):
+    """One vertex and one face array holding several meshes side by side.
+
+    Parameters
+    ----------
+    surfaces : sequence of ((n_i, 3) float ndarray, (m_i, 3) int ndarray)
+        Vertices and faces of each mesh.
+
+    Returns
+    -------
+    vertices : (sum n_i, 3) float ndarray
+    faces : (sum m_i, 3) int ndarray
+        The faces of each mesh, indexing its vertices in the stacked array.
+
+    Examples
+    --------
+    >>> triangle = (np.eye(3), np.array([[0, 1, 2]]))
+    >>> concatenate_surfaces([triangle, triangle])[1].tolist()
+    [[0, 1, 2], [3, 4, 5]]
+    """
+    offsets = np.cumsum([0] + [len(vertices) for vertices, _ in surfaces[:-1]])
+    return (np.vstack([vertices for vertices, _ in surfaces]),
+            np.vstack([faces + offset for (_, faces), offset in zip(surfaces, offsets)]))
 
 
 def manifold_status(vertices: np.ndarray, faces: np.ndarray):

@@ -188,30 +188,9 @@ class ClosedManifoldProof:
 def prove_closed_manifold(vertices: np.ndarray, faces: np.ndarray) -> ClosedManifoldProof:
     """Prove that a triangle mesh is a closed, consistently oriented surface, or say why not.
 
-    The proof, in linear time (sorting only within the few edges of each vertex):
-
-    1. every coordinate is finite and every index names a vertex;
-    2. every directed edge ``a -> b`` of a face occurs exactly once, and its reverse
-       ``b -> a`` exactly once, and no face uses a vertex twice: the mesh is closed,
-       edge-manifold and consistently wound (what :func:`edge_report` counts);
-    3. the faces around every vertex are split into fans (cycles of faces, each
-       sharing an edge with the next); a vertex with more than one fan is where closed
-       pieces touch (``pinched_vertices``), and it counts once per fan in the genus;
-    4. pairs of faces on the same three vertices with opposite windings pass step 2
-       but enclose nothing: they are left out (``opposite_pairs``), and a mesh made of
-       nothing else is refused.
-
-    Steps 2 and 3 use one sparse transpose: the directed edges are the entries of an
-    (n, n) matrix, and step 2 holds exactly when that matrix and its transpose have the
-    same entries. The transpose's entry at ``a -> b`` is the number of ``b -> a``, which
-    gives every corner its successor around its vertex; the fans are the cycles of that
-    permutation. One walk from a corner of every vertex, as many steps as the vertex has
-    faces (``3 m`` steps in all, every vertex at once), proves that each vertex has a
-    single fan; only when it does not are the fans counted, by pointer doubling.
-
-    This accepts and refuses what ``manifold3d.Manifold(Mesh64(...))`` together with
-    :func:`edge_report` did (manifold3d also splits pinched vertices and drops opposite
-    pairs), in a fraction of the time and memory.
+    Closed, edge-manifold, consistently wound, one fan of faces around every vertex (else
+    ``pinched_vertices``), opposite pairs of faces left out; linear time.
+    Method: docs/methods/stitching.md#the-proof-that-the-result-is-closed
 
     Parameters
     ----------

@@ -17,18 +17,9 @@ RIM_TILT_COS = float(np.cos(np.radians(45.0)))
 def thick_border_faces(side, d0: float, everywhere: bool = False):
     """What peeling the border vertices of ``side`` farther than ``d0`` from the other surface removes.
 
-    Grabner et al. shrink both meshes "until the distance between them is not larger
-    than d0 anywhere at the boundary". Peeling the faces around a far border vertex
-    turns its neighbours into border vertices, so repeated peeling removes exactly the
-    faces around every far vertex connected, through far vertices, to a far border
-    vertex: one connected-components call instead of one iteration per ring. The
-    interior, however thick, stays as long as a closed ring within ``d0`` exists.
-
-    Unless ``everywhere`` (the paper's rule), a vertex counts as far only where the
-    layer is also :func:`one_sided` there: a rim thicker than d0 that is cartilage (a
-    real knee's, up to ~3 mm) stays. That test needs a closest-point search, so it is
-    made only for far vertices connected to the border through far vertices (not, say,
-    a thick centre inside a thin ring).
+    Far vertices connected through far vertices to a far border vertex take their faces
+    with them; unless ``everywhere``, a vertex counts as far only where the layer is also
+    :func:`one_sided` there. Method: docs/methods/trimming.md#b-diverging-borders-the-d0-rule-fig-6b
 
     Parameters
     ----------
@@ -76,14 +67,8 @@ def thick_border_faces(side, d0: float, everywhere: bool = False):
 def one_sided(side, vertices) -> np.ndarray:
     """Whether the layer at ``vertices`` of ``side`` looks thick only from ``side`` (tissue, not cartilage).
 
-    Seen back from its closest point p on the other surface, a vertex at distance D
-    has ``side`` within ``D cos(theta)`` of p, where theta is the angle between the two
-    surfaces over that distance (exactly so for two planes). A genuine layer, however
-    thick, tilts by its thickness gradient only, so p sees it about as thick (the
-    Lenhart femur's rim beyond 2 mm: 0.92-1.0 D); a tissue flap standing on the rim has
-    its foot next to p (the synthetic flaps: 0.05-0.13 D). The test is
-    ``back < D cos 45`` (the wall criterion's default angle), judged at the scale of the
-    thickness instead of a face, so vertex noise cannot move it.
+    The test is ``back < D cos 45``: the distance back from the closest point on the other
+    surface against the vertex's distance D. Method: docs/methods/trimming.md#the-d0-rule-on-real-joints
 
     Parameters
     ----------

@@ -12,14 +12,9 @@ from cartpipe.geometry.trimming.surface import closest_on, on_border
 def extent_faces(side, other, candidates=None):
     """Faces of ``side`` hanging over the border of ``other`` (among ``candidates``, if given).
 
-    The paper's test: all three vertices have their nearest neighbour on the other
-    surface's border. Near that border it also holds for faces straddling it, up to
-    about half an edge inside, which would pull the trimmed border inwards (and take
-    the corner triangles of two matching borders); so a face passing it is removed only
-    if its centroid, too, has its closest point on the border: it lies beyond it. Faces
-    whose three vertices lie beyond the border, sideways, by more than the face's longest
-    edge are beyond it whole and need no centroid. Only pieces reaching ``side``'s
-    border go (:func:`~cartpipe.geometry.trimming.pieces.reaching_border`).
+    All three vertices have their nearest neighbour on the other surface's border, and
+    the face lies beyond it (centroid test); only pieces reaching ``side``'s border go.
+    Method: docs/methods/trimming.md#a-different-extents-fig-6a
 
     Parameters
     ----------

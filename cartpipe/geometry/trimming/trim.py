@@ -28,55 +28,12 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
                         edge_tables=(None, None)) -> TrimResult:
     """Remove the non-corresponding parts of two facing surfaces (Grabner et al. 2007, 3.5).
 
-    Two surfaces scanned independently (a cartilage surface and the bone under it) have
-    borders that do not match. Three criteria remove what does not correspond, on both
-    surfaces alike:
+    Criteria (a) extent (:func:`~cartpipe.geometry.trimming.extent.extent_faces`), (b) d0
+    (:func:`~cartpipe.geometry.trimming.d0.thick_border_faces`) and (c) wall
+    (:func:`~cartpipe.geometry.trimming.wall.wall_faces`) remove border pieces of both
+    surfaces, never holes; the correspondence of what is left is kept exact.
 
-    (a) *Different extents* (Fig. 6a; :func:`~cartpipe.geometry.trimming.extent.extent_faces`):
-    a triangle of one surface whose three vertices all have their nearest neighbour on
-    the boundary of the other surface hangs over that border and is removed (e.g. bone
-    scanned beyond the cartilage rim), provided its centroid's closest point is on that
-    border too (faces straddling a border that already matches stay). Both directions
-    are judged on the untrimmed surfaces, in one pass: judged again against a border
-    that trimming has just moved, a layer that thins towards its rim at an angle loses
-    another rim of faces on each pass, the two surfaces eroding each other away.
-
-    (b) *Diverging borders* (Fig. 6b; :func:`~cartpipe.geometry.trimming.d0.thick_border_faces`):
-    both surfaces are shrunk from their boundaries until no boundary vertex is farther
-    than ``d0`` from the other surface (as trimmed so far); the interior, however thick,
-    is untouched as long as a closed ring of vertices within ``d0`` separates it from the
-    border. If a surface vanishes, d0 is too small for the specimen. Unless
-    ``d0_everywhere``, only vertices where the layer looks thick from one side only are
-    peeled (:func:`~cartpipe.geometry.trimming.d0.one_sided`): tissue on the rim diverges
-    from the other surface, while a cartilage rim thicker than ``d0`` (a real knee's, up
-    to ~3 mm) faces it and stays.
-
-    (c) *Tissue walls* (Fig. 6b, below ``d0``; :func:`~cartpipe.geometry.trimming.wall.wall_faces`):
-    (b) leaves the lowest ``d0`` of a tissue flap standing at the rim as a wall, steeper
-    than ``wall_angle_deg`` to the other surface (normals at ``normal_radius``, so that
-    vertex noise stands up no faces). A piece of such faces that reaches the border is
-    removed if it diverges: its border vertices are farther from the other surface, on
-    average, than its vertices where it meets the rest. A layer thinning steeply to its
-    rim converges and stays. The same test removes the other surface's faces that face
-    such a wall (a bone overhang under the flap, whose closest points are on the flap
-    and not on the cartilage border, so (a) cannot see it).
-
-    (b) and (c) are repeated, over both surfaces, until they remove nothing; after each
-    pass that removed something, (a) is judged again, for both surfaces from the same
-    state, but only for faces facing a border that (b) or (c) has just moved (their
-    counterpart was trimmed away or became border), so that borders that already
-    matched are not eroded; with a flap gone this takes the rest of an overhang under
-    it. No criterion punches holes: only pieces reaching the border are removed. What
-    is under a flap is not measured: the cartilage it hides, and the bone under that,
-    go with it (the flap's width of both areas, but little volume, as the layer is thin
-    at its rim). Finally, faces left hanging on by a single border vertex are removed
-    (the border must be a simple loop for stitching; see
-    :func:`cartpipe.geometry.boundary.unpinched_faces`).
-
-    After each removal, the nearest vertex and closest point of the vertices whose
-    nearest vertex or closest face on the other surface was removed are recomputed,
-    exactly, on what is left (:func:`~cartpipe.geometry.trimming.surface.refresh`); all
-    other facts stay exact. The boundary is read from edge use counts each time.
+    Method: docs/methods/trimming.md
 
     Parameters
     ----------

@@ -11,20 +11,10 @@ from cartpipe.geometry.trimming.pieces import pieces
 def wall_faces(side, other, cos_limit: float):
     """Pieces of steep faces of ``side`` that diverge from ``other`` at the border.
 
-    What criterion (b) leaves of a tissue flap (its lowest d0) stands on the other
-    surface as a wall, while a layer's two surfaces are tilted to each other only by its
-    thickness gradient (45 degrees is 1 mm of thickness per mm). A face is steep when
-    its normal makes more than ``arccos(cos_limit)`` with the other surface's normal at
-    the closest point of each of its three vertices (the normal of the face holding it),
-    in either orientation, by their own normals, and within ``normal_radius`` of a face
-    that is steep with both normals at that scale. The normals at scale say where a wall
-    is: scanner noise stands up no faces at 1 mm, while one-ring normals tilt by up to
-    ~50 degrees at 0.03 mm noise. They also blur the wall's edges over about the radius
-    (its foot looks flat, the layer next to it steep), so the faces' own normals say
-    which faces it is made of: own-steep faces within the radius of a wall at scale,
-    where the normals at scale lean by at least half the wall angle (a wall's blurred
-    foot; not the layer beside it, where noise alone stands faces up). Of these, the
+    Faces steep by their own normals, within ``normal_radius`` of a face steep at that
+    scale, where the normals at scale lean by at least half the wall angle; of these, the
     pieces that :func:`diverge <diverging_pieces>` go.
+    Method: docs/methods/trimming.md#c-tissue-walls-fig-6b-the-part-of-a-flap-below-d0
 
     Parameters
     ----------
@@ -84,9 +74,8 @@ def wall_faces(side, other, cos_limit: float):
 def diverging_pieces(side, mask):
     """The faces of ``mask`` in pieces that touch the border and grow apart from the other surface towards it.
 
-    A piece diverges when its vertices on the border are farther from the other surface,
-    on average, than those where it meets the rest of the surface (a flap standing up
-    at the rim); a layer that thins steeply to its rim converges and stays.
+    Diverging: its border vertices are farther from the other surface, on average, than
+    those where it meets the rest.
 
     Parameters
     ----------
