@@ -39,13 +39,8 @@ from cartpipe.geometry.vertex_geometry import mean_edge_length
 def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
     """Remove scanner noise from a surface while keeping its features (bilateral filter, Grabner 3.3).
 
-    Each pass moves every vertex along its normal by the bilateral-weighted mean height of
-    the vertices within 2 ``sigma_c_mm`` (default: the mean edge length), with similarity
-    scale ``sigma_s_mm`` (Grabner 5.2: 0.03 mm). By default (``preserve_volume: true``) each
-    pass is followed by one common normal shift that cancels its net swept volume, since the
-    paper's filter (``preserve_volume: false``) shrinks curved surfaces. Boundary vertices do
-    not move, so the scanned border that stitching uses stays in place. Parts paired by
-    ``pair_parts`` are denoised one by one.
+    ``iterations`` passes of the bilateral filter, by default volume-preserving; the border
+    stays in place, parts paired by ``pair_parts`` are denoised one by one.
 
     Pushes the shrinkage as in Grabner's Table 2: ``denoise_area_change`` (%),
     ``denoise_volume_change`` (% of the enclosed volume of a closed mesh; NaN for an open

@@ -32,14 +32,9 @@ UNMERGED_SUSPICION_SHARE = 0.25
 def drop_debris(ctx, mesh, *, min_part_fraction):
     """Keep the parts of a scan (e.g. both tibial plateaus) and drop loose fragments by size.
 
-    Like ``largest_component``, pieces are edge-connected (a piece touching the surface at
-    one vertex is a piece of its own); unlike it, every piece holding at least
-    ``min_part_fraction`` (5 %) of the largest piece's area is kept, so a cartilage in
-    several substantial parts keeps all of them (``pair_parts`` then pairs each with the
-    bone part under it). The step report lists the parts kept (faces, area) and what was
-    dropped. If most faces would be dropped, or the largest piece holds under a quarter
-    of the area, and the pieces touch through duplicate vertices (an unmerged export),
-    the mesh is refused: run ``repair`` first. See docs/methods/components.md.
+    Every edge-connected piece holding at least ``min_part_fraction`` of the largest piece's
+    area stays, numbered in the face field ``piece``; refuses an unmerged export (run
+    ``repair`` first). Method: docs/methods/components.md#drop_debris.
     """
     labels = mesh.face_labels
     kept_parts, rank, area = substantial_pieces(labels, mesh.face_areas, min_part_fraction)

@@ -54,14 +54,10 @@ def fill_holes_kernel(ctx, mesh, *, keep_border, max_perimeter_mm, max_edges, fi
                       min_angle_deg, max_area_factor):
     """Close the holes of a scanned surface with patches that continue the surface around them.
 
-    Grabner et al. 2007, Section 3.2, after Wang & Oliveira 2003: every boundary loop is a
-    hole except, with ``keep_border``, the longest loop of each connected component (the
-    outer border of the scan), and loops over ``max_perimeter_mm`` or ``max_edges``. A patch
-    follows the surface fitted within ``fit_rings`` rings of its border (a height field of
-    degree up to ``fit_degree``), with no angle below ``min_angle_deg`` and no triangle larger
-    than ``max_area_factor`` x A (A: the mean area of the triangles on the hole's border), and
-    meets the mesh edge to edge. Where the surface folds or rises steeply over a hole, a
-    fairing fallback closes it (counted in ``holes_fallback`` and warned about).
+    Every boundary loop is a hole except, with ``keep_border``, each component's outer border
+    and loops over ``max_perimeter_mm`` or ``max_edges``; a patch has no angle below
+    ``min_angle_deg``, no triangle larger than ``max_area_factor`` x A, and meets the mesh edge
+    to edge. Holes the surface folds over are closed by a fairing fallback (``holes_fallback``).
 
     The step report lists every hole (boundary edges, perimeter, added area and triangles,
     method, fit residual, smallest angle, largest area / A) and every loop left open. Patch

@@ -31,17 +31,9 @@ from cartpipe.values import Mesh
 def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
     """Read a mesh file and push it, scaled to millimetres.
 
-    The units are judged on the surface that will be measured: the bounding box of
-    the largest edge-connected piece (by area), so that a stray vertex or a speck of
-    debris far away (which ``largest_component`` / ``drop_debris`` drop later) cannot
-    make a file in metres look like millimetres. Unreferenced vertices are ignored.
-    A piece spanning less than 1 unit read as mm is taken to be in metres and
-    refused unless ``units: m`` is given (a knee in metres read as mm gives areas a
-    million times too small, silently); one spanning less than ``min_extent_mm``
-    (10 mm: a joint exported in cm) is refused unless ``units: cm`` is given or the
-    bound is lowered for a small specimen; one that would span more than 2 m is
-    refused (declared units too large). A file with fewer than 4 triangles is
-    refused: it cannot be a scanned surface.
+    Refused (exit 2) when the size of the surface that will be measured does not fit the
+    declared ``units`` (e.g. a knee in metres read as mm), or with fewer than 4 triangles.
+    Method: docs/methods/units.md.
     """
     vertices, faces = read_mesh(path)
     if len(faces) < MIN_SURFACE_FACES:
@@ -95,8 +87,9 @@ def save(ctx, mesh, *, path):
     (int32, float64, uint8...) and ``color`` as the vertex colours, for MeshLab and
     plyfile; VTK's own PLY reader shows only the geometry and the colours. ``.vtp``
     (VTK XML PolyData) carries every field as point or cell data, for ParaView,
-    3D Slicer and pymskt. ``.stl``, ``.obj`` and ``.off`` hold only the geometry. Files are staged and moved into ``--out`` only when the whole
-    pipeline succeeds, so a failed run leaves nothing half-written. Without
+    3D Slicer and pymskt. ``.stl``, ``.obj`` and ``.off`` hold only the geometry. Files are
+    staged and moved into ``--out`` only when the whole pipeline succeeds, so a failed run
+    leaves nothing half-written. Without
     ``--out`` the step is skipped (and says so).
     """
     target = ctx.output_file(path)

@@ -12,14 +12,9 @@ from cartpipe.kernels._support import refuse_unmerged_export
 
 @kernel("largest_component", pops=[Input("mesh")], pushes=[Output("mesh", like="mesh")])
 def largest_component(ctx, mesh):
-    """Keep only the largest connected component (by face count); drop loose fragments.
+    """Keep only the largest edge-connected component (by face count); drop loose fragments.
 
-    Scanners return the surface of interest plus loose pieces (other tissue,
-    reflections). Components are edge-connected: a piece that touches the surface
-    at a single vertex is dropped like any other fragment. The step report says how many
-    components and faces were dropped. If most faces would be dropped and the
-    components touch through duplicate vertices (an unmerged export), the mesh is
-    refused: run ``repair`` first. See docs/methods/components.md.
+    Refuses an unmerged export (run ``repair`` first). Method: docs/methods/components.md.
     """
     mask, n_components = largest_component_mask(mesh.faces, mesh.n_vertices, mesh.face_labels)
     dropped_faces = int(mesh.n_faces - mask.sum())

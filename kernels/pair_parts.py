@@ -55,19 +55,12 @@ def _describe(mesh, labels, part):
 def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
     """Pair each part of the cartilage with the bone part under it (e.g. the two tibial plateaus).
 
-    Parts are the edge-connected pieces of each surface (run ``drop_debris`` first to drop
-    fragments). A cartilage part lies over the bone part holding the nearest bone vertices
-    of most of its area, counting only interior bone vertices: beside a patch, the nearest
-    vertices are on its border. It is paired with that part when at least ``min_overlap``
-    of it lies over it and, with ``one_to_one``, when no other cartilage part covers more
-    of that bone part (see :func:`cartpipe.geometry.part_pairing.pair_parts`). Both
+    Parts are the edge-connected pieces of each surface (run ``drop_debris`` first). Both
     surfaces come back with only their paired parts and a vertex and face field ``pair``
-    (0, 1, ... by decreasing cartilage area), which ``distance``, ``stitch``, ``volume``
-    and ``thickness_stats`` measure pair by pair.
-
-    A part with no partner is named (its area and centre) in a warning and dropped, or
-    with ``unpaired: error`` stops the run. When nothing pairs, the run stops: the
-    surfaces do not lie over each other. One part on each side is paired as it is.
+    (0, 1, ... by decreasing cartilage area), which ``distance``, ``stitch``, ``volume`` and
+    ``thickness_stats`` measure pair by pair; a part without a partner is named in a warning
+    and dropped, or stops the run (``unpaired: error``).
+    Method: docs/methods/components.md#pair_parts-surfaces-in-several-parts.
     """
     # A surface drop_debris left in one piece is still one (fill_holes pads `piece` with 0).
     labels = tuple(np.zeros(m.n_faces, dtype=np.int64) if _one_piece(m)

@@ -38,8 +38,7 @@ def face_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 def largest_component_mask(faces: np.ndarray, n_vertices: int, face_labels: np.ndarray | None = None):
     """Faces of the edge-connected component with the most faces (the first such on a tie).
 
-    Faces are connected when they share an edge, so a piece touching the surface at a
-    single vertex (a non-manifold vertex: debris, a flap) is a component of its own.
+    Method: docs/methods/components.md
 
     Parameters
     ----------

@@ -1,9 +1,6 @@
 """Bilateral mesh denoising (Fleishman, Drori & Cohen-Or 2003), as Grabner et al. 2007, 3.3 and 5.2.
 
-Every vertex moves along its normal by the bilateral-weighted mean height of its
-neighbours within a ball of radius 2 sigma_c: a closeness weight on the distance
-in the tangent plane and a similarity weight on the height along the normal, so
-noise (small heights) is averaged away while features (large heights) are kept.
+Method: docs/methods/denoise.md
 
 References
 ----------
@@ -45,18 +42,7 @@ def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=No
                       preserve_volume=True):
     """Fleishman, Drori & Cohen-Or (2003) bilateral denoising, all vertices at once per pass.
 
-    For vertex ``v`` with unit normal ``n`` and each neighbour ``q`` within
-    ``2 sigma_c``: height ``h = n . (q - v)``, tangent distance ``t = sqrt(|q - v|^2 - h^2)``,
-    weight ``w = exp(-t^2 / 2 sigma_c^2) exp(-h^2 / 2 sigma_s^2)``; ``v`` moves to
-    ``v + n sum(w h) / (1 + sum(w))``. The 1 is the vertex itself (h = 0, w = 1), as
-    the centre pixel of an image bilateral filter: it keeps the update finite for an
-    isolated vertex and makes it vanish as ``sigma_s -> 0``. Normals (area-weighted
-    means of the face normals) are recomputed from the current mesh each pass.
-
-    A pass is a few gathers and two segmented sums over the neighbour pairs: the pairs'
-    arithmetic runs in float32 (heights of a few tenths of a mm keep ~1e-6 mm), positions
-    and the result stay float64; the face sums per vertex (normals, areas) are one sparse
-    product with the vertex-face incidence.
+    Method: docs/methods/denoise.md#the-filter
 
     Parameters
     ----------
@@ -72,14 +58,9 @@ def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=No
         Vertices that do not move (they still act as neighbours).
     pairs : (p, 2) int ndarray, optional
         Precomputed :func:`neighbour_pairs` of ``vertices`` at radius ``2 sigma_c``.
-        Neighbourhoods are found once, from the input positions: a pass moves a
-        vertex by about the noise amplitude, far less than the radius.
     preserve_volume : bool
-        After each pass, shift the moving vertices by one common distance along their
-        normals so that the pass sweeps no net volume (to first order). This is the
-        open-surface form of Desbrun et al.'s (1999) volume-preserving rescaling: it
-        cancels the filter's overall shrinkage on curved surfaces, not its local
-        variation with curvature. False gives Fleishman's and Grabner's filter exactly.
+        After each pass, one common shift along the normals cancels the pass's net swept
+        volume; False gives Fleishman's and Grabner's filter exactly.
 
     Returns
     -------
@@ -158,9 +139,8 @@ class ShapeChange:
         100 (A_after - A_before) / A_before.
     swept_volume : float
         Signed volume (mm^3) between the surfaces before and after, positive where the
-        surface moved towards its normals' side. With the border fixed the two surfaces
-        share their boundary, so this is exact (the divergence theorem on the closed
-        surface they form). For a closed mesh it equals V_after - V_before.
+        surface moved towards its normals' side; exact when the two share their boundary.
+        For a closed mesh it equals V_after - V_before.
     volume_change_percent : float
         Closed mesh: 100 (V_after - V_before) / V_before (Grabner, Table 2). Open
         surface: NaN, because an open surface encloses no volume; see ``swept_volume``.

@@ -1,10 +1,6 @@
 """Pair the parts of a layer's two surfaces: each cartilage part with the bone part under it.
 
-A layer measured pair by pair (the two tibial plateaus over their two bone patches) needs to
-know which part of the cartilage lies over which part of the bone. A part lies *over* another
-where its vertices' nearest vertices on the other surface are interior vertices of that part
-(:func:`pair_parts`); the pairs are then numbered by decreasing cartilage area
-(:func:`parts_by_decreasing_area`, :func:`pair_numbers`).
+Method: docs/methods/components.md#pair_parts-surfaces-in-several-parts
 """
 
 from __future__ import annotations
@@ -53,15 +49,7 @@ def pair_parts(vertices_1, faces_1, part_1, vertices_2, faces_2, part_2, *, min_
                one_to_one=True) -> PartPairing:
     """Pair each part of surface 1 with the part of surface 2 under it, by footprint overlap.
 
-    A vertex's footprint is its nearest vertex on the other surface; it lies *over* a
-    part when that nearest vertex is an interior vertex of the part (a nearest vertex on a
-    border means the vertex is beside the part, not over it: a part over nothing has its
-    nearest vertices on the border of whatever is closest). The overlap of part i on part
-    j is the share of i's area (vertex areas, a third of the adjacent faces' areas) over j.
-    Part i of surface 1 pairs with the part j of surface 2 it overlaps most, if at least
-    ``min_overlap`` of it lies over j, and, with ``one_to_one``, if i is also the part of
-    surface 1 that overlaps most of j's area (surface 2 may extend past surface 1, so
-    only surface 1's overlap is bounded).
+    Method: docs/methods/components.md#pair_parts-surfaces-in-several-parts
 
     Parameters
     ----------

@@ -1,11 +1,6 @@
 """Units of a loaded mesh: scale factors to mm, and the measured extent that tells metres from mm.
 
-Mesh files carry no unit. A joint surface spans 20-100 mm, so its size tells the unit it
-was written in: read as mm, one in metres spans less than :data:`METRE_SUSPICION_EXTENT`,
-one in cm less than :data:`MIN_EXTENT_MM`, and none spans more than :data:`MAX_EXTENT_MM`.
-The size is judged on the surface that will be measured (:func:`measured_extent`: the
-largest pieces holding half the area), so that a stray vertex or a speck of debris far away
-cannot make a file in metres look like millimetres.
+Method: docs/methods/units.md
 """
 
 from __future__ import annotations
@@ -35,10 +30,7 @@ def measured_extent(vertices: np.ndarray, faces: np.ndarray, face_labels: np.nda
                     face_areas: np.ndarray | None = None) -> float:
     """Largest bounding-box side of the largest pieces of a mesh that hold half its area.
 
-    Pieces are edge-connected, taken largest (by area) first: usually the first alone
-    is the surface, and a stray vertex or speck of debris far away does not count. An
-    unmerged export (every triangle a piece of its own) counts half its triangles,
-    so it is still judged on its full size.
+    Method: docs/methods/units.md#which-units-a-file-is-in
 
     Parameters
     ----------

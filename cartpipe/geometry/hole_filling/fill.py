@@ -49,6 +49,8 @@ def fill_holes(vertices, faces, *, keep_border=True, max_perimeter_mm=0.0, max_e
                report=None, loops=None, face_labels=None) -> HoleFillResult:
     """Fill the holes of an oriented manifold surface with quality patches on a fitted surface.
 
+    Method: docs/methods/hole-filling.md
+
     Parameters
     ----------
     vertices : (n, 3) float ndarray

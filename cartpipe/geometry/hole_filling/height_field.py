@@ -63,11 +63,8 @@ def _monomials(uv: np.ndarray, degree: int) -> np.ndarray:
 def fit_height_field(points: np.ndarray, front: np.ndarray, max_degree: int) -> HeightField:
     """Least-squares polynomial height field over the best-fit plane of ``points``.
 
-    The degree (1 to ``max_degree``) is chosen by the Bayesian information
-    criterion, ``n ln(RSS / n) + p ln(n)`` for ``p`` coefficients: on a clean
-    surface the residual keeps falling and the highest degree wins; on a noisy
-    one it stalls at the noise level and a lower degree, which extrapolates into
-    the hole more steadily, is kept.
+    The degree (1 to ``max_degree``) is the one the Bayesian information criterion prefers.
+    Method: docs/methods/hole-filling.md#the-patch
 
     Parameters
     ----------

@@ -1,12 +1,6 @@
 """The patch over one hole: Wang & Oliveira's plane-fit patch, and the fairing fallback (Liepa 2003).
 
-The ring of surface around a hole is fitted with a polynomial height field over its best-fit
-plane, the hole's border is projected onto that plane and triangulated by Shewchuk's Triangle
-as a constrained quality mesh, and the new interior vertices are lifted onto the fitted
-surface. Where the projection fails (the border overlaps itself or folds over the plane, or
-the surface is too steep over it), the border is unrolled into the plane by its own edge
-lengths and angles instead, triangulated there, and the new vertices are placed by
-bilaplacian fairing, which always gives a manifold patch.
+Method: docs/methods/hole-filling.md#the-patch
 
 References: see :mod:`cartpipe.geometry.hole_filling`.
 """
