@@ -1,8 +1,6 @@
 """``align_targets``: register two scans through photo targets (Ateshian et al. 1991, "Surface realignment").
 
-The specimen carries alignment targets that do not move relative to the bone; their
-coordinates measured in both scans give the rigid motion between the two frames
-(:func:`cartpipe.geometry.rigid_fit.rigid_fit`). Method: docs/methods/transform-align.md.
+Method: docs/methods/transform-align.md#align_targets.
 """
 
 from __future__ import annotations
@@ -32,16 +30,9 @@ from cartpipe.kernels._support import match_targets, read_targets
 def align_targets(ctx, mesh, *, moving_csv, fixed_csv, units):
     """Move a scan into another scan's frame through alignment targets seen in both.
 
-    Ateshian et al. (1991) photograph the cartilage, dissolve it, photograph the
-    bone, and bring both into one frame through targets fixed to the specimen. Given
-    the target coordinates in both frames (two CSV files, one target per row,
-    ``name,x,y,z`` or ``x,y,z``; paired by name when both files have names, else by
-    row order), this finds the least-squares rigid transform (a proper rotation,
-    never a reflection), applies it to the mesh on the stack and pushes the RMS
-    residual of the targets, which is the registration error to report.
-
-    At least three non-collinear targets are required (twelve in the paper). The
-    target coordinates must be in ``units`` (converted to mm); the mesh is in mm.
+    Reads the targets measured in both frames (two CSV files), moves the mesh on the stack by
+    their least-squares rigid motion and pushes the RMS residual of the targets, the
+    registration error to report. Method: docs/methods/transform-align.md#align_targets.
     """
     scale = SCALE_TO_MM[units]
     moving_names, moving = read_targets(moving_csv)

@@ -1,4 +1,7 @@
-"""``mean_thickness``: average cartilage thickness from volume and areas (Grabner et al. 2007, 3.7)."""
+"""``mean_thickness``: average cartilage thickness from volume and areas (Grabner et al. 2007, 3.7).
+
+Method: docs/methods/volume-area.md.
+"""
 
 from __future__ import annotations
 
@@ -12,8 +15,6 @@ from cartpipe.geometry.mean_thickness import mean_thickness_2v
 # the wrong surface.
 MIN_AREA_MM2, MAX_AREA_MM2 = 1.0, 5.0e4
 MIN_MEAN_THICKNESS_MM, MAX_MEAN_THICKNESS_MM = 0.01, 10.0
-
-
 
 
 @kernel(
@@ -40,18 +41,9 @@ def mean_thickness(ctx, volume, cartilage_area, bone_area, *, min_area_mm2=MIN_A
                    max_mean_thickness_mm=MAX_MEAN_THICKNESS_MM):
     """Average cartilage thickness ``d = 2 V / (A1 + A2)`` (Grabner et al. 2007, Section 3.7).
 
-    V is the volume of the closed surface made by ``stitch`` and A1, A2 the areas of
-    the cartilage and bone surfaces as stitched (``stitch`` pushes them as
-    ``cartilage_area`` and ``bone_area``). Valid when the layer is thin compared with
-    the joint's radius of curvature. The three inputs stay on the stack (and in the
-    results).
-
-    Results outside anatomical sizes stop the run (exit 2) with the figures: an area
-    under ``min_area_mm2`` (1 mm^2) or over ``max_area_mm2`` (50000 mm^2), a mean
-    thickness under ``min_mean_thickness_mm`` (0.01 mm) or over ``max_mean_thickness_mm``
-    (10 mm). Such numbers come from wrong units, the same surface given twice or a layer
-    trimmed away, not from a joint; a specimen outside these bounds (an animal, a phantom)
-    sets them on this step.
+    V is the volume of the closed surface made by ``stitch`` and A1, A2 the areas ``stitch``
+    pushes (``cartilage_area``, ``bone_area``); the three inputs stay on the stack. Results
+    outside anatomical sizes stop the run (exit 2). Method: docs/methods/volume-area.md#mean-thickness.
     """
     for scalar, unit in ((volume, "mm^3"), (cartilage_area, "mm^2"), (bone_area, "mm^2")):
         if scalar.unit != unit:

@@ -1,7 +1,6 @@
 """``render_map``: a figure of a per-vertex field on the mesh, like Grabner et al. 2007 Fig. 11.
 
-Method: docs/methods/render-map.md. The views are drawn by :mod:`cartpipe.geometry.raster`
-(nothing here imports matplotlib: its import alone took longer than the whole map may).
+Method: docs/methods/render-map.md; the views are drawn by :mod:`cartpipe.geometry.raster`.
 """
 
 from __future__ import annotations
@@ -48,28 +47,11 @@ from cartpipe.stats.field_statistics import field_statistics
 def render_map(ctx, mesh, *, field, path, views, vmin, vmax, colormap, unit, size_px, dpi, weighting, title):
     """Draw a colour map of a per-vertex field (thickness in mm) and colour the mesh with it.
 
-    Writes a figure with one shaded, orthographic view per entry of ``views``, all at
-    the same scale (the largest fills ``size_px``), each with a scale bar, and a colour
-    bar with the field name and unit, like the thickness maps of Ateshian et al. (1991,
-    Fig. 6) and Grabner et al. (2007, Fig. 11). The file name picks the format: ``.png``
-    (at ``dpi``), or ``.pdf`` / ``.svg``, vector figures whose text and colour bar stay
-    editable and whose views are embedded images at ``dpi``. The title names the
-    specimen (the common part of the input file names, or their folder) and the field's
-    median, area-weighted like ``thickness_stats`` reports it (``weighting: vertex`` for
-    the plain one). Vertices without a value (NaN: rays that missed) are grey, with a
-    legend entry giving their share. Look at the picture before trusting the numbers:
-    registration errors, inverted normals and rim artefacts show at once.
-
-    Views: ``auto`` looks straight at the part of the surface that has values;
-    ``top``/``bottom`` look along -z/+z, ``front``/``back`` along +y/-y,
-    ``left``/``right`` along +x/-x of the mesh coordinates. The colour range defaults to
-    0 (or the minimum, if negative) .. 99th percentile; values beyond it take the end
-    colours and the colour bar gets an arrow at that end. Fix ``vmin``/``vmax`` to
-    compare specimens.
-
-    The mesh is pushed back with the vertex field ``color`` (RGBA, uint8, the same
-    colours), so a following ``save`` to PLY carries the map. Without ``--out`` no
-    figure is written (the step says so).
+    Writes a figure (``.png``, ``.pdf`` or ``.svg`` by the file name) with one shaded view
+    per entry of ``views``, at one scale, with a scale bar, a colour bar and the specimen
+    and median in the title; vertices without a value are grey. The mesh is pushed back
+    with the vertex field ``color`` (RGBA uint8), so a following ``save`` to PLY carries the
+    map. Without ``--out`` no figure is written. Method: docs/methods/render-map.md.
     """
     values = vertex_scalar_field(mesh, field, "render_map")
     suffix = Path(path).suffix.lower()

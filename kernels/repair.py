@@ -23,12 +23,8 @@ REPAIR_COUNTS = ("duplicate_vertices", "degenerate_faces", "duplicate_faces", "n
 def repair(ctx, mesh, *, merge_tolerance_mm):
     """Clean a dirty scan: merge duplicate vertices, remove zero-area, duplicate and non-manifold faces, fix winding.
 
-    Put it right after ``load``, before ``largest_component`` and ``fill_holes``: every
-    face on an edge shared by three or more faces is removed, which leaves a fin or flap
-    loose (``largest_component`` drops it) and a small hole in the surface under it
-    (``fill_holes`` closes it). Every count it fixes is in the step report
-    (``before`` and ``after``), so a paper can state what was changed. Per-vertex
-    fields do not survive (vertices are renumbered); run it before kernels that add fields.
+    Put it right after ``load``; the step report gives every count it fixes (``before`` and
+    ``after``). Vertex and face fields do not survive. Method: docs/methods/repair.md.
 
     Needs pymeshlab, an optional dependency: ``pip install 'cartpipe[repair]'``.
     """

@@ -1,9 +1,5 @@
 """``transform``: move a mesh by a 4x4 matrix read from a file (Grabner et al. 2007, Section 3.8).
 
-Contact area needs the two relaxed cartilage scans in their loaded relative position:
-the rigid motion measured under load (photo targets on the bones) is written to a
-matrix file and applied here. A measured motion is rigid, so anything else (a scale,
-a shear, a mirror) is refused unless asked for: it would change areas silently.
 Method: docs/methods/transform-align.md; the motions are :mod:`cartpipe.geometry.rigid_motion`.
 """
 
@@ -94,20 +90,9 @@ def read_matrix(path) -> np.ndarray:
 def transform(ctx, mesh, *, matrix, allow_scale):
     """Move a mesh rigidly by a 4x4 homogeneous matrix read from a text file.
 
-    The file holds 4 rows of 4 numbers (spaces or commas; ``#`` comments), the
-    matrix ``[R t; 0 0 0 1]`` that maps the mesh's coordinates to the target frame
-    as ``x' = R x + t`` (column vectors; a transposed matrix is detected and refused
-    with a hint). The mesh is in mm, so ``t`` must be in mm. An empty ``matrix``
-    leaves the mesh where it is, so a pipeline can make the transform optional.
-
-    Rigid means ``R`` is a proper rotation: every entry of ``R^T R - I`` and
-    ``det R - 1`` within 1e-5 in magnitude (a rotation printed with 6 decimals
-    passes; a 0.01 % scale does not). Other matrices change areas and are refused
-    unless ``allow_scale: true``; then the area scale factor is warned about, and a
-    mirror reverses the face winding so normals keep pointing to the same side.
-
-    Vertex fields are carried unchanged: scalar fields (gap, thickness) do not
-    depend on the frame, but direction fields would need rotating.
+    ``matrix`` names a file of 4 rows of 4 numbers, ``[R t; 0 0 0 1]`` with ``t`` in mm; an
+    empty ``matrix`` leaves the mesh where it is. A matrix that is not rigid is refused
+    unless ``allow_scale: true``. Method: docs/methods/transform-align.md#transform.
     """
     if not matrix:
         ctx.note(matrix="identity")

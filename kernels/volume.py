@@ -1,6 +1,6 @@
 """``volume``: enclosed volume of a closed surface (Grabner et al. 2007, Section 3.7).
 
-Method: docs/methods/volume-area.md (cartpipe.geometry.enclosed_volume, cartpipe.geometry.pair_volumes).
+Method: docs/methods/volume-area.md.
 """
 
 from __future__ import annotations
@@ -21,14 +21,8 @@ PART_FIELD, PAIR_FIELD = "part", "pair"
 def volume(ctx, mesh):
     """Volume enclosed by a closed, consistently oriented surface.
 
-    An open or non-manifold mesh is refused: its "volume" would depend on where the
-    centre is. A closed mesh whose normals point inwards gives a negative sum; its
-    absolute value is reported with a warning.
-
-    A surface stitched pair by pair (face fields ``pair`` and ``part`` from ``stitch``
-    after ``pair_parts``) gets a per-part table in the step report (``parts``): each
-    pair's volume, cartilage and bone areas as stitched and mean thickness
-    ``2V / (A1 + A2)``; the volume pushed is their total. See docs/methods/volume-area.md.
+    An open or non-manifold mesh is refused; a surface stitched pair by pair gets a per-pair
+    table in the step report (``parts``). Method: docs/methods/volume-area.md#volume.
     """
     report = mesh.edge_report
     if not report.is_closed_oriented_manifold:

@@ -8,11 +8,10 @@ import numpy as np
 def enclosed_volume(vertices: np.ndarray, faces: np.ndarray, centre: np.ndarray | None = None) -> float:
     """Signed volume of a closed triangle mesh, summed over tetrahedra to the mesh centre.
 
-    The apex is the centre of the bounding box (Grabner 3.7) so the sum does not
-    lose digits to a far-away origin. Of an open surface, the same sum is the signed
-    volume of the cone from the apex over it: the difference of two such sums with the
-    same apex, for two positions of a surface with the same border, is the volume swept
-    between them.
+    The apex is the centre of the bounding box. Of an open surface, the same sum is the
+    signed volume of the cone from the apex over it: the difference of two such sums for
+    two positions of a surface with the same border is the volume swept between them.
+    Method: docs/methods/volume-area.md#volume
 
     Parameters
     ----------

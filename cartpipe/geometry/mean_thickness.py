@@ -8,9 +8,7 @@ import math
 def mean_thickness_2v(volume: float, area_1: float, area_2: float) -> float:
     """Average thickness ``d = 2 V / (A1 + A2)`` of a thin layer.
 
-    A layer of constant thickness d between two parallel surfaces of areas A1 and A2
-    has volume ``d (A1 + A2) / 2`` to first order in d / (radius of curvature), so the
-    estimate is exact for a flat slab and for concentric spheres up to ``O(d^2 / R^2)``.
+    Method: docs/methods/volume-area.md#mean-thickness
 
     Parameters
     ----------

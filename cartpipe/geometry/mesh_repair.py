@@ -1,12 +1,6 @@
 """The documented clean-up of a dirty scan: duplicates, slivers, non-manifold edges, winding.
 
-MeshLab's filters (pymeshlab, an optional dependency) merge close vertices, remove
-duplicate and zero-area faces, split non-manifold vertices and orient the faces
-coherently; faces on non-manifold edges are removed here instead
-(:func:`faces_on_nonmanifold_edges`), because MeshLab's own repair of such an edge keeps
-two of its faces, and on a fin standing on a surface edge it kept the fin and removed
-the surface face. The result keeps the majority orientation of the input (outward when
-it is closed), so a few flipped patches are corrected without turning the mesh over.
+Method: docs/methods/repair.md
 
 References
 ----------
@@ -27,7 +21,7 @@ INSTALL_HINT = ("install it with pip install 'cartpipe[repair]': MeshLab's filte
 
 def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: float = 1e-6):
     """Merge close vertices, drop zero-area/duplicate faces and non-manifold edges, split non-manifold
-    vertices, orient coherently (see the module docstring).
+    vertices, orient coherently. Method: docs/methods/repair.md
 
     Parameters
     ----------

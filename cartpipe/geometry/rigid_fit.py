@@ -1,10 +1,6 @@
 """Least-squares rigid transform between two matched point sets (Kabsch/Horn).
 
-Two scans of a specimen are brought into one frame through targets fixed to it and
-measured in both (Ateshian et al. 1991, "Surface realignment"); check points measured
-against their calibrated positions are compared the same way. The motion that fits them
-best in the least-squares sense is the SVD solution of their cross-covariance, constrained
-to a proper rotation so that a mirror-image set never yields a reflection.
+Method: docs/methods/transform-align.md#align_targets
 
 References
 ----------
@@ -30,9 +26,8 @@ COLLINEAR_RATIO = 1e-6
 def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
     """Least-squares rotation and translation that carry ``moving`` points onto ``fixed``.
 
-    Minimises ``sum |R @ moving_i + t - fixed_i|^2`` over proper rotations
-    (``det R = +1``): the SVD solution of the cross-covariance matrix, with the last
-    singular direction reversed when the unconstrained optimum would be a reflection.
+    Minimises ``sum |R @ moving_i + t - fixed_i|^2`` over proper rotations (``det R = +1``).
+    Method: docs/methods/transform-align.md#align_targets
 
     Parameters
     ----------

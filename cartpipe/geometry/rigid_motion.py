@@ -1,10 +1,6 @@
 """Rigid motions given as 4x4 homogeneous matrices: how rigid a matrix is, its rotation angle, applying it.
 
-A measured pose (photo targets on the bones, Grabner et al. 2007, Section 3.8) is a
-rigid motion ``x' = R x + t`` with ``R`` a proper rotation. A matrix that is not (a
-scale, a shear, a mirror) changes areas; :func:`rigidity_error` measures how far it is
-from a rotation, and :data:`RIGID_TOLERANCE` is what a rotation printed with six
-decimals stays within.
+Method: docs/methods/transform-align.md#transform
 """
 
 from __future__ import annotations

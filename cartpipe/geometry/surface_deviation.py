@@ -1,10 +1,8 @@
 """Deviation of a scanned surface from a reference surface, along its normals or to the closest point.
 
-Ateshian et al. (1991) judge a measurement system by scanning one surface several times and
-comparing the scans through the "thickness" between them (their Type II precision), which is
-zero everywhere for a perfect scanner. :func:`surface_deviation` gives that thickness vector
-at every vertex of one scan; :func:`cartpipe.stats.precision_stats.node_precision` turns the
-deviations of N scans into the scanner's per-vertex noise.
+:func:`surface_deviation` gives the thickness vector at every vertex of one scan to another
+scan of the same surface (Ateshian et al. 1991, Type II precision).
+Method: docs/methods/precision.md#type-ii-precision-the-papers-index-and-the-node-index
 
 References
 ----------
@@ -98,16 +96,10 @@ def surface_deviation(vertices, faces, target_vertices, target_faces, *, method=
                       target_index=None) -> SurfaceDeviation:
     """The thickness vector from every vertex of a scan to a second scan of the same surface.
 
-    Ateshian et al. (1991) compare two scans of one surface by the "thickness" between
-    them, which would be zero everywhere for a perfect system. ``method="ray"`` follows
-    the vertex normal both ways (the paper's thickness vector, their eq. 4);
-    ``method="closest"`` takes the exact closest point on the target (as the ``distance``
-    kernel does), signed by the target face normal; closest points on a target's border
-    are non-overlap (:func:`cartpipe.geometry.closest_point.closest_on_boundary`).
-
-    On a rough (noisy) target the closest point is drawn to the crests, i.e. to edges
-    and vertices, so :func:`~cartpipe.stats.precision_stats.node_precision` from ``closest`` deviations comes out 2-5 %
-    low; the ray deviations follow the interpolation model it assumes.
+    ``method="ray"`` follows the vertex normal both ways (the paper's eq. 4),
+    ``method="closest"`` takes the exact closest point, signed by the target face normal;
+    closest points on the target's border are non-overlap.
+    Method: docs/methods/precision.md#type-ii-precision-the-papers-index-and-the-node-index
 
     Parameters
     ----------

@@ -1,20 +1,9 @@
 """Accuracy and precision of a measurement system (Ateshian et al. 1991, equations (10) to (15)).
 
-The estimators behind ``cartpipe precision``:
-
-* accuracy against calibrated check points, after the least-squares rigid alignment
-  of the two point sets: per-direction mean error and SD (eq. 10), the 95 % uncertainty
-  ``U_i = t sigma_i`` (eq. 11), repeated sets pooled by RMS (Tables 1 to 3);
-* the precision index of N repeated measurements from all N(N-1)/2 pairwise differences
-  with ``(n - 1)(N - 1)`` degrees of freedom (eqs. 12 and 13; Type I for points, Type II
-  for surfaces compared through the thickness vector between them);
-* the thickness precision ``s_t = sqrt(s_b^2 + s_c^2)`` with Welch-Satterthwaite degrees of
-  freedom (eqs. 14 and 15, Table 5).
-
-For surfaces, :func:`cartpipe.geometry.surface_deviation.surface_deviation` gives the
-thickness vector from every vertex of one scan to another scan, and :func:`node_precision`
-turns the deviations into the scanner's per-vertex noise, correcting for the interpolation
-on the target mesh (see its Notes). Lengths are in whatever unit the inputs are in (mm in cartpipe).
+The estimators behind ``cartpipe precision``: accuracy against check points (eqs. 10, 11),
+Type I and Type II precision indices (eqs. 12, 13), the node precision index, and the
+thickness precision (eqs. 14, 15). Lengths are in the unit of the inputs (mm in cartpipe).
+Method: docs/methods/precision.md
 
 References
 ----------
@@ -133,9 +122,8 @@ class CheckPointErrors:
 def check_point_errors(measured, calibrated) -> CheckPointErrors:
     """Align measured check points onto their calibrated coordinates and return the errors.
 
-    The measured points are moved by the least-squares rigid transform
-    (:func:`cartpipe.kernels.align_targets.rigid_fit`, a proper rotation), as in Ateshian et al.
-    (1991), which is why the mean error vanishes; the per-direction sample SD is eq. (10).
+    The measured points are moved by :func:`cartpipe.geometry.rigid_fit.rigid_fit` first.
+    Method: docs/methods/precision.md#accuracy-against-check-points-eqs-10-11
 
     Parameters
     ----------
@@ -208,9 +196,8 @@ def pooled_sd(sds, dofs):
 def precision_index(pair_variances, n_sets):
     """Precision index of eq. (13) from the variances of all N(N-1)/2 pairwise differences.
 
-    ``s_i^2 = sum_{k<l} s_{kl,i}^2 / (N (N - 1))``: a difference of two measurements
-    carries the variance of both, ``2 s^2``, and the N(N-1)/2 pairs sum to
-    ``N (N - 1) s^2``, so the index is the SD of one measurement.
+    ``s_i^2 = sum_{k<l} s_{kl,i}^2 / (N (N - 1))``, the SD of one measurement.
+    Method: docs/methods/precision.md#type-i-precision-eq-13
 
     Parameters
     ----------
@@ -464,18 +451,9 @@ def node_precision(deviations, corner_weight_squares) -> NodePrecision:
 
     Notes
     -----
-    A deviation ``d = e_k - sum_m w_m e_m`` is the noise ``e_k`` of a vertex of scan k
-    minus the noise of scan l interpolated at the tip with the barycentric weights
-    ``w``. If every vertex has noise SD ``s`` and the three corners of a triangle are
-    correlated by ``rho`` (0 for white vertex noise, 1 for noise smoother than the mesh),
-    ``Var d = s^2 (1 + rho) + s^2 (1 - rho) g`` with ``g = sum w_m^2``: linear in g, and
-    equal to ``2 s^2`` at ``g = 1`` (the tip on a target vertex) whatever rho is. The
-    squared deviations (centred per pair, scaled by ``n / (n - 1)``) are fitted by least
-    squares against g, and ``s = sqrt((intercept + slope) / 2)`` (clamped at 0).
-
-    Ateshian et al.'s eq. (13) divides the mean variance by 2 instead, i.e. assumes both
-    ends of the thickness vector are equally precise; on a mesh with white vertex noise
-    it gives ``s sqrt((1 + g_mean) / 2)``, about 0.87 s.
+    The squared deviations, centred per pair, are fitted against g and read at ``g = 1``:
+    ``s = sqrt((intercept + slope) / 2)``.
+    Method: docs/methods/precision.md#type-ii-precision-the-papers-index-and-the-node-index
 
     Examples
     --------

@@ -1,12 +1,8 @@
 """A shaded, orthographic view of a mesh coloured by a per-vertex field (a thickness map).
 
-The camera looks along one of :data:`NAMED_VIEWS` or, for ``auto``, along the
-area-weighted mean normal of the faces that have values (:func:`auto_view`). The
-triangles are z-buffered (:mod:`cartpipe.geometry.raster.zbuffer`); every pixel takes the
-colour of its value interpolated from the corners of its triangle (:func:`field_colors`)
-under Lambert shading with an ambient floor, so that surfaces seen edge-on stay readable.
-The colour range (:func:`value_range`) leaves out the top percent, so that a few rim
-outliers do not wash the map out; :func:`extend_of` says which ends clip.
+Cameras (:func:`auto_view`, :func:`view_camera`), colours (:func:`field_colors`, :func:`value_range`,
+:func:`extend_of`) and the rendered views (:func:`render_views`).
+Method: docs/methods/render-map.md#the-figure
 
 References
 ----------

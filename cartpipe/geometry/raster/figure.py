@@ -1,13 +1,7 @@
 """A small figure writer: raster images, shapes and text, saved as PNG, PDF or SVG.
 
-``render_map`` lays its figure out in points (1/72 inch) and writes it here, without
-matplotlib (whose import alone takes longer than the whole map should). PDF and SVG
-are vector files: text stays text, lines and arrows stay shapes, and only the
-rendered surfaces are embedded images, at ``dpi``. The text is DejaVu Sans (the font
-file matplotlib ships, found without importing matplotlib), embedded in the PDF as
-journals ask; the PNG is the same figure rasterized at ``dpi`` with Pillow. Without
-that file the PDF falls back to Helvetica (a font every PDF reader has, not embedded)
-and the PNG to Pillow's own font.
+A page laid out in points (1/72 inch); PDF and SVG keep text and shapes as vectors, the
+PNG is the same page rasterized with Pillow. Method: docs/methods/render-map.md#the-figure
 """
 
 from __future__ import annotations
