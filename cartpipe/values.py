@@ -196,12 +196,22 @@ class Mesh:
         return float(self.face_areas.sum())
 
     @property
+    def face_normal_vectors(self) -> np.ndarray:
+        """(m, 3) float: cross product ``(b - a) x (c - a)`` of every triangle, twice its area long.
+
+        Summed at the vertices, these give area-weighted vertex normals.
+        """
+        from cartpipe.geometry.areas import triangle_normals
+
+        return self.fact("face_normal_vectors", lambda: _read_only(triangle_normals(self.vertices, self.faces)))
+
+    @property
     def face_normals(self) -> np.ndarray:
         """(m, 3) float: unit normal of every triangle, by the winding (zero for degenerate ones)."""
-        from cartpipe.geometry.areas import normal_lengths, triangle_normals
+        from cartpipe.geometry.areas import normal_lengths
 
         def compute():
-            normals = triangle_normals(self.vertices, self.faces)
+            normals = self.face_normal_vectors
             length = normal_lengths(normals)[:, None]
             return _read_only(np.divide(normals, length, out=np.zeros_like(normals), where=length > 0))
 

@@ -1,10 +1,9 @@
 """``mean_thickness``: average cartilage thickness from volume and areas (Grabner et al. 2007, 3.7).
 
-Method: docs/methods/volume-area.md.
+Method: ``docs/methods/volume-area.md``; the formula is :func:`cartpipe.geometry.mean_thickness.mean_thickness_2v`.
 """
 
 from __future__ import annotations
-
 
 from cartpipe import Input, KernelError, Output, Param, Scalar, kernel
 from cartpipe.geometry.mean_thickness import mean_thickness_2v

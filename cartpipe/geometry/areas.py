@@ -4,7 +4,7 @@ The primitives every measurement is built on: the cross product of a triangle's 
 (:func:`triangle_normals`) is its normal, twice its area long, so summing it weights by
 area (vertex normals, the mean orientation of a surface) and its length gives the area
 (:func:`triangle_areas`, the ``area`` of Grabner et al. 2007, Section 3.7). A mesh caches
-both (``Mesh.face_normals``, ``Mesh.face_areas``); compute them here only for arrays that
+both (``Mesh.face_normal_vectors``, ``Mesh.face_areas``; ``Mesh.face_normals`` are the unit ones); compute them here only for arrays that
 are not a mesh.
 """
 
