@@ -1,4 +1,7 @@
-"""Edge-connected components of a triangle mesh, the largest one, and pieces joined only by duplicate vertices."""
+"""Edge-connected components of a triangle mesh, the largest one, and pieces joined only by duplicate vertices.
+
+Method: docs/methods/components.md
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Volume enclosed by a closed, consistently oriented triangle mesh (divergence theorem)."""
+"""Volume enclosed by a closed, consistently oriented triangle mesh (divergence theorem).
+
+Method: docs/methods/volume-area.md
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Mean thickness of a layer from its volume and its two surface areas, ``2 V / (A1 + A2)``."""
+"""Mean thickness of a layer from its volume and its two surface areas, ``2 V / (A1 + A2)``.
+
+Method: docs/methods/volume-area.md
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Volume, areas and mean thickness of every closed piece of a surface stitched pair by pair."""
+"""Volume, areas and mean thickness of every closed piece of a surface stitched pair by pair.
+
+Method: docs/methods/volume-area.md
+"""
 
 from __future__ import annotations
 

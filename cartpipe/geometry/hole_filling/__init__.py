@@ -1,5 +1,7 @@
 """Hole filling with surface-fitted quality patches (Grabner et al. 2007, 3.2; Wang & Oliveira 2003).
 
+Method: docs/methods/hole-filling.md
+
 References
 ----------
 Wang, J., Oliveira, M. M. (2003). A hole-filling strategy for reconstruction of smooth surfaces

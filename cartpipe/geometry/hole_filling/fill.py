@@ -1,6 +1,7 @@
 """Filling the holes of a scanned surface with quality patches (Grabner et al. 2007, Section 3.2).
 
 Which loops are holes, and the patches put in them (:mod:`.patches`), one hole at a time.
+Method: docs/methods/hole-filling.md
 
 References: see :mod:`cartpipe.geometry.hole_filling`.
 """

@@ -1,4 +1,7 @@
-"""Correspondence trimming of two facing surfaces (Grabner et al. 2007, 3.5): :func:`trim_correspondence`."""
+"""Correspondence trimming of two facing surfaces (Grabner et al. 2007, 3.5): :func:`trim_correspondence`.
+
+Method: docs/methods/trimming.md
+"""
 
 from cartpipe.geometry.trimming.result import (CRITERIA, EXTENT, KEPT, PINCH, THICK, WALL, Correspondence,
                                                SurfacesVanished, TrimResult)
