@@ -1,4 +1,7 @@
-"""Mean thickness of a layer from its volume and its two surface areas, ``2 V / (A1 + A2)``."""
+"""Mean thickness of a layer from its volume and its two surface areas, ``2 V / (A1 + A2)``.
+
+Method: docs/methods/volume-area.md
+"""
 
 from __future__ import annotations
 
@@ -8,9 +11,7 @@ import math
 def mean_thickness_2v(volume: float, area_1: float, area_2: float) -> float:
     """Average thickness ``d = 2 V / (A1 + A2)`` of a thin layer.
 
-    A layer of constant thickness d between two parallel surfaces of areas A1 and A2
-    has volume ``d (A1 + A2) / 2`` to first order in d / (radius of curvature), so the
-    estimate is exact for a flat slab and for concentric spheres up to ``O(d^2 / R^2)``.
+    Method: docs/methods/volume-area.md#mean-thickness
 
     Parameters
     ----------

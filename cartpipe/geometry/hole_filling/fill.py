@@ -1,6 +1,7 @@
 """Filling the holes of a scanned surface with quality patches (Grabner et al. 2007, Section 3.2).
 
 Which loops are holes, and the patches put in them (:mod:`.patches`), one hole at a time.
+Method: docs/methods/hole-filling.md
 
 References: see :mod:`cartpipe.geometry.hole_filling`.
 """
@@ -48,6 +49,8 @@ def fill_holes(vertices, faces, *, keep_border=True, max_perimeter_mm=0.0, max_e
                fit_rings=4, fit_degree=4, min_angle_deg=30.0, max_area_factor=2.0,
                report=None, loops=None, face_labels=None) -> HoleFillResult:
     """Fill the holes of an oriented manifold surface with quality patches on a fitted surface.
+
+    Method: docs/methods/hole-filling.md
 
     Parameters
     ----------
