@@ -29,14 +29,9 @@ REPO = Path(__file__).resolve().parents[1]
 HEAVY = ("scipy", "trimesh", "fcpw", "embreex", "manifold3d", "matplotlib", "PIL", "pymeshlab", "triangle",
          "meshpy", "pandas", "distributed", "dask")
 
-# Modules that still import a heavy library at the top. The kernels and geometry are being
-# rewritten on other branches (issue #17); an entry is removed when its module follows the
-# rule, and the test below fails on a stale entry, so that this list only shrinks.
-PENDING_LAZY = {
-    "cartpipe.geometry.closest_point",
-    "cartpipe.geometry.normals",
-    "cartpipe.geometry.raycast",
-}
+# Modules allowed to import a heavy library at the top: none. (The list existed while the
+# kernels and geometry were being rewritten; the test below fails on a stale entry.)
+PENDING_LAZY: set = set()
 
 
 def module_files() -> dict:

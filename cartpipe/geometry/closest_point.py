@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from cartpipe.geometry.accelerators import optional_module
 from cartpipe.geometry.topology import boundary_vertex_mask, edge_report
@@ -352,6 +351,8 @@ class _FcpwFaceSearch:
     """
 
     def __init__(self, fcpw, vertices, faces, used_vertices):
+        from scipy.spatial import cKDTree
+
         self.fcpw = fcpw
         self.vertices, self.faces = vertices, faces
         used = vertices[used_vertices]

@@ -29,9 +29,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
+
+if TYPE_CHECKING:  # annotations only: scipy is imported where it is used
+    import scipy.sparse as sp
 
 from cartpipe.geometry.vertex_geometry import area_weighted_normal_sums
 
@@ -230,6 +233,8 @@ def averaging_operator(vertices, faces, edges=None) -> AveragingOperator:
     >>> op.step.toarray().round(3).tolist()[0], round(op.step_variance, 4)
     ([0.333, 0.333, 0.333], 0.4444)
     """
+    import scipy.sparse as sp
+
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     n = len(vertices)
