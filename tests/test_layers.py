@@ -90,8 +90,11 @@ def imports_of(module) -> list:
                     found.append((LAZY[alias.name], node.lineno, at_top))
                 else:
                     found.append((target, node.lineno, at_top))
-    # Imports guarded at the top (try/except ImportError, if TYPE_CHECKING) run at import time too.
+    # Imports guarded at the top (try/except ImportError, if ...) run at import time too; those
+    # under `if TYPE_CHECKING:` never run (they still count for the layers, as not at the top).
     for node in tree.body:
+        if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+            continue
         if isinstance(node, (ast.If, ast.Try)):
             for inner in ast.walk(node):
                 if isinstance(inner, (ast.Import, ast.ImportFrom)):
