@@ -277,8 +277,9 @@ def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
 
     Examples
     --------
-    With the other surface's faces over x < 1 gone, the vertices above them are
-    searched again, and find the new border 1 mm away sideways:
+    With the other surface's faces over x < 1 gone, the vertices above them (and those
+    above their border at x = 1, whose tied closest face was one of them) are searched
+    again, and find the new border 1 mm away sideways:
 
     >>> from scipy.spatial import Delaunay
     >>> from cartpipe.geometry.closest_point import closest_points_on_mesh
@@ -293,7 +294,7 @@ def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
     >>> under.remove(bone[faces].mean(axis=1)[:, 0] < 1.0, 1) > 0
     True
     >>> stale = refresh(layer, under)
-    >>> float(layer.facts.distance[0]), bool(xy[stale, 0].max() < 1.0)
+    >>> float(layer.facts.distance[0]), bool(xy[stale, 0].max() <= 1.0)
     (1.4142135623730951, True)
     """
     facts = side.facts
