@@ -16,7 +16,10 @@ import numpy as np
 import pytest
 import trimesh
 from scipy.spatial import cKDTree
-from trimesh.ray.ray_pyembree import RayMeshIntersector
+try:  # Embree, where embreex has wheels
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+except ImportError:  # Linux aarch64: trimesh's own ray-triangle test (rtree, in the test extra there)
+    from trimesh.ray.ray_triangle import RayMeshIntersector
 
 from tests.conftest import REPO
 
