@@ -250,3 +250,15 @@ def test_listing_the_kernels_imports_only_what_pending_modules_still_import():
     allowed = imported_after("\n".join(f"import {lib}" for lib in pending)) & set(HEAVY) if pending else set()
     loaded = imported_after("from cartpipe.registry import default_registry\ndefault_registry()")
     assert loaded & set(HEAVY) <= allowed, f"imported for the listing: {sorted(loaded & set(HEAVY) - allowed)}"
+
+
+def test_every_package_folder_is_listed_in_pyproject():
+    """A folder left out of ``[tool.setuptools] packages`` is missing from the wheel (a checkout still imports it)."""
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        tomllib = pytest.importorskip("tomli")
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    folders = {".".join(path.parent.relative_to(REPO).parts) for path in (REPO / "cartpipe").rglob("__init__.py")}
+    folders |= {"cartpipe.kernels", "cartpipe.pipelines"}
+    assert listed == folders, f"missing: {sorted(folders - listed)}, stale: {sorted(listed - folders)}"
