@@ -67,7 +67,8 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
         started = time.perf_counter()
         fields = closest_fields(measured.vertices, other.vertices, other.faces, method,
                                 face_pair=other.face_fields[PAIR_FIELD] if pairwise else None,
-                                point_pair=measured.vertex_fields[PAIR_FIELD] if pairwise else None)
+                                point_pair=measured.vertex_fields[PAIR_FIELD] if pairwise else None,
+                                edges=None if pairwise else other.edge_report)
         facts = {"to": other.label, "vertices": measured.n_vertices,
                  "distance_max_mm": float(fields["distance"].max()),
                  "distance_mean_mm": float(fields["distance"].mean()),

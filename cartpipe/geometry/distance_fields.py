@@ -26,7 +26,7 @@ COINCIDENT_RELATIVE = 1e-9
 MAX_BEHIND_FRACTION = 0.1
 
 
-def closest_fields(points, vertices, faces, method="exact", face_pair=None, point_pair=None) -> dict:
+def closest_fields(points, vertices, faces, method="exact", face_pair=None, point_pair=None, edges=None) -> dict:
     """The fields of :data:`FIELDS` for ``points`` measured against the mesh ``(vertices, faces)``.
 
     Parameters
@@ -40,6 +40,9 @@ def closest_fields(points, vertices, faces, method="exact", face_pair=None, poin
         Pair labels (``pair_parts``): each point is then measured against the faces of its
         own pair only. Every pair is a union of whole parts, so its border is the whole
         mesh's border there. Faces and vertices stay indexed in the whole mesh.
+    edges : EdgeReport, optional
+        :func:`cartpipe.geometry.topology.edge_report` of ``faces`` (``Mesh.edge_report``),
+        when the caller has it; used when there are no pairs.
 
     Returns
     -------
@@ -56,7 +59,7 @@ def closest_fields(points, vertices, faces, method="exact", face_pair=None, poin
     """
     points = np.asarray(points, dtype=np.float64)
     if point_pair is None:
-        return _closest_fields(points, vertices, faces, method)
+        return _closest_fields(points, vertices, faces, method, edges)
     fields = {name: None for name in FIELDS}
     for pair in np.unique(point_pair):
         which = point_pair == pair
@@ -75,14 +78,15 @@ def closest_fields(points, vertices, faces, method="exact", face_pair=None, poin
     return fields
 
 
-def _closest_fields(points, vertices, faces, method):
+def _closest_fields(points, vertices, faces, method, edges=None):
     found = TriangleMeshIndex(vertices, faces).closest_points(points, method)
     return {
         "distance": found.distance,
         "closest_point": found.point,
         "closest_face": found.face,
         "nearest_vertex": found.nearest_vertex,
-        "closest_on_boundary": closest_on_boundary(faces, len(vertices), found.face, found.barycentric),
+        "closest_on_boundary": closest_on_boundary(faces, len(vertices), found.face, found.barycentric,
+                                                   edges=edges),
     }
 
 
