@@ -256,8 +256,8 @@ def test_every_package_folder_is_listed_in_pyproject():
     """A folder left out of ``[tool.setuptools] packages`` is missing from the wheel (a checkout still imports it)."""
     try:
         import tomllib
-    except ImportError:  # Python 3.10
-        tomllib = pytest.importorskip("tomli")
+    except ImportError:  # Python 3.10: tomli, in the test extra there
+        import tomli as tomllib
     listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     folders = {".".join(path.parent.relative_to(REPO).parts) for path in (REPO / "cartpipe").rglob("__init__.py")}
     folders |= {"cartpipe.kernels", "cartpipe.pipelines"}
