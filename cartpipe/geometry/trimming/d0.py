@@ -39,15 +39,11 @@ def thick_border_faces(side, d0: float, everywhere: bool = False):
     A layer 3 mm thick up to its border: a genuine rim, kept; the paper's rule peels it all.
 
     >>> from scipy.spatial import Delaunay
-    >>> from cartpipe.geometry.closest_point import closest_points_on_mesh
-    >>> from cartpipe.geometry.trimming.result import Correspondence
     >>> from cartpipe.geometry.trimming.surface import TrimmedSurface
     >>> xy = np.stack(np.meshgrid(np.arange(9) * 0.5, np.arange(9) * 0.5), -1).reshape(-1, 2)
     >>> faces = Delaunay(xy).simplices
     >>> def facing(vertices, other):
-    ...     found = closest_points_on_mesh(vertices, other, faces)
-    ...     facts = Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
-    ...     return TrimmedSurface(vertices, faces, facts, normal_radius=0.0)
+    ...     return TrimmedSurface.facing(vertices, faces, other, faces)
     >>> layer = facing(np.c_[xy, np.full(len(xy), 3.0)], np.c_[xy, np.zeros(len(xy))])
     >>> int(thick_border_faces(layer, d0=2.0).sum()), int(thick_border_faces(layer, 2.0, everywhere=True).sum())
     (0, 128)
@@ -84,15 +80,11 @@ def one_sided(side, vertices) -> np.ndarray:
     Seen back from the bone, a parallel layer is as thick as seen from its surface:
 
     >>> from scipy.spatial import Delaunay
-    >>> from cartpipe.geometry.closest_point import closest_points_on_mesh
-    >>> from cartpipe.geometry.trimming.result import Correspondence
     >>> from cartpipe.geometry.trimming.surface import TrimmedSurface
     >>> xy = np.stack(np.meshgrid(np.arange(9) * 0.5, np.arange(9) * 0.5), -1).reshape(-1, 2)
     >>> faces = Delaunay(xy).simplices
     >>> def facing(vertices, other):
-    ...     found = closest_points_on_mesh(vertices, other, faces)
-    ...     facts = Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
-    ...     return TrimmedSurface(vertices, faces, facts, normal_radius=0.0)
+    ...     return TrimmedSurface.facing(vertices, faces, other, faces)
     >>> layer = facing(np.c_[xy, np.full(len(xy), 3.0)], np.c_[xy, np.zeros(len(xy))])
     >>> one_sided(layer, np.array([0, 40])).tolist()
     [False, False]

@@ -14,7 +14,7 @@ import itertools
 import numpy as np
 
 from cartpipe.geometry.areas import normal_lengths, triangle_normals
-from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, TriangleMeshIndex
+from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, TriangleMeshIndex, closest_points_on_mesh
 from cartpipe.geometry.normals import face_normals_at_scale
 from cartpipe.geometry.topology import edge_table as build_edge_table
 from cartpipe.geometry.trimming.corners import any_corner
@@ -49,6 +49,24 @@ class TrimmedSurface:
     >>> side.remove(np.array([False, True]), 1), side.vertex_alive.tolist()
     (1, [True, True, True, False])
     """
+
+    @classmethod
+    def facing(cls, vertices, faces, other_vertices, other_faces, normal_radius=0.0) -> "TrimmedSurface":
+        """A surface with its correspondence measured on the other surface (exact closest points).
+
+        The pipeline measures the correspondence with the ``distance`` kernel; this is the same
+        measurement for arrays, for examples and tests.
+
+        Examples
+        --------
+        >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]])
+        >>> side = TrimmedSurface.facing(v + [0, 0, 2.0], np.array([[0, 1, 2]]), v, np.array([[0, 1, 2]]))
+        >>> side.facts.distance.tolist()
+        [2.0, 2.0, 2.0]
+        """
+        found = closest_points_on_mesh(vertices, other_vertices, other_faces)
+        facts = Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
+        return cls(vertices, faces, facts, normal_radius=normal_radius)
 
     def __init__(self, vertices, faces, correspondence: Correspondence, normal_radius: float, edge_table=None):
         self.vertices = np.asarray(vertices, dtype=np.float64)
@@ -282,13 +300,10 @@ def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
     again, and find the new border 1 mm away sideways:
 
     >>> from scipy.spatial import Delaunay
-    >>> from cartpipe.geometry.closest_point import closest_points_on_mesh
     >>> xy = np.stack(np.meshgrid(np.arange(9) * 0.5, np.arange(9) * 0.5), -1).reshape(-1, 2)
     >>> faces = Delaunay(xy).simplices
     >>> def facing(vertices, other):
-    ...     found = closest_points_on_mesh(vertices, other, faces)
-    ...     facts = Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
-    ...     return TrimmedSurface(vertices, faces, facts, normal_radius=0.0)
+    ...     return TrimmedSurface.facing(vertices, faces, other, faces)
     >>> bone = np.c_[xy, np.zeros(len(xy))]
     >>> layer, under = facing(np.c_[xy, np.full(len(xy), 1.0)], bone), facing(bone, np.c_[xy, np.ones(len(xy))])
     >>> under.remove(bone[faces].mean(axis=1)[:, 0] < 1.0, 1) > 0

@@ -32,15 +32,11 @@ def wall_faces(side, other, cos_limit: float):
     Parallel surfaces have no walls:
 
     >>> from scipy.spatial import Delaunay
-    >>> from cartpipe.geometry.closest_point import closest_points_on_mesh
-    >>> from cartpipe.geometry.trimming.result import Correspondence
     >>> from cartpipe.geometry.trimming.surface import TrimmedSurface
     >>> xy = np.stack(np.meshgrid(np.arange(9) * 0.5, np.arange(9) * 0.5), -1).reshape(-1, 2)
     >>> faces = Delaunay(xy).simplices
     >>> def facing(vertices, other):
-    ...     found = closest_points_on_mesh(vertices, other, faces)
-    ...     facts = Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
-    ...     return TrimmedSurface(vertices, faces, facts, normal_radius=0.0)
+    ...     return TrimmedSurface.facing(vertices, faces, other, faces)
     >>> bone = np.c_[xy, np.zeros(len(xy))]
     >>> layer = facing(np.c_[xy, np.full(len(xy), 1.0)], bone)
     >>> int(wall_faces(layer, facing(bone, layer.vertices), np.cos(np.radians(45))).sum())
