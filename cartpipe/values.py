@@ -43,10 +43,16 @@ _FACE_FACTS = frozenset({"edge_table", "edge_report", "face_labels", "boundary_l
 
 
 def _frozen(array, dtype, columns):
-    """A read-only C-contiguous view (a copy only when the dtype or layout differs)."""
-    view = np.ascontiguousarray(array, dtype=dtype).reshape(-1, columns).view()
-    view.flags.writeable = False
-    return view
+    """A read-only C-contiguous array the caller cannot change behind the mesh's back.
+
+    A read-only input (another mesh's array) is shared; a writeable one is copied, so that
+    writing into it later cannot change the mesh under its cached facts.
+    """
+    shared = isinstance(array, np.ndarray) and not array.flags.writeable
+    frozen = np.ascontiguousarray(array, dtype=dtype) if shared else np.array(array, dtype=dtype, order="C")
+    frozen = frozen.reshape(-1, columns).view()
+    frozen.flags.writeable = False
+    return frozen
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,7 +175,8 @@ class Mesh:
         """Boundary loops along the face winding (:func:`cartpipe.geometry.boundary.boundary_loops`)."""
         from cartpipe.geometry.boundary import boundary_loops
 
-        return self.fact("boundary_loops", lambda: boundary_loops(self.faces, self.edge_table[0]))
+        return self.fact("boundary_loops", lambda: [_read_only(loop) for loop in
+                                                    boundary_loops(self.faces, self.edge_table[0])])
 
     @property
     def boundary_vertex_mask(self) -> np.ndarray:
@@ -224,13 +231,17 @@ class Mesh:
         """A new Mesh with some parts swapped; ``step`` is appended to the history.
 
         Derived facts carry over when they still hold: all of them when neither ``vertices``
-        nor ``faces`` is given, those of the faces alone when only ``vertices`` is.
+        nor ``faces`` is given (or ``faces`` is this mesh's own array), those of the faces alone
+        when only ``vertices`` is, with as many vertices.
         """
         history = self.history + ((step,) if step else ())
-        if faces is None:
-            kept = self._facts if vertices is None else {k: v for k, v in self._facts.items() if k in _FACE_FACTS}
-        else:
+        faces = None if faces is self.faces else faces
+        if faces is not None or (vertices is not None and len(vertices) != self.n_vertices):
             kept = {}
+        elif vertices is None:
+            kept = self._facts
+        else:
+            kept = {k: v for k, v in self._facts.items() if k in _FACE_FACTS}
         return Mesh(
             self.vertices if vertices is None else vertices,
             self.faces if faces is None else faces,
@@ -282,7 +293,8 @@ class Mesh:
         vertex_fields = {k: np.asarray(v)[kept_vertices] for k, v in self.vertex_fields.items()}
         face_fields = {k: np.asarray(v)[face_mask] for k, v in self.face_fields.items()}
         history = self.history + ((step,) if step else ())
-        mesh = Mesh(self.vertices[kept_vertices], new_index[kept_faces], label=self.label,
+        kept_positions, renumbered = _read_only(self.vertices[kept_vertices]), _read_only(new_index[kept_faces])
+        mesh = Mesh(kept_positions, renumbered, label=self.label,
                     vertex_fields=vertex_fields, face_fields=face_fields, history=history, _facts=facts)
         return (mesh, kept_vertices) if return_vertex_index else mesh
 

@@ -70,8 +70,10 @@ def stitch(ctx, cartilage, bone, *, verify=False):
                             history=(f"stitch({cartilage.label}, {bone.label})"
                                      + (f", {len(closed)} pairs" if len(closed) > 1 else ""),))
     volume = sum(surface.volume for surface in closed)
-    # What the proof established, for `volume`: no second edge table of the closed surface.
-    mesh.fact("edge_report", lambda: EdgeReport(0, 0, 0, np.zeros(3 * mesh.n_faces, dtype=bool)))
+    # What the proof established, for `volume`: no second edge table of the closed surface. Not when
+    # the proof set opposite face pairs aside: their edges count as non-manifold in an edge report.
+    if all(report["opposite_face_pairs"] == 0 for report in reports):
+        mesh.fact("edge_report", lambda: EdgeReport(0, 0, 0, np.zeros(3 * mesh.n_faces, dtype=bool)))
     mesh.fact("enclosed_volume", lambda: volume)
     return mesh, areas[0], areas[1]
 
@@ -95,7 +97,7 @@ def _stitch_pair(ctx, cartilage, bone, verify):
                  f"{bone.label} are exchanged; volume and mean thickness are not affected) or both scans are "
                  "oriented opposite to the convention; reversed all faces")
     try:
-        problems, genus, pinched = closed_surface_problems(closed, verify)
+        problems, genus, pinched, opposite = closed_surface_problems(closed, verify)
     except ImportError:
         raise KernelError("stitch `verify: true` needs manifold3d, which is not installed",
                           hint="pip install manifold3d, or leave verify off (the numpy proof always runs)") from None
@@ -108,7 +110,8 @@ def _stitch_pair(ctx, cartilage, bone, verify):
         ctx.warn(f"the stitched surface has genus {genus}, not 0 (a sphere-like closed surface)"
                  + (f"; {pinched} vertices where closed pieces touch" if pinched else ""))
     facts = dict(cartilage_border_vertices=len(cartilage_loop), bone_border_vertices=len(bone_loop),
-                 strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus, bone_flipped=closed.second_flipped)
+                 strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus, bone_flipped=closed.second_flipped,
+                 opposite_face_pairs=int(opposite))
     return closed, cartilage, bone, {**facts, **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
                                      **{f"bone_{k}": v for k, v in bone_facts.items()}}
 

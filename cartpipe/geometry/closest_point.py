@@ -54,6 +54,8 @@ PAIR_BUDGET = 1 << 15
 # closest point is taken from its three edges (exact for zero area; for a near-degenerate
 # sliver off by at most its width, below 1e-6 of its longest edge).
 _SLIVER_SIN2 = 1e-12
+# Below this, 1 - v - w is rounding of weights that sum to 1 on an edge (a few ulps of 1).
+_WEIGHT_ROUNDING = 1e-15
 
 
 def _dot(x, y):
@@ -103,6 +105,18 @@ class _Triangles:
 def _segment_parameter(p, start, direction, length2):
     """Parameter in [0, 1] of the point of each segment closest to ``p`` ((3, n) arrays)."""
     return np.clip(_dot(p - start, direction) * _safe_inverse(length2), 0.0, 1.0)
+
+
+def _weights(v, w):
+    """(n, 3) weights ``(1 - v - w, v, w)``, with the first exactly 0 where it is only rounding.
+
+    On edge bc, ``v = 1 - t`` and ``w = t`` leave ``1 - v - w`` at about +-5e-17 instead of 0;
+    a closest point on an edge must read as on that edge (the tie rule of
+    :meth:`TriangleMeshIndex.exact` looks for exact zeros), and weights are never negative.
+    """
+    first = 1.0 - v - w
+    first[np.abs(first) < _WEIGHT_ROUNDING] = 0.0
+    return np.column_stack([first, v, w])
 
 
 def _barycentric_of_closest(p, tri: _Triangles):
@@ -192,7 +206,7 @@ def closest_point_on_triangles(points, a, b, c):
     tri = _Triangles.from_corners(*(np.broadcast_to(x, (n, 3)) for x in (a, b, c)))
     v, w = _barycentric_of_closest(p, tri)
     closest = tri.point(v, w).T
-    return closest, np.column_stack([1.0 - v - w, v, w])
+    return closest, _weights(v, w)
 
 
 @dataclass(frozen=True)
@@ -559,7 +573,7 @@ class TriangleMeshIndex:
             offset = tri.point(v, w) - p
             best.offer(point_ids, _dot(offset, offset), face, v, w)
         point = self._triangles.take(best.face).point(best.v, best.w).T
-        barycentric = np.column_stack([1.0 - best.v - best.w, best.v, best.w])
+        barycentric = _weights(best.v, best.w)
         return _found(sorted_points, point, best.face, barycentric, nearest).take(_inverse(order))
 
     def exact(self, points, with_nearest_vertex=True) -> ClosestPoints:
@@ -651,8 +665,13 @@ class TriangleMeshIndex:
             moved = found & (winner != face[rows])
             new_corners = self.faces[winner[moved]]
             old_corners, old_weights = corners[moved], weights[moved]
+            # A vertex's weight goes to its first corner in the chosen face (a degenerate face
+            # can name a vertex twice).
+            first_use = [np.ones(len(new_corners), dtype=bool), new_corners[:, 1] != new_corners[:, 0],
+                         (new_corners[:, 2] != new_corners[:, 0]) & (new_corners[:, 2] != new_corners[:, 1])]
             barycentric[changed] = np.stack(
-                [(old_weights * (old_corners == new_corners[:, [j]])).sum(axis=1) for j in range(3)], axis=1)
+                [first_use[j] * (old_weights * (old_corners == new_corners[:, [j]])).sum(axis=1) for j in range(3)],
+                axis=1)
             face[changed] = winner[moved]
         return face, point, barycentric
 

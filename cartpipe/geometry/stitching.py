@@ -245,6 +245,9 @@ def closed_surface_problems(surface: StitchedSurface, verify: bool = False):
     genus : int
     pinched_vertices : int
         Vertices where closed pieces touch (:func:`~cartpipe.geometry.topology.prove_closed_manifold`).
+    opposite_pairs : int
+        Pairs of opposite faces on the same three vertices, which the proof sets aside (their
+        edges are non-manifold in the edge counts).
 
     Raises
     ------
@@ -256,7 +259,7 @@ def closed_surface_problems(surface: StitchedSurface, verify: bool = False):
     >>> square = np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
     >>> faces, loop = np.array([[0, 1, 2], [0, 2, 3]]), np.array([0, 1, 2, 3])
     >>> closed_surface_problems(stitch_surfaces(square + [0, 0, 1], faces, loop, square, faces, loop))
-    ([], 0, 0)
+    ([], 0, 0, 0)
     """
     proof = prove_closed_manifold(surface.vertices, surface.faces)
     problems, genus = list(proof.problems), proof.genus
@@ -264,7 +267,7 @@ def closed_surface_problems(surface: StitchedSurface, verify: bool = False):
         problem, genus = manifold_status(surface.vertices, surface.faces)
         problems += [problem] if problem else []
     problems += ["zero volume"] if surface.volume <= 0 else []
-    return problems, genus, proof.pinched_vertices
+    return problems, genus, proof.pinched_vertices, proof.opposite_pairs
 
 
 def concatenate_surfaces(surfaces):
