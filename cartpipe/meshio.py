@@ -1,6 +1,8 @@
 """Reading and writing mesh files, with clear errors and atomic writes.
 
-PLY, STL, OBJ and OFF go through trimesh; OpenInventor ASCII (``.iv``, the ATOS
+PLY files are read and written in numpy (:mod:`cartpipe.plyio`), so a pipeline on PLY files
+never imports trimesh; a PLY file in a rarer layout (polygons, texture lists, other elements)
+is read through trimesh, as are STL, OBJ and OFF. OpenInventor ASCII (``.iv``, the ATOS
 scanner export used by Grabner et al. 2007) has its own reader because trimesh has none.
 VTK XML PolyData (``.vtp``, what ParaView, 3D Slicer and pymskt read with every field)
 has a small writer here: one XML file, arrays base64-encoded inline.
@@ -106,19 +108,35 @@ def read_mesh(path):
     if suffix == ".iv":
         vertices, faces = read_inventor(path)
     else:
-        vertices, faces = _read_with_trimesh(path, suffix)
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise MeshFileError(f"cannot read file: {exc.strerror}", file=path) from None
+        vertices, faces = _read_ply(data, path) if suffix == ".ply" else (None, None)
+        if vertices is None:
+            vertices, faces = _read_with_trimesh(path, suffix, data)
     _check_arrays(vertices, faces, path)
     return vertices, faces
 
 
-def _read_with_trimesh(path, suffix):
+def _read_ply(data: bytes, path=None):
+    """(vertices, faces) of a PLY file in the layout :func:`cartpipe.plyio.parse_ply` reads, else (None, None)."""
+    from cartpipe.plyio import BrokenPly, UnusualPly, parse_ply
+
+    try:
+        ply = parse_ply(data)
+    except UnusualPly:
+        return None, None
+    except BrokenPly as exc:
+        raise MeshFileError(f"not a readable PLY mesh: {exc} (a truncated or interrupted export?)", file=path,
+                            hint=REEXPORT_HINT) from None
+    return ply.vertices, ply.faces
+
+
+def _read_with_trimesh(path, suffix, data: bytes):
     import trimesh  # imported on use: it costs more than the rest of the engine together
 
     kind = suffix[1:].upper()
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise MeshFileError(f"cannot read file: {exc.strerror}", file=path) from None
     try:
         loaded = trimesh.load(io.BytesIO(_ascii_text(data, suffix)), file_type=suffix[1:], process=False)
     except Exception:  # trimesh raises many types for malformed files; its texts mean nothing to a user
@@ -203,7 +221,9 @@ def _check_arrays(vertices, faces, path):
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise MeshFileError(f"face indices out of range (0..{len(vertices) - 1})", file=path, hint=CORRUPT_HINT)
     _check_magnitude(vertices, path)
-    used = vertices[np.unique(faces)]
+    referenced = np.zeros(len(vertices), dtype=bool)
+    referenced[faces.ravel()] = True  # a mask, not np.unique: the same vertices, in the same order, at a fraction
+    used = vertices[referenced]
     if len(used) and (used == used[0]).all():
         raise MeshFileError(f"all {len(used)} vertices of the faces are at one point; the surface has no extent",
                             file=path, hint=CORRUPT_HINT)
@@ -384,6 +404,26 @@ def _colors(mesh):
     return None
 
 
+def ply_file_bytes(mesh) -> bytes:
+    """``mesh`` as a binary PLY file: vertex and face fields as properties, ``color`` as the vertex colours.
+
+    Vector fields (n, k) are written as ``name_0 .. name_{k-1}``; every field gets a PLY
+    type (:func:`portable_field`). A field ``color`` of (n, 4) uint8 RGBA (``render_map``
+    adds it) becomes ``red, green, blue, alpha``, so any PLY viewer shows the map. The layout
+    is :func:`cartpipe.plyio.ply_bytes`'s.
+    """
+    from cartpipe.plyio import ply_bytes
+
+    colors = _colors(mesh)
+    vertex_fields = {k: v for k, v in mesh.vertex_fields.items() if not (k == COLOR_FIELD and colors is not None)}
+    try:
+        return ply_bytes(mesh.vertices, mesh.faces, list(_columns(vertex_fields)), list(_columns(mesh.face_fields)),
+                         colors)
+    except ValueError as exc:
+        raise MeshFileError(f"cannot write the fields as PLY properties: {exc}",
+                            hint="rename the fields (one word each, not x, y, z or a colour channel)") from None
+
+
 def mesh_to_trimesh(mesh):
     """A trimesh copy of ``mesh`` whose vertex and face fields become PLY properties.
 
@@ -470,6 +510,8 @@ def write_mesh(mesh, path):
                             hint=f"use one of {', '.join(WRITE_FORMATS)}")
     if suffix == ".vtp":
         data = vtp_bytes(mesh)
+    elif suffix == ".ply":
+        data = ply_file_bytes(mesh)
     else:
         data = mesh_to_trimesh(mesh).export(file_type=suffix[1:])
     with atomic_write(path, "wb") as stream:
