@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpipe.geometry.topology import directed_edges, edge_table
+from cartpipe.geometry.topology import _read_only, directed_edges, edge_table
 
 
 def boundary_loops(faces: np.ndarray, edge_of: np.ndarray | None = None) -> list:
@@ -252,7 +252,9 @@ def unpinched_faces(faces: np.ndarray, keep: np.ndarray | None = None,
 def edge_connected_face_labels(faces: np.ndarray, edge_of: np.ndarray | None = None) -> np.ndarray:
     """Component label of every face, faces being connected when they share an edge.
 
-    Unlike vertex connectivity, two pieces touching at a single vertex are apart.
+    Unlike vertex connectivity, two pieces touching at a single vertex are apart. One face
+    on every edge stands for it, and each face is linked to the faces standing for its
+    three edges: the faces sharing an edge end up in one component, with no sort.
 
     Parameters
     ----------
@@ -263,29 +265,33 @@ def edge_connected_face_labels(faces: np.ndarray, edge_of: np.ndarray | None = N
     Returns
     -------
     (m,) int ndarray
-        Labels 0..k-1 (read-only).
+        Labels 0..k-1 (read-only), numbered in the order of each component's first face.
 
     Examples
     --------
     >>> edge_connected_face_labels(np.array([[0, 1, 2], [0, 2, 3], [0, 4, 5]])).tolist()
     [0, 0, 1]
     """
-    from scipy.sparse import coo_matrix
+    from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import connected_components
 
     faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     n_faces = len(faces)
     if edge_of is None:
         edge_of, _ = edge_table(faces)
-    # Faces that use the same edge are neighbours: sort the directed edges by their
-    # undirected edge and link each face to the next one on the same edge.
-    order = np.argsort(edge_of, kind="stable")
-    same_edge = edge_of[order[1:]] == edge_of[order[:-1]]
-    first, second = order[:-1][same_edge] % n_faces, order[1:][same_edge] % n_faces
-    graph = coo_matrix((np.ones(len(first), dtype=np.int8), (first, second)), shape=(n_faces, n_faces))
+    if n_faces == 0:
+        return _read_only(np.zeros(0, dtype=np.int32))
+    index = np.int32 if 3 * n_faces < np.iinfo(np.int32).max else np.int64  # csgraph works in int32
+    standing_for = np.empty(int(edge_of.max()) + 1, dtype=index)
+    standing_for[edge_of] = np.tile(np.arange(n_faces, dtype=index), 3)  # any face on the edge will do
+    neighbour = standing_for[edge_of].reshape(3, n_faces).T  # face-major: the rows of the graph
+    linked = neighbour != np.arange(n_faces, dtype=index)[:, None]
+    row_start = np.zeros(n_faces + 1, dtype=index)
+    np.cumsum(np.count_nonzero(linked, axis=1), out=row_start[1:])
+    # float64 weights and int32 indices are what csgraph works on: no conversion copy.
+    graph = csr_matrix((np.ones(int(row_start[-1])), neighbour[linked], row_start), shape=(n_faces, n_faces))
     _, labels = connected_components(graph, directed=False)
-    labels.flags.writeable = False
-    return labels
+    return _read_only(labels)
 
 
 def loop_lengths(vertices: np.ndarray, loops: list) -> np.ndarray:

@@ -65,6 +65,9 @@ def directed_edges(faces: np.ndarray) -> np.ndarray:
 def edge_table(faces: np.ndarray, n_vertices: int | None = None):
     """Undirected edges of a face array, found through integer keys (no row-wise ``unique``).
 
+    Every directed edge gets the key ``low * n_vertices + high`` of its two vertices; one
+    sort of the keys puts the uses of each edge next to each other, so that the rank of a
+    key among the distinct keys numbers its edge (edges are numbered in key order).
     The arrays returned are read-only (a Mesh shares them with its sub-meshes).
 
     Parameters
@@ -92,14 +95,36 @@ def edge_table(faces: np.ndarray, n_vertices: int | None = None):
     faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1, 3)
     if n_vertices is None:
         n_vertices = int(faces.max()) + 1 if faces.size else 0
-
-    directed = directed_edges(faces)
-    low = directed.min(axis=1)
-    high = directed.max(axis=1)
+    if faces.size == 0:
+        return _read_only(np.zeros(0, dtype=np.int64)), _read_only(np.zeros((0, 2), dtype=np.int64))
+    # Corner-major, as directed_edges: row c * m + f runs from corner c of face f to corner c + 1.
+    tail, head = faces.T.ravel(), faces[:, [1, 2, 0]].T.ravel()
     # Any bound above the largest index orders the keys alike: the table depends on the faces only.
-    unique_keys, edge_of = np.unique(low * n_vertices + high, return_inverse=True)
+    keys = np.minimum(tail, head) * n_vertices + np.maximum(tail, head)
+    order, sorted_keys = _sort_with_positions(keys, n_vertices * n_vertices)
+    first_use = np.empty(len(keys), dtype=bool)
+    first_use[0] = True
+    np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=first_use[1:])
+    unique_keys = sorted_keys[first_use]
+    edge_of = np.empty(len(keys), dtype=np.int64)
+    edge_of[order] = np.cumsum(first_use) - 1
     edges = np.stack([unique_keys // n_vertices, unique_keys % n_vertices], axis=1)
-    return _read_only(edge_of.ravel()), _read_only(edges)
+    return _read_only(edge_of), _read_only(edges)
+
+
+def _sort_with_positions(keys: np.ndarray, bound: int):
+    """(order, keys[order]) with ``keys`` sorted, for non-negative keys below ``bound``.
+
+    When a key and its position fit in 63 bits together, one value sort of
+    ``key << bits | position`` replaces an argsort (a value sort is the faster of the two)
+    and leaves the positions in the low bits.
+    """
+    position_bits = max(1, (len(keys) - 1).bit_length())
+    if (max(bound, 1) - 1).bit_length() + position_bits > 63:
+        order = np.argsort(keys)
+        return order, keys[order]
+    packed = np.sort((keys << position_bits) | np.arange(len(keys), dtype=np.int64))
+    return packed & ((1 << position_bits) - 1), packed >> position_bits
 
 
 def edge_report(faces: np.ndarray, edge_of: np.ndarray | None = None) -> EdgeReport:

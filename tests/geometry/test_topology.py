@@ -74,3 +74,90 @@ def test_a_large_random_closed_surface_with_shuffled_faces():
     broken = faces.copy()
     broken[10] = broken[10, ::-1]
     assert not prove_closed_manifold(sphere.vertices, broken).proven
+
+
+def reference_edge_table(faces, n_vertices):
+    """The edge table of before, written plainly: np.unique of the (low, high) rows with their inverse."""
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges, edge_of = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True)
+    return edge_of.ravel(), edges
+
+
+def reference_face_labels(faces):
+    """Edge-connected components by breadth-first search over faces sharing an edge, numbered by first face."""
+    from collections import defaultdict, deque
+
+    on_edge = defaultdict(list)
+    for face, (a, b, c) in enumerate(faces.tolist()):
+        for edge in ((a, b), (b, c), (c, a)):
+            on_edge[tuple(sorted(edge))].append(face)
+    labels = np.full(len(faces), -1)
+    label = 0
+    for start in range(len(faces)):
+        if labels[start] >= 0:
+            continue
+        labels[start], queue = label, deque([start])
+        while queue:
+            a, b, c = faces[queue.popleft()].tolist()
+            for edge in ((a, b), (b, c), (c, a)):
+                for other in on_edge[tuple(sorted(edge))]:
+                    if labels[other] < 0:
+                        labels[other] = label
+                        queue.append(other)
+        label += 1
+    return labels
+
+
+def messy_faces(rng, n_vertices=300, n_faces=700):
+    """Random triangles, with repeated faces, flipped copies, degenerate faces and pieces touching at vertices."""
+    faces = rng.integers(0, n_vertices, size=(n_faces, 3))
+    faces = np.vstack([faces, faces[:40], faces[40:80, ::-1], [[5, 5, 6], [7, 7, 7]]])
+    return faces[rng.permutation(len(faces))]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_edge_table_is_the_unique_edges_and_their_inverse(seed):
+    from cartpipe.geometry.topology import directed_edges, edge_table
+
+    rng = np.random.default_rng(seed)
+    faces = messy_faces(rng)
+    edge_of, edges = edge_table(faces, 300)
+    expected_of, expected_edges = reference_edge_table(faces, 300)
+    np.testing.assert_array_equal(edges, expected_edges)
+    np.testing.assert_array_equal(edge_of, expected_of)
+    assert edge_of.dtype == np.int64 and not edge_of.flags.writeable and not edges.flags.writeable
+    np.testing.assert_array_equal(np.sort(edges[edge_of], axis=1), np.sort(directed_edges(faces), axis=1))
+    # the same table from any vertex bound, and from the argsort used when key and position overflow 63 bits
+    np.testing.assert_array_equal(edge_table(faces)[0], edge_of)
+    np.testing.assert_array_equal(edge_table(faces, 2**31)[0], edge_of)
+    np.testing.assert_array_equal(edge_table(faces, 2**31)[1], edges)
+
+
+def test_edge_table_of_no_faces():
+    from cartpipe.geometry.topology import edge_table
+
+    edge_of, edges = edge_table(np.zeros((0, 3), dtype=int), 5)
+    assert edge_of.shape == (0,) and edges.shape == (0, 2)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_face_labels_are_the_edge_connected_pieces_numbered_by_first_face(seed):
+    from cartpipe.geometry.boundary import edge_connected_face_labels
+    from cartpipe.geometry.topology import edge_table
+
+    rng = np.random.default_rng(seed)
+    # sparse random faces: many pieces, some joined only at a vertex
+    faces = messy_faces(rng, n_vertices=900, n_faces=500)
+    labels = edge_connected_face_labels(faces)
+    np.testing.assert_array_equal(labels, reference_face_labels(faces))
+    np.testing.assert_array_equal(edge_connected_face_labels(faces, edge_table(faces)[0]), labels)
+    assert not labels.flags.writeable and labels.max() > 10
+
+
+def test_face_labels_keep_pieces_touching_at_a_vertex_apart():
+    from cartpipe.geometry.boundary import edge_connected_face_labels
+
+    two = np.vstack([TETRA_F, [[3, 5, 4], [3, 4, 6], [3, 6, 5], [4, 5, 6]]])
+    assert edge_connected_face_labels(two).tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
+    assert edge_connected_face_labels(two[::-1]).tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
+    assert edge_connected_face_labels(np.zeros((0, 3), dtype=int)).shape == (0,)
