@@ -18,7 +18,6 @@ import os
 import re
 import tempfile
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -454,6 +453,8 @@ def _vtk_data_array(values, name=None, indent=8) -> str:
 
     VTK encodes the count and the data of an uncompressed array as one base64 stream.
     """
+    from xml.sax.saxutils import quoteattr  # imported on use: it pulls in urllib and http (25 ms)
+
     values = np.ascontiguousarray(values)
     values = values.astype(values.dtype.newbyteorder("<"), copy=False)
     components = 1 if values.ndim == 1 else values.shape[1]

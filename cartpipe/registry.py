@@ -299,14 +299,30 @@ def _port_text(port, keep=False):
     return f"{port.name}:{kind}{'*' if keep else ''}"
 
 
+# A built-in kernel file declares its kernels as ``@kernel("name", ...)``: the registry reads the
+# names from the source and imports a file when one of its kernels is first asked for.
+_DECLARED_NAME = re.compile(r"""@kernel\(\s*["']([^"']+)["']""")
+
+
 class Registry:
-    """Kernel name -> :class:`KernelSpec`, with the lookups the CLI and executor need."""
+    """Kernel name -> :class:`KernelSpec`, with the lookups the CLI and executor need.
+
+    Built-in kernel modules are imported on first use: a run imports the kernels its
+    pipeline names, not every kernel file with the libraries behind it. Listing the kernels
+    (iterating) imports them all; so does asking for a name no file seems to declare.
+    """
 
     def __init__(self):
         self._kernels: dict[str, KernelSpec] = {}
+        self._not_imported: dict[str, str] = {}  # kernel name -> built-in module declaring it, not imported yet
         self.loaded_sources: list[str] = []
 
     def add(self, spec: KernelSpec):
+        declared_by = self._not_imported.get(spec.name)
+        if declared_by == spec.module:
+            del self._not_imported[spec.name]
+        elif declared_by is not None:  # the built-in first, as if every built-in had been imported up front
+            self._import(declared_by)
         existing = self._kernels.get(spec.name)
         if existing is not None and existing.module != spec.module:
             if existing.path and existing.path == spec.path:
@@ -318,39 +334,68 @@ class Registry:
             )
         self._kernels[spec.name] = spec
 
+    def _import(self, module: str):
+        """Import a built-in kernel module found by :meth:`load_builtin` (it registers its kernels)."""
+        for name in [name for name, declared_by in self._not_imported.items() if declared_by == module]:
+            del self._not_imported[name]
+        importlib.import_module(module)  # a built-in kernel that fails to import is a bug
+
+    def _import_all(self):
+        for module in sorted(set(self._not_imported.values())):
+            self._import(module)
+
+    def _find(self, name):
+        if name not in self._kernels and name in self._not_imported:
+            self._import(self._not_imported[name])
+        if name not in self._kernels:
+            self._import_all()  # a kernel declared some other way than the source scan reads
+        return self._kernels.get(name)
+
     def __contains__(self, name):
-        return name in self._kernels
+        return self._find(name) is not None
 
     def __iter__(self):
+        self._import_all()
         return iter(sorted(self._kernels.values(), key=lambda s: s.name))
 
     def get(self, name: str) -> KernelSpec:
-        try:
-            return self._kernels[name]
-        except KeyError:
+        spec = self._find(name)
+        if spec is None:
             raise PipelineError(f"unknown kernel {name!r}{did_you_mean(name, self._kernels)}",
-                                hint="`cartpipe kernels` lists them") from None
+                                hint="`cartpipe kernels` lists them")
+        return spec
 
     # Loading -----------------------------------------------------------------
     # Built-in kernels, entry-point packages and --kernels folders all load the same way:
     # a package whose public modules (not ``_*``, not ``test_*``) are imported, each
     # registering its kernels; ``_*`` modules are the package's helpers, imported by its
-    # kernels (``from ._helpers import x``).
+    # kernels (``from ._helpers import x``). Built-in modules are imported on first use.
     def load_builtin(self):
-        """Import every kernel module of the built-in ``cartpipe.kernels`` package."""
-        self._load_package(importlib.import_module(BUILTIN_KERNELS))
+        """Register every kernel module of the built-in ``cartpipe.kernels`` package, to import on first use.
+
+        A module whose source declares no kernel as ``@kernel("name", ...)`` (or a
+        sub-package) is imported now.
+        """
+        package = importlib.import_module(BUILTIN_KERNELS)
+        for info in pkgutil.iter_modules(package.__path__):
+            if info.name.startswith(("_", "test_")):
+                continue
+            module = f"{package.__name__}.{info.name}"
+            names = [] if info.ispkg else _declared_names(Path(info.module_finder.path) / f"{info.name}.py")
+            if not names:
+                importlib.import_module(module)
+            for name in names:
+                if name not in self._kernels:
+                    self._not_imported[name] = module
         self.loaded_sources.append("builtin")
 
     @staticmethod
-    def _load_package(package, plugin=None):
+    def _load_package(package, plugin):
         """Import every public module of a kernel package; ``plugin`` names a third-party source for errors."""
         for info in pkgutil.iter_modules(package.__path__):
             if info.name.startswith(("_", "test_")):
                 continue
             name = f"{package.__name__}.{info.name}"
-            if plugin is None:
-                importlib.import_module(name)  # a built-in kernel that fails to import is a bug
-                continue
             try:
                 importlib.import_module(name)
             except UserError:
@@ -447,6 +492,14 @@ def _folder_package(directory: Path):
 
 
 REGISTRY = Registry()
+
+
+def _declared_names(path: Path) -> list:
+    """The kernel names a kernel file declares as ``@kernel("name", ...)`` (empty when unreadable)."""
+    try:
+        return _DECLARED_NAME.findall(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError):
+        return []
 
 
 def _source_path(func) -> str:
