@@ -40,20 +40,25 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
         raise KernelError(f"{path}: the mesh has only {len(faces)} triangle{'s' if len(faces) > 1 else ''}; "
                           f"a scanned surface has at least {MIN_SURFACE_FACES}",
                           hint="check that the file is the full export, not a fragment or a placeholder")
-    # The mesh is made first so that the components found here stay with it for the next steps.
+    # The mesh is made first so that the components found here stay with it for the next steps;
+    # the arrays are new, so the Mesh may keep them rather than copy them.
+    vertices.flags.writeable = faces.flags.writeable = False
     read = Mesh(vertices, faces)
     extent = measured_extent(read.vertices, read.faces, read.face_labels, read.face_areas)
     extent_mm = extent * SCALE_TO_MM[units]
-    pieces = "" if extent == span(vertices, faces) else \
-        " (its largest pieces; stray vertices and small pieces are not counted)"
+
+    def pieces():
+        return "" if extent == span(vertices, faces) else \
+            " (its largest pieces; stray vertices and small pieces are not counted)"
+
     if units == "mm" and extent < METRE_SUSPICION_EXTENT:
         raise KernelError(
-            f"{path}: the surface spans only {extent:.4g} units{pieces}; it looks like it is in metres",
+            f"{path}: the surface spans only {extent:.4g} units{pieces()}; it looks like it is in metres",
             hint="set `units: m` on this load step (or --set units=m if the pipeline has a units param)",
         )
     if extent_mm < min_extent_mm:
         raise KernelError(
-            f"{path}: with units: {units} the surface spans only {extent_mm:.4g} mm{pieces}, less than a "
+            f"{path}: with units: {units} the surface spans only {extent_mm:.4g} mm{pieces()}, less than a "
             f"joint surface (min_extent_mm = {min_extent_mm:g}); it looks like it is in "
             f"{'centimetres' if units == 'mm' else 'smaller units than declared'}",
             hint="set the file's units (--set units=cm, or units: cm on the load step); for a specimen this "
@@ -66,7 +71,8 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
     ctx.note(path=str(path), vertices=len(vertices), faces=len(faces), units=units,
              scaled_by=SCALE_TO_MM[units], extent_mm=round(extent_mm, 6))
     step = f"load {path} ({units}" + (", scaled to mm)" if units != "mm" else ")")
-    scaled = read.vertices * SCALE_TO_MM[units] if units != "mm" else read.vertices
+    # In mm the positions stay, and with them every fact found so far (face areas too).
+    scaled = read.vertices * SCALE_TO_MM[units] if units != "mm" else None
     return read.replace(vertices=scaled, label=name, step=step)
 
 

@@ -100,15 +100,20 @@ def edge_table(faces: np.ndarray, n_vertices: int | None = None):
     # Corner-major, as directed_edges: row c * m + f runs from corner c of face f to corner c + 1.
     tail, head = faces.T.ravel(), faces[:, [1, 2, 0]].T.ravel()
     # Any bound above the largest index orders the keys alike: the table depends on the faces only.
-    keys = np.minimum(tail, head) * n_vertices + np.maximum(tail, head)
+    keys = np.minimum(tail, head)
+    keys *= n_vertices
+    keys += np.maximum(tail, head)
     order, sorted_keys = _sort_with_positions(keys, n_vertices * n_vertices)
     first_use = np.empty(len(keys), dtype=bool)
     first_use[0] = True
     np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=first_use[1:])
     unique_keys = sorted_keys[first_use]
+    rank = np.cumsum(first_use, dtype=np.int64)
+    rank -= 1
     edge_of = np.empty(len(keys), dtype=np.int64)
-    edge_of[order] = np.cumsum(first_use) - 1
-    edges = np.stack([unique_keys // n_vertices, unique_keys % n_vertices], axis=1)
+    edge_of[order] = rank
+    edges = np.empty((len(unique_keys), 2), dtype=np.int64)
+    np.divmod(unique_keys, n_vertices, out=(edges[:, 0], edges[:, 1]))
     return _read_only(edge_of), _read_only(edges)
 
 
@@ -123,7 +128,9 @@ def _sort_with_positions(keys: np.ndarray, bound: int):
     if (max(bound, 1) - 1).bit_length() + position_bits > 63:
         order = np.argsort(keys)
         return order, keys[order]
-    packed = np.sort((keys << position_bits) | np.arange(len(keys), dtype=np.int64))
+    packed = keys << position_bits
+    packed |= np.arange(len(keys), dtype=np.int64)
+    packed.sort()
     return packed & ((1 << position_bits) - 1), packed >> position_bits
 
 
