@@ -262,7 +262,9 @@ class Mesh:
         """Keep the faces where ``face_mask`` is true, drop unreferenced vertices, carry fields.
 
         Kept vertices keep their order, so when this mesh's edge table is known the
-        sub-mesh's is derived from it by masking (its edges stay sorted), without a new sort.
+        sub-mesh's is derived from it by masking (its edges stay sorted), without a new sort;
+        when its face labels are known and whole pieces are kept (``drop_debris``,
+        ``largest_component``), the sub-mesh's are theirs renumbered.
 
         Parameters
         ----------
@@ -290,6 +292,14 @@ class Mesh:
             edge_used[kept_rows] = True
             new_edge = np.cumsum(edge_used) - 1
             facts["edge_table"] = (_read_only(new_edge[kept_rows]), _read_only(new_index[edges[edge_used]]))
+        if "face_labels" in self._facts:
+            labels = self._facts["face_labels"]
+            faces_per_piece = np.bincount(labels)
+            kept_per_piece = np.bincount(labels[face_mask], minlength=len(faces_per_piece))
+            if np.all((kept_per_piece == 0) | (kept_per_piece == faces_per_piece)):
+                # Whole pieces kept stay pieces, in the same order of their first faces: renumbered.
+                renumbered = (np.cumsum(kept_per_piece > 0) - 1).astype(labels.dtype)
+                facts["face_labels"] = _read_only(renumbered[labels[face_mask]])
         vertex_fields = {k: np.asarray(v)[kept_vertices] for k, v in self.vertex_fields.items()}
         face_fields = {k: np.asarray(v)[face_mask] for k, v in self.face_fields.items()}
         history = self.history + ((step,) if step else ())

@@ -248,7 +248,7 @@ def test_listing_the_kernels_imports_only_what_pending_modules_still_import():
     pending = sorted({lib for module in PENDING_LAZY for lib in found.get(module, [])})
     # and what those libraries import themselves (trimesh imports PIL)
     allowed = imported_after("\n".join(f"import {lib}" for lib in pending)) & set(HEAVY) if pending else set()
-    loaded = imported_after("from cartpipe.registry import default_registry\ndefault_registry()")
+    loaded = imported_after("from cartpipe.registry import default_registry\nlist(default_registry())")
     assert loaded & set(HEAVY) <= allowed, f"imported for the listing: {sorted(loaded & set(HEAVY) - allowed)}"
 
 

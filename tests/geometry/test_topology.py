@@ -161,3 +161,28 @@ def test_face_labels_keep_pieces_touching_at_a_vertex_apart():
     assert edge_connected_face_labels(two).tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
     assert edge_connected_face_labels(two[::-1]).tolist() == [0, 0, 0, 0, 1, 1, 1, 1]
     assert edge_connected_face_labels(np.zeros((0, 3), dtype=int)).shape == (0,)
+
+
+def test_a_submesh_of_whole_pieces_carries_its_face_labels_and_edge_table():
+    """What a sub-mesh derives from its parent equals what it would compute from scratch."""
+    from cartpipe.geometry.boundary import edge_connected_face_labels
+    from cartpipe.geometry.topology import edge_table
+    from cartpipe.values import Mesh
+
+    rng = np.random.default_rng(7)
+    faces = messy_faces(rng, n_vertices=900, n_faces=500)
+    vertices = rng.normal(size=(900, 3))
+    mesh = Mesh(vertices, faces)
+    labels = mesh.face_labels
+    _ = mesh.edge_table
+    whole = np.isin(labels, [0, 3, 4, 9])
+    split = whole.copy()
+    split[np.flatnonzero(labels == 0)[:1]] = False  # a piece cut: its labels must be found anew
+    for mask, carried in ((whole, True), (split, False)):
+        sub = mesh.submesh(mask)
+        assert ("face_labels" in sub._facts) == carried
+        np.testing.assert_array_equal(sub.face_labels, edge_connected_face_labels(sub.faces))
+        assert sub.face_labels.dtype == labels.dtype and not sub.face_labels.flags.writeable
+        expected_of, expected_edges = edge_table(sub.faces, sub.n_vertices)
+        np.testing.assert_array_equal(sub.edge_table[0], expected_of)
+        np.testing.assert_array_equal(sub.edge_table[1], expected_edges)
