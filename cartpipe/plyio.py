@@ -41,10 +41,13 @@ COLOR_PROPERTIES = ("red", "green", "blue", "alpha")
 # Vertex properties that trimesh reads as texture coordinates, splitting the vertices where they differ.
 TEXTURE_COORDINATES = (("texture_u", "texture_v"), ("u", "v"), ("s", "t"))
 HEADER_COMMENT = "written by cartpipe"
-# Whitespace in an ASCII body; a lone carriage return or a form feed would end lines for
-# Python's splitlines (which trimesh splits by) but not here, so such files are not read here.
-_ASCII_SPACE = np.zeros(256, dtype=bool)
-_ASCII_SPACE[[9, 10, 13, 32]] = True
+# The bytes of an ASCII body: token characters, whitespace, and odd bytes (not ASCII, or a
+# vertical tab, form feed or separator, which end lines for Python's splitlines, which trimesh
+# splits by, but not here: such files are not read here; so is a lone carriage return).
+_TOKEN, _SPACE, _ODD = 0, 1, 2
+_BYTE_KIND = np.full(256, _ODD, dtype=np.uint8)
+_BYTE_KIND[33:127] = _TOKEN
+_BYTE_KIND[[9, 10, 13, 32]] = _SPACE
 
 
 class UnusualPly(Exception):
@@ -274,14 +277,15 @@ def _tokens_per_line(body: bytes) -> np.ndarray:
     text = np.frombuffer(body, dtype=np.uint8)
     if text.size == 0:
         return np.zeros(0, dtype=np.int64)
-    if (text >= 0x80).any() or np.count_nonzero(text == 13) != body.count(b"\r\n") \
-            or np.isin(text, (11, 12, 28, 29, 30)).any():
+    kind = _BYTE_KIND[text]
+    if (kind == _ODD).any() or body.count(b"\r") != body.count(b"\r\n"):
         raise UnusualPly("bytes that are not plain ASCII lines")
-    space = _ASCII_SPACE[text]
-    starts = ~space
-    starts[1:] &= space[:-1]
-    line = np.cumsum(text == 10) - (text == 10)
-    return np.bincount(line[starts], minlength=int(line[-1]) + 1)
+    space = kind == _SPACE
+    starts = np.flatnonzero(space[:-1] & ~space[1:]) + 1
+    if not space[0]:
+        starts = np.concatenate([[0], starts])
+    line_ends = np.append(np.flatnonzero(text == 10), len(text))
+    return np.diff(np.searchsorted(starts, line_ends), prepend=0)
 
 
 def ply_bytes(vertices, faces, vertex_properties=(), face_properties=(), colors=None, *,
