@@ -47,8 +47,8 @@ PAIR_FIELD = "pair"
 def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_BEHIND_FRACTION):
     """Distance from every vertex of each mesh to the other mesh, as per-vertex fields.
 
-    Adds ``distance`` (mm), ``closest_point``, ``closest_face``, ``nearest_vertex`` and
-    ``closest_on_boundary`` to ``surface`` (and, with ``both``, to ``reference``), exact by
+    Adds ``distance`` (mm), ``closest_point``, ``closest_face`` and ``closest_on_boundary``
+    to ``surface`` (and, with ``both``, to ``reference``), exact by
     default or by the paper's nearest-vertex method. Meshes paired by ``pair_parts`` are
     measured pair by pair. The run stops (exit 2) when the two inputs are the same surface,
     or when more than ``max_behind_fraction`` of the surface's area lies behind the

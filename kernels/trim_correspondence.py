@@ -17,7 +17,7 @@ from cartpipe.geometry.trimming import (CRITERIA, EXTENT, KEPT, NORMAL_RADIUS_MM
                                         Correspondence, SurfacesVanished, reindexed_correspondence,
                                         trim_correspondence)
 
-CORRESPONDENCE_FIELDS = ("distance", "nearest_vertex", "closest_face", "closest_point")
+CORRESPONDENCE_FIELDS = ("distance", "closest_face", "closest_point")
 # Criteria (b) and (c) removing more than this share of a surface's footprint stop the run.
 MAX_TRIMMED_PERCENT = 20.0
 
@@ -89,8 +89,7 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
                           for mesh, keep in zip(meshes, result.keep)))
     outputs = []
     for s, o in ((0, 1), (1, 0)):
-        fields = reindexed_correspondence(kept[s], result.correspondence[s], kept[o], result.keep[o],
-                                          meshes[o].n_vertices)
+        fields = reindexed_correspondence(kept[s], result.correspondence[s], result.keep[o])
         if "closest_on_boundary" in meshes[s].vertex_fields:
             fields["closest_on_boundary"] = result.closest_on_border[s][kept[s]]
         outputs.append(trimmed[s].with_fields(vertex=fields))
@@ -116,7 +115,7 @@ def _arrays(mesh):
     """Vertices, faces and the ``distance`` kernel's fields of ``mesh``."""
     fields = mesh.vertex_fields
     return mesh.vertices, mesh.faces, Correspondence(*(np.asarray(fields[name], dtype=dtype) for name, dtype in zip(
-        CORRESPONDENCE_FIELDS, (np.float64, np.int64, np.int64, np.float64))))
+        CORRESPONDENCE_FIELDS, (np.float64, np.int64, np.float64))))
 
 
 def _check_trimmed_share(meshes, result, shares, limit, d0_mm, d0_everywhere):

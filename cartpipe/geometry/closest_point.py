@@ -224,8 +224,9 @@ class ClosestPoints:
     barycentric : (n, 3) float ndarray
         Its weights with respect to that face's three corners.
     nearest_vertex : (n,) int ndarray or None
-        Index of the mesh vertex nearest to the query point (vertex to vertex); None
-        when the query did not ask for it.
+        Index of the mesh vertex nearest to the query point (vertex to vertex): set by the
+        paper's method, whose search starts there, and by :meth:`TriangleMeshIndex.exact`
+        when asked for; None otherwise.
     """
 
     distance: np.ndarray
@@ -576,7 +577,7 @@ class TriangleMeshIndex:
         barycentric = _weights(best.v, best.w)
         return _found(sorted_points, point, best.face, barycentric, nearest).take(_inverse(order))
 
-    def exact(self, points, with_nearest_vertex=True) -> ClosestPoints:
+    def exact(self, points, with_nearest_vertex=False) -> ClosestPoints:
         """The closest point over all triangles, for every point.
 
         A bounding volume hierarchy finds the face (libigl's in float64,
@@ -593,8 +594,8 @@ class TriangleMeshIndex:
         ----------
         points : (n, 3) float ndarray
         with_nearest_vertex : bool
-            Also find the nearest vertex (a second tree search, 0.2 s per 150k points);
-            when false, ``nearest_vertex`` is None.
+            Also find the nearest vertex (a second tree search, 0.2-0.3 s per 150k points
+            at 300k faces); by default ``nearest_vertex`` is None.
 
         Returns
         -------
@@ -743,7 +744,8 @@ def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPo
     Returns
     -------
     ClosestPoints
-        ``distance``, ``point``, ``face``, ``barycentric`` and ``nearest_vertex`` per point.
+        ``distance``, ``point``, ``face`` and ``barycentric`` per point (and, for
+        ``"paper"``, ``nearest_vertex``).
 
     Examples
     --------

@@ -11,7 +11,7 @@ from cartpipe.geometry.closest_point import TriangleMeshIndex, closest_on_bounda
 from cartpipe.geometry.layer_side import minority_side_share
 from cartpipe.geometry.vertex_geometry import vertex_areas
 
-FIELDS = ("distance", "closest_point", "closest_face", "nearest_vertex", "closest_on_boundary")
+FIELDS = ("distance", "closest_point", "closest_face", "closest_on_boundary")
 METHODS = ("exact", "paper")
 # Two surfaces are the same surface when this share of each one's vertices lies on the
 # other (within COINCIDENT_RELATIVE of the mesh size): touching cartilages in contact share
@@ -47,8 +47,8 @@ def closest_fields(points, vertices, faces, method="exact", face_pair=None, poin
     Returns
     -------
     dict of str to ndarray
-        ``distance`` (n,), ``closest_point`` (n, 3), ``closest_face`` (n,), ``nearest_vertex``
-        (n,), ``closest_on_boundary`` (n,) bool.
+        ``distance`` (n,), ``closest_point`` (n, 3), ``closest_face`` (n,),
+        ``closest_on_boundary`` (n,) bool.
 
     Examples
     --------
@@ -70,7 +70,6 @@ def closest_fields(points, vertices, faces, method="exact", face_pair=None, poin
         vertex_index = np.flatnonzero(used)
         found = _closest_fields(points[which], vertices[vertex_index], (np.cumsum(used) - 1)[part_faces], method)
         found["closest_face"] = face_index[found["closest_face"]]
-        found["nearest_vertex"] = vertex_index[found["nearest_vertex"]]
         for name, values in found.items():
             if fields[name] is None:
                 fields[name] = np.zeros((len(points),) + values.shape[1:], dtype=values.dtype)
@@ -84,7 +83,6 @@ def _closest_fields(points, vertices, faces, method, edges=None):
         "distance": found.distance,
         "closest_point": found.point,
         "closest_face": found.face,
-        "nearest_vertex": found.nearest_vertex,
         "closest_on_boundary": closest_on_boundary(faces, len(vertices), found.face, found.barycentric,
                                                    edges=edges),
     }

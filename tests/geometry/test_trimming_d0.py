@@ -11,7 +11,7 @@ from tests.conftest import grid_patch
 
 def surface_over(vertices, faces, other_vertices, other_faces):
     found = closest_points_on_mesh(vertices, other_vertices, other_faces)
-    return TrimmedSurface(vertices, faces, Correspondence(found.distance, found.nearest_vertex, found.face, found.point),
+    return TrimmedSurface(vertices, faces, Correspondence(found.distance, found.face, found.point),
                           normal_radius=0.0)
 
 

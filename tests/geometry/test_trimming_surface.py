@@ -17,18 +17,15 @@ def wavy(n, size, z, phase, label):
 
 def facts(points, vertices, faces):
     found = closest_points_on_mesh(points, vertices, faces)
-    return Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
+    return Correspondence(found.distance, found.face, found.point)
 
 
 def brute_force(points, vertices, faces):
-    """Distance to the nearest of all ``faces`` and to the nearest vertex they use, pair by pair."""
+    """Distance to the nearest of all ``faces``, pair by pair."""
     pair_point = np.repeat(np.arange(len(points)), len(faces))
     pair_face = np.tile(np.arange(len(faces)), len(points))
     point, _ = closest_point_on_triangles(points[pair_point], *(vertices[faces[pair_face, i]] for i in range(3)))
-    distance = np.linalg.norm(point - points[pair_point], axis=1).reshape(len(points), len(faces)).min(axis=1)
-    used = np.unique(faces)
-    to_vertex = np.linalg.norm(points[:, None] - vertices[used][None], axis=2)
-    return distance, used[np.argmin(to_vertex, axis=1)], to_vertex.min(axis=1)
+    return np.linalg.norm(point - points[pair_point], axis=1).reshape(len(points), len(faces)).min(axis=1)
 
 
 def test_refresh_recomputes_exactly_the_stale_vertices_on_what_is_left():
@@ -44,13 +41,12 @@ def test_refresh_recomputes_exactly_the_stale_vertices_on_what_is_left():
     band = (np.abs(centre[:, 0] - 4.0) < 0.8) | (np.hypot(centre[:, 0] - 7.0, centre[:, 1] - 5.0) < 1.5)
     other.remove(band, 1)
     stale = refresh(side, other)
-    # Exactly the vertices whose nearest vertex or closest face went are recomputed.
-    lost = ~other.vertex_alive[before.nearest_vertex] | ~other.face_alive[before.closest_face]
+    # Exactly the vertices whose closest face went are recomputed.
+    lost = ~other.face_alive[before.closest_face]
     assert len(stale) and np.array_equal(stale, np.flatnonzero(lost))
     alive_faces = f2[other.face_alive]
-    distance, nearest, _ = brute_force(v1[stale], v2, alive_faces)
+    distance = brute_force(v1[stale], v2, alive_faces)
     np.testing.assert_allclose(side.facts.distance[stale], distance, rtol=0, atol=1e-9)
-    assert np.array_equal(side.facts.nearest_vertex[stale], nearest)
     assert other.face_alive[side.facts.closest_face[stale]].all()
     np.testing.assert_allclose(np.linalg.norm(side.facts.closest_point[stale] - v1[stale], axis=1),
                                side.facts.distance[stale], rtol=1e-12)

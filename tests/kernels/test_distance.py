@@ -127,7 +127,9 @@ def test_exact_never_exceeds_paper_and_paper_is_sometimes_wrong_on_a_noisy_layer
     slack = search_slack(bone.vertices, exact.distance)
     assert np.all(exact.distance <= paper.distance + slack)
     assert np.count_nonzero(paper.distance - exact.distance > 100 * slack) > 0
-    assert np.array_equal(exact.nearest_vertex, paper.nearest_vertex)
+    # The paper's method starts from the nearest vertex; exact does not search for it.
+    assert exact.nearest_vertex is None
+    assert np.array_equal(paper.nearest_vertex, index.nearest_vertices(cartilage.vertices)[1])
 
 
 def test_results_come_back_in_the_callers_order(layer):
@@ -143,7 +145,7 @@ def test_results_come_back_in_the_callers_order(layer):
 
 def test_nearest_vertex_is_the_true_nearest_vertex(layer):
     cartilage, bone = layer
-    found = closest_points_on_mesh(cartilage.vertices, bone.vertices, bone.faces)
+    found = TriangleMeshIndex(bone.vertices, bone.faces).exact(cartilage.vertices, with_nearest_vertex=True)
     sample = np.random.default_rng(2).choice(cartilage.n_vertices, 300, replace=False)
     gaps = np.linalg.norm(cartilage.vertices[sample, None] - bone.vertices[None], axis=2)
     chosen = gaps[np.arange(len(sample)), found.nearest_vertex[sample]]
@@ -170,7 +172,7 @@ def test_fig5_paper_misses_the_true_minimum_and_exact_finds_it():
     query = np.array([[0.0, 0.0, 1.0]])
     paper = closest_points_on_mesh(query, vertices, faces, method="paper")
     exact = closest_points_on_mesh(query, vertices, faces, method="exact")
-    assert paper.nearest_vertex.tolist() == exact.nearest_vertex.tolist() == [3]
+    assert paper.nearest_vertex.tolist() == [3]
     assert paper.distance[0] == pytest.approx(1.2) and paper.face.tolist() == [1]
     assert exact.distance[0] == pytest.approx(1.0) and exact.face.tolist() == [0]
     assert np.allclose(exact.point, [[0.0, 0.0, 0.0]])
@@ -217,9 +219,10 @@ def test_kernel_adds_all_fields_to_both_meshes(ctx, layer):
         assert f["distance"].shape == (n,) and f["distance"].dtype == np.float64
         assert f["closest_point"].shape == (n, 3) and f["closest_point"].dtype == np.float64
         assert f["closest_face"].shape == (n,) and np.issubdtype(f["closest_face"].dtype, np.integer)
-        assert f["nearest_vertex"].shape == (n,) and np.issubdtype(f["nearest_vertex"].dtype, np.integer)
         assert f["closest_on_boundary"].shape == (n,) and f["closest_on_boundary"].dtype == bool
-        assert f["closest_face"].max() < other.n_faces and f["nearest_vertex"].max() < other.n_vertices
+        assert f["closest_face"].max() < other.n_faces
+        # Rule (a) of trimming reads the closest point, so no nearest-vertex search is made.
+        assert "nearest_vertex" not in f
         assert np.all(f["distance"] >= 0)
     assert np.array_equal(out_cartilage.vertices, cartilage.vertices) and out_cartilage.label == "cartilage"
     # The bone overhangs the cartilage: those bone vertices find the cartilage rim.
@@ -334,7 +337,6 @@ def test_paired_parts_are_measured_against_their_own_partner_only(ctx):
     assert np.allclose(out_c.vertex_fields["distance"][pair_c == 0], 2.0)
     assert np.allclose(out_c.vertex_fields["distance"][pair_c == 1], 0.5)
     assert (bone.face_fields["pair"][out_c.vertex_fields["closest_face"]] == pair_c).all()
-    assert (bone.vertex_fields["pair"][out_c.vertex_fields["nearest_vertex"]] == pair_c).all()
     # without the pair fields plateau 0's rim finds patch 1
     plain = [m.replace(vertex_fields={}, face_fields={}) for m in (cartilage, bone)]
     whole, _ = distance(ctx, *plain, method="exact", both=True)
@@ -355,4 +357,3 @@ def test_libigl_alone_gives_the_same_distances_exactly(layer, direction, monkeyp
     assert np.abs(alone.distance[sample] - brute).max() < ACCURACY_MM
     assert (alone.distance <= accelerated.distance + 1e-12).all()
     assert (accelerated.distance <= alone.distance + search_slack(other.vertices, alone.distance)).all()
-    assert np.array_equal(alone.nearest_vertex, accelerated.nearest_vertex)

@@ -6,6 +6,7 @@ from cartpipe.stack import Stack, StackError
 from cartpipe.values import Mesh
 from cartpipe.geometry.boundary import boundary_loops
 from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.closest_point import closest_point_on_triangles
 from cartpipe.kernels.distance import distance
 from cartpipe.kernels.trim_correspondence import trim_correspondence_kernel
 from tests.conftest import grid_patch
@@ -133,11 +134,11 @@ def test_fields_describe_the_trimmed_partner(ctx):
         np.testing.assert_allclose(got.vertex_fields["closest_point"], want.vertex_fields["closest_point"],
                                    atol=1e-9)
         assert np.array_equal(got.vertex_fields["closest_on_boundary"], want.vertex_fields["closest_on_boundary"])
-        # Indices point into the trimmed partner (ties may pick another vertex at the same distance).
-        nearest = np.linalg.norm(got.vertices - other.vertices[got.vertex_fields["nearest_vertex"]], axis=1)
-        wanted = np.linalg.norm(got.vertices - other.vertices[want.vertex_fields["nearest_vertex"]], axis=1)
-        np.testing.assert_allclose(nearest, wanted, atol=1e-12)
+        # Face indices point into the trimmed partner: the closest point lies on that face.
         assert got.vertex_fields["closest_face"].max() < other.n_faces
+        face = other.vertices[other.faces[got.vertex_fields["closest_face"]]]
+        on_face, _ = closest_point_on_triangles(got.vertices, face[:, 0], face[:, 1], face[:, 2])
+        np.testing.assert_allclose(on_face, got.vertex_fields["closest_point"], atol=1e-9)
 
 
 def test_declaration_needs_distance_fields_and_a_positive_d0():

@@ -91,7 +91,7 @@ def one_sided(side, vertices) -> np.ndarray:
     """
     if len(vertices) == 0:
         return np.zeros(0, dtype=bool)
-    found, _, _ = closest_on(side, side.facts.closest_point[vertices])
+    found, _ = closest_on(side, side.facts.closest_point[vertices])
     return found.distance < RIM_TILT_COS * side.facts.distance[vertices]
 
 

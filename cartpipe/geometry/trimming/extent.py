@@ -12,8 +12,13 @@ from cartpipe.geometry.trimming.surface import closest_on, on_border
 def extent_faces(side, other, candidates=None):
     """Faces of ``side`` hanging over the border of ``other`` (among ``candidates``, if given).
 
-    All three vertices have their nearest neighbour on the other surface's border, and
-    the face lies beyond it (centroid test); only pieces reaching ``side``'s border go.
+    Each of its three vertices is at the other surface's border: its closest point lies on
+    a border edge or vertex, or the corner of its closest face nearest to it is a border
+    vertex (what the paper phrases as the nearest vertex lying on the border, read from
+    the closest face instead of a search over the vertices). Such a face goes when it lies
+    beyond the border: all three closest points on it and sideways by more than the face's
+    longest edge, or else its centroid's closest point on the border too (so the face goes
+    when more than about half of it hangs over). Only pieces reaching ``side``'s border go.
     Method: docs/methods/trimming.md#a-different-extents-fig-6a
 
     Parameters
@@ -27,27 +32,59 @@ def extent_faces(side, other, candidates=None):
     (m,) bool ndarray
         Faces of ``side`` to remove.
 
+    Examples
+    --------
+    A plate over half of a larger one: only the faces of the larger plate beyond the
+    smaller one's border hang over it.
+
+    >>> from scipy.spatial import Delaunay
+    >>> from cartpipe.geometry.trimming.surface import TrimmedSurface
+    >>> xy = np.stack(np.meshgrid(np.arange(9) * 0.5, np.arange(9) * 0.5), -1).reshape(-1, 2)
+    >>> faces = Delaunay(xy).simplices
+    >>> bone = np.c_[xy, np.zeros(len(xy))]
+    >>> half = faces[bone[faces].mean(axis=1)[:, 0] < 2.0]
+    >>> layer = TrimmedSurface.facing(bone + [0, 0, 0.5], half, bone, faces)
+    >>> under = TrimmedSurface.facing(bone, faces, layer.vertices, half)
+    >>> hanging = extent_faces(under, layer)
+    >>> int(hanging.sum()), bool((bone[faces[hanging]].mean(axis=1)[:, 0] > 2.0).all())
+    (64, True)
+
     References
     ----------
     Grabner G. et al. (2007), Measurement of human cartilage geometry, Section 3.5, Fig. 6a.
     """
-    border = other.boundary_vertex_mask()
     considered = side.face_alive if candidates is None else side.face_alive & candidates
-    hanging = np.flatnonzero(considered & all_corners(border[side.facts.nearest_vertex[side.faces]]))
+    facts = side.facts
+    # Per vertex of the faces judged (a face needs all three): whether its closest point
+    # is on the other's border, or the corner of its closest face nearest to it is.
+    judged = np.zeros(len(side.vertices), dtype=bool)
+    judged[side.faces[considered].ravel()] = True
+    judged = np.flatnonzero(judged)
+    closest_on_border = np.zeros(len(side.vertices), dtype=bool)
+    closest_on_border[judged] = on_border(other, facts.closest_point[judged], facts.closest_face[judged])
+    near_border = closest_on_border.copy()
+    near_border[judged] |= _nearest_corner_on_border(other, side.vertices[judged], facts.closest_face[judged])
+    hanging = np.flatnonzero(considered & all_corners(near_border[side.faces]))
     mask = np.zeros(len(side.faces), dtype=bool)
     if len(hanging) == 0:
         return mask
     corners = side.faces[hanging]
-    facts = side.facts
     offset = side.vertices[corners] - facts.closest_point[corners]
     normal = other.own_normals[facts.closest_face[corners]]
     lateral = np.linalg.norm(offset - np.sum(offset * normal, axis=2, keepdims=True) * normal, axis=2)
     size = np.linalg.norm(side.vertices[corners] - side.vertices[np.roll(corners, 1, axis=1)], axis=2).max(axis=1)
-    corner_on_border = on_border(other, facts.closest_point[corners.ravel()], facts.closest_face[corners.ravel()])
-    clear = all_corners(corner_on_border.reshape(-1, 3) & (lateral > size[:, None]))
+    clear = all_corners(closest_on_border[corners] & (lateral > size[:, None]))
     mask[hanging[clear]] = True
     near = hanging[~clear]
     if len(near):
-        found, face, _ = closest_on(other, side.vertices[side.faces[near]].mean(axis=1))
+        found, face = closest_on(other, side.vertices[side.faces[near]].mean(axis=1))
         mask[near] = on_border(other, found.point, face)
     return reaching_border(side, mask)
+
+
+def _nearest_corner_on_border(other, points, closest_face):
+    """Whether the corner of each point's closest face nearest to the point is on ``other``'s border."""
+    corners = other.faces[closest_face]
+    gap = other.vertices[corners] - points[:, None, :]
+    nearest = np.argmin(np.einsum("ijk,ijk->ij", gap, gap), axis=1)
+    return other.boundary_vertex_mask()[corners[np.arange(len(corners)), nearest]]

@@ -20,8 +20,6 @@ class Correspondence:
     ----------
     distance : (n,) float ndarray
         Distance of each vertex to the other surface (mm).
-    nearest_vertex : (n,) int ndarray
-        Nearest vertex of the other surface (the paper's nearest neighbour).
     closest_face : (n,) int ndarray
         Face of the other surface holding the closest point.
     closest_point : (n, 3) float ndarray
@@ -29,20 +27,18 @@ class Correspondence:
 
     Examples
     --------
-    >>> facts = Correspondence(np.zeros(2), np.zeros(2, int), np.zeros(2, int), np.zeros((2, 3)))
+    >>> facts = Correspondence(np.zeros(2), np.zeros(2, int), np.zeros((2, 3)))
     >>> facts.copy().distance.tolist()
     [0.0, 0.0]
     """
 
     distance: np.ndarray
-    nearest_vertex: np.ndarray
     closest_face: np.ndarray
     closest_point: np.ndarray
 
     def copy(self) -> "Correspondence":
         """A copy with its own (writable) float64 / int64 arrays."""
-        return Correspondence(np.array(self.distance, dtype=np.float64), np.array(self.nearest_vertex, dtype=np.int64),
-                              np.array(self.closest_face, dtype=np.int64),
+        return Correspondence(np.array(self.distance, dtype=np.float64), np.array(self.closest_face, dtype=np.int64),
                               np.array(self.closest_point, dtype=np.float64))
 
 
@@ -68,7 +64,7 @@ class TrimResult:
     passes : int
         Passes of criteria (b) and (c) over both surfaces, the last one removing nothing.
     recomputed : tuple of two ints
-        Vertices whose facts were recomputed because their nearest vertex or closest face was removed.
+        Vertices whose facts were recomputed because their closest face was removed.
     closest_on_border : tuple of two (n_i,) bool ndarrays
         Whether each vertex's closest point lies on the border of the other trimmed surface.
     """

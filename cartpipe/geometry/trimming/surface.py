@@ -2,9 +2,9 @@
 
 Removing faces only updates use counts of edges and vertices, so the border of what is
 left is always one vectorized pass away, without rebuilding a mesh. After a removal,
-only the vertices whose nearest vertex or closest face on the other surface went are
-searched again (:func:`refresh`), and only on the few faces of the other surface that
-can hold their new closest point (:func:`closest_on`): every other fact stays exact.
+only the vertices whose closest face on the other surface went are searched again
+(:func:`refresh`), and only on the few faces of the other surface that can hold their
+new closest point (:func:`closest_on`): every other fact stays exact.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class TrimmedSurface:
     Examples
     --------
     >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
-    >>> facts = Correspondence(np.ones(4), np.zeros(4, int), np.zeros(4, int), v)
+    >>> facts = Correspondence(np.ones(4), np.zeros(4, int), v)
     >>> side = TrimmedSurface(v, np.array([[0, 1, 2], [1, 3, 2]]), facts, 0.0)
     >>> side.remove(np.array([False, True]), 1), side.vertex_alive.tolist()
     (1, [True, True, True, False])
@@ -65,7 +65,7 @@ class TrimmedSurface:
         [2.0, 2.0, 2.0]
         """
         found = closest_points_on_mesh(vertices, other_vertices, other_faces)
-        facts = Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
+        facts = Correspondence(found.distance, found.face, found.point)
         return cls(vertices, faces, facts, normal_radius=normal_radius)
 
     def __init__(self, vertices, faces, correspondence: Correspondence, normal_radius: float, edge_table=None):
@@ -269,24 +269,22 @@ def closest_on(other: TrimmedSurface, points):
     Returns
     -------
     found : ClosestPoints
-        On the patch (``found.face`` indexes the patch; no ``nearest_vertex``).
+        On the patch (``found.face`` indexes the patch).
     face : (k,) int ndarray
         Face of ``other`` holding each closest point.
-    nearest_vertex : (k,) int ndarray
-        Nearest alive vertex of ``other``.
     """
-    bound, nearest = other.nearest_alive(points)
+    bound, _ = other.nearest_alive(points)
     candidates = other.faces_possibly_within(points, bound)
     used, local = np.unique(other.faces[candidates], return_inverse=True)
-    found = TriangleMeshIndex(other.vertices[used], local.reshape(-1, 3)).exact(points, with_nearest_vertex=False)
-    return found, candidates[found.face], nearest
+    found = TriangleMeshIndex(other.vertices[used], local.reshape(-1, 3)).exact(points)
+    return found, candidates[found.face]
 
 
 def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
-    """Recompute the facts of ``side``'s vertices whose nearest vertex or closest face was removed.
+    """Recompute the facts of ``side``'s vertices whose closest face was removed.
 
-    Every other fact is still exact: the nearest vertex (closest point) over all of
-    the other surface is also the nearest over what is left of it, as long as it is left.
+    Every other fact is still exact: the closest point over all of the other surface is
+    also the closest over what is left of it, as long as its face is left.
 
     Returns
     -------
@@ -313,16 +311,13 @@ def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
     (1.4142135623730951, True)
     """
     facts = side.facts
-    stale = side.vertex_alive & ~(other.vertex_alive[facts.nearest_vertex]
-                                  & other.face_alive[facts.closest_face])
-    stale = np.flatnonzero(stale)
+    stale = np.flatnonzero(side.vertex_alive & ~other.face_alive[facts.closest_face])
     if len(stale) == 0:
         return stale
-    found, face, nearest = closest_on(other, side.vertices[stale])
+    found, face = closest_on(other, side.vertices[stale])
     facts.distance[stale] = found.distance
     facts.closest_point[stale] = found.point
     facts.closest_face[stale] = face
-    facts.nearest_vertex[stale] = nearest
     for changed in side._changed.values():
         changed.append(stale)
     return stale

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe.geometry.boundary import unpinched_faces
-from cartpipe.geometry.trimming.corners import all_corners
+from cartpipe.geometry.trimming.corners import all_corners, any_corner
 from cartpipe.geometry.trimming.d0 import thick_border_faces
 from cartpipe.geometry.trimming.extent import extent_faces
 from cartpipe.geometry.trimming.result import EXTENT, PINCH, THICK, WALL, Correspondence, SurfacesVanished, TrimResult
@@ -80,7 +80,7 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     ...     return v, np.r_[np.c_[a, a + 11, a + 12], np.c_[a, a + 12, a + 1]]
     >>> (v1, f1), (v2, f2) = plate(10, 0.3), plate(15, 0.0)
     >>> def facts(found):
-    ...     return Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
+    ...     return Correspondence(found.distance, found.face, found.point)
     >>> result = trim_correspondence(v1, f1, facts(closest_points_on_mesh(v1, v2, f2)),
     ...                              v2, f2, facts(closest_points_on_mesh(v2, v1, f1)))
     >>> result.removed(EXTENT), result.removed(THICK)
@@ -137,12 +137,13 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
         # d0 and the walls can uncover an overhang that a thick rim hid from (a) (the
         # bone under a flap has its closest points on the flap): re-judge (a), but only
         # for faces facing a border they have just moved (their counterpart was trimmed
-        # away or became border), so borders that already matched are not eroded again.
+        # away, or their closest face touches a vertex that became border), so borders
+        # that already matched are not eroded again.
         facing = []
         for s, o in PAIRS:
             moved_border = surfaces[o].boundary_vertex_mask() & ~border_before[o]
-            facing_vertex = uncovered[s] | moved_border[surfaces[s].facts.nearest_vertex]
-            facing.append(all_corners(facing_vertex[surfaces[s].faces]))
+            touches_moved = any_corner(moved_border[surfaces[o].faces[surfaces[s].facts.closest_face]])
+            facing.append(all_corners((uncovered[s] | touches_moved)[surfaces[s].faces]))
         remove_both([extent_faces(surfaces[s], surfaces[o], facing[s]) for s, o in PAIRS], EXTENT)
         # What (a) has just moved is caught up on, not counted as uncovered: (a) must not
         # feed on itself.
