@@ -59,6 +59,9 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
         if mesh.n_faces == 0:
             raise KernelError(f"mesh {mesh.label!r} has no faces: there is nothing to measure against",
                               hint="check the input file and the steps before distance")
+    for mesh in (surface, reference):
+        # Computed before the fields are added, so that both outputs carry it (to trimming).
+        mesh.face_normal_vectors
     report = []
     pairwise = (all(PAIR_FIELD in m.vertex_fields and PAIR_FIELD in m.face_fields for m in (surface, reference))
                 and len(np.unique(reference.face_fields[PAIR_FIELD])) > 1)
@@ -68,14 +71,17 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
         fields = closest_fields(measured.vertices, other.vertices, other.faces, method,
                                 face_pair=other.face_fields[PAIR_FIELD] if pairwise else None,
                                 point_pair=measured.vertex_fields[PAIR_FIELD] if pairwise else None,
-                                edges=None if pairwise else other.edge_report)
+                                edges=None if pairwise else other.edge_report,
+                                boundary_vertices=None if pairwise else other.boundary_vertex_mask)
         facts = {"to": other.label, "vertices": measured.n_vertices,
                  "distance_max_mm": float(fields["distance"].max()),
                  "distance_mean_mm": float(fields["distance"].mean()),
                  "vertices_closest_on_boundary": int(fields["closest_on_boundary"].sum()),
                  "seconds": round(time.perf_counter() - started, 3),
                  "coincident_share": coincident_share(fields["distance"], measured.vertices, other.vertices),
-                 "behind_share": behind_share(measured.vertices, measured.faces, other.vertices, other.faces, fields)}
+                 "behind_share": behind_share(measured.vertices, measured.faces, other.vertices, other.faces, fields,
+                                              face_areas=measured.face_areas,
+                                              other_face_normals=other.face_normal_vectors)}
         report.append({"from": measured.label, **facts})
         ctx.log(f"{measured.describe()} to {other.label}: max {facts['distance_max_mm']:.3f} mm "
                 f"({facts['seconds']:.2f} s)")

@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.trimming import (CRITERIA, EXTENT, KEPT, NORMAL_RADIUS_MM, THICK, WALL, WALL_ANGLE_DEG,
                                         Correspondence, SurfacesVanished, reindexed_correspondence,
                                         trim_correspondence)
@@ -79,7 +78,8 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
     try:
         result = trim_correspondence(*_arrays(surface), *_arrays(reference), d0=d0_mm, wall_angle_deg=wall_angle_deg,
                                      normal_radius=normal_radius_mm, d0_everywhere=d0_everywhere,
-                                     edge_tables=(surface.edge_table, reference.edge_table))
+                                     edge_tables=(surface.edge_table, reference.edge_table),
+                                     face_normal_vectors=(surface.face_normal_vectors, reference.face_normal_vectors))
     except SurfacesVanished as exc:
         hint = ("raise d0_mm above the border thickness of this specimen (the thickness the "
                 "surfaces have at their rim)" if exc.criterion == THICK
@@ -95,7 +95,7 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
         outputs.append(trimmed[s].with_fields(vertex=fields))
     for mesh, removed_by, recomputed in zip(meshes, result.removed_by, result.recomputed):
         removed = np.flatnonzero(removed_by != KEPT)
-        areas = np.bincount(removed_by[removed], weights=triangle_areas(mesh.vertices, mesh.faces[removed]), minlength=len(CRITERIA) + 1)
+        areas = np.bincount(removed_by[removed], weights=mesh.face_areas[removed], minlength=len(CRITERIA) + 1)
         counts = np.bincount(removed_by, minlength=len(CRITERIA) + 1)
         facts = {"vertices_recomputed": recomputed}
         for code, name in CRITERIA.items():

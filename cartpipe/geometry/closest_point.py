@@ -609,6 +609,15 @@ class TriangleMeshIndex:
         face, point, barycentric = self._first_of_the_tied_faces(sorted_points, face, point, barycentric)
         return _found(sorted_points, point, face, barycentric, nearest).take(_inverse(order))
 
+    @cached_property
+    def _fan_minimum(self):
+        """For the tie rule: the smallest index of the faces around each used vertex."""
+        vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
+        smallest = np.zeros(len(self.vertices), dtype=np.int64)
+        used = self._used_vertices
+        smallest[used] = np.minimum.reduceat(vertex_faces, vertex_start[used])
+        return smallest
+
     def _first_of_the_tied_faces(self, points, face, point, barycentric):
         """At a closest point on a vertex or an edge, the face reported is chosen by a rule, not by the search.
 
@@ -619,19 +628,72 @@ class TriangleMeshIndex:
         Callers read the face (trimming: its normal, whether it is still present), so the
         choice must not depend on the library: the tied face with the smallest index. The
         point stays; its barycentric weights are those of the chosen face.
+
+        At a vertex that is the closest point over the whole mesh, every face around it is
+        tied (each holds the vertex, and none is nearer), so the smallest face around the
+        vertex wins when the query point is in its region: one test per point for the 90 %
+        of a noisy scan's points that are closest to a vertex. Edges, and the few vertices
+        where it is not (a float32 pick a rounding away from the minimum), test every face
+        around the feature.
         """
-        weight_zero = barycentric == 0.0
-        rows = np.flatnonzero(weight_zero.any(axis=1))
+        first_zero = barycentric[:, 0] == 0.0
+        any_zero = first_zero | (barycentric[:, 1] == 0.0) | (barycentric[:, 2] == 0.0)
+        rows = np.flatnonzero(any_zero)
         if rows.size == 0:
             return face, point, barycentric
-        corners = self.faces[face[rows]]
         weights = barycentric[rows]
-        on_feature = ~weight_zero[rows]
+        weight_zero = weights == 0.0
+        corners = self.faces[face[rows]]
+        on_feature = ~weight_zero
         k = np.arange(len(rows))
         # The feature's first corner anchors the candidates (its fan of faces); on an edge
         # the other endpoint must be a corner of the candidate too.
         first = np.argmax(on_feature, axis=1)
         anchor = corners[k, first]
+        at_vertex = on_feature.sum(axis=1) == 1
+        winner = np.full(len(rows), -1, dtype=np.int64)
+        vertex_rows = np.flatnonzero(at_vertex)
+        smallest = self._fan_minimum[anchor[vertex_rows]]
+        in_region = self._in_region_of_vertex(points[rows[vertex_rows]] - point[rows[vertex_rows]],
+                                              anchor[vertex_rows], smallest)
+        winner[vertex_rows[in_region]] = smallest[in_region]
+        rest = np.flatnonzero(winner < 0)
+        if rest.size:
+            winner[rest] = self._smallest_tied_face(points[rows[rest]], point[rows[rest]], anchor[rest],
+                                                   corners[rest], on_feature[rest], first[rest], face[rows[rest]])
+        moved = np.flatnonzero(winner != face[rows])
+        if moved.size == 0:
+            return face, point, barycentric
+        face, barycentric = face.copy(), barycentric.copy()
+        changed = rows[moved]
+        new_corners = self.faces[winner[moved]]
+        old_corners, old_weights = corners[moved], weights[moved]
+        # A vertex's weight goes to its first corner in the chosen face (a degenerate face
+        # can name a vertex twice).
+        first_use = [np.ones(len(new_corners), dtype=bool), new_corners[:, 1] != new_corners[:, 0],
+                     (new_corners[:, 2] != new_corners[:, 0]) & (new_corners[:, 2] != new_corners[:, 1])]
+        barycentric[changed] = np.stack(
+            [first_use[j] * (old_weights * (old_corners == new_corners[:, [j]])).sum(axis=1) for j in range(3)],
+            axis=1)
+        face[changed] = winner[moved]
+        return face, point, barycentric
+
+    def _in_region_of_vertex(self, offset, vertex, candidate):
+        """Whether points at ``offset`` from ``vertex`` lie in its region of face ``candidate``.
+
+        They do when no edge of the face leaving the vertex points towards them.
+        """
+        corners = self.faces[candidate]
+        inside = np.ones(len(offset), dtype=bool)
+        for corner in range(3):
+            other = corners[:, corner]
+            direction = self.vertices[other] - self.vertices[vertex]
+            inside &= (other == vertex) | ~(_dot(direction.T, offset.T) > 0.0)
+        return inside
+
+    def _smallest_tied_face(self, points, point, anchor, corners, on_feature, first, searched):
+        """The smallest face around each feature whose region of it holds the point (see the tie rule)."""
+        k = np.arange(len(points))
         rest = on_feature.copy()
         rest[k, first] = False
         on_edge = rest.any(axis=1)
@@ -643,7 +705,7 @@ class TriangleMeshIndex:
         holds_edge = (candidate_corners == other[owner][:, None]).any(axis=1)
         keep = ~on_edge[owner] | holds_edge
         candidate, owner, candidate_corners = candidate[keep], owner[keep], candidate_corners[keep]
-        offset = points[rows[owner]] - point[rows[owner]]
+        offset = (points - point)[owner]
         # The query point is in the feature's region of the candidate when no edge of the
         # candidate leaving the feature points towards it (on an edge: the candidate's third
         # corner; at a vertex: both other corners).
@@ -654,27 +716,11 @@ class TriangleMeshIndex:
             is_feature = (vertex == anchor[owner]) | (vertex == other[owner])
             direction = self.vertices[vertex] - at
             towards |= ~is_feature & (_dot(direction.T, offset.T) > 0.0)
-        in_region = ~towards
         # Per row: the smallest candidate index in the region (the searched face always is).
-        winner = np.full(len(rows), np.iinfo(np.int64).max)
-        np.minimum.at(winner, owner, np.where(in_region, candidate, np.iinfo(np.int64).max))
-        found = winner < np.iinfo(np.int64).max
-        face = face.copy()
-        changed = rows[found & (winner != face[rows])]
-        if changed.size:
-            barycentric = barycentric.copy()
-            moved = found & (winner != face[rows])
-            new_corners = self.faces[winner[moved]]
-            old_corners, old_weights = corners[moved], weights[moved]
-            # A vertex's weight goes to its first corner in the chosen face (a degenerate face
-            # can name a vertex twice).
-            first_use = [np.ones(len(new_corners), dtype=bool), new_corners[:, 1] != new_corners[:, 0],
-                         (new_corners[:, 2] != new_corners[:, 0]) & (new_corners[:, 2] != new_corners[:, 1])]
-            barycentric[changed] = np.stack(
-                [first_use[j] * (old_weights * (old_corners == new_corners[:, [j]])).sum(axis=1) for j in range(3)],
-                axis=1)
-            face[changed] = winner[moved]
-        return face, point, barycentric
+        none = np.iinfo(np.int64).max
+        winner = np.full(len(points), none)
+        np.minimum.at(winner, owner, np.where(~towards, candidate, none))
+        return np.where(winner < none, winner, searched)
 
 
 def _inverse(order):
@@ -757,7 +803,8 @@ def closest_points_on_mesh(points, vertices, faces, method="exact") -> ClosestPo
     return TriangleMeshIndex(vertices, faces).closest_points(points, method)
 
 
-def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=BOUNDARY_TOLERANCE, edges=None):
+def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=BOUNDARY_TOLERANCE, edges=None,
+                        boundary_vertices=None):
     """Whether each closest point lies on the boundary (an open border or hole rim) of its mesh.
 
     A closest point is on the boundary when it is on a boundary edge of its face (the
@@ -777,6 +824,9 @@ def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=
         Relative (barycentric) tolerance.
     edges : cartpipe.geometry.topology.EdgeReport, optional
         The :func:`~cartpipe.geometry.topology.edge_report` of ``faces``, when the caller has it.
+    boundary_vertices : (n_vertices,) bool ndarray, optional
+        :func:`~cartpipe.geometry.topology.boundary_vertex_mask` of ``faces``, when the caller
+        has it (``Mesh.boundary_vertex_mask``).
 
     Returns
     -------
@@ -790,11 +840,17 @@ def closest_on_boundary(faces, n_vertices, closest_face, barycentric, tolerance=
     """
     faces = np.asarray(faces, dtype=np.int64)
     edges = edges or edge_report(faces)
+    if boundary_vertices is None:
+        boundary_vertices = boundary_vertex_mask(faces, n_vertices, edges)
+    corners = faces[closest_face]
+    boundary_edge = edges.boundary_edge.reshape(3, -1)
     # directed_edges order: edges (0,1), (1,2), (2,0) of every face, i.e. opposite corners 2, 0, 1.
-    edge_on_boundary = edges.boundary_edge.reshape(3, -1)[:, closest_face].T
-    opposite = barycentric[:, [2, 0, 1]] <= tolerance
-    corner_on_boundary = boundary_vertex_mask(faces, n_vertices, edges)[faces[closest_face]]
-    at_corner = barycentric >= 1.0 - tolerance
-    return (edge_on_boundary & opposite).any(axis=1) | (corner_on_boundary & at_corner).any(axis=1)
+    # Column by column: 1-D gathers and tests, without (n, 3) temporaries.
+    found = np.zeros(len(closest_face), dtype=bool)
+    for edge, opposite in ((0, 2), (1, 0), (2, 1)):
+        found |= boundary_edge[edge][closest_face] & (barycentric[:, opposite] <= tolerance)
+    for corner in range(3):
+        found |= boundary_vertices[corners[:, corner]] & (barycentric[:, corner] >= 1.0 - tolerance)
+    return found
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from cartpipe.geometry.areas import triangle_normals
 from cartpipe.geometry.closest_point import TriangleMeshIndex, closest_on_boundary
 from cartpipe.geometry.layer_side import minority_side_share
 from cartpipe.geometry.vertex_geometry import vertex_areas
@@ -26,7 +27,8 @@ COINCIDENT_RELATIVE = 1e-9
 MAX_BEHIND_FRACTION = 0.1
 
 
-def closest_fields(points, vertices, faces, method="exact", face_pair=None, point_pair=None, edges=None) -> dict:
+def closest_fields(points, vertices, faces, method="exact", face_pair=None, point_pair=None, edges=None,
+                   boundary_vertices=None) -> dict:
     """The fields of :data:`FIELDS` for ``points`` measured against the mesh ``(vertices, faces)``.
 
     Parameters
@@ -43,6 +45,9 @@ def closest_fields(points, vertices, faces, method="exact", face_pair=None, poin
     edges : EdgeReport, optional
         :func:`cartpipe.geometry.topology.edge_report` of ``faces`` (``Mesh.edge_report``),
         when the caller has it; used when there are no pairs.
+    boundary_vertices : (p,) bool ndarray, optional
+        :func:`cartpipe.geometry.topology.boundary_vertex_mask` of ``faces``
+        (``Mesh.boundary_vertex_mask``), when the caller has it; used when there are no pairs.
 
     Returns
     -------
@@ -59,7 +64,7 @@ def closest_fields(points, vertices, faces, method="exact", face_pair=None, poin
     """
     points = np.asarray(points, dtype=np.float64)
     if point_pair is None:
-        return _closest_fields(points, vertices, faces, method, edges)
+        return _closest_fields(points, vertices, faces, method, edges, boundary_vertices)
     fields = {name: None for name in FIELDS}
     for pair in np.unique(point_pair):
         which = point_pair == pair
@@ -77,14 +82,14 @@ def closest_fields(points, vertices, faces, method="exact", face_pair=None, poin
     return fields
 
 
-def _closest_fields(points, vertices, faces, method, edges=None):
+def _closest_fields(points, vertices, faces, method, edges=None, boundary_vertices=None):
     found = TriangleMeshIndex(vertices, faces).closest_points(points, method)
     return {
         "distance": found.distance,
         "closest_point": found.point,
         "closest_face": found.face,
         "closest_on_boundary": closest_on_boundary(faces, len(vertices), found.face, found.barycentric,
-                                                   edges=edges),
+                                                   edges=edges, boundary_vertices=boundary_vertices),
     }
 
 
@@ -100,11 +105,28 @@ def coincident_share(distances, vertices, other_vertices) -> float:
     return float(np.mean(distances <= COINCIDENT_RELATIVE * size))
 
 
-def behind_share(vertices, faces, other_vertices, other_faces, fields) -> float:
+def behind_share(vertices, faces, other_vertices, other_faces, fields, face_areas=None,
+                 other_face_normals=None) -> float:
     """Share of a surface's area behind the other surface (:func:`minority_side_share`).
 
     Judged for the vertices whose closest point is inside the other surface, not on its
     border, from the :func:`closest_fields` of the surface's vertices.
+
+    Parameters
+    ----------
+    vertices, faces : the surface (float (n, 3) and int (m, 3) ndarrays)
+    other_vertices, other_faces : the other surface
+    fields : dict
+        :func:`closest_fields` of ``vertices`` on the other surface.
+    face_areas : (m,) float ndarray, optional
+        Areas of ``faces`` (``Mesh.face_areas``), when the caller has them.
+    other_face_normals : (k, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``other_faces``
+        (``Mesh.face_normal_vectors``), when the caller has them.
+
+    Returns
+    -------
+    float
 
     Examples
     --------
@@ -114,7 +136,10 @@ def behind_share(vertices, faces, other_vertices, other_faces, fields) -> float:
     >>> behind_share(lifted, f, v, f, closest_fields(lifted, v, f))
     0.0
     """
-    a, b, c = (other_vertices[other_faces[fields["closest_face"], i]] for i in range(3))
     inside = ~fields["closest_on_boundary"] & (fields["distance"] > 0)
-    return minority_side_share(vertices, vertex_areas(vertices, faces), fields["closest_point"],
-                               np.cross(b - a, c - a), inside)
+    if other_face_normals is None:
+        normals = triangle_normals(other_vertices, other_faces[fields["closest_face"]])
+    else:
+        normals = other_face_normals[fields["closest_face"]]
+    return minority_side_share(vertices, vertex_areas(vertices, faces, face_areas), fields["closest_point"],
+                               normals, inside)

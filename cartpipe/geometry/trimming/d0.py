@@ -91,7 +91,8 @@ def one_sided(side, vertices) -> np.ndarray:
     """
     if len(vertices) == 0:
         return np.zeros(0, dtype=bool)
-    found, _ = closest_on(side, side.facts.closest_point[vertices])
+    # The vertex itself, on an alive face of ``side``, is at ``distance`` from its closest point.
+    found, _ = closest_on(side, side.facts.closest_point[vertices], bound=side.facts.distance[vertices])
     return found.distance < RIM_TILT_COS * side.facts.distance[vertices]
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpipe.geometry.trimming.corners import all_corners
+from cartpipe.geometry.trimming.corners import all_corners, any_corner
 from cartpipe.geometry.trimming.pieces import reaching_border
 from cartpipe.geometry.trimming.surface import closest_on, on_border
 
@@ -77,14 +77,24 @@ def extent_faces(side, other, candidates=None):
     mask[hanging[clear]] = True
     near = hanging[~clear]
     if len(near):
-        found, face = closest_on(other, side.vertices[side.faces[near]].mean(axis=1))
+        centroid = side.vertices[side.faces[near]].mean(axis=1)
+        # The corners' closest points lie on alive faces of ``other`` (the facts are fresh):
+        # the nearest of them bounds the centroid's distance.
+        gap = facts.closest_point[side.faces[near]] - centroid[:, None, :]
+        bound = np.sqrt(np.einsum("ijk,ijk->ij", gap, gap).min(axis=1))
+        found, face = closest_on(other, centroid, bound=bound)
         mask[near] = on_border(other, found.point, face)
     return reaching_border(side, mask)
 
 
 def _nearest_corner_on_border(other, points, closest_face):
     """Whether the corner of each point's closest face nearest to the point is on ``other``'s border."""
+    border = other.boundary_vertex_mask()
     corners = other.faces[closest_face]
-    gap = other.vertices[corners] - points[:, None, :]
+    result = any_corner(border[corners])  # only faces touching the border can say yes
+    rows = np.flatnonzero(result)
+    corners = corners[rows]
+    gap = other.vertices[corners] - points[rows, None, :]
     nearest = np.argmin(np.einsum("ijk,ijk->ij", gap, gap), axis=1)
-    return other.boundary_vertex_mask()[corners[np.arange(len(corners)), nearest]]
+    result[rows] = border[corners[np.arange(len(rows)), nearest]]
+    return result

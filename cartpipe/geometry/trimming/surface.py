@@ -40,6 +40,9 @@ class TrimmedSurface:
     edge_table : (edge_of, edges), optional
         :func:`cartpipe.geometry.topology.edge_table` of ``faces``, when the caller has it
         (``Mesh.edge_table``).
+    face_normal_vectors : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``faces``, when the caller has
+        them (``Mesh.face_normal_vectors``).
 
     Examples
     --------
@@ -68,7 +71,8 @@ class TrimmedSurface:
         facts = Correspondence(found.distance, found.face, found.point)
         return cls(vertices, faces, facts, normal_radius=normal_radius)
 
-    def __init__(self, vertices, faces, correspondence: Correspondence, normal_radius: float, edge_table=None):
+    def __init__(self, vertices, faces, correspondence: Correspondence, normal_radius: float, edge_table=None,
+                 face_normal_vectors=None):
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         self.facts = correspondence.copy()
@@ -82,7 +86,7 @@ class TrimmedSurface:
         # Criterion (c) finds walls with the normals at scale, then follows a wall found so
         # to its foot with the faces' own normals (see cartpipe.geometry.trimming.wall).
         self.normal_radius = normal_radius
-        cross = triangle_normals(self.vertices, self.faces)
+        cross = triangle_normals(self.vertices, self.faces) if face_normal_vectors is None else face_normal_vectors
         self.face_areas = normal_lengths(cross) / 2.0
         self.own_normals = _unit(cross)
         self._face_normals = None
@@ -255,16 +259,21 @@ def _unique_cells(cells):
     return unique, group.ravel()
 
 
-def closest_on(other: TrimmedSurface, points):
+def closest_on(other: TrimmedSurface, points, bound=None):
     """Exact closest points on what is left of ``other``, searched on a small patch.
 
-    The nearest alive vertex bounds the distance; only alive faces that can come that
-    close are indexed, so the search is exact without indexing the whole surface.
+    The nearest alive vertex (or ``bound``) bounds the distance; only alive faces that can
+    come that close are indexed, so the search is exact without indexing the whole surface.
 
     Parameters
     ----------
     other : TrimmedSurface
     points : (k, 3) float ndarray
+    bound : (k,) float ndarray, optional
+        Distance from each point to some point of an alive face of ``other``, when the
+        caller knows one (a neighbour's closest point): it saves the nearest-vertex search.
+        Any bound gives the same result, as every face as close as the closest point (all
+        the tied faces) is searched.
 
     Returns
     -------
@@ -273,7 +282,8 @@ def closest_on(other: TrimmedSurface, points):
     face : (k,) int ndarray
         Face of ``other`` holding each closest point.
     """
-    bound, _ = other.nearest_alive(points)
+    if bound is None:
+        bound, _ = other.nearest_alive(points)
     candidates = other.faces_possibly_within(points, bound)
     used, local = np.unique(other.faces[candidates], return_inverse=True)
     found = TriangleMeshIndex(other.vertices[used], local.reshape(-1, 3)).exact(points)

@@ -25,7 +25,7 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
                         vertices_2, faces_2, correspondence_2: Correspondence,
                         d0: float = 2.0, wall_angle_deg: float = WALL_ANGLE_DEG,
                         normal_radius: float = NORMAL_RADIUS_MM, d0_everywhere: bool = False,
-                        edge_tables=(None, None)) -> TrimResult:
+                        edge_tables=(None, None), face_normal_vectors=(None, None)) -> TrimResult:
     """Remove the non-corresponding parts of two facing surfaces (Grabner et al. 2007, 3.5).
 
     Criteria (a) extent (:func:`~cartpipe.geometry.trimming.extent.extent_faces`), (b) d0
@@ -55,6 +55,9 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     edge_tables : pair of (edge_of, edges) or None
         :func:`cartpipe.geometry.topology.edge_table` of each surface's faces, when the
         caller has them (``Mesh.edge_table``).
+    face_normal_vectors : pair of (m_i, 3) float ndarrays or None
+        :func:`cartpipe.geometry.areas.triangle_normals` of each surface, when the caller
+        has them (``Mesh.face_normal_vectors``).
 
     Returns
     -------
@@ -93,8 +96,10 @@ def trim_correspondence(vertices_1, faces_1, correspondence_1: Correspondence,
     Grabner G., Trobin W., Rüther M., Bischof H., Wozelka R. et al. (2007), Measurement of
     human cartilage geometry, Section 3.5 "Find corresponding surfaces" and Fig. 6.
     """
-    surfaces = (TrimmedSurface(vertices_1, faces_1, correspondence_1, normal_radius, edge_tables[0]),
-                TrimmedSurface(vertices_2, faces_2, correspondence_2, normal_radius, edge_tables[1]))
+    surfaces = (TrimmedSurface(vertices_1, faces_1, correspondence_1, normal_radius, edge_tables[0],
+                               face_normal_vectors[0]),
+                TrimmedSurface(vertices_2, faces_2, correspondence_2, normal_radius, edge_tables[1],
+                               face_normal_vectors[1]))
     recomputed = [0, 0]
 
     def remove(s, mask, criterion):
