@@ -69,8 +69,8 @@ def load_pair(folder, names):
     return meshes
 
 
-def ours(pair, method, with_nearest_vertex=True, accelerators=True):
-    """Both directions, by default as the kernel computes them: the distances per direction."""
+def ours(pair, method, with_nearest_vertex=False, accelerators=True):
+    """Both directions, by default as the kernel computes them (no nearest vertex): the distances per direction."""
     if not accelerators:
         os.environ[SWITCH] = "off"
         try:
@@ -172,9 +172,9 @@ def main(argv=None):
         (va, fa), (vb, fb) = pairs[TIMED]
         say(f"# timed specimen: {TIMED}, {len(fa)} + {len(fb)} faces, {len(va)} + {len(vb)} vertices")
 
-        runners = {"exact (ours)": lambda: ours(pairs[TIMED], "exact", with_nearest_vertex=False),
+        runners = {"exact (ours, the kernel)": lambda: ours(pairs[TIMED], "exact"),
                    "exact, libigl alone (every platform)": lambda: ours(pairs[TIMED], "exact", False, False),
-                   "exact + nearest vertex (the kernel)": lambda: ours(pairs[TIMED], "exact"),
+                   "exact + nearest vertex (before s6)": lambda: ours(pairs[TIMED], "exact", with_nearest_vertex=True),
                    "paper (ours)": lambda: ours(pairs[TIMED], "paper")}
         if available("open3d"):
             runners["Open3D compute_distance"] = lambda: open3d_both(pairs[TIMED])
@@ -196,16 +196,16 @@ def main(argv=None):
             say(f"{name:38s} {min(times[name]):7.2f} {statistics.median(times[name]):7.2f}  "
                 + " ".join(f"{x:.1f}" for x in loads[name]))
         if "Open3D compute_distance" in times:
-            for name in ("exact (ours)", "exact, libigl alone (every platform)"):
+            for name in ("exact (ours, the kernel)", "exact, libigl alone (every platform)"):
                 ratio = min(times[name]) / min(times["Open3D compute_distance"])
                 verdict = "met" if ratio <= 0.5 else "NOT met"
                 say(f"target 'exact both ways at most 0.5x Open3D' ({name}): {verdict} "
                     f"({ratio:.2f}x, best times)")
-        exact = results["exact (ours)"]
+        exact = results["exact (ours, the kernel)"]
         say()
         say("## Agreement of exact with the peers (max |difference|, mm, per direction)")
         for name in runners:
-            if name != "exact (ours)":
+            if name != "exact (ours, the kernel)":
                 say(f"{name:38s} " + "  ".join(f"{np.abs(e - r).max():.2e}" for e, r in zip(exact, results[name])))
 
         say()
