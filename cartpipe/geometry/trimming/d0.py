@@ -91,8 +91,9 @@ def one_sided(side, vertices) -> np.ndarray:
     """
     if len(vertices) == 0:
         return np.zeros(0, dtype=bool)
-    # The vertex itself, on an alive face of ``side``, is at ``distance`` from its closest point.
-    found, _ = closest_on(side, side.facts.closest_point[vertices], bound=side.facts.distance[vertices])
+    # Bounded by the nearest alive vertex, not by the vertex itself: from a flap's foot the
+    # surface is much nearer than the vertex, and the tighter bound searches a smaller patch.
+    found, _ = closest_on(side, side.facts.closest_point[vertices])
     return found.distance < RIM_TILT_COS * side.facts.distance[vertices]
 
 

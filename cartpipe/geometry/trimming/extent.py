@@ -57,9 +57,11 @@ def extent_faces(side, other, candidates=None):
     facts = side.facts
     # Per vertex of the faces judged (a face needs all three): whether its closest point
     # is on the other's border, or the corner of its closest face nearest to it is.
+    # Only closest faces touching the border can say yes to either.
     judged = np.zeros(len(side.vertices), dtype=bool)
     judged[side.faces[considered].ravel()] = True
     judged = np.flatnonzero(judged)
+    judged = judged[any_corner(other.boundary_vertex_mask()[other.faces[facts.closest_face[judged]]])]
     closest_on_border = np.zeros(len(side.vertices), dtype=bool)
     closest_on_border[judged] = on_border(other, facts.closest_point[judged], facts.closest_face[judged])
     near_border = closest_on_border.copy()
@@ -89,12 +91,7 @@ def extent_faces(side, other, candidates=None):
 
 def _nearest_corner_on_border(other, points, closest_face):
     """Whether the corner of each point's closest face nearest to the point is on ``other``'s border."""
-    border = other.boundary_vertex_mask()
     corners = other.faces[closest_face]
-    result = any_corner(border[corners])  # only faces touching the border can say yes
-    rows = np.flatnonzero(result)
-    corners = corners[rows]
-    gap = other.vertices[corners] - points[rows, None, :]
+    gap = other.vertices[corners] - points[:, None, :]
     nearest = np.argmin(np.einsum("ijk,ijk->ij", gap, gap), axis=1)
-    result[rows] = border[corners[np.arange(len(rows)), nearest]]
-    return result
+    return other.boundary_vertex_mask()[corners[np.arange(len(corners)), nearest]]
