@@ -12,12 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.trimming import (CRITERIA, EXTENT, KEPT, NORMAL_RADIUS_MM, THICK, WALL, WALL_ANGLE_DEG,
                                         Correspondence, SurfacesVanished, reindexed_correspondence,
                                         trim_correspondence)
 
-CORRESPONDENCE_FIELDS = ("distance", "nearest_vertex", "closest_face", "closest_point")
+CORRESPONDENCE_FIELDS = ("distance", "closest_face", "closest_point")
 # Criteria (b) and (c) removing more than this share of a surface's footprint stop the run.
 MAX_TRIMMED_PERCENT = 20.0
 
@@ -79,7 +78,8 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
     try:
         result = trim_correspondence(*_arrays(surface), *_arrays(reference), d0=d0_mm, wall_angle_deg=wall_angle_deg,
                                      normal_radius=normal_radius_mm, d0_everywhere=d0_everywhere,
-                                     edge_tables=(surface.edge_table, reference.edge_table))
+                                     edge_tables=(surface.edge_table, reference.edge_table),
+                                     face_normal_vectors=(surface.face_normal_vectors, reference.face_normal_vectors))
     except SurfacesVanished as exc:
         hint = ("raise d0_mm above the border thickness of this specimen (the thickness the "
                 "surfaces have at their rim)" if exc.criterion == THICK
@@ -89,14 +89,13 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
                           for mesh, keep in zip(meshes, result.keep)))
     outputs = []
     for s, o in ((0, 1), (1, 0)):
-        fields = reindexed_correspondence(kept[s], result.correspondence[s], kept[o], result.keep[o],
-                                          meshes[o].n_vertices)
+        fields = reindexed_correspondence(kept[s], result.correspondence[s], result.keep[o])
         if "closest_on_boundary" in meshes[s].vertex_fields:
             fields["closest_on_boundary"] = result.closest_on_border[s][kept[s]]
         outputs.append(trimmed[s].with_fields(vertex=fields))
     for mesh, removed_by, recomputed in zip(meshes, result.removed_by, result.recomputed):
         removed = np.flatnonzero(removed_by != KEPT)
-        areas = np.bincount(removed_by[removed], weights=triangle_areas(mesh.vertices, mesh.faces[removed]), minlength=len(CRITERIA) + 1)
+        areas = np.bincount(removed_by[removed], weights=mesh.face_areas[removed], minlength=len(CRITERIA) + 1)
         counts = np.bincount(removed_by, minlength=len(CRITERIA) + 1)
         facts = {"vertices_recomputed": recomputed}
         for code, name in CRITERIA.items():
@@ -116,7 +115,7 @@ def _arrays(mesh):
     """Vertices, faces and the ``distance`` kernel's fields of ``mesh``."""
     fields = mesh.vertex_fields
     return mesh.vertices, mesh.faces, Correspondence(*(np.asarray(fields[name], dtype=dtype) for name, dtype in zip(
-        CORRESPONDENCE_FIELDS, (np.float64, np.int64, np.int64, np.float64))))
+        CORRESPONDENCE_FIELDS, (np.float64, np.int64, np.float64))))
 
 
 def _check_trimmed_share(meshes, result, shares, limit, d0_mm, d0_everywhere):

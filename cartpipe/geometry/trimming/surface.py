@@ -2,9 +2,9 @@
 
 Removing faces only updates use counts of edges and vertices, so the border of what is
 left is always one vectorized pass away, without rebuilding a mesh. After a removal,
-only the vertices whose nearest vertex or closest face on the other surface went are
-searched again (:func:`refresh`), and only on the few faces of the other surface that
-can hold their new closest point (:func:`closest_on`): every other fact stays exact.
+only the vertices whose closest face on the other surface went are searched again
+(:func:`refresh`), and only on the few faces of the other surface that can hold their
+new closest point (:func:`closest_on`): every other fact stays exact.
 """
 
 from __future__ import annotations
@@ -40,11 +40,14 @@ class TrimmedSurface:
     edge_table : (edge_of, edges), optional
         :func:`cartpipe.geometry.topology.edge_table` of ``faces``, when the caller has it
         (``Mesh.edge_table``).
+    face_normal_vectors : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``faces``, when the caller has
+        them (``Mesh.face_normal_vectors``).
 
     Examples
     --------
     >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
-    >>> facts = Correspondence(np.ones(4), np.zeros(4, int), np.zeros(4, int), v)
+    >>> facts = Correspondence(np.ones(4), np.zeros(4, int), v)
     >>> side = TrimmedSurface(v, np.array([[0, 1, 2], [1, 3, 2]]), facts, 0.0)
     >>> side.remove(np.array([False, True]), 1), side.vertex_alive.tolist()
     (1, [True, True, True, False])
@@ -65,10 +68,11 @@ class TrimmedSurface:
         [2.0, 2.0, 2.0]
         """
         found = closest_points_on_mesh(vertices, other_vertices, other_faces)
-        facts = Correspondence(found.distance, found.nearest_vertex, found.face, found.point)
+        facts = Correspondence(found.distance, found.face, found.point)
         return cls(vertices, faces, facts, normal_radius=normal_radius)
 
-    def __init__(self, vertices, faces, correspondence: Correspondence, normal_radius: float, edge_table=None):
+    def __init__(self, vertices, faces, correspondence: Correspondence, normal_radius: float, edge_table=None,
+                 face_normal_vectors=None):
         self.vertices = np.asarray(vertices, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         self.facts = correspondence.copy()
@@ -82,7 +86,7 @@ class TrimmedSurface:
         # Criterion (c) finds walls with the normals at scale, then follows a wall found so
         # to its foot with the faces' own normals (see cartpipe.geometry.trimming.wall).
         self.normal_radius = normal_radius
-        cross = triangle_normals(self.vertices, self.faces)
+        cross = triangle_normals(self.vertices, self.faces) if face_normal_vectors is None else face_normal_vectors
         self.face_areas = normal_lengths(cross) / 2.0
         self.own_normals = _unit(cross)
         self._face_normals = None
@@ -255,38 +259,42 @@ def _unique_cells(cells):
     return unique, group.ravel()
 
 
-def closest_on(other: TrimmedSurface, points):
+def closest_on(other: TrimmedSurface, points, bound=None):
     """Exact closest points on what is left of ``other``, searched on a small patch.
 
-    The nearest alive vertex bounds the distance; only alive faces that can come that
-    close are indexed, so the search is exact without indexing the whole surface.
+    The nearest alive vertex (or ``bound``) bounds the distance; only alive faces that can
+    come that close are indexed, so the search is exact without indexing the whole surface.
 
     Parameters
     ----------
     other : TrimmedSurface
     points : (k, 3) float ndarray
+    bound : (k,) float ndarray, optional
+        Distance from each point to some point of an alive face of ``other``, when the
+        caller knows one (a neighbour's closest point): it saves the nearest-vertex search.
+        Any bound gives the same result, as every face as close as the closest point (all
+        the tied faces) is searched.
 
     Returns
     -------
     found : ClosestPoints
-        On the patch (``found.face`` indexes the patch; no ``nearest_vertex``).
+        On the patch (``found.face`` indexes the patch).
     face : (k,) int ndarray
         Face of ``other`` holding each closest point.
-    nearest_vertex : (k,) int ndarray
-        Nearest alive vertex of ``other``.
     """
-    bound, nearest = other.nearest_alive(points)
+    if bound is None:
+        bound, _ = other.nearest_alive(points)
     candidates = other.faces_possibly_within(points, bound)
     used, local = np.unique(other.faces[candidates], return_inverse=True)
-    found = TriangleMeshIndex(other.vertices[used], local.reshape(-1, 3)).exact(points, with_nearest_vertex=False)
-    return found, candidates[found.face], nearest
+    found = TriangleMeshIndex(other.vertices[used], local.reshape(-1, 3)).exact(points)
+    return found, candidates[found.face]
 
 
 def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
-    """Recompute the facts of ``side``'s vertices whose nearest vertex or closest face was removed.
+    """Recompute the facts of ``side``'s vertices whose closest face was removed.
 
-    Every other fact is still exact: the nearest vertex (closest point) over all of
-    the other surface is also the nearest over what is left of it, as long as it is left.
+    Every other fact is still exact: the closest point over all of the other surface is
+    also the closest over what is left of it, as long as its face is left.
 
     Returns
     -------
@@ -313,16 +321,13 @@ def refresh(side: TrimmedSurface, other: TrimmedSurface) -> np.ndarray:
     (1.4142135623730951, True)
     """
     facts = side.facts
-    stale = side.vertex_alive & ~(other.vertex_alive[facts.nearest_vertex]
-                                  & other.face_alive[facts.closest_face])
-    stale = np.flatnonzero(stale)
+    stale = np.flatnonzero(side.vertex_alive & ~other.face_alive[facts.closest_face])
     if len(stale) == 0:
         return stale
-    found, face, nearest = closest_on(other, side.vertices[stale])
+    found, face = closest_on(other, side.vertices[stale])
     facts.distance[stale] = found.distance
     facts.closest_point[stale] = found.point
     facts.closest_face[stale] = face
-    facts.nearest_vertex[stale] = nearest
     for changed in side._changed.values():
         changed.append(stale)
     return stale
