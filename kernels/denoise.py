@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from cartpipe import Input, Output, Param, kernel
+from cartpipe.geometry.areas import normal_lengths
 from cartpipe.geometry.denoise import PAPER_SIGMA_S_MM, bilateral_denoise, neighbour_pairs, shape_change
 from cartpipe.geometry.vertex_geometry import mean_edge_length
 
@@ -58,13 +59,16 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
     pair = mesh.face_fields.get("pair")
     parts = [None] if pair is None or len(np.unique(pair)) < 2 else [pair == p for p in np.unique(pair)]
     positions, sigmas, n_pairs = np.array(mesh.vertices, dtype=np.float64), [], 0
+    normals_before = mesh.face_normal_vectors  # the first pass's face normals, and the area before
     for face_mask in parts:
         part, index = (mesh, None) if face_mask is None else mesh.submesh(face_mask, return_vertex_index=True)
         sigma_c = sigma_c_mm or mean_edge_length(part.vertices, part.faces)
         pairs = neighbour_pairs(part.vertices, 2.0 * sigma_c)
+        # A part keeps its faces in the mesh's order, so its face normals are a mask of the mesh's.
         moved = bilateral_denoise(part.vertices, part.faces, sigma_c=sigma_c, sigma_s=sigma_s_mm,
                                   iterations=iterations, fixed=part.boundary_vertex_mask, pairs=pairs,
-                                  preserve_volume=preserve_volume)
+                                  preserve_volume=preserve_volume,
+                                  face_normal_vectors=normals_before if face_mask is None else normals_before[face_mask])
         if index is None:
             positions = moved
         else:
@@ -74,8 +78,13 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
     sigma_c = sigmas[0] if len(sigmas) == 1 else float(np.mean(sigmas))
     denoised = mesh.replace(vertices=positions, step=f"denoise ({iterations} passes, sigma_c {sigma_c:.4g} mm, "
                                                      f"sigma_s {sigma_s_mm:.4g} mm)")
-    # The denoised mesh keeps its face areas (stitch reports them) and its topology.
-    change = shape_change(mesh.vertices, positions, mesh.faces, closed, area_before=mesh.area, area_after=denoised.area)
+    # The denoised mesh keeps its topology, its face normal vectors (the swept volume needs them)
+    # and its face areas (stitch reports them), the same numbers Mesh.face_areas would compute
+    # from a second cross product: triangle_areas is normal_lengths(triangle_normals) / 2.
+    normals_after = denoised.face_normal_vectors
+    denoised.fact("face_areas", lambda: _read_only(normal_lengths(normals_after) / 2.0))
+    change = shape_change(mesh.vertices, positions, mesh.faces, closed, area_after=denoised.area,
+                          normals_before=normals_before, normals_after=normals_after)
     displacement = np.linalg.norm(positions - mesh.vertices, axis=1)
     ctx.note(iterations=iterations, sigma_c_mm=sigma_c, sigma_s_mm=sigma_s_mm, preserve_volume=preserve_volume,
              neighbourhood_radius_mm=2.0 * sigma_c,
@@ -86,3 +95,8 @@ def denoise(ctx, mesh, *, iterations, sigma_c_mm, sigma_s_mm, preserve_volume):
     ctx.log(f"{mesh.label}: {iterations} passes, area {change.area_change_percent:+.3f} %, "
             f"swept volume {change.swept_volume:+.4f} mm^3")
     return denoised, change.area_change_percent, change.volume_change_percent, change.swept_volume
+
+
+def _read_only(array):
+    array.flags.writeable = False
+    return array
