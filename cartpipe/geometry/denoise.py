@@ -14,6 +14,9 @@ using diffusion and curvature flow. ACM SIGGRAPH, 317-324 (volume preservation).
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,20 +28,58 @@ PAPER_SIGMA_S_MM = 0.03
 
 
 def neighbour_pairs(vertices: np.ndarray, radius: float) -> np.ndarray:
-    """(p, 2) int ndarray of vertex pairs ``i < j`` closer than ``radius`` (a k-d tree ball query).
+    """(p, 2) int ndarray of vertex pairs ``i < j`` at most ``radius`` apart (k-d tree ball queries).
 
-    The pairs come in the tree's order (grouped by space), not sorted.
+    The pairs come in no particular order. On two cores, the two halves of the point set
+    (split at the median of its longest axis) are searched side by side, and the pairs
+    across the split come from the points within ``radius`` of it: the same pairs as one
+    query over all points.
 
     Examples
     --------
     >>> neighbour_pairs(np.array([[0., 0, 0], [1, 0, 0], [5, 0, 0]]), 2.0).tolist()
     [[0, 1]]
     """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if len(vertices) < _SPLIT_SEARCH_MIN_POINTS:
+        return _pairs_within(vertices, radius)
+    axis = int(np.argmax(np.ptp(vertices, axis=0)))
+    coordinate = vertices[:, axis]
+    split = float(np.median(coordinate))
+    low = coordinate < split
+    lower, upper = np.flatnonzero(low), np.flatnonzero(~low)
+    if not len(lower) or not len(upper):
+        return _pairs_within(vertices, radius)
+    with _second_thread() as pool:
+        if pool is None:
+            return _pairs_within(vertices, radius)
+        lower_pairs = pool.submit(_pairs_within, vertices[lower], radius)
+        upper_pairs = upper[_pairs_within(vertices[upper], radius)]
+        lower_pairs = lower[lower_pairs.result()]
+    # A pair across the split has both ends within radius of it (a margin covers rounding).
+    margin = radius * (1.0 + 1e-9) + 1e-300
+    near_lower = lower[coordinate[lower] >= split - margin]
+    near_upper = upper[coordinate[upper] <= split + margin]
+    from scipy.spatial import cKDTree
+
+    across = cKDTree(vertices[near_lower]).sparse_distance_matrix(
+        cKDTree(vertices[near_upper]), radius, output_type="ndarray")
+    a, b = near_lower[across["i"]], near_upper[across["j"]]
+    across_pairs = np.column_stack([np.minimum(a, b), np.maximum(a, b)])
+    return np.concatenate([lower_pairs, upper_pairs, across_pairs]).astype(np.intp, copy=False)
+
+
+#: Below this many points one query is faster than two half queries side by side.
+_SPLIT_SEARCH_MIN_POINTS = 20000
+
+
+def _pairs_within(vertices, radius):
     from scipy.spatial import cKDTree
 
     # The sliding-midpoint tree builds in half the time of the median-split one and finds
     # the same pairs (a ball query is exact either way), 15 % faster in all at 150k vertices.
-    return cKDTree(vertices, balanced_tree=False).query_pairs(radius, output_type="ndarray")
+    pairs = cKDTree(vertices, balanced_tree=False).query_pairs(radius, output_type="ndarray")
+    return pairs.reshape(-1, 2).astype(np.intp, copy=False)
 
 
 def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=None, pairs=None,
@@ -103,23 +144,36 @@ def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=No
     coordinates = np.ascontiguousarray(positions.T)
     corners = np.ascontiguousarray(faces.T)
     face_facts = np.empty((len(faces), 4))  # the face normal vectors, then a third of each face's area
-    for iteration in range(iterations):
-        if iteration == 0 and face_normal_vectors is not None:
-            face_facts[:, :3] = face_normal_vectors
-        else:
-            _cross_products(coordinates, corners, out=face_facts[:, :3])
-        # |cross| is twice the face area: summed raw, the normals are area-weighted.
-        face_facts[:, 3] = normal_lengths(face_facts[:, :3]) / 2.0 / 3.0
-        sums = around @ face_facts
-        length = normal_lengths(sums[:, :3])[:, None]
-        normals = np.divide(sums[:, :3], length, out=np.zeros((n, 3)), where=length > 0)
-        shift = moving * heights(coordinates, normals)
-        if preserve_volume:
-            # Swept volume of the pass ~ sum(shift * vertex area); cancel it with a uniform shift.
-            area = moving * sums[:, 3]
-            shift -= moving * (shift @ area) / max(area.sum(), np.finfo(float).tiny)
-        coordinates += normals.T * shift
+    with _second_thread() as pool:
+        for iteration in range(iterations):
+            if iteration == 0 and face_normal_vectors is not None:
+                face_facts[:, :3] = face_normal_vectors
+            else:
+                _cross_products(coordinates, corners, out=face_facts[:, :3])
+            # |cross| is twice the face area: summed raw, the normals are area-weighted.
+            face_facts[:, 3] = normal_lengths(face_facts[:, :3]) / 2.0 / 3.0
+            sums = around @ face_facts
+            length = normal_lengths(sums[:, :3])[:, None]
+            normals = np.divide(sums[:, :3], length, out=np.zeros((n, 3)), where=length > 0)
+            shift = moving * heights(coordinates, normals, pool)
+            if preserve_volume:
+                # Swept volume of the pass ~ sum(shift * vertex area); cancel it with a uniform shift.
+                area = moving * sums[:, 3]
+                shift -= moving * (shift @ area) / max(area.sum(), np.finfo(float).tiny)
+            coordinates += normals.T * shift
     return np.ascontiguousarray(coordinates.T)
+
+
+def _second_thread():
+    """A one-worker thread pool when this process may use two cores or more, else a null context.
+
+    The results do not depend on it: the threads write disjoint blocks of the same arrays.
+    """
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        cores = os.cpu_count() or 1
+    return ThreadPoolExecutor(max_workers=1) if cores > 1 else nullcontext(None)
 
 
 def _cross_products(coordinates, corners, out):
@@ -153,16 +207,40 @@ class _MeanHeights:
         self.similarity_scale = np.float32(similarity_scale)
         # weight and weight * height of every pair, seen from its first and its second vertex
         self.terms = np.empty((2, 2, len(self.first)), dtype=np.float32)
-        self.scratch = np.empty((8, min(self.BLOCK, len(self.first))), dtype=np.float32)
+        self.scratch = np.empty((2, 8, min(self.BLOCK, len(self.first))), dtype=np.float32)  # one per thread
 
-    def __call__(self, coordinates, normals):
+    def __call__(self, coordinates, normals, pool=None):
+        """The mean heights at ``coordinates`` (3, n) with unit ``normals`` (n, 3).
+
+        With a thread ``pool``, its worker takes the second half of the blocks: the array
+        operations release the GIL, so on two cores a pass takes little more than half the time.
+        """
         x = coordinates.astype(np.float32)
         nrm = np.ascontiguousarray(normals.T, dtype=np.float32)
         first, second, terms = self.first, self.second, self.terms
-        for lo in range(0, len(first), self.BLOCK):
+        starts = range(0, len(first), self.BLOCK)
+        if pool is None or len(starts) < 2:
+            self._blocks(x, nrm, starts, self.scratch[0])
+        else:
+            half = len(starts) // 2
+            other = pool.submit(self._blocks, x, nrm, starts[half:], self.scratch[1])
+            self._blocks(x, nrm, starts[:half], self.scratch[0])
+            other.result()
+        n = self.n
+        weighted = np.bincount(first, weights=terms[0, 1], minlength=n)
+        weighted += np.bincount(second, weights=terms[1, 1], minlength=n)
+        total = np.ones(n)
+        total += np.bincount(first, weights=terms[0, 0], minlength=n)
+        total += np.bincount(second, weights=terms[1, 0], minlength=n)
+        return weighted / total
+
+    def _blocks(self, x, nrm, starts, scratch):
+        """Weights and weighted heights of the pairs in the blocks beginning at ``starts``."""
+        first, second, terms = self.first, self.second, self.terms
+        for lo in starts:
             hi = min(lo + self.BLOCK, len(first))
             ends = first[lo:hi], second[lo:hi]
-            block = self.scratch[:, :hi - lo]
+            block = scratch[:, :hi - lo]
             offset, gathered, product, distance2, height = block[0:3], block[3], block[4], block[5], block[6]
             for axis in range(3):
                 np.take(x[axis], ends[1], out=gathered, mode="clip")  # indices are valid: no check
@@ -196,13 +274,6 @@ class _MeanHeights:
                 weight = terms[side, 0, lo:hi]
                 np.exp(exponent, out=weight)
                 np.multiply(weight, height, out=terms[side, 1, lo:hi])
-        n = self.n
-        weighted = np.bincount(first, weights=terms[0, 1], minlength=n)
-        weighted += np.bincount(second, weights=terms[1, 1], minlength=n)
-        total = np.ones(n)
-        total += np.bincount(first, weights=terms[0, 0], minlength=n)
-        total += np.bincount(second, weights=terms[1, 0], minlength=n)
-        return weighted / total
 
 
 @dataclass(frozen=True)
