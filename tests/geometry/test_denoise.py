@@ -99,3 +99,51 @@ def test_neighbour_pairs_are_the_ball():
     distance = np.linalg.norm(points[:, None] - points[None], axis=2)
     i, j = np.nonzero(np.triu(distance < 0.2, k=1))
     assert sorted(map(tuple, pairs.tolist())) == sorted(zip(i.tolist(), j.tolist()))
+
+
+def test_the_split_ball_search_finds_the_pairs_of_the_brute_force_one(monkeypatch):
+    import cartpipe.geometry.denoise as denoise
+
+    # Points on a 0.1 grid: duplicates, many at exactly the radius from each other, and
+    # many exactly on the split plane (the median of the longest axis).
+    rng = np.random.default_rng(2)
+    points = np.round(rng.uniform(0, 2, (900, 3)) * [1.0, 0.5, 0.5], 1)
+    monkeypatch.setattr(denoise, "_SPLIT_SEARCH_MIN_POINTS", 0)
+    for radius in (0.1, 0.25):
+        pairs = denoise.neighbour_pairs(points, radius)
+        offset = points[:, None] - points[None]
+        distance = np.sqrt(np.einsum("ijk,ijk->ij", offset, offset))
+        i, j = np.nonzero(np.triu(distance <= radius, k=1))
+        assert len(pairs) > 500 and (pairs[:, 0] < pairs[:, 1]).all()
+        assert sorted(map(tuple, pairs.tolist())) == sorted(zip(i.tolist(), j.tolist()))
+
+
+def test_a_pass_in_blocks_on_two_threads_is_the_pass_on_one(monkeypatch):
+    import contextlib
+
+    import cartpipe.geometry.denoise as denoise
+
+    sphere = icosphere_mesh(radius=10.0, subdivisions=4)
+    noisy = sphere.vertices + np.random.default_rng(3).normal(0, 0.05, sphere.vertices.shape)
+    one_block = bilateral_denoise(noisy, sphere.faces, sigma_c=0.8, sigma_s=0.05, iterations=2)
+    monkeypatch.setattr(denoise._MeanHeights, "BLOCK", 1000)  # many blocks, two threads
+    threaded = bilateral_denoise(noisy, sphere.faces, sigma_c=0.8, sigma_s=0.05, iterations=2)
+    monkeypatch.setattr(denoise, "_second_thread", lambda: contextlib.nullcontext(None))
+    single = bilateral_denoise(noisy, sphere.faces, sigma_c=0.8, sigma_s=0.05, iterations=2)
+    assert np.array_equal(threaded, single) and np.array_equal(threaded, one_block)
+    assert not np.array_equal(threaded, noisy)
+
+
+def test_shape_change_from_given_face_normals_is_the_enclosed_volume_change():
+    from cartpipe.geometry.areas import triangle_normals
+
+    sphere = icosphere_mesh(radius=10.0, subdivisions=3)
+    moved = sphere.vertices * 1.01 + [0.5, 0.0, 0.0]
+    given = shape_change(sphere.vertices, moved, sphere.faces, closed=True,
+                         normals_before=triangle_normals(sphere.vertices, sphere.faces),
+                         normals_after=triangle_normals(moved, sphere.faces))
+    v0, v1 = enclosed_volume(sphere.vertices, sphere.faces), enclosed_volume(moved, sphere.faces)
+    assert given.swept_volume == pytest.approx(v1 - v0, rel=1e-12)
+    assert given.volume_change_percent == pytest.approx(100 * (1.01**3 - 1), rel=1e-9)
+    assert given.area_change_percent == pytest.approx(100 * (1.01**2 - 1), rel=1e-9)
+    assert given == shape_change(sphere.vertices, moved, sphere.faces, closed=True)

@@ -145,3 +145,17 @@ def test_volume_pipeline_denoises_by_default_without_moving_the_volume(tmp_path)
         assert default[name] == pytest.approx(truth[true_name], rel=0.005), name
     assert default["volume"] == pytest.approx(off["volume"], rel=2e-4)
     assert default["volume"] == pytest.approx(truth["cartilage_volume"], rel=0.005)
+
+
+def test_the_denoised_mesh_carries_its_own_face_areas_and_normals(ctx):
+    from cartpipe.geometry.areas import triangle_normals
+
+    sphere = icosphere_mesh(radius=10.0, subdivisions=3)
+    noisy = sphere.replace(vertices=sphere.vertices * (1 + np.random.default_rng(4).normal(0, 0.003, (sphere.n_vertices, 1))))
+    denoised, area_change, *_ = run_kernel(ctx, noisy, iterations=2, sigma_s_mm=0.1)
+    assert not np.array_equal(denoised.vertices, noisy.vertices)
+    assert np.array_equal(denoised.face_normal_vectors, triangle_normals(denoised.vertices, denoised.faces))
+    assert np.array_equal(denoised.face_areas, triangle_areas(denoised.vertices, denoised.faces))
+    assert not denoised.face_areas.flags.writeable
+    areas = [triangle_areas(m.vertices, m.faces).sum() for m in (noisy, denoised)]
+    assert area_change == pytest.approx(100 * (areas[1] / areas[0] - 1), rel=1e-12)
