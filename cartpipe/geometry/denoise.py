@@ -139,17 +139,14 @@ def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=No
     # Row v sums the faces around vertex v.
     around = csr_matrix((np.ones(faces.size), (faces.ravel(), np.repeat(np.arange(len(faces)), 3))),
                         shape=(n, len(faces)))
-    # Coordinate by coordinate (one contiguous gather per corner and axis): the cross
-    # products of triangle_normals, the same numbers, in a third of the time.
-    coordinates = np.ascontiguousarray(positions.T)
-    corners = np.ascontiguousarray(faces.T)
+    coordinates = np.ascontiguousarray(positions.T)  # (3, n): contiguous columns for the gathers
     face_facts = np.empty((len(faces), 4))  # the face normal vectors, then a third of each face's area
     with _second_thread() as pool:
         for iteration in range(iterations):
             if iteration == 0 and face_normal_vectors is not None:
                 face_facts[:, :3] = face_normal_vectors
             else:
-                _cross_products(coordinates, corners, out=face_facts[:, :3])
+                face_facts[:, :3] = triangle_normals(coordinates.T, faces)
             # |cross| is twice the face area: summed raw, the normals are area-weighted.
             face_facts[:, 3] = normal_lengths(face_facts[:, :3]) / 2.0 / 3.0
             sums = around @ face_facts
@@ -174,19 +171,6 @@ def _second_thread():
     except AttributeError:  # macOS, Windows
         cores = os.cpu_count() or 1
     return ThreadPoolExecutor(max_workers=1) if cores > 1 else nullcontext(None)
-
-
-def _cross_products(coordinates, corners, out):
-    """:func:`~cartpipe.geometry.areas.triangle_normals` from (3, n) coordinates and (3, m) corners."""
-    first, second, third = corners
-    edges = []
-    for axis in coordinates:
-        start = axis[first]
-        edges.append((axis[second] - start, axis[third] - start))
-    for column, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
-        (ui, wi), (uj, wj) = edges[i], edges[j]
-        out[:, column] = ui * wj - uj * wi
-    return out
 
 
 class _MeanHeights:
