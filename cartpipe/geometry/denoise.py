@@ -28,58 +28,23 @@ PAPER_SIGMA_S_MM = 0.03
 
 
 def neighbour_pairs(vertices: np.ndarray, radius: float) -> np.ndarray:
-    """(p, 2) int ndarray of vertex pairs ``i < j`` at most ``radius`` apart (k-d tree ball queries).
+    """(p, 2) int ndarray of vertex pairs ``i < j`` at most ``radius`` apart (a k-d tree ball query).
 
-    The pairs come in no particular order. On two cores, the two halves of the point set
-    (split at the median of its longest axis) are searched side by side, and the pairs
-    across the split come from the points within ``radius`` of it: the same pairs as one
-    query over all points.
+    The pairs come in the tree's order, not sorted.
 
     Examples
     --------
     >>> neighbour_pairs(np.array([[0., 0, 0], [1, 0, 0], [5, 0, 0]]), 2.0).tolist()
     [[0, 1]]
     """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    if len(vertices) < _SPLIT_SEARCH_MIN_POINTS:
-        return _pairs_within(vertices, radius)
-    axis = int(np.argmax(np.ptp(vertices, axis=0)))
-    coordinate = vertices[:, axis]
-    split = float(np.median(coordinate))
-    low = coordinate < split
-    lower, upper = np.flatnonzero(low), np.flatnonzero(~low)
-    if not len(lower) or not len(upper):
-        return _pairs_within(vertices, radius)
-    with _second_thread() as pool:
-        if pool is None:
-            return _pairs_within(vertices, radius)
-        lower_pairs = pool.submit(_pairs_within, vertices[lower], radius)
-        upper_pairs = upper[_pairs_within(vertices[upper], radius)]
-        lower_pairs = lower[lower_pairs.result()]
-    # A pair across the split has both ends within radius of it (a margin covers rounding).
-    margin = radius * (1.0 + 1e-9) + 1e-300
-    near_lower = lower[coordinate[lower] >= split - margin]
-    near_upper = upper[coordinate[upper] <= split + margin]
     from scipy.spatial import cKDTree
 
-    across = cKDTree(vertices[near_lower]).sparse_distance_matrix(
-        cKDTree(vertices[near_upper]), radius, output_type="ndarray")
-    a, b = near_lower[across["i"]], near_upper[across["j"]]
-    across_pairs = np.column_stack([np.minimum(a, b), np.maximum(a, b)])
-    return np.concatenate([lower_pairs, upper_pairs, across_pairs]).astype(np.intp, copy=False)
-
-
-#: Below this many points one query is faster than two half queries side by side.
-_SPLIT_SEARCH_MIN_POINTS = 20000
-
-
-def _pairs_within(vertices, radius):
-    from scipy.spatial import cKDTree
-
-    # The sliding-midpoint tree builds in half the time of the median-split one and finds
-    # the same pairs (a ball query is exact either way), 15 % faster in all at 150k vertices.
+    # The sliding-midpoint tree builds in half the time of the median-split one and finds the
+    # same pairs (a ball query is exact either way): 15 % faster in all at 150k vertices. (Two
+    # half searches on two threads saved a third of the wall time but left 45 MB more peak
+    # memory in the worker thread's heap.)
     pairs = cKDTree(vertices, balanced_tree=False).query_pairs(radius, output_type="ndarray")
-    return pairs.reshape(-1, 2).astype(np.intp, copy=False)
+    return pairs.reshape(-1, 2)
 
 
 def bilateral_denoise(vertices, faces, *, sigma_c, sigma_s, iterations, fixed=None, pairs=None,

@@ -101,23 +101,6 @@ def test_neighbour_pairs_are_the_ball():
     assert sorted(map(tuple, pairs.tolist())) == sorted(zip(i.tolist(), j.tolist()))
 
 
-def test_the_split_ball_search_finds_the_pairs_of_the_brute_force_one(monkeypatch):
-    import cartpipe.geometry.denoise as denoise
-
-    # Points on a 0.1 grid: duplicates, many at exactly the radius from each other, and
-    # many exactly on the split plane (the median of the longest axis).
-    rng = np.random.default_rng(2)
-    points = np.round(rng.uniform(0, 2, (900, 3)) * [1.0, 0.5, 0.5], 1)
-    monkeypatch.setattr(denoise, "_SPLIT_SEARCH_MIN_POINTS", 0)
-    for radius in (0.1, 0.25):
-        pairs = denoise.neighbour_pairs(points, radius)
-        offset = points[:, None] - points[None]
-        distance = np.sqrt(np.einsum("ijk,ijk->ij", offset, offset))
-        i, j = np.nonzero(np.triu(distance <= radius, k=1))
-        assert len(pairs) > 500 and (pairs[:, 0] < pairs[:, 1]).all()
-        assert sorted(map(tuple, pairs.tolist())) == sorted(zip(i.tolist(), j.tolist()))
-
-
 def test_a_pass_in_blocks_on_two_threads_is_the_pass_on_one(monkeypatch):
     import contextlib
 
