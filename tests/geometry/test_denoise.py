@@ -99,3 +99,34 @@ def test_neighbour_pairs_are_the_ball():
     distance = np.linalg.norm(points[:, None] - points[None], axis=2)
     i, j = np.nonzero(np.triu(distance < 0.2, k=1))
     assert sorted(map(tuple, pairs.tolist())) == sorted(zip(i.tolist(), j.tolist()))
+
+
+def test_a_pass_in_blocks_on_two_threads_is_the_pass_on_one(monkeypatch):
+    import contextlib
+
+    import cartpipe.geometry.denoise as denoise
+
+    sphere = icosphere_mesh(radius=10.0, subdivisions=4)
+    noisy = sphere.vertices + np.random.default_rng(3).normal(0, 0.05, sphere.vertices.shape)
+    one_block = bilateral_denoise(noisy, sphere.faces, sigma_c=0.8, sigma_s=0.05, iterations=2)
+    monkeypatch.setattr(denoise._MeanHeights, "BLOCK", 1000)  # many blocks, two threads
+    threaded = bilateral_denoise(noisy, sphere.faces, sigma_c=0.8, sigma_s=0.05, iterations=2)
+    monkeypatch.setattr(denoise, "_second_thread", lambda: contextlib.nullcontext(None))
+    single = bilateral_denoise(noisy, sphere.faces, sigma_c=0.8, sigma_s=0.05, iterations=2)
+    assert np.array_equal(threaded, single) and np.array_equal(threaded, one_block)
+    assert not np.array_equal(threaded, noisy)
+
+
+def test_shape_change_from_given_face_normals_is_the_enclosed_volume_change():
+    from cartpipe.geometry.areas import triangle_normals
+
+    sphere = icosphere_mesh(radius=10.0, subdivisions=3)
+    moved = sphere.vertices * 1.01 + [0.5, 0.0, 0.0]
+    given = shape_change(sphere.vertices, moved, sphere.faces, closed=True,
+                         normals_before=triangle_normals(sphere.vertices, sphere.faces),
+                         normals_after=triangle_normals(moved, sphere.faces))
+    v0, v1 = enclosed_volume(sphere.vertices, sphere.faces), enclosed_volume(moved, sphere.faces)
+    assert given.swept_volume == pytest.approx(v1 - v0, rel=1e-12)
+    assert given.volume_change_percent == pytest.approx(100 * (1.01**3 - 1), rel=1e-9)
+    assert given.area_change_percent == pytest.approx(100 * (1.01**2 - 1), rel=1e-9)
+    assert given == shape_change(sphere.vertices, moved, sphere.faces, closed=True)
