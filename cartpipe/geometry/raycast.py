@@ -2,14 +2,20 @@
 
 Two tracers, with the same results up to which of two faces sharing an edge is hit:
 
-* libigl's AABB tree (``igl.AABB.intersect_ray_first``), float64, on every platform;
+* libigl's AABB tree (``igl.AABB.intersect_ray_first``), float64, on every platform, made
+  watertight where it matters (:class:`_WatertightLibigl`, with
+  :func:`cartpipe.geometry.watertight_ray.first_crossings`);
 * Embree (through ``embreex``), float32, 3x faster per ray, used where embreex is
   installed (:mod:`cartpipe.geometry.accelerators`). The mesh is shifted to its
   bounding-box centre before the conversion, so float32 rounding is relative to the
   mesh size rather than to a far-away scanner origin (hip CT data sits ~850 mm from it).
 
 Either way every reported distance is recomputed in float64 from the hit triangle's
-plane, so the only effect of the tracer left is *which* triangle is hit near an edge.
+plane, so the only effect of the tracer left is *which* triangle is hit near an edge, and
+one of measure zero: a ray that only touches the surface at an edge or vertex (in and out
+at once, e.g. along the bone normal from the rim vertex where the cartilage ends) is passed
+over by the libigl tracer and reported by Embree as a hit on one of the faces there, at
+the same distance.
 """
 
 from __future__ import annotations
@@ -17,14 +23,25 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe.geometry.accelerators import optional_module
+from cartpipe.geometry.watertight_ray import first_crossings
 
 # Rays start this far behind their origin so that a surface passing exactly through
 # the origin (cartilage meeting the bone at the rim) is still hit, at distance ~0,
 # instead of slipping past by float32 rounding.
 ORIGIN_BACKOFF_MM = 1e-3
-# libigl's tracer also casts every ray from three origins this far across it (relative to
-# the mesh size, at least 1 mm): far above float64 rounding, far below any mesh feature.
+# libigl's tracer also casts every ray from an origin this far across it (relative to the
+# mesh size, at least 1 mm): far above float64 rounding, far below any mesh feature.
 PERTURBATION_RELATIVE = 1e-9
+# A libigl hit this close to an edge of its triangle (barycentric coordinate) may be a tie
+# with the neighbouring triangles, so it is decided by the watertight test.
+EDGE_BARYCENTRIC = 1e-7
+# A ray that only touches the surface (watertight_ray's net count 0) is cast again from
+# this far past the touch (relative to the mesh size, at least 1 mm), at most this often.
+TOUCH_STEP_RELATIVE = 1e-6
+TOUCH_ROUNDS = 4
+# libigl's hit distances are good to ~1e-9 of the mesh size only (6e-8 mm off on a 40 mm
+# mesh), so a crossing up to this far past its hit may still be the one it found.
+LIBIGL_DISTANCE_RELATIVE = 1e-7
 
 
 def _across(directions):
@@ -33,6 +50,88 @@ def _across(directions):
     first = np.cross(directions, helper)
     first /= np.maximum(np.linalg.norm(first, axis=1, keepdims=True), np.finfo(float).tiny)
     return np.stack([first, np.cross(directions, first)])
+
+
+class _WatertightLibigl:
+    """libigl's AABB tree made watertight where its first hit may be wrong.
+
+    libigl's ray-triangle test is not watertight: a ray through a vertex or along an edge
+    can slip between the faces there (it missed 2 of 537 hits, and found a far wall instead
+    of the surface at the origin for 36 more, on a 2.5k-face solid whose rays start at its
+    own vertices), and where it does hit such a point it returns one of the faces there,
+    entering or leaving. So every ray is also cast from an origin PERTURBATION_RELATIVE of
+    the mesh size across it, which passes such a point through a face interior. Where the
+    two casts disagree, or the hit is within EDGE_BARYCENTRIC of an edge, the ray is decided
+    exactly by :func:`cartpipe.geometry.watertight_ray.first_crossings` on the faces around
+    both hits: the first point where it crosses the surface, a touch (in and out at once)
+    not counting as one. A ray whose first hit was such a touch is cast again past it.
+    """
+
+    def __init__(self, tree, vertices, faces):
+        self.tree, self.vertices, self.faces = tree, vertices, faces
+        size = float(np.ptp(vertices, axis=0).max()) if len(vertices) else 0.0
+        self.scale = max(size, 1.0)
+        self._vertex_faces = None
+
+    def _cast(self, start, directions, limit):
+        face, distance, barycentric = self.tree.intersect_ray_first(
+            self.vertices, self.faces, np.ascontiguousarray(start), np.ascontiguousarray(directions), min_t=limit)
+        face = np.asarray(face, dtype=np.int64)
+        return face, np.where(face >= 0, np.asarray(distance, dtype=np.float64), np.inf), np.asarray(barycentric)
+
+    def _faces_around(self, rays, triangles):
+        """(ray, face) pairs: each ray with every face at a vertex of its triangles (-1: none)."""
+        if self._vertex_faces is None:
+            flat = self.faces.ravel()
+            self._vertex_faces = (np.r_[0, np.cumsum(np.bincount(flat, minlength=len(self.vertices)))],
+                                  np.argsort(flat, kind="stable") // 3)
+        pointer, face_of = self._vertex_faces
+        corners = np.where(triangles[:, :, None] >= 0, self.faces[np.maximum(triangles, 0)], -1).reshape(len(rays), -1)
+        owner = np.repeat(rays, corners.shape[1])
+        corners = corners.ravel()
+        owner, corners = owner[corners >= 0], corners[corners >= 0]
+        counts = pointer[corners + 1] - pointer[corners]
+        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        pairs = np.unique(np.repeat(owner, counts) * len(self.faces) + face_of[np.repeat(pointer[corners], counts) + within])
+        return pairs // len(self.faces), pairs % len(self.faces)
+
+    def trace(self, start, directions, limit):
+        # Slack on the limit as for Embree: the exact limit is applied after refinement.
+        limit = limit * (1 + 1e-9) + 1e-9
+        tolerance, step = 1e-9 * self.scale, TOUCH_STEP_RELATIVE * self.scale
+        across = _across(directions)
+        shift = PERTURBATION_RELATIVE * self.scale * (np.cos(1.0) * across[0] + np.sin(1.0) * across[1])
+        face = np.full(len(start), -1, dtype=np.int64)
+        distance = np.full(len(start), np.inf)
+        advance = np.zeros(len(start))
+        active = np.arange(len(start))
+        for _ in range(TOUCH_ROUNDS):
+            origin = start[active] + advance[active, None] * directions[active]
+            raw_face, raw, barycentric = self._cast(origin, directions[active], limit)
+            shifted_face, _, _ = self._cast(origin + shift[active], directions[active], limit)
+            u, v = barycentric[:, 0], barycentric[:, 1]
+            near_edge = (raw_face >= 0) & (np.minimum(np.minimum(u, v), 1.0 - u - v) < EDGE_BARYCENTRIC)
+            doubt = near_edge | (raw_face != shifted_face)
+            plain = active[~doubt]
+            face[plain], distance[plain] = raw_face[~doubt], advance[plain] + raw[~doubt]
+            rows = np.flatnonzero(doubt)
+            if not len(rows):
+                return face, distance
+            pair_ray, pair_face = self._faces_around(np.arange(len(rows)), np.stack([raw_face[rows], shifted_face[rows]], 1))
+            # Only crossings up to libigl's own hit are certain to be first.
+            trusted = np.minimum(raw[rows] + LIBIGL_DISTANCE_RELATIVE * self.scale, limit - advance[active[rows]])
+            found, along = first_crossings(self.vertices, self.faces, origin[rows], directions[active[rows]],
+                                           pair_ray, pair_face, trusted, tolerance)
+            decided = (found >= 0) | (raw_face[rows] < 0)
+            done = active[rows[decided]]
+            face[done], distance[done] = found[decided], advance[done] + along[decided]
+            # libigl's hit was a touch: look again past it.
+            again = rows[~decided]
+            active = active[again]
+            advance[active] += raw[again] + step
+            if not len(active):
+                return face, distance
+        return face, distance
 
 
 class RayCaster:
@@ -84,36 +183,7 @@ class RayCaster:
         vertices, faces = np.ascontiguousarray(self.vertices), np.ascontiguousarray(self.faces)
         tree = igl.AABB()
         tree.init(vertices, faces)
-
-        # libigl's ray-triangle test is not watertight: a ray through a vertex or along an
-        # edge can slip between the faces there (it missed 2 of 537 hits, and found a far
-        # wall instead of the surface at the origin for 36 more, on a 2.5k-face solid whose
-        # rays start at its own vertices). Embree's test is watertight. So each ray is also
-        # cast from three origins shifted by PERTURBATION_RELATIVE of the mesh size across
-        # it, and the nearest hit of the four is kept: a shifted ray through the same spot
-        # crosses a face interior, and its face's plane gives the exact distance below.
-        size = float(np.ptp(vertices, axis=0).max()) if len(vertices) else 0.0
-        shift = PERTURBATION_RELATIVE * max(size, 1.0)
-
-        def cast(start, directions, limit):
-            face, distance, _ = tree.intersect_ray_first(vertices, faces, np.ascontiguousarray(start),
-                                                        np.ascontiguousarray(directions), min_t=limit)
-            face = np.asarray(face, dtype=np.int64)
-            return face, np.where(face >= 0, np.asarray(distance, dtype=np.float64), np.inf)
-
-        def trace(start, directions, limit):
-            # Slack on the limit as for Embree: the exact limit is applied after refinement.
-            limit = limit * (1 + 1e-9) + 1e-9
-            face, distance = cast(start, directions, limit)
-            across = _across(directions)
-            for angle in (0.0, 2.0 * np.pi / 3, 4.0 * np.pi / 3):
-                offset = shift * (np.cos(angle) * across[0] + np.sin(angle) * across[1])
-                other_face, other = cast(start + offset, directions, limit)
-                nearer = other < distance
-                face[nearer], distance[nearer] = other_face[nearer], other[nearer]
-            return face, distance
-
-        return trace
+        return _WatertightLibigl(tree, vertices, faces).trace
 
     def first_hit(self, origins: np.ndarray, directions: np.ndarray, max_distance: float = np.inf):
         """Distance along each ray to the first triangle it crosses.
