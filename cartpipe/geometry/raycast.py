@@ -63,8 +63,9 @@ class _WatertightLibigl:
     the mesh size across it, which passes such a point through a face interior. Where the
     two casts disagree, or the hit is within EDGE_BARYCENTRIC of an edge, the ray is decided
     exactly by :func:`cartpipe.geometry.watertight_ray.first_crossings` on the faces around
-    both hits: the first point where it crosses the surface, a touch (in and out at once)
-    not counting as one. A ray whose first hit was such a touch is cast again past it.
+    both hits: the first point where it crosses the surface or meets its border, a touch
+    (in and out at once) not counting as one. A ray whose first hit was such a touch is
+    cast again past it.
     """
 
     def __init__(self, tree, vertices, faces):
@@ -72,6 +73,7 @@ class _WatertightLibigl:
         size = float(np.ptp(vertices, axis=0).max()) if len(vertices) else 0.0
         self.scale = max(size, 1.0)
         self._vertex_faces = None
+        self._border_edges = None
 
     def _cast(self, start, directions, limit):
         face, distance, barycentric = self.tree.intersect_ray_first(
@@ -95,6 +97,14 @@ class _WatertightLibigl:
         pairs = np.unique(np.repeat(owner, counts) * len(self.faces) + face_of[np.repeat(pointer[corners], counts) + within])
         return pairs // len(self.faces), pairs % len(self.faces)
 
+    def border_edges(self):
+        """(m, 3) bool: face edges AB, BC, CA that no other face shares (the surface's border)."""
+        if self._border_edges is None:
+            ends = np.stack([self.faces, np.roll(self.faces, -1, axis=1)], axis=-1).reshape(-1, 2)
+            _, inverse, counts = np.unique(np.sort(ends, axis=1), axis=0, return_inverse=True, return_counts=True)
+            self._border_edges = (counts[inverse.ravel()] == 1).reshape(-1, 3)
+        return self._border_edges
+
     def trace(self, start, directions, limit):
         # Slack on the limit as for Embree: the exact limit is applied after refinement.
         limit = limit * (1 + 1e-9) + 1e-9
@@ -109,7 +119,8 @@ class _WatertightLibigl:
             origin = start[active] + advance[active, None] * directions[active]
             raw_face, raw, barycentric = self._cast(origin, directions[active], limit)
             shifted_face, _, _ = self._cast(origin + shift[active], directions[active], limit)
-            u, v = barycentric[:, 0], barycentric[:, 1]
+            # (libigl leaves the barycentric coordinates of a miss uninitialised)
+            u, v = np.where(raw_face[:, None] >= 0, barycentric[:, :2], 1.0 / 3.0).T
             near_edge = (raw_face >= 0) & (np.minimum(np.minimum(u, v), 1.0 - u - v) < EDGE_BARYCENTRIC)
             doubt = near_edge | (raw_face != shifted_face)
             plain = active[~doubt]
@@ -121,7 +132,7 @@ class _WatertightLibigl:
             # Only crossings up to libigl's own hit are certain to be first.
             trusted = np.minimum(raw[rows] + LIBIGL_DISTANCE_RELATIVE * self.scale, limit - advance[active[rows]])
             found, along = first_crossings(self.vertices, self.faces, origin[rows], directions[active[rows]],
-                                           pair_ray, pair_face, trusted, tolerance)
+                                           pair_ray, pair_face, trusted, tolerance, self.border_edges())
             decided = (found >= 0) | (raw_face[rows] < 0)
             done = active[rows[decided]]
             face[done], distance[done] = found[decided], advance[done] + along[decided]

@@ -21,11 +21,14 @@ found:
    own coordinates. Every triangle is then either crossed or not, as by a ray in general
    position: of two triangles sharing the edge exactly one is crossed, and around a vertex
    the crossed ones are those of a generic ray next to it.
-3. *Net crossings*. Triangles crossed at the same distance (within ``tolerance``) are one
-   crossing point; each counts +1 where the ray leaves the surface (along the normal) and
-   -1 where it enters it. A point whose counts add to 0 is a touch (in and out again at
-   once, or out and in), which has no length and is passed over; the first point with a
-   non-zero sum is the first crossing, reported with a triangle of that sign.
+3. *Net crossings*. Triangles met at the same distance (within ``tolerance``) are one
+   point; each triangle crossed there counts +1 where the ray leaves the surface (along the
+   normal) and -1 where it enters it. A point whose counts add to 0 is a touch (in and out
+   again at once, or out and in), which has no length and is passed over, unless the point
+   lies on the border of an open surface, where a ray in general position may pass either
+   side: the surface includes its border, so that is a hit, as in Embree's test. The first
+   point with a non-zero sum (or on the border) is the first hit, reported with a triangle
+   of that sign.
 
 References
 ----------
@@ -45,7 +48,7 @@ def _sos_sign(value, first, second):
     return np.where(value != 0, np.sign(value), np.where(first != 0, -np.sign(first), np.sign(second)))
 
 
-def first_crossings(vertices, faces, starts, directions, rays, candidates, limit, tolerance):
+def first_crossings(vertices, faces, starts, directions, rays, candidates, limit, tolerance, border_edges=None):
     """First net crossing of each ray with its candidate triangles, watertight.
 
     Parameters
@@ -60,13 +63,18 @@ def first_crossings(vertices, faces, starts, directions, rays, candidates, limit
         Crossings farther than this along a ray are ignored.
     tolerance : float
         Crossings of one ray closer together than this are one crossing point.
+    border_edges : (m, 3) bool ndarray, optional
+        Whether each face's edges AB, BC, CA lie on the surface's border (have no
+        neighbour). A ray meeting the surface exactly on its border is a hit there (the
+        surface includes its border) rather than a touch. Default: no border.
 
     Returns
     -------
     face : (k,) int ndarray
-        A triangle of the first crossing point whose net count is not 0, -1 if none.
-        Of that point's triangles it is the nearest one whose sign is the net count's
-        (entering for -1, leaving for +1), the lowest index on a tie.
+        A triangle of the first point crossed (net count not 0) or met on the border, -1
+        if none. Of a crossed point's triangles it is the nearest one crossed whose sign is
+        the net count's (entering for -1, leaving for +1), the lowest index on a tie; of a
+        border point's, the nearest met.
     distance : (k,) float ndarray
         Distance to it along the ray (inf if none).
 
@@ -132,32 +140,39 @@ def first_crossings(vertices, faces, starts, directions, rays, candidates, limit
     # Raw edge values for the determinant and the distance (the signs above decide the hit).
     eu, ev, ew = cx * by - cy * bx, ax * cy - ay * cx, bx * ay - by * ax
     determinant = eu + ev + ew
-    crossed &= determinant != 0
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (eu * az + ev * bz + ew * cz) / determinant
-    crossed &= (t >= 0) & (t <= limit[rays])
+    # Met: the closed triangle (its edges included) is on the ray, within the limit.
+    met = (((eu >= 0) & (ev >= 0) & (ew >= 0)) | ((eu <= 0) & (ev <= 0) & (ew <= 0)))
+    met &= (determinant != 0) & (t >= 0) & (t <= limit[rays])
+    crossed &= met
     # In the ray frame a triangle whose normal points along the ray has negative edge values.
-    leaving = np.where(u < 0, 1, -1)
+    leaving = np.where(determinant < 0, 1, -1)
+    if border_edges is None:
+        on_border = np.zeros(len(rays), dtype=bool)
+    else:
+        border = np.asarray(border_edges, dtype=bool)[candidates]  # edges AB, BC, CA
+        on_border = ((eu == 0) & border[:, 1]) | ((ev == 0) & border[:, 2]) | ((ew == 0) & border[:, 0])
 
-    rays, candidates, t, leaving = rays[crossed], candidates[crossed], t[crossed], leaving[crossed]
-    if len(rays) == 0:
+    keep = np.flatnonzero(met)
+    if len(keep) == 0:
         return face_out, distance_out
-    order = np.lexsort((candidates, t, rays))
-    rays, candidates, t, leaving = rays[order], candidates[order], t[order], leaving[order]
-    # Crossing points: runs of one ray's crossings each within tolerance of the previous.
+    keep = keep[np.lexsort((candidates[keep], t[keep], rays[keep]))]
+    rays, candidates, t = rays[keep], candidates[keep], t[keep]
+    leaving, crossed, on_border = leaving[keep], crossed[keep], on_border[keep]
+    # Points: runs of one ray's triangles each within tolerance of the previous one.
     new_point = np.r_[True, (rays[1:] != rays[:-1]) | (np.diff(t) > tolerance)]
     point = np.cumsum(new_point) - 1
-    net = np.bincount(point, weights=leaving)
-    # The first triangle of each point whose sign is the net count's; points with net 0 drop out.
-    agrees = np.sign(net[point]) == leaving
-    first_of_point = np.full(len(net), -1, dtype=np.int64)
-    rows = np.flatnonzero(agrees)
-    first_of_point[point[rows[::-1]]] = rows[::-1]  # reversed so that the first row wins
-    decided = np.flatnonzero(first_of_point >= 0)
-    pick = first_of_point[decided]
-    # The first decided point of each ray.
-    ray_of = rays[pick]
-    firsts = np.r_[True, ray_of[1:] != ray_of[:-1]]
-    face_out[ray_of[firsts]] = candidates[pick[firsts]]
-    distance_out[ray_of[firsts]] = t[pick[firsts]]
+    net = np.bincount(point, weights=leaving * crossed)[point]
+    at_border = np.bincount(point, weights=on_border)[point] > 0
+    # A point is crossed where the net count is not 0 (by a triangle of its sign), or met
+    # where it lies on the surface's border (by any triangle there); otherwise passed over.
+    eligible = np.where(net != 0, crossed & (leaving == np.sign(net)), at_border)
+    rows = np.flatnonzero(eligible)
+    if len(rows) == 0:
+        return face_out, distance_out
+    # Rows are sorted by ray, then distance: the first eligible row of each ray.
+    firsts = rows[np.r_[True, rays[rows][1:] != rays[rows][:-1]]]
+    face_out[rays[firsts]] = candidates[firsts]
+    distance_out[rays[firsts]] = t[firsts]
     return face_out, distance_out

@@ -63,6 +63,23 @@ def test_a_ray_grazing_a_convex_edge_touches_and_goes_on():
     assert distance[1] == 1.0 and cube.face_normals[face[1]].tolist() == [-1.0, 0.0, 0.0]
 
 
+@pytest.mark.parametrize("tracer", ["accelerated", "libigl"])
+def test_a_ray_through_the_border_of_an_open_surface_hits_it(tracer, monkeypatch):
+    # Through each corner and edge midpoint of a lone triangle: the surface includes its
+    # border, as Embree's test does (a perturbed ray would pass inside or outside by chance).
+    if tracer == "libigl":
+        monkeypatch.setenv(SWITCH, "off")
+    vertices = np.array([[0.0, 0, 2], [10, 0, 2], [0, 10, 2]])
+    faces = np.array([[0, 1, 2]])
+    border = np.ones((1, 3), dtype=bool)
+    points = np.vstack([vertices, (vertices + np.roll(vertices, -1, axis=0)) / 2]) - [0, 0, 2]
+    up = np.tile([0.0, 0, 1], (6, 1))
+    face, distance = first_crossings(vertices, faces, points, up, np.arange(6), np.zeros(6, int), np.inf, 1e-9, border)
+    assert face.tolist() == [0] * 6 and distance.tolist() == [2.0] * 6
+    distance, face = RayCaster(vertices, faces).first_hit(points, up)
+    assert face.tolist() == [0] * 6 and np.allclose(distance, 2.0, rtol=0, atol=1e-12)
+
+
 def test_limit_and_empty_input():
     cube = trimesh.creation.box(extents=(1, 1, 1))
     start, direction = np.array([[-2.0, 0.1, 0.2]]), np.array([[1.0, 0, 0]])
