@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe.geometry.accelerators import optional_module
+from cartpipe.geometry.topology import boundary_edge_mask
 from cartpipe.geometry.watertight_ray import first_crossings
 
 # Rays start this far behind their origin so that a surface passing exactly through
@@ -99,10 +100,8 @@ class _WatertightLibigl:
 
     def border_edges(self):
         """(m, 3) bool: face edges AB, BC, CA that no other face shares (the surface's border)."""
-        if self._border_edges is None:
-            ends = np.stack([self.faces, np.roll(self.faces, -1, axis=1)], axis=-1).reshape(-1, 2)
-            _, inverse, counts = np.unique(np.sort(ends, axis=1), axis=0, return_inverse=True, return_counts=True)
-            self._border_edges = (counts[inverse.ravel()] == 1).reshape(-1, 3)
+        if self._border_edges is None:  # boundary_edge_mask's rows are corner-major
+            self._border_edges = boundary_edge_mask(self.faces).reshape(3, -1).T
         return self._border_edges
 
     def trace(self, start, directions, limit):
