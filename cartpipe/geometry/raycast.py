@@ -43,6 +43,8 @@ TOUCH_ROUNDS = 4
 # libigl's hit distances are good to ~1e-9 of the mesh size only (6e-8 mm off on a 40 mm
 # mesh), so a crossing up to this far past its hit may still be the one it found.
 LIBIGL_DISTANCE_RELATIVE = 1e-7
+# Doubtful rays are decided this many at a time.
+DOUBT_BATCH = 20_000
 
 
 def _across(directions):
@@ -127,11 +129,16 @@ class _WatertightLibigl:
             rows = np.flatnonzero(doubt)
             if not len(rows):
                 return face, distance
-            pair_ray, pair_face = self._faces_around(np.arange(len(rows)), np.stack([raw_face[rows], shifted_face[rows]], 1))
             # Only crossings up to libigl's own hit are certain to be first.
             trusted = np.minimum(raw[rows] + LIBIGL_DISTANCE_RELATIVE * self.scale, limit - advance[active[rows]])
-            found, along = first_crossings(self.vertices, self.faces, origin[rows], directions[active[rows]],
-                                           pair_ray, pair_face, trusted, tolerance, self.border_edges())
+            found, along = np.full(len(rows), -1, dtype=np.int64), np.full(len(rows), np.inf)
+            for lo in range(0, len(rows), DOUBT_BATCH):  # ~30 candidate faces a ray: bounded memory
+                batch = rows[lo:lo + DOUBT_BATCH]
+                pair_ray, pair_face = self._faces_around(np.arange(len(batch)),
+                                                         np.stack([raw_face[batch], shifted_face[batch]], 1))
+                found[lo:lo + len(batch)], along[lo:lo + len(batch)] = first_crossings(
+                    self.vertices, self.faces, origin[batch], directions[active[batch]], pair_ray, pair_face,
+                    trusted[lo:lo + len(batch)], tolerance, self.border_edges())
             decided = (found >= 0) | (raw_face[rows] < 0)
             done = active[rows[decided]]
             face[done], distance[done] = found[decided], advance[done] + along[decided]
