@@ -17,6 +17,8 @@ Run by hand (it needs the network, about a minute)::
 
     python benchmarks/check_wheels.py            # markdown table on stdout
     python benchmarks/check_wheels.py --glibc 2.35
+    python benchmarks/check_wheels.py --json benchmarks/results/wheels.json > benchmarks/results/wheels.md
+    python benchmarks/check_wheels.py --from-json benchmarks/results/wheels.json   # table again, offline
 
 Linux wheels are taken for glibc <= ``--glibc`` (default 2.28: RHEL/Rocky 8, Debian 10+,
 Ubuntu 18.10+, most clusters); macOS for 14 (Sonoma) and older.
@@ -128,13 +130,24 @@ def main(argv=None) -> int:
     parser.add_argument("--glibc", default="2.28", help="newest glibc of the Linux targets (default 2.28)")
     parser.add_argument("--download", action="store_true", help="pip download every wheel instead of metadata")
     parser.add_argument("--json", metavar="FILE", help="also write the raw findings as JSON")
+    parser.add_argument("--from-json", metavar="FILE",
+                        help="print the table from the findings a previous run wrote with --json (no network)")
     args = parser.parse_args(argv)
     reqs = requirements()
     targets = platforms(args.glibc)
     jobs = [(label, python) for label in targets for python in PYTHONS]
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        found = dict(zip(jobs, pool.map(lambda job: resolve(reqs, targets[job[0]], job[1], args.download), jobs)))
-    names = {name_of(r): r for r in reqs}
+    if args.from_json:
+        previous = json.loads(Path(args.from_json).read_text())
+        found = {(label, python): {name: (tuple(by_label[label][python]) if by_label[label][python] else None)
+                                   for name, by_label in previous.items()}
+                 for label, python in jobs}
+    else:
+        with ThreadPoolExecutor(max_workers=4) as pool:
+            found = dict(zip(jobs, pool.map(lambda job: resolve(reqs, targets[job[0]], job[1], args.download), jobs)))
+    # One row a package: the first group naming it (runtime before the extras).
+    names = {}
+    for requirement in reqs:
+        names.setdefault(name_of(requirement), requirement)
     print(f"Binary wheels on PyPI (CPython {PYTHONS[0]}-{PYTHONS[-1]}; Linux glibc <= {args.glibc}, "
           f"macOS 14 arm64, Windows x86_64): the CPython versions each requirement installs on.\n")
     print("| requirement | group | installed where | " + " | ".join(targets) + " |")
