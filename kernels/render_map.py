@@ -70,7 +70,7 @@ def render_map(ctx, mesh, *, field, path, views, vmin, vmax, colormap, unit, siz
     colors[:, :3] = field_colors(values, table, low, high)
     colors[:, 3] = 255
     n_valid = int(np.isfinite(values).sum())
-    stats = field_statistics(values, vertex_areas(mesh.vertices, mesh.faces), weighting=weighting)
+    stats = field_statistics(values, vertex_areas(mesh.vertices, mesh.faces, mesh.face_areas), weighting=weighting)
     extend = extend_of(values, low, high)
     ctx.note(field=field, vmin=low, vmax=high, extend=extend, views=list(views),
              vertices_without_value=mesh.n_vertices - n_valid, median=stats["median"], weighting=weighting)
@@ -78,7 +78,8 @@ def render_map(ctx, mesh, *, field, path, views, vmin, vmax, colormap, unit, siz
     if target is None:
         ctx.log(f"no --out folder: not writing {path}")
         return mesh.with_fields(vertex={"color": colors}, step=f"render_map ({field})")
-    images, scale = render_views(mesh.vertices, mesh.faces, values, views, size_px, table, low, high)
+    images, scale = render_views(mesh.vertices, mesh.faces, values, views, size_px, table, low, high,
+                                 face_normals=mesh.face_normal_vectors)
     median = (f"{'area-weighted ' if weighting == 'area' else ''}median {stats['median']:.3g} {unit}"
               if n_valid else "no value anywhere")
     missing = 100.0 * (mesh.n_vertices - n_valid) / max(mesh.n_vertices, 1)

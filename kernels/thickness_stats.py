@@ -58,15 +58,16 @@ def thickness_stats(ctx, mesh, *, field, weighting):
     name); the results keep the ``thickness_`` names: rename them with ``as:``.
     """
     values = vertex_scalar_field(mesh, field, "thickness_stats")
-    stats = field_statistics(values, vertex_areas(mesh.vertices, mesh.faces, mesh.face_areas), weighting=weighting)
+    face_areas = mesh.face_areas
+    stats = field_statistics(values, vertex_areas(mesh.vertices, mesh.faces, face_areas), weighting=weighting)
     ctx.note(field=field, weighting=weighting, n_valid=stats["n_valid"], n_nan=stats["n_nan"])
     if stats["n_valid"] == 0:
         ctx.warn(f"field {field!r} of mesh {mesh.label!r} holds no valid value: every statistic is NaN")
     if "region" in mesh.face_fields:
         regions = region_statistics(values, mesh.vertices, mesh.faces, mesh.face_fields["region"],
-                                    weighting=weighting)
+                                    weighting=weighting, face_areas=face_areas)
         ctx.note(regions=regions)
     if "pair" in mesh.face_fields:
         ctx.note(parts=region_statistics(values, mesh.vertices, mesh.faces, mesh.face_fields["pair"] + 1,
-                                         weighting=weighting))
+                                         weighting=weighting, face_areas=face_areas))
     return tuple(stats[name] for name in STAT_NAMES)

@@ -103,7 +103,7 @@ def field_statistics(values: np.ndarray, weights: np.ndarray, *, weighting: str 
     return stats
 
 
-def region_statistics(values, vertices, faces, face_region, *, weighting="area") -> dict:
+def region_statistics(values, vertices, faces, face_region, *, weighting="area", face_areas=None) -> dict:
     """:func:`field_statistics` per face region.
 
     A region's vertices are those of its faces, weighted by a third of the area of
@@ -117,6 +117,9 @@ def region_statistics(values, vertices, faces, face_region, *, weighting="area")
     face_region : (m,) ndarray
         Region label of each face (ints or strings).
     weighting : {"area", "vertex"}
+    face_areas : (m,) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_areas` of ``faces``, when the caller has them
+        (``mesh.face_areas``).
 
     Returns
     -------
@@ -132,11 +135,14 @@ def region_statistics(values, vertices, faces, face_region, *, weighting="area")
     (['lateral', 'medial'], 3.0)
     """
     face_region = np.asarray(face_region)
+    faces = np.asarray(faces)
     per_region = {}
     for region in np.unique(face_region):
-        region_faces = faces[face_region == region]
-        weights = vertex_areas(vertices, region_faces)
-        members = np.unique(region_faces)
+        in_region = face_region == region
+        region_faces = faces[in_region]
+        weights = vertex_areas(vertices, region_faces, None if face_areas is None else face_areas[in_region])
+        # The region's vertices in increasing order, as np.unique would give them, without a sort.
+        members = np.flatnonzero(np.bincount(region_faces.ravel(), minlength=len(vertices)))
         per_region[str(region)] = field_statistics(values[members], weights[members], weighting=weighting)
     return per_region
 

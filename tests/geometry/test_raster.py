@@ -77,3 +77,19 @@ def test_a_colormap_not_built_in_comes_from_matplotlib():
     expected = np.round(np.asarray(colormaps["twilight"].resampled(256)(np.arange(256)))[:, :3] * 255)
     np.testing.assert_array_equal(lookup_table("twilight"), expected)
     assert lookup_table("rainbowish") is None
+
+
+def test_render_views_with_the_meshs_face_normals_draws_the_same_image():
+    from cartpipe.geometry.raster.field_map import render_views
+
+    sphere = icosphere_mesh(subdivisions=3)
+    values = sphere.vertices[:, 2].copy()
+    values[values < -0.5] = np.nan  # part without values: auto looks at the valued side
+    table = lookup_table("viridis")
+    own, own_scale = render_views(sphere.vertices, sphere.faces, values, ["auto", "top"], 90, table, -1.0, 1.0)
+    given, given_scale = render_views(sphere.vertices, sphere.faces, values, ["auto", "top"], 90, table, -1.0, 1.0,
+                                      face_normals=sphere.face_normal_vectors)
+    assert own_scale == given_scale
+    assert all(np.array_equal(a, b) for a, b in zip(own, given))
+    assert auto_view(sphere.vertices, sphere.faces, values)[0].tolist() == \
+        auto_view(sphere.vertices, sphere.faces, values, sphere.face_normal_vectors)[0].tolist()

@@ -28,7 +28,7 @@ AMBIENT = 0.35
 VIEW_NAMES = ("auto",) + tuple(NAMED_VIEWS)
 
 
-def auto_view(vertices, faces, values):
+def auto_view(vertices, faces, values, face_normals=None):
     """A camera that looks straight at the part of the mesh that has values.
 
     The eye is along the area-weighted mean normal of the faces whose three
@@ -41,6 +41,9 @@ def auto_view(vertices, faces, values):
     faces : (m, 3) int ndarray
     values : (n,) float ndarray
         NaN where there is no value.
+    face_normals : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of the faces, when the caller has them
+        (``mesh.face_normal_vectors``).
 
     Returns
     -------
@@ -54,14 +57,15 @@ def auto_view(vertices, faces, values):
     >>> eye.tolist(), bool(abs(up @ eye) < 1e-12)
     ([0.0, 0.0, 1.0], True)
     """
-    face_normal = triangle_normals(vertices, faces)
+    face_normal = triangle_normals(vertices, faces) if face_normals is None else face_normals
     valued = np.isfinite(values[faces]).all(axis=1)
     selected = valued if valued.any() else np.ones(len(faces), dtype=bool)
     eye = face_normal[selected].sum(axis=0)
     if np.linalg.norm(eye) < 1e-12 * max(np.abs(face_normal).sum(), 1e-300):
         eye = np.array([0.0, 0.0, 1.0])  # a closed surface has no mean normal
     eye = eye / np.linalg.norm(eye)
-    points = vertices[np.unique(faces[selected])]
+    # The selected faces' vertices in increasing order (as np.unique gives them), without a sort.
+    points = vertices[np.flatnonzero(np.bincount(faces[selected].ravel(), minlength=len(vertices)))]
     centred = points - points.mean(axis=0)
     centred -= np.outer(centred @ eye, eye)
     _, _, axes = np.linalg.svd(centred, full_matrices=False)
@@ -104,7 +108,7 @@ def field_colors(values, table, low, high) -> np.ndarray:
     return rgb
 
 
-def view_camera(vertices, faces, values, view):
+def view_camera(vertices, faces, values, view, face_normals=None):
     """The camera of a view.
 
     Parameters
@@ -113,6 +117,8 @@ def view_camera(vertices, faces, values, view):
         As for :func:`auto_view` (used by ``auto`` only).
     view : str or (eye, up)
         A name of :data:`VIEW_NAMES`, or an explicit camera (returned as it is).
+    face_normals : (m, 3) float ndarray, optional
+        As for :func:`auto_view`.
 
     Returns
     -------
@@ -124,7 +130,7 @@ def view_camera(vertices, faces, values, view):
     ((0, 0, 1), (0, 1, 0))
     """
     if isinstance(view, str) and view == "auto":
-        return auto_view(vertices, faces, values)
+        return auto_view(vertices, faces, values, face_normals)
     if isinstance(view, str):
         return NAMED_VIEWS[view]
     return view
@@ -247,7 +253,7 @@ def extend_of(values, low, high) -> str:
 
 
 
-def render_views(vertices, faces, values, views, size_px, table, low, high):
+def render_views(vertices, faces, values, views, size_px, table, low, high, face_normals=None):
     """The views of a field map, all at one scale so that they compare: the largest fills ``size_px``.
 
     Parameters
@@ -263,6 +269,9 @@ def render_views(vertices, faces, values, views, size_px, table, low, high):
     table : (256, 3) uint8 ndarray
     low, high : float
         Values at the ends of the colour map.
+    face_normals : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of the faces, when the caller has them
+        (``mesh.face_normal_vectors``).
 
     Returns
     -------
@@ -278,8 +287,9 @@ def render_views(vertices, faces, values, views, size_px, table, low, high):
     >>> [image.shape[:2] for image in images], round(scale, 6)
     ([(24, 42), (5, 42)], 18.4)
     """
-    normals = vertex_normals(vertices, faces)
-    cameras = [view_camera(vertices, faces, values, view) for view in views]
+    face_normals = triangle_normals(vertices, faces) if face_normals is None else face_normals
+    normals = vertex_normals(vertices, faces, face_normals)
+    cameras = [view_camera(vertices, faces, values, view, face_normals) for view in views]
     scale = min(pixels_per_unit(vertices, view_axes(*camera), size_px) for camera in cameras)
     images = [render_view(vertices, faces, values, normals, camera, size_px, table, low, high, scale=scale)[0]
               for camera in cameras]
