@@ -122,7 +122,8 @@ def _open(ctx, source, measured, target, params):
         measured.vertices, measured.faces, target.vertices, target.faces, measured=source,
         max_distance=params["max_mm"], normals=params["normals"], normal_radius_mm=radius,
         positions=params["positions"], wall_angle_deg=params["wall_angle_deg"], operators=operators,
-        face_normals=measured.face_normal_vectors, face_areas=measured.face_areas, labels=(measured.label, target.label))
+        face_normals=measured.face_normal_vectors, face_areas=measured.face_areas, edge_table=measured.edge_table,
+        labels=(measured.label, target.label))
     if result.reversed_message:
         ctx.warn(result.reversed_message)
     counts = result.counts

@@ -245,36 +245,38 @@ def averaging_operator(vertices, faces, edges=None) -> AveragingOperator:
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     loop = edges[:, 0] == edges[:, 1]  # a degenerate face's repeated corner: counted on the diagonal
     upper = edges[~loop]  # (low, high) pairs, sorted by low then high
-    up_count = np.bincount(upper[:, 0], minlength=n)
-    low_count = np.bincount(upper[:, 1], minlength=n)
+    low, high = np.ascontiguousarray(upper[:, 0]), np.ascontiguousarray(upper[:, 1])
+    up_count = np.bincount(low, minlength=n)
+    low_count = np.bincount(high, minlength=n)
     diagonal = 1.0 + np.bincount(edges[loop, 0], minlength=n)
     row_length = up_count + low_count + 1
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(row_length, out=indptr[1:])
-    degree = (up_count + low_count) + diagonal
-    inverse_degree = 1.0 / degree
+    inverse_degree = 1.0 / ((up_count + low_count) + diagonal)
     indices = np.empty(indptr[-1], dtype=np.int64)
-    data = np.empty(indptr[-1], dtype=np.float64)
+    # Every entry of row i weighs 1 / degree(i), the diagonal that times its loop count.
+    data = np.repeat(inverse_degree, row_length)
     # Row i holds, by decreasing column: its higher neighbours, itself, its lower neighbours.
-    first_up = np.cumsum(up_count) - up_count
-    rank = np.arange(len(upper)) - first_up[upper[:, 0]]
-    at_up = indptr[upper[:, 0]] + (up_count[upper[:, 0]] - 1 - rank)
-    indices[at_up], data[at_up] = upper[:, 1], inverse_degree[upper[:, 0]]
+    # The k-th of the n_i pairs (i, high) of the sorted edge list goes to row i's slot
+    # n_i - 1 - k, i.e. (row start + n_i + first pair of i) - 1 - (its index in the list).
+    count = np.arange(len(upper))
+    at_up = (indptr[:-1] + np.cumsum(up_count))[low] - 1 - count
+    indices[at_up] = high
     at = indptr[:-1] + up_count
-    indices[at], data[at] = np.arange(n), inverse_degree * diagonal
-    order = np.argsort(upper[:, 1], kind="stable")  # lows ascending within each high
-    by_high = upper[order]
-    first_low = np.cumsum(low_count) - low_count
-    rank = np.arange(len(by_high)) - first_low[by_high[:, 1]]
-    at_low = indptr[by_high[:, 1]] + up_count[by_high[:, 1]] + 1 + (low_count[by_high[:, 1]] - 1 - rank)
-    indices[at_low], data[at_low] = by_high[:, 0], inverse_degree[by_high[:, 1]]
+    indices[at] = np.arange(n)
+    data[at] *= diagonal
+    order = np.argsort(high, kind="stable")  # lows ascending within each high
+    by_high, low_of = high[order], low[order]
+    # Likewise for the lower neighbours, after the diagonal: (row start + n_i + 1 + end of its lows) - 1 - index.
+    at_low = (indptr[:-1] + up_count + np.cumsum(low_count))[by_high] - count
+    indices[at_low] = low_of
     index_type = np.int32 if n < 2 ** 31 and len(indices) < 2 ** 31 else np.int64
     step = sp.csr_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
     # Squared edge lengths once per edge, weighted and summed in the rows' order.
-    edge_squared = np.sum((vertices[upper[:, 0]] - vertices[upper[:, 1]]) ** 2, axis=1)
+    edge_squared = np.sum((vertices[low] - vertices[high]) ** 2, axis=1)
     squared = np.zeros(len(indices))
-    squared[at_up] = edge_squared * data[at_up]
-    squared[at_low] = edge_squared[order] * data[at_low]
+    squared[at_up] = edge_squared * inverse_degree[low]
+    squared[at_low] = edge_squared[order] * inverse_degree[by_high]
     used = np.bincount(faces.ravel(), minlength=n) > 0
     per_vertex = np.bincount(np.repeat(np.arange(n), row_length), weights=squared, minlength=n)[used]
     return AveragingOperator(step, float(per_vertex.mean() / 2.0) if len(per_vertex) else 0.0)

@@ -56,9 +56,6 @@ class RayCaster:
         self.faces = np.asarray(faces, dtype=np.int64)
         embreex = optional_module("embreex")
         self._trace = self._embree_tracer() if embreex is not None else self._libigl_tracer()
-        a, b, c = (self.vertices[self.faces[:, i]] for i in range(3))
-        self._plane_point = a
-        self._plane_normal = np.cross(b - a, c - a)
 
     def _embree_tracer(self):
         from embreex import rtcore_scene
@@ -149,10 +146,16 @@ class RayCaster:
         return distance, face
 
     def _refine(self, start, directions, face, traced_distance):
-        """Ray-plane distance in float64; the tracer's value where the ray grazes the plane."""
-        normal = self._plane_normal[face]
+        """Ray-plane distance in float64; the tracer's value where the ray grazes the plane.
+
+        The planes are those of the hit faces only (the same numbers as for all faces at
+        once): most rays of an occlusion test hit nothing, so most faces need none.
+        """
+        corners = self.faces[face]
+        point = self.vertices[corners[:, 0]]
+        normal = np.cross(self.vertices[corners[:, 1]] - point, self.vertices[corners[:, 2]] - point)
         denominator = np.einsum("ij,ij->i", directions, normal)
-        numerator = np.einsum("ij,ij->i", self._plane_point[face] - start, normal)
+        numerator = np.einsum("ij,ij->i", point - start, normal)
         grazing = np.abs(denominator) <= 1e-9 * np.linalg.norm(normal, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             exact = numerator / denominator

@@ -69,3 +69,34 @@ def test_mesh_face_normals_are_unit_and_point_like_the_cross_products():
     stretched = Mesh(patch.vertices * [1.0, 2.5, 1.0], patch.faces)
     assert np.allclose(np.linalg.norm(stretched.face_normals, axis=1), 1.0)
     assert np.allclose(stretched.face_normals * (2.0 * stretched.face_areas)[:, None], stretched.face_normal_vectors)
+
+
+def odd_meshes():
+    """A patch, then with a flipped face, a duplicated face, a degenerate face, a non-manifold fin and two parts."""
+    from tests.conftest import icosphere_mesh
+
+    patch = grid_patch(n=9, size=4.0)
+    faces = np.asarray(patch.faces)
+    flipped = faces.copy()
+    flipped[5] = flipped[5, ::-1]
+    n = patch.n_vertices
+    fin = np.vstack([faces, [[faces[0, 0], faces[0, 1], n]]])
+    sphere = icosphere_mesh(subdivisions=1)
+    two_parts = np.vstack([faces, np.asarray(sphere.faces) + n + 1])
+    return {"patch": (faces, n), "flipped": (flipped, n), "duplicated": (np.vstack([faces, faces[:3]]), n),
+            "degenerate": (np.vstack([faces, [[0, 0, 1], [0, 0, 1]]]), n), "fin": (fin, n + 1),
+            "two parts and an unused vertex": (two_parts, n + 1 + sphere.n_vertices)}
+
+
+@pytest.mark.parametrize("name", list(odd_meshes()))
+def test_the_checks_read_the_same_from_the_meshs_edge_table(name):
+    from cartpipe.geometry.thickness.checks import repeated_directed_edges, vertex_components
+    from cartpipe.geometry.topology import edge_table
+
+    faces, n = odd_meshes()[name]
+    edge_of, edges = edge_table(faces, n)
+    # Repeated directed edges counted directly: each (a, b) pair beyond its first use.
+    directed = [(int(a), int(b)) for face in faces for a, b in ((face[0], face[1]), (face[1], face[2]), (face[2], face[0]))]
+    expected = len(directed) - len(set(directed))
+    assert repeated_directed_edges(faces, n) == expected == repeated_directed_edges(faces, n, edge_of)
+    assert np.array_equal(vertex_components(faces, n), vertex_components(faces, n, edges))

@@ -119,43 +119,74 @@ def refuse_small_footprint(footprint_area, expected_area, *, cartilage="cartilag
                  "sits on (same joint, frame and units)")
 
 
-def refuse_inconsistent_winding(faces, n_vertices, *, what):
+def refuse_inconsistent_winding(faces, n_vertices, *, what, edge_of=None):
     """InputError when faces walk an edge the same way (flipped winding or duplicated faces): no vertex normals.
 
-    ``what`` names the mesh in the message (e.g. ``"bone mesh 'bone'"``).
+    ``what`` names the mesh in the message (e.g. ``"bone mesh 'bone'"``); ``edge_of`` as for
+    :func:`repeated_directed_edges`.
     """
-    repeated = repeated_directed_edges(faces, n_vertices)
+    repeated = repeated_directed_edges(faces, n_vertices, edge_of)
     if repeated:
         raise InputError(f"{what} has {repeated} edges with inconsistent winding (or duplicated faces), so its "
                          "vertex normals are meaningless there",
                          hint="re-orient the faces coherently (e.g. MeshLab 'Re-Orient all faces coherently') first")
 
 
-def repeated_directed_edges(faces: np.ndarray, n_vertices: int) -> int:
+def repeated_directed_edges(faces: np.ndarray, n_vertices: int, edge_of: np.ndarray | None = None) -> int:
     """How many directed edges occur more than once: two faces walking an edge the same way.
 
     That is what flipped winding (or a duplicated face) looks like; a consistently
     wound manifold walks each interior edge once in each direction. One integer key
-    per directed edge and a sort: ~0.05 s on 300k faces.
+    per directed edge and a sort: ~0.05 s on 300k faces. With the mesh's edge table
+    (``edge_of``: the undirected edge of every directed edge of
+    :func:`~cartpipe.geometry.topology.directed_edges`, ``mesh.edge_table[0]``) no sort
+    is needed: an edge walked ``k`` times low-to-high and ``l`` times high-to-low repeats
+    ``max(k - 1, 0) + max(l - 1, 0)`` directed edges.
 
     Examples
     --------
-    >>> repeated_directed_edges(np.array([[0, 1, 2], [0, 1, 3]]), 4)
+    >>> faces = np.array([[0, 1, 2], [0, 1, 3]])
+    >>> repeated_directed_edges(faces, 4)
+    1
+    >>> from cartpipe.geometry.topology import edge_table
+    >>> repeated_directed_edges(faces, 4, edge_table(faces, 4)[0])
     1
     """
     directed = directed_edges(faces)
+    if edge_of is not None:
+        forward = directed[:, 0] < directed[:, 1]
+        edge_of = np.asarray(edge_of)
+        walks = np.bincount(edge_of[forward]), np.bincount(edge_of[~forward])
+        return int(sum(np.maximum(count - 1, 0).sum() for count in walks))
     keys = np.sort(directed[:, 0] * np.int64(n_vertices) + directed[:, 1])
     return int(np.count_nonzero(keys[1:] == keys[:-1]))
 
 
-def vertex_components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+def vertex_components(faces: np.ndarray, n_vertices: int, edges: np.ndarray | None = None) -> np.ndarray:
     """Connected-component label of every vertex (faces sharing a vertex connect; -1 for unused vertices).
+
+    ``edges``: the mesh's undirected edges (``mesh.edge_table[1]``), when the caller has them:
+    the graph of the face edges without building it again. The labels are the same either way
+    (scipy numbers the components by their lowest vertex).
 
     Examples
     --------
-    >>> vertex_components(np.array([[0, 1, 2], [3, 4, 5]]), 7).tolist()
+    >>> faces = np.array([[0, 1, 2], [3, 4, 5]])
+    >>> vertex_components(faces, 7).tolist()
+    [0, 0, 0, 1, 1, 1, -1]
+    >>> from cartpipe.geometry.topology import edge_table
+    >>> vertex_components(faces, 7, edge_table(faces, 7)[1]).tolist()
     [0, 0, 0, 1, 1, 1, -1]
     """
     labels = np.full(n_vertices, -1, dtype=np.int64)
-    labels[faces] = face_components(faces, n_vertices)[:, None]
+    if edges is None:
+        labels[faces] = face_components(faces, n_vertices)[:, None]
+        return labels
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    edges = np.asarray(edges).reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices))
+    vertex_label = connected_components(graph, directed=False)[1]
+    labels[faces] = vertex_label[faces]
     return labels

@@ -98,7 +98,7 @@ class OpenSurfaceThickness:
 def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, measured="bone",
                            max_distance=10.0, normals="as_is", normal_radius_mm=1.0, positions="auto",
                            wall_angle_deg=60.0, operators=(None, None), face_normals=None, face_areas=None,
-                           labels=("bone", "cartilage")) -> OpenSurfaceThickness:
+                           edge_table=None, labels=("bone", "cartilage")) -> OpenSurfaceThickness:
     """Thickness at every vertex of an open surface along its normals to the other surface (the rule above).
 
     Parameters
@@ -127,6 +127,9 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     face_normals, face_areas : (m, 3) and (m,) float ndarray, optional
         :func:`cartpipe.geometry.areas.triangle_normals` and areas of ``faces``, when the caller has
         them (``mesh.face_normal_vectors``, ``mesh.face_areas``).
+    edge_table : (edge_of, edges), optional
+        :func:`cartpipe.geometry.topology.edge_table` of ``faces`` (``mesh.edge_table``), when the
+        caller has it: the winding check and the components then need no sort of their own.
     labels : (str, str)
         Labels of the measured and the other surface, for messages.
 
@@ -156,7 +159,8 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     target_faces = np.asarray(target_faces, dtype=np.int64)
-    refuse_inconsistent_winding(faces, len(vertices), what=f"{measured} mesh {measured_label!r}")
+    edge_of, edges = (None, None) if edge_table is None else edge_table
+    refuse_inconsistent_winding(faces, len(vertices), what=f"{measured} mesh {measured_label!r}", edge_of=edge_of)
     face_normals = triangle_normals(vertices, faces) if face_normals is None else face_normals
     raw = vertex_normals_at_scale(vertices, faces, 0.0, face_normals=face_normals)
     if not np.any(raw):
@@ -178,7 +182,7 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     casters = {"caster": caster, "self_caster": self_caster}
     args = (origins, faces, target_vertices, target_faces)
     result = normal_ray_thickness(*args, max_distance=max_distance, direction_sign=sign, normals=used, **casters)
-    components = vertex_components(faces, len(vertices))
+    components = vertex_components(faces, len(vertices), edges)
     inverted = inverted_components(result, np.maximum(components, 0))
     message = None
     if len(inverted):
