@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.geometry.areas import normal_lengths
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator, tilt_summary
 from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
@@ -115,6 +116,16 @@ def _operator(mesh):
     return mesh.fact("averaging_operator", lambda: averaging_operator(mesh.vertices, mesh.faces, mesh.edge_table[1]))
 
 
+def _face_areas(mesh):
+    """The mesh's face areas from its cached cross products: ``triangle_areas`` is their length / 2, bit for bit."""
+    def compute():
+        areas = normal_lengths(mesh.face_normal_vectors) / 2.0
+        areas.flags.writeable = False
+        return areas
+
+    return mesh.fact("face_areas", compute)
+
+
 def _open(ctx, source, measured, target, params):
     radius = params["normal_radius_mm"]
     operators = (lambda: _operator(measured), lambda: _operator(target)) if radius > 0 else (None, None)
@@ -122,7 +133,7 @@ def _open(ctx, source, measured, target, params):
         measured.vertices, measured.faces, target.vertices, target.faces, measured=source,
         max_distance=params["max_mm"], normals=params["normals"], normal_radius_mm=radius,
         positions=params["positions"], wall_angle_deg=params["wall_angle_deg"], operators=operators,
-        face_normals=measured.face_normal_vectors, face_areas=measured.face_areas, edge_table=measured.edge_table,
+        face_normals=measured.face_normal_vectors, face_areas=_face_areas(measured), edge_table=measured.edge_table,
         labels=(measured.label, target.label))
     if result.reversed_message:
         ctx.warn(result.reversed_message)
