@@ -183,8 +183,9 @@ def render_view(vertices, faces, values, normals, view, size_px, table, low, hig
     winner = raster.face.ravel()[covered]
     # Values and the cosine to the view are interpolated as scalars (Gouraud): the same
     # picture as interpolating normals to within a few grey levels, at a third of the work.
-    corner_values = values[faces][winner]                      # (k, 3); NaN if a corner has none
-    corner_cosines = (normals @ axes[2])[faces][winner]
+    winner_faces = np.asarray(faces)[winner]
+    corner_values = values[winner_faces]                       # (k, 3); NaN if a corner has none
+    corner_cosines = (normals @ axes[2])[winner_faces]
     pixel_value = np.einsum("ij,ij->i", corner_values, raster.weights)
     pixel_cosine = np.einsum("ij,ij->i", corner_cosines, raster.weights)
     light = (AMBIENT + (1 - AMBIENT) * np.minimum(np.abs(pixel_cosine), 1.0)).astype(np.float32)

@@ -218,8 +218,8 @@ def rasterize(xy, depth, faces, shape) -> Raster:
     winner = face_buffer[covered]
     px, py = covered % width + 0.5, covered // width + 0.5
     weights = np.empty((len(covered), 3))
-    weights[:, 0] = planes.a[winner, 0] * px + planes.b[winner, 0] * py + planes.c[winner, 0]
-    weights[:, 1] = planes.a[winner, 1] * px + planes.b[winner, 1] * py + planes.c[winner, 1]
+    weights[:, 0] = planes.a[0][winner] * px + planes.b[0][winner] * py + planes.c[0][winner]
+    weights[:, 1] = planes.a[1][winner] * px + planes.b[1][winner] * py + planes.c[1][winner]
     weights[:, 2] = 1.0 - weights[:, 0] - weights[:, 1]
     return Raster(face_buffer.reshape(height, width), weights)
 
@@ -261,7 +261,10 @@ def _hidden(face, low, high, nearest, depth_buffer, stride):
 
 @dataclass(frozen=True)
 class _Planes:
-    """Per triangle, w = a * x + b * y + c on screen for the weights w0, w1 and for the depth (columns 0, 1, 2)."""
+    """Per triangle, w = a * x + b * y + c on screen for the weights w0, w1 and for the depth (rows 0, 1, 2 of (3, m)).
+
+    One contiguous row per quantity: the passes gather one of them for many triangles at a time.
+    """
 
     a: np.ndarray
     b: np.ndarray
@@ -270,25 +273,28 @@ class _Planes:
 
 
 def _barycentric_planes(xy, depth, faces):
-    corner_x, corner_y = xy[faces, 0], xy[faces, 1]     # (m, 3)
-    (xa, xb, xc), (ya, yb, yc) = corner_x.T, corner_y.T
+    corners = [np.ascontiguousarray(faces[:, k]) for k in range(3)]
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
+    (xa, xb, xc), (ya, yb, yc) = (x[k] for k in corners), (y[k] for k in corners)
     area = (xb - xa) * (yc - ya) - (yb - ya) * (xc - xa)
     valid = area != 0
     with np.errstate(divide="ignore", invalid="ignore"):
         inverse = np.where(valid, 1.0 / area, 0.0)
     # w0 from edge b->c, w1 from edge c->a: edge(i, j, p) = (xj - xi)(py - yi) - (yj - yi)(px - xi).
-    a = np.empty((len(faces), 3))
-    b = np.empty((len(faces), 3))
-    c = np.empty((len(faces), 3))
+    a = np.empty((3, len(faces)))
+    b = np.empty((3, len(faces)))
+    c = np.empty((3, len(faces)))
     for k, (xi, yi, xj, yj) in enumerate(((xb, yb, xc, yc), (xc, yc, xa, ya))):
-        a[:, k] = -(yj - yi) * inverse
-        b[:, k] = (xj - xi) * inverse
-        c[:, k] = ((yj - yi) * xi - (xj - xi) * yi) * inverse
-    za, zb, zc = depth[faces[:, 0]], depth[faces[:, 1]], depth[faces[:, 2]]
+        rise, run = yj - yi, xj - xi
+        np.multiply(-rise, inverse, out=a[k])
+        np.multiply(run, inverse, out=b[k])
+        np.multiply(rise * xi - run * yi, inverse, out=c[k])
+    za, zb, zc = (depth[k] for k in corners)
     # z = w0 za + w1 zb + (1 - w0 - w1) zc is affine too.
-    a[:, 2] = a[:, 0] * (za - zc) + a[:, 1] * (zb - zc)
-    b[:, 2] = b[:, 0] * (za - zc) + b[:, 1] * (zb - zc)
-    c[:, 2] = c[:, 0] * (za - zc) + c[:, 1] * (zb - zc) + zc
+    from_a, from_b = za - zc, zb - zc
+    a[2] = a[0] * from_a + a[1] * from_b
+    b[2] = b[0] * from_a + b[1] * from_b
+    c[2] = c[0] * from_a + c[1] * from_b + zc
     return _Planes(a, b, c, valid)
 
 
@@ -299,9 +305,9 @@ def _row_runs(planes, face, y, width):
     """First and last column whose centre may be inside ``face`` on the row at height ``y``, widened by one."""
     low = np.zeros(len(face))
     high = np.full(len(face), float(width))
-    slope_0, slope_1 = planes.a[face, 0], planes.a[face, 1]
-    offset_0 = planes.b[face, 0] * y + planes.c[face, 0]
-    offset_1 = planes.b[face, 1] * y + planes.c[face, 1]
+    slope_0, slope_1 = planes.a[0][face], planes.a[1][face]
+    offset_0 = planes.b[0][face] * y + planes.c[0][face]
+    offset_1 = planes.b[1][face] * y + planes.c[1][face]
     # w2 = 1 - w0 - w1.
     for slope, offset in ((slope_0, offset_0), (slope_1, offset_1), (-slope_0 - slope_1, 1.0 - offset_0 - offset_1)):
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -321,11 +327,11 @@ def _rasterize_runs(planes, face, row, first, count, stride, depth_buffer, face_
     column = np.arange(len(pair)) + (first - (np.cumsum(count) - count))[pair]
     x = column + 0.5
     y = row + 0.5
-    w0 = planes.a[face, 0][pair] * x + (planes.b[face, 0] * y + planes.c[face, 0])[pair]
-    w1 = planes.a[face, 1][pair] * x + (planes.b[face, 1] * y + planes.c[face, 1])[pair]
+    w0 = planes.a[0][face][pair] * x + (planes.b[0][face] * y + planes.c[0][face])[pair]
+    w1 = planes.a[1][face][pair] * x + (planes.b[1][face] * y + planes.c[1][face])[pair]
     inside = (w0 >= INSIDE_TOLERANCE) & (w1 >= INSIDE_TOLERANCE) & (1.0 - w0 - w1 >= INSIDE_TOLERANCE)
     pair, x = pair[inside], x[inside]
-    z = planes.a[face, 2][pair] * x + (planes.b[face, 2] * y + planes.c[face, 2])[pair]
+    z = planes.a[2][face][pair] * x + (planes.b[2][face] * y + planes.c[2][face])[pair]
     pixel = (row * stride)[pair] + column[inside]
     np.minimum.at(depth_buffer, pixel, z)
     # On equal depth the later triangle wins, in one chunk as across chunks (assignment is in order).
