@@ -27,7 +27,10 @@ from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
 from cartpipe.values import Mesh
 from cartpipe.geometry.raycast import RayCaster
 from cartpipe.geometry.raster.colormaps import lookup_table
-from cartpipe.kernels.render_map import map_figure, render_view
+from cartpipe.geometry.raster.field_map import render_view
+from cartpipe.geometry.raster.map_figure import map_figure
+from cartpipe.geometry.normals import averaging_operator
+from cartpipe.geometry.positions import surface_at_scale
 from cartpipe.geometry.vertex_geometry import vertex_areas, vertex_normals
 from cartpipe.geometry.thickness import nearest_thickness
 from cartpipe.kernels.thickness import thickness
@@ -62,7 +65,12 @@ def main():
     rows = []
 
     build, caster = best_of(args.repeat, lambda: RayCaster(cartilage.vertices, cartilage.faces))
-    rows.append(("Embree BVH build (cartilage)", build, cartilage.n_faces, "faces"))
+    rows.append(("RayCaster (Embree scene; its BVH is built at the first query)", build, cartilage.n_faces, "faces"))
+    operator_time, operator = best_of(args.repeat, lambda: averaging_operator(bone.vertices, bone.faces,
+                                                                              bone.edge_table[1]))
+    rows.append(("averaging operator of the normals at scale (bone)", operator_time, bone.n_vertices, "vertices"))
+    at_scale, _ = best_of(args.repeat, lambda: surface_at_scale(bone.vertices, bone.faces, 1.0, operator=operator))
+    rows.append(("normals and positions at 1 mm (bone, float32 passes)", at_scale, bone.n_vertices, "vertices"))
     normals = vertex_normals(bone.vertices, bone.faces)
     rays, (distance, _) = best_of(args.repeat, lambda: caster.first_hit(bone.vertices, normals, 10.0))
     rows.append(("rays from bone vertices", rays, bone.n_vertices, "rays"))
