@@ -113,7 +113,8 @@ def passes_for_radius(radius_mm: float, step_variance: float) -> int:
     return int(min(MAX_PASSES, np.floor((0.5 * radius_mm) ** 2 / step_variance + 0.5)))
 
 
-def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None):
+def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None,
+                          operator: AveragingOperator | None = None):
     """Unit face normals at a length scale: the mean of the face's three vertex normals at that scale.
 
     Parameters
@@ -124,6 +125,10 @@ def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None
         As in :func:`vertex_normals_at_scale`.
     vertex_normals : (n, 3) float ndarray, optional
         :func:`vertex_normals_at_scale` of the mesh at ``radius_mm``, when the caller has them.
+    operator : AveragingOperator, optional
+        :func:`averaging_operator` of the mesh, when the caller keeps one (e.g. built from the
+        mesh's cached edge table, ``averaging_operator(v, f, mesh.edge_table[1])``): without it
+        the edge table is sorted again. Unused when ``vertex_normals`` is given.
 
     Returns
     -------
@@ -138,7 +143,7 @@ def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None
     """
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if vertex_normals is None:
-        vertex_normals = vertex_normals_at_scale(vertices, faces, radius_mm)
+        vertex_normals = vertex_normals_at_scale(vertices, faces, radius_mm, operator=operator)
     return _unit(vertex_normals[faces].sum(axis=1))
 
 

@@ -66,3 +66,12 @@ def test_tilt_summary_over_rows():
     tilted = np.array([[0.0, 0.0, 1.0], [0.0, np.sin(0.1), np.cos(0.1)], [0.0, 1.0, 0.0]])
     assert tilt_summary(tilted, up, np.array([True, True, False]))["max"] == round(np.degrees(0.1), 2)
     assert tilt_summary(np.zeros((2, 3)), up[:2]) == {}
+
+
+def test_face_normals_at_scale_with_the_meshs_operator_are_the_same():
+    from cartpipe.geometry.normals import face_normals_at_scale
+
+    vertices, faces = meshes()["degenerate"]
+    operator = averaging_operator(vertices, faces, edge_table(faces, len(vertices))[1])
+    assert np.array_equal(face_normals_at_scale(vertices, faces, 1.0),
+                          face_normals_at_scale(vertices, faces, 1.0, operator=operator))
