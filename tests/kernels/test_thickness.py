@@ -365,3 +365,13 @@ def test_rays_meeting_a_tissue_flap_wall_are_side_wall_misses_not_thickness(ctx)
     assert np.nanmax(values) < 3.0 and np.nanmax(values[x < 10.0]) == pytest.approx(1.5, abs=0.01)
     assert np.all(np.isnan(values[(x > 10.5) & (x < 11.5)]))
     assert ctx.report["side_wall"] > 0 and miss_percent > 0
+
+
+def test_the_bone_leaves_with_the_face_areas_a_mesh_computes_itself(ctx):
+    # The kernel derives them from the cached cross products; later steps (statistics, map) read them.
+    bone = grid_patch(n=10, size=4.0, label="bone")
+    _, measured, _, _ = run(ctx, cartilage_over(4.0, 1.5), bone)
+    from cartpipe.geometry.areas import triangle_areas
+
+    assert np.array_equal(measured.face_areas, triangle_areas(np.asarray(bone.vertices), np.asarray(bone.faces)))
+    assert not measured.face_areas.flags.writeable
