@@ -278,7 +278,9 @@ def averaging_operator(vertices, faces, edges=None) -> AveragingOperator:
     index_type = np.int32 if n < 2 ** 31 and len(indices) < 2 ** 31 else np.int64
     step = sp.csr_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
     # Squared edge lengths once per edge, weighted and summed in the rows' order.
-    edge_squared = np.sum((vertices[low] - vertices[high]) ** 2, axis=1)
+    difference = vertices[low] - vertices[high]
+    difference *= difference
+    edge_squared = (difference[:, 0] + difference[:, 1]) + difference[:, 2]  # np.sum's order over 3 terms
     squared = np.zeros(len(indices))
     squared[at_up] = edge_squared * inverse_degree[low]
     squared[at_low] = edge_squared[order] * inverse_degree[by_high]
