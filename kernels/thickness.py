@@ -112,8 +112,13 @@ def thickness(ctx, cartilage, bone, **params):
 
 
 def _operator(mesh):
-    """The mesh's averaging operator for normals at scale, built once from its edge table."""
-    return mesh.fact("averaging_operator", lambda: averaging_operator(mesh.vertices, mesh.faces, mesh.edge_table[1]))
+    """The mesh's averaging operator for normals at scale, from its cached edge table.
+
+    Not kept as a mesh fact: no other step uses it (every pipeline has one thickness step), and
+    kept it would hold ~21 MB per 150k-vertex surface (its float64 and float32 matrices) on the
+    stack until the run ends (about 40-100 MB of peak RSS at 2 x 300k faces, at the saves).
+    """
+    return averaging_operator(mesh.vertices, mesh.faces, mesh.edge_table[1])
 
 
 def _face_areas(mesh):
