@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.geometry.areas import normal_lengths
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator, tilt_summary
 from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
@@ -111,8 +112,23 @@ def thickness(ctx, cartilage, bone, **params):
 
 
 def _operator(mesh):
-    """The mesh's averaging operator for normals at scale, built once from its edge table."""
-    return mesh.fact("averaging_operator", lambda: averaging_operator(mesh.vertices, mesh.faces, mesh.edge_table[1]))
+    """The mesh's averaging operator for normals at scale, from its cached edge table.
+
+    Not kept as a mesh fact: no other step uses it (every pipeline has one thickness step), and
+    kept it would hold ~21 MB per 150k-vertex surface (its float64 and float32 matrices) on the
+    stack until the run ends (about 40-100 MB of peak RSS at 2 x 300k faces, at the saves).
+    """
+    return averaging_operator(mesh.vertices, mesh.faces, mesh.edge_table[1])
+
+
+def _face_areas(mesh):
+    """The mesh's face areas from its cached cross products: ``triangle_areas`` is their length / 2, bit for bit."""
+    def compute():
+        areas = normal_lengths(mesh.face_normal_vectors) / 2.0
+        areas.flags.writeable = False
+        return areas
+
+    return mesh.fact("face_areas", compute)
 
 
 def _open(ctx, source, measured, target, params):
@@ -122,7 +138,8 @@ def _open(ctx, source, measured, target, params):
         measured.vertices, measured.faces, target.vertices, target.faces, measured=source,
         max_distance=params["max_mm"], normals=params["normals"], normal_radius_mm=radius,
         positions=params["positions"], wall_angle_deg=params["wall_angle_deg"], operators=operators,
-        face_normals=measured.face_normal_vectors, face_areas=measured.face_areas, labels=(measured.label, target.label))
+        face_normals=measured.face_normal_vectors, face_areas=_face_areas(measured), edge_table=measured.edge_table,
+        labels=(measured.label, target.label))
     if result.reversed_message:
         ctx.warn(result.reversed_message)
     counts = result.counts
