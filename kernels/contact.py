@@ -11,7 +11,10 @@ import numpy as np
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.contact import (DEFAULT_EPS1_MM, DEFAULT_EPS2_MM, METHODS, ContactResult, contact_against,
                                        facing_side, outward_faces)
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.input_error import InputError
+from cartpipe.geometry.normals import averaging_operator
+from cartpipe.geometry.vertex_geometry import vertex_normals
 
 #: Default reach of the facing rule for closed solids (see :func:`cartpipe.geometry.facing.facing_faces`).
 DEFAULT_FACING_GAP_MM = 2.0
@@ -97,7 +100,8 @@ def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing
 def _side(ctx, mesh, role):
     """The mesh, its role and its faces wound outwards; warns about non-manifold edges."""
     edges = mesh.edge_report
-    faces, reoriented = outward_faces(mesh.vertices, mesh.faces, edges, what=f"{role} {mesh.label!r}")
+    volume = mesh.fact("enclosed_volume", lambda: enclosed_volume(mesh.vertices, mesh.faces)) if edges.closed else None
+    faces, reoriented = outward_faces(mesh.vertices, mesh.faces, edges, what=f"{role} {mesh.label!r}", volume=volume)
     if edges.nonmanifold_edges:
         ctx.warn(f"{role} {mesh.label!r} has {edges.nonmanifold_edges} non-manifold edges")
     if reoriented:
@@ -108,8 +112,11 @@ def _side(ctx, mesh, role):
 def _facing(ctx, mesh, role, faces, other, other_faces, facing):
     """The faces of ``mesh`` that take part (all of an open scan); notes a closed solid's facing side."""
     closed = mesh.edge_report.closed
-    side = facing_side(mesh.vertices, faces, closed, other.vertices, other_faces, **facing,
-                       face_areas=mesh.face_areas if closed and faces is mesh.faces else None,
+    facts = _facts(mesh, faces) if closed else {}
+    if closed and facing["normal_radius_mm"] > 0:  # the same operator (and fact) as thickness's normals at scale
+        facts["operator"] = mesh.fact("averaging_operator",
+                                      lambda: averaging_operator(mesh.vertices, mesh.faces, mesh.edge_table[1]))
+    side = facing_side(mesh.vertices, faces, closed, other.vertices, other_faces, **facing, **facts,
                        what=f"{role} {mesh.label!r}")
     if side.closed:
         ctx.note(**{f"{role}_closed": True, f"{role}_facing_faces": int(side.mask.sum()),
@@ -122,9 +129,10 @@ def _facing(ctx, mesh, role, faces, other, other_faces, facing):
 def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
     """Measure one side against the other; note and warn about what it finds."""
     (mesh, role, faces, mask), (other, _, other_faces, other_mask) = side, other_side
+    whole = faces is mesh.faces and mask.all()
     result = contact_against(mesh.vertices, faces, mask, other.vertices, other_faces, other_mask, eps1=eps1_mm,
-                             eps2=eps2_mm, method=method, other_edges=other.edge_report,
-                             face_normals=mesh.face_normal_vectors if faces is mesh.faces else None,
+                             eps2=eps2_mm, method=method, other_edges=other.edge_report, **_facts(mesh, faces),
+                             vertex_normals=_vertex_normals(mesh) if whole else None,
                              names=(f"{role} {mesh.label!r}", f"{other.label!r}"))
     region = result.region
     smallest_gap = float(np.min(np.abs(result.gap), initial=np.inf, where=np.isfinite(result.gap)))
@@ -150,6 +158,20 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
                  "of its normals point the same way as the other surface's: each surface's normals must point "
                  "towards the other, or overlaps are read as gaps")
     return result, 100.0 * region.area / region.surface_area
+
+
+def _facts(mesh, faces) -> dict:
+    """The mesh's cached face normals and areas, when ``faces`` are its own (not reversed)."""
+    return {"face_normals": mesh.face_normal_vectors, "face_areas": mesh.face_areas} if faces is mesh.faces else {}
+
+
+def _vertex_normals(mesh):
+    """The mesh's unit vertex normals, kept as the fact ``vertex_normals`` (render_map's shading needs the same)."""
+    def compute():
+        normals = vertex_normals(mesh.vertices, mesh.faces, mesh.face_normal_vectors)
+        normals.flags.writeable = False  # shared through the mesh
+        return normals
+    return mesh.fact("vertex_normals", compute)
 
 
 def _contact_fields(result: ContactResult) -> dict:

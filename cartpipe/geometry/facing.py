@@ -14,7 +14,7 @@ FACING_NOISE_TILT_DEG = 30.0
 
 
 def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_gap, caster=None,
-                 normal_radius_mm=0.0) -> np.ndarray:
+                 normal_radius_mm=0.0, face_normals=None, normals_at_scale=None) -> np.ndarray:
     """Faces of a closed solid that face the other surface: its articular side towards it.
 
     A face faces the other surface when the ray along its outward normal, started
@@ -58,7 +58,7 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
     2
     """
     a, b, c = (vertices[faces[:, i]] for i in range(3))
-    normal = triangle_normals(vertices, faces)
+    normal = triangle_normals(vertices, faces) if face_normals is None else face_normals
     length = np.linalg.norm(normal, axis=1)
     usable = np.flatnonzero(length > 0)
     unit = normal[usable] / length[usable, None]
@@ -66,7 +66,9 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
         # The normal at scale replaces a face's own where the two differ by noise, not where they
         # differ by a feature: near a sharp edge of the solid (its rim wall) the normal at scale
         # blends the two sides and would make the wall face the other surface.
-        at_scale = face_normals_at_scale(vertices, faces, normal_radius_mm)[usable]
+        if normals_at_scale is None:
+            normals_at_scale = face_normals_at_scale(vertices, faces, normal_radius_mm)
+        at_scale = normals_at_scale[usable]
         noise_tilt = np.einsum("ij,ij->i", at_scale, unit) > np.cos(np.radians(FACING_NOISE_TILT_DEG))
         unit[noise_tilt] = at_scale[noise_tilt]
     centroid = (a[usable] + b[usable] + c[usable]) / 3.0

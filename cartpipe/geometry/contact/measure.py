@@ -39,8 +39,8 @@ class ContactResult:
     too_deep_vertices : int
         Vertices overlapping B by ``eps2`` or more (not in contact by the rule).
     seconds : dict
-        Run time of the stages: ``signed_gap`` (normals, closest points on B, border
-        test) and ``classify_and_clip`` (border margins, clipping, sums).
+        Run time of the stages: ``signed_gap`` (normals unless given, closest points on B,
+        border test) and ``classify_and_clip`` (border margins, clipping, sums).
     """
 
     region: ContactRegion
@@ -54,7 +54,8 @@ class ContactResult:
 
 
 def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEFAULT_EPS1_MM,
-                    eps2=DEFAULT_EPS2_MM, method="clip", face_mask_a=None, face_normals_a=None) -> ContactResult:
+                    eps2=DEFAULT_EPS2_MM, method="clip", face_mask_a=None, face_normals_a=None, face_areas_a=None,
+                    vertex_normals_a=None) -> ContactResult:
     """Contact of surface A against surface B (Grabner et al. 2007, 3.8, Fig. 9, steps 1-3).
 
     Parameters
@@ -74,6 +75,12 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     face_normals_a : (m, 3) float ndarray, optional
         :func:`cartpipe.geometry.areas.triangle_normals` of ``faces_a`` (``mesh.face_normal_vectors``),
         when the caller has them.
+    face_areas_a : (m,) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_areas` of ``faces_a`` (``mesh.face_areas``), when
+        the caller has them.
+    vertex_normals_a : (n, 3) float ndarray, optional
+        :func:`cartpipe.geometry.vertex_geometry.vertex_normals` of ``faces_a``, when the caller
+        has them; only without ``face_mask_a`` (a facing side's normals come from its faces alone).
 
     Returns
     -------
@@ -92,14 +99,22 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     """
     vertices_a = np.asarray(vertices_a, dtype=np.float64)
     faces_a = np.asarray(faces_a, dtype=np.int64)
+    if face_mask_a is not None and vertex_normals_a is not None:
+        raise ValueError("vertex_normals_a are those of all of A's faces: pass them without face_mask_a")
+    # Without a mask every face takes part: the (m, 3) arrays are used as they are, not copied by masking.
     face_mask = np.ones(len(faces_a), dtype=bool) if face_mask_a is None else np.asarray(face_mask_a, dtype=bool)
+    faces_in = faces_a if face_mask_a is None else faces_a[face_mask]
     used = np.zeros(len(vertices_a), dtype=bool)
-    used[faces_a[face_mask].ravel()] = True
+    used[faces_in.ravel()] = True
     rows = np.flatnonzero(used)
     started = time.perf_counter()
     face_normals = triangle_normals(vertices_a, faces_a) if face_normals_a is None else face_normals_a
-    normals = vertex_normals(vertices_a, faces_a[face_mask], face_normals[face_mask])[rows]
-    found = signed_gap(vertices_a[rows], normals, surface_b)
+    if vertex_normals_a is None:
+        vertex_normals_a = vertex_normals(vertices_a, faces_in,
+                                          face_normals if face_mask_a is None else face_normals[face_mask])
+    every_vertex = len(rows) == len(vertices_a)  # a scan: no copies of the (n, 3) arrays
+    normals = vertex_normals_a if every_vertex else vertex_normals_a[rows]
+    found = signed_gap(vertices_a if every_vertex else vertices_a[rows], normals, surface_b)
     gap_found = time.perf_counter()
 
     gap = np.zeros(len(vertices_a))
@@ -115,8 +130,9 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
         local = np.searchsorted(rows, corners)
         margin[corners], clip_gap[corners] = across_border(vertices_a[corners], normals[local], found.take(local),
                                                            surface_b)
+    face_areas = normal_lengths(face_normals) / 2.0 if face_areas_a is None else face_areas_a
     region = contact_region(vertices_a, faces_a, clip_gap, eps1=eps1, eps2=eps2, past=past, margin=margin,
-                            method=method, face_mask=face_mask, face_areas=normal_lengths(face_normals) / 2.0)
+                            method=method, face_mask=face_mask, face_areas=face_areas, corners_past=corners_past)
 
     inside = used & ~past
     near = ~found.past_border & (np.abs(found.gap) < max(eps1, eps2))

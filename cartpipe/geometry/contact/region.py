@@ -48,7 +48,7 @@ class ContactRegion:
 
 
 def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, method="clip",
-                   face_mask=None, face_areas=None) -> ContactRegion:
+                   face_mask=None, face_areas=None, corners_past=None) -> ContactRegion:
     """Area, centroid and overlap of the region of A where ``-eps2 < gap < eps1``, inside B's border.
 
     Parameters
@@ -75,6 +75,8 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
         Faces that take part (default all).
     face_areas : (m,) float ndarray, optional
         :func:`cartpipe.geometry.areas.triangle_areas` of ``faces``, when the caller has them.
+    corners_past : (m,) uint8 ndarray, optional
+        :func:`corners_flagged` of ``past``, when the caller has it.
 
     Returns
     -------
@@ -106,7 +108,7 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
     corner_depth = [depth[faces[:, k]] for k in range(3)]
     deepest = np.maximum(np.maximum(corner_depth[0], corner_depth[1]), corner_depth[2])
     shallowest = np.minimum(np.minimum(corner_depth[0], corner_depth[1]), corner_depth[2])
-    corners_past = corners_flagged(past, faces)
+    corners_past = corners_flagged(past, faces) if corners_past is None else corners_past
     inside = face_mask & (deepest < eps2) & (shallowest > -eps1) & (corners_past == 0)
     # Fully inside faces are exact as they are, unless the overlap starts inside them
     # (its integral needs the cut at gap = 0).
@@ -116,12 +118,14 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
                | (np.fmax(np.fmax(*corner_depth[:2]), corner_depth[2]) <= -eps1) | (corners_past == 3))
     partial = np.flatnonzero(~full & ~outside)
 
-    face_area[full] = area[full]
-    weight = area[full]
-    full_faces = faces[full]
+    # One index array for the full faces, taken from every per-face array (not a boolean mask applied 8 times).
+    full_rows = np.flatnonzero(full)
+    weight = area[full_rows]
+    face_area[full_rows] = weight
+    full_faces = faces[full_rows]
     centroid_sum = weight @ (vertices[full_faces[:, 0]] + vertices[full_faces[:, 1]] + vertices[full_faces[:, 2]]) / 3
-    overlap_sum = float(weight @ sum(np.maximum(d[full], 0.0) for d in corner_depth) / 3)
-    max_overlap = float(np.max(deepest[full], initial=0.0))
+    overlap_sum = float(weight @ sum(np.maximum(d[full_rows], 0.0) for d in corner_depth) / 3)
+    max_overlap = float(np.max(deepest[full_rows], initial=0.0))
 
     if len(partial):
         # Faces that the border does not cross get a constant positive margin: no cut.
@@ -142,7 +146,7 @@ def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, 
         overlapping = polygons.clip(polygons.feature(_DEPTH))
         overlap_sum += float(overlapping.integrals(_DEPTH).sum())
         max_overlap = max(max_overlap, float(np.max(overlapping.max_feature(_DEPTH), initial=0.0)))
-    return _region(face_area, centroid_sum, overlap_sum, max_overlap, int(full.sum()), len(partial), area)
+    return _region(face_area, centroid_sum, overlap_sum, max_overlap, len(full_rows), len(partial), area)
 
 
 def _whole_triangles(vertices, faces, depth, past, area, face_mask, eps1, eps2) -> ContactRegion:

@@ -12,10 +12,10 @@ from cartpipe.geometry.contact.surface import OpposingSurface
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.facing import facing_faces
 from cartpipe.geometry.input_error import InputError
-from cartpipe.geometry.normals import face_normals_at_scale, tilt_summary
+from cartpipe.geometry.normals import averaging_operator, face_normals_at_scale, tilt_summary, vertex_normals_at_scale
 
 
-def outward_faces(vertices, faces, report, *, what="surface"):
+def outward_faces(vertices, faces, report, *, what="surface", volume=None):
     """Faces wound so that the normals point out of a closed solid (an open scan's as given).
 
     The side a point overlaps from is read off the normals, so they must be consistent.
@@ -28,6 +28,9 @@ def outward_faces(vertices, faces, report, *, what="surface"):
         The edge report of ``faces`` (``mesh.edge_report``).
     what : str
         The surface's name in messages.
+    volume : float, optional
+        :func:`cartpipe.geometry.enclosed_volume.enclosed_volume` of a closed ``faces``, when the
+        caller has it.
 
     Returns
     -------
@@ -49,7 +52,7 @@ def outward_faces(vertices, faces, report, *, what="surface"):
             f"{what} has {report.inconsistent_edges} edges with inconsistent winding: "
             "the side of a gap (overlap or not) is read off the normals",
             hint="add a `repair` step after its `load` (it orients the faces consistently)")
-    if report.closed and enclosed_volume(vertices, faces) < 0:
+    if report.closed and (enclosed_volume(vertices, faces) if volume is None else volume) < 0:
         return faces[:, ::-1], True  # a closed mesh has no border edges to re-index
     return faces, False
 
@@ -76,7 +79,7 @@ class FacingSide:
 
 
 def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind, reach, normal_radius_mm=0.0,
-                face_areas=None, what="surface") -> FacingSide:
+                face_areas=None, face_normals=None, operator=None, what="surface") -> FacingSide:
     """The part of a surface measured for contact: a closed solid's side facing the other surface.
 
     A face of a closed solid takes part when :func:`cartpipe.geometry.facing.facing_faces`
@@ -99,6 +102,10 @@ def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind,
         The facing rule's normals at this scale (0: each face's own).
     face_areas : (m,) float ndarray, optional
         Areas of ``faces``.
+    face_normals : (m, 3) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_normals` of ``faces``, when the caller has them.
+    operator : cartpipe.geometry.normals.AveragingOperator, optional
+        The mesh's :func:`cartpipe.geometry.normals.averaging_operator`, when the caller keeps one.
     what : str
         The surface's name in messages.
 
@@ -108,8 +115,14 @@ def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind,
     """
     if not closed:
         return FacingSide(np.ones(len(faces), dtype=bool), False, float("nan"), {})
+    # The normals at scale serve the facing rule and its tilt report: computed once, from one operator.
+    at_scale = None
+    if normal_radius_mm > 0:
+        operator = operator or averaging_operator(vertices, faces)
+        at_scale = face_normals_at_scale(vertices, faces, normal_radius_mm, vertex_normals=vertex_normals_at_scale(
+            vertices, faces, normal_radius_mm, operator=operator, face_normals=face_normals))
     mask = facing_faces(vertices, faces, other_vertices, other_faces, behind=behind, max_gap=reach,
-                        normal_radius_mm=normal_radius_mm)
+                        normal_radius_mm=normal_radius_mm, face_normals=face_normals, normals_at_scale=at_scale)
     if not mask.any():
         raise InputError(
             f"no face of the closed {what} faces the other surface within {reach:g} mm (or overlaps it by up to "
@@ -118,13 +131,15 @@ def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind,
     area = triangle_areas(vertices, faces) if face_areas is None else face_areas
     tilt = {}
     if normal_radius_mm > 0:
-        tilt = tilt_summary(face_normals_at_scale(vertices, faces, normal_radius_mm),
-                            face_normals_at_scale(vertices, faces, 0.0))
+        at_zero = face_normals_at_scale(vertices, faces, 0.0, vertex_normals=vertex_normals_at_scale(
+            vertices, faces, 0.0, face_normals=face_normals))
+        tilt = tilt_summary(at_scale, at_zero)
     return FacingSide(mask, True, float(area[mask].sum()), tilt)
 
 
 def contact_against(vertices, faces, mask, other_vertices, other_faces, other_mask, *, eps1, eps2, method="clip",
-                    other_edges=None, face_normals=None, names=("surface_a", "surface_b")) -> ContactResult:
+                    other_edges=None, face_normals=None, face_areas=None, vertex_normals=None,
+                    names=("surface_a", "surface_b")) -> ContactResult:
     """Contact of the part ``mask`` of one surface against the part ``other_mask`` of the other.
 
     Parameters
@@ -140,6 +155,11 @@ def contact_against(vertices, faces, mask, other_vertices, other_faces, other_ma
         Edge report of ``other_faces``, used when all of B takes part.
     face_normals : (m, 3) float ndarray, optional
         :func:`cartpipe.geometry.areas.triangle_normals` of ``faces``.
+    face_areas : (m,) float ndarray, optional
+        :func:`cartpipe.geometry.areas.triangle_areas` of ``faces``.
+    vertex_normals : (n, 3) float ndarray, optional
+        :func:`cartpipe.geometry.vertex_geometry.vertex_normals` of ``faces``; used when all of
+        the surface takes part.
     names : (str, str)
         The two surfaces' names in messages.
 
@@ -160,8 +180,10 @@ def contact_against(vertices, faces, mask, other_vertices, other_faces, other_ma
         used[kept.ravel()] = True
         new_index = np.cumsum(used) - 1
         opposite = OpposingSurface(np.asarray(other_vertices)[used], new_index[kept])
+    whole = mask.all()
     result = measure_contact(vertices, faces, opposite, eps1=eps1, eps2=eps2, method=method,
-                             face_mask_a=None if mask.all() else mask, face_normals_a=face_normals)
+                             face_mask_a=None if whole else mask, face_normals_a=face_normals, face_areas_a=face_areas,
+                             vertex_normals_a=vertex_normals if whole else None)
     if not np.isfinite(result.gap).any():
         raise InputError(
             f"{names[0]} and {names[1]} do not overlap: no point of one lies over the other "

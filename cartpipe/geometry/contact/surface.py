@@ -8,7 +8,7 @@ import numpy as np
 
 from cartpipe.geometry.areas import triangle_normals
 from cartpipe.geometry.closest_point import ClosestPoints, TriangleMeshIndex, closest_on_boundary
-from cartpipe.geometry.topology import EdgeReport, directed_edges, edge_report
+from cartpipe.geometry.topology import EdgeReport, edge_report
 
 
 class OpposingSurface:
@@ -39,7 +39,11 @@ class OpposingSurface:
     def border_index(self) -> TriangleMeshIndex:
         """Closest-point index of the border polyline (its segments as degenerate triangles)."""
         if self._border_index is None:
-            segments = directed_edges(self.faces)[self.edges.boundary_edge]
+            # The border edges alone, in directed_edges' order (row c * m + f runs from corner c of
+            # face f to corner c + 1), without building all 3m directed edges to pick a few.
+            row = np.flatnonzero(self.edges.boundary_edge)
+            corner, face = np.divmod(row, len(self.faces))
+            segments = np.column_stack([self.faces[face, corner], self.faces[face, (corner + 1) % 3]])
             self._border_index = TriangleMeshIndex(self.vertices, np.column_stack([segments, segments[:, 1]]))
         return self._border_index
 
