@@ -56,3 +56,61 @@ def test_contact_against_a_part_is_measuring_against_that_submesh():
     far = high.vertices + [100.0, 0, 0]
     with pytest.raises(InputError, match="do not overlap"):
         contact_against(low.vertices, low.faces, mask_low, far, high.faces, mask_high, eps1=0.01, eps2=1.0)
+
+
+def test_facts_handed_in_give_the_results_computed_without_them():
+    # A kernel hands in the mesh's cached face normals, face areas and vertex normals: nothing may change.
+    low, high = boxes()
+    a, b = Mesh(low.vertices, low.faces), Mesh(high.vertices + [8.0, 0, 0], high.faces)
+    patch = b.submesh(b.face_normals[:, 2] < -0.5)  # B's underside, an open surface with a border
+    surface = OpposingSurface(patch.vertices, patch.faces)
+    plain = measure_contact(a.vertices, a.faces, surface, eps1=0.01, eps2=1.0)
+    normals = np.asarray(a.face_normal_vectors).copy()
+    vertex_sum = np.zeros((a.n_vertices, 3))
+    for k in range(3):
+        np.add.at(vertex_sum, a.faces[:, k], normals)
+    given = measure_contact(a.vertices, a.faces, surface, eps1=0.01, eps2=1.0, face_normals_a=a.face_normal_vectors,
+                            face_areas_a=a.face_areas,
+                            vertex_normals_a=vertex_sum / np.linalg.norm(vertex_sum, axis=1, keepdims=True))
+    assert plain.region.area > 50.0 and plain.past_border.any()  # A's top under B's shifted border
+    assert given.region.area == pytest.approx(plain.region.area, rel=1e-12)
+    assert np.allclose(given.gap, plain.gap, rtol=0, atol=1e-12, equal_nan=True)
+    exact = measure_contact(a.vertices, a.faces, surface, eps1=0.01, eps2=1.0, face_areas_a=a.face_areas,
+                            face_normals_a=a.face_normal_vectors)
+    assert exact.region.area == plain.region.area and np.array_equal(exact.gap, plain.gap, equal_nan=True)
+    with pytest.raises(ValueError, match="without face_mask_a"):
+        measure_contact(a.vertices, a.faces, surface, face_mask_a=np.ones(a.n_faces, dtype=bool),
+                        vertex_normals_a=vertex_sum)
+
+
+def test_border_index_holds_the_border_edges_in_directed_edge_order():
+    low, _ = boxes()
+    patch = Mesh(low.vertices, low.faces).submesh(low.face_normals[:, 2] > 0.5)
+    surface = OpposingSurface(patch.vertices, patch.faces)
+    directed = np.concatenate([patch.faces[:, [0, 1]], patch.faces[:, [1, 2]], patch.faces[:, [2, 0]]])
+    shared = {tuple(sorted(e)) for e in directed.tolist()}
+    count = {e: 0 for e in shared}
+    for e in directed.tolist():
+        count[tuple(sorted(e))] += 1
+    border = directed[[count[tuple(sorted(e))] == 1 for e in directed.tolist()]]
+    segments = surface.border_index().faces
+    assert len(border) == 16  # the 10 mm square top, subdivided twice: 4 edges of 4 segments
+    assert np.array_equal(segments, np.column_stack([border, border[:, 1]]))
+
+
+@pytest.mark.parametrize("radius", [0.0, 3.0])
+def test_facing_side_with_the_mesh_facts_handed_in_is_unchanged(radius):
+    from cartpipe.geometry.normals import averaging_operator
+
+    low, high = boxes()
+    mesh = Mesh(low.vertices, low.faces)
+    plain = facing_side(low.vertices, low.faces, True, high.vertices, high.faces, behind=1.0, reach=2.0,
+                        normal_radius_mm=radius)
+    given = facing_side(mesh.vertices, mesh.faces, True, high.vertices, high.faces, behind=1.0, reach=2.0,
+                        normal_radius_mm=radius, face_areas=mesh.face_areas, face_normals=mesh.face_normal_vectors,
+                        operator=averaging_operator(mesh.vertices, mesh.faces, mesh.edge_table[1]))
+    assert np.array_equal(given.mask, plain.mask) and given.facing_area == plain.facing_area
+    assert given.normal_tilt_deg == plain.normal_tilt_deg
+    assert bool(plain.normal_tilt_deg) == (radius > 0)
+    # The top (100 mm^2); at 3 mm the normals at scale turn the top rows of the side walls towards B too.
+    assert plain.facing_area == pytest.approx(100.0, rel=1e-12) if radius == 0 else 100.0 < plain.facing_area < 110.0

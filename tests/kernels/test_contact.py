@@ -233,6 +233,24 @@ def test_without_both_the_b_results_are_nan_and_b_is_unchanged(ctx):
     assert set(out["surface_a"].vertex_fields) == {"gap", "in_contact", "overlap"}
 
 
+def test_a_scan_keeps_its_vertex_normals_as_a_fact_for_later_steps(ctx):
+    # A flat patch tilted by a known rotation: every vertex normal is the rotated +z.
+    angle = np.radians(20.0)
+    rotation = np.array([[1, 0, 0], [0, np.cos(angle), -np.sin(angle)], [0, np.sin(angle), np.cos(angle)]])
+    flat = surface_a()
+    a = Mesh.from_arrays(flat.vertices @ rotation.T, flat.faces, label="surface_a")
+    b = Mesh.from_arrays((plane_b(lambda x, y: 0.005 + 0 * x).vertices) @ rotation.T, plane_b(lambda x, y: 0 * x).faces)
+    first = run(ctx, a, b)
+    pushed = first["surface_a"]
+    normals = pushed.fact("vertex_normals", lambda: None)
+    assert normals is not None and not normals.flags.writeable
+    assert np.allclose(normals, rotation @ [0.0, 0.0, 1.0], atol=1e-12)
+    # A second run on meshes that carry the facts measures the same, to the last bit.
+    again = run(ctx, pushed, b)
+    assert again["contact_area"] == first["contact_area"] == pytest.approx(100.0, rel=1e-9)
+    assert np.array_equal(again["surface_a"].vertex_fields["gap"], pushed.vertex_fields["gap"], equal_nan=True)
+
+
 def test_no_contact_is_warned_about_and_reported_as_nan_where_undefined(ctx):
     out = run(ctx, surface_a(), plane_b(lambda x, y: 3.0 + 0 * x))
     assert out["contact_area"] == 0.0 and out["max_overlap"] == 0.0
