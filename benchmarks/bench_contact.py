@@ -24,6 +24,7 @@ import contextlib
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -70,12 +71,21 @@ def stage_rows(a, b, repeat):
     rows.append(("measure_contact: classify, per-triangle rule (paper)", t_tri))
     ctx = KernelContext(step="bench", pipeline_dir=Path("."), quiet=True)
     params = {p.name: p.default for p in contact.kernel_spec.params}
-    t_kernel, pushed = best_of(repeat, lambda: contact(ctx, a, b, **params))
+    # Every run gets fresh meshes, as the pipeline hands them over: the kernel caches facts on its inputs.
+    t_kernel, pushed = best_of(repeat, lambda: contact(ctx, *as_loaded(a, b), **params))
     rows.append(("contact kernel, everything (A against B)", t_kernel))
     with one_core_busy():
-        t_busy, _ = best_of(repeat, lambda: contact(ctx, a, b, **params))
+        t_busy, _ = best_of(repeat, lambda: contact(ctx, *as_loaded(a, b), **params))
     rows.append(("contact kernel, another process keeping one core busy", t_busy))
     return rows, pushed
+
+
+def as_loaded(*meshes):
+    """New meshes with the facts that pipelines/contact.yaml's load, largest_component and denoise steps cache."""
+    fresh = [Mesh.from_arrays(m.vertices, m.faces, label=m.label) for m in meshes]
+    for mesh in fresh:
+        mesh.face_labels, mesh.face_areas, mesh.boundary_vertex_mask
+    return fresh
 
 
 @contextlib.contextmanager
@@ -91,17 +101,19 @@ def one_core_busy():
 
 
 def pipeline_runs(folder, runs):
-    """Seconds of the contact step and of the whole process, for ``cartpipe run pipelines/contact.yaml``."""
+    """Seconds of the contact step, and wall and CPU seconds of the whole ``cartpipe run pipelines/contact.yaml``."""
     rows = []
     for run in range(runs):
         out = Path(folder) / f"run{run}"
-        started = time.perf_counter()
+        started, used = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
         subprocess.run(cartpipe_command("run", str(PIPELINE), str(Path(folder) / "surface_a.ply"),
                                         str(Path(folder) / "surface_b.ply"), "--out", str(out), "--json"),
                        check=True, capture_output=True)
         wall = time.perf_counter() - started
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - used.ru_utime) + (after.ru_stime - used.ru_stime)
         steps = json.loads((out / "results.json").read_text())["steps"]
-        rows.append((next(step["seconds"] for step in steps if step["kernel"] == "contact"), wall))
+        rows.append((next(step["seconds"] for step in steps if step["kernel"] == "contact"), wall, cpu))
     return rows
 
 
@@ -198,8 +210,9 @@ def main():
             f"({relative_error(area, truth['contact_area']):+.4f} %); contact_fraction {pushed[3]:.4f} %, "
             f"truth {truth['contact_fraction']:.4f} %")
         say(f"cartpipe run pipelines/contact.yaml, {args.repeat} runs: contact step "
-            + ", ".join(f"{step:.3f}" for step, _ in in_pipeline) + " s (first call in the process); whole process "
-            + ", ".join(f"{wall:.2f}" for _, wall in in_pipeline) + " s")
+            + ", ".join(f"{step:.3f}" for step, _, _ in in_pipeline) + " s (first call in the process); whole process "
+            + ", ".join(f"{wall:.2f}" for _, wall, _ in in_pipeline) + " s wall, "
+            + ", ".join(f"{cpu:.2f}" for _, _, cpu in in_pipeline) + " s CPU (user + sys)")
     say()
     say(f"load average after the timings: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if not args.no_accuracy:
