@@ -81,10 +81,15 @@ def stage_rows(a, b, repeat):
 
 
 def as_loaded(*meshes):
-    """New meshes with the facts that pipelines/contact.yaml's load, largest_component and denoise steps cache."""
+    """New meshes with the facts that pipelines/contact.yaml's load, largest_component and denoise steps leave.
+
+    ``load`` also computes the face areas, but its mesh is re-made with the (scaled) vertices,
+    which keeps only the facts of the faces alone: the components and, from denoise, the
+    boundary vertices (with the edge table and report under them).
+    """
     fresh = [Mesh.from_arrays(m.vertices, m.faces, label=m.label) for m in meshes]
     for mesh in fresh:
-        mesh.face_labels, mesh.face_areas, mesh.boundary_vertex_mask
+        mesh.face_labels, mesh.boundary_vertex_mask
     return fresh
 
 

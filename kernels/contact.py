@@ -11,6 +11,7 @@ import numpy as np
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.contact import (DEFAULT_EPS1_MM, DEFAULT_EPS2_MM, METHODS, ContactResult, contact_against,
                                        facing_side, outward_faces)
+from cartpipe.geometry.areas import normal_lengths
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator
@@ -162,16 +163,23 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
 
 def _facts(mesh, faces) -> dict:
     """The mesh's cached face normals and areas, when ``faces`` are its own (not reversed)."""
-    return {"face_normals": mesh.face_normal_vectors, "face_areas": mesh.face_areas} if faces is mesh.faces else {}
+    if faces is not mesh.faces:
+        return {}
+    normals = mesh.face_normal_vectors
+    # Mesh.face_areas's numbers (half the normals' lengths), taken from the normals at hand, not recomputed.
+    areas = mesh.fact("face_areas", lambda: _read_only(normal_lengths(normals) / 2.0))
+    return {"face_normals": normals, "face_areas": areas}
+
+
+def _read_only(array):
+    array.flags.writeable = False  # shared through the mesh
+    return array
 
 
 def _vertex_normals(mesh):
     """The mesh's unit vertex normals, kept as the fact ``vertex_normals`` (render_map's shading needs the same)."""
-    def compute():
-        normals = vertex_normals(mesh.vertices, mesh.faces, mesh.face_normal_vectors)
-        normals.flags.writeable = False  # shared through the mesh
-        return normals
-    return mesh.fact("vertex_normals", compute)
+    return mesh.fact("vertex_normals",
+                     lambda: _read_only(vertex_normals(mesh.vertices, mesh.faces, mesh.face_normal_vectors)))
 
 
 def _contact_fields(result: ContactResult) -> dict:
