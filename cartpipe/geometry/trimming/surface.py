@@ -15,7 +15,7 @@ import numpy as np
 
 from cartpipe.geometry.areas import normal_lengths, triangle_normals
 from cartpipe.geometry.closest_point import BOUNDARY_TOLERANCE, TriangleMeshIndex, closest_points_on_mesh
-from cartpipe.geometry.normals import face_normals_at_scale
+from cartpipe.geometry.normals import averaging_operator, face_normals_at_scale
 from cartpipe.geometry.topology import edge_table as build_edge_table
 from cartpipe.geometry.trimming.corners import any_corner
 from cartpipe.geometry.trimming.result import KEPT, Correspondence
@@ -102,7 +102,10 @@ class TrimmedSurface:
         """Face normals at ``normal_radius``: computed on first use, which criterion (c) makes only
         when some face is steep by its own normal (a diffusion over the whole mesh, ~0.3 s at 300k)."""
         if self._face_normals is None:
-            self._face_normals = (face_normals_at_scale(self.vertices, self.faces, self.normal_radius)
+            # The averaging operator from the edge table this surface already holds (no second sort).
+            self._face_normals = (face_normals_at_scale(self.vertices, self.faces, self.normal_radius,
+                                                        operator=averaging_operator(self.vertices, self.faces,
+                                                                                    self.edges))
                                   if self.normal_radius > 0 else self.own_normals)
         return self._face_normals
 
