@@ -366,8 +366,6 @@ class _FcpwFaceSearch:
     """
 
     def __init__(self, fcpw, vertices, faces, used_vertices):
-        from scipy.spatial import cKDTree
-
         self.fcpw = fcpw
         self.vertices, self.faces = vertices, faces
         used = vertices[used_vertices]
@@ -385,7 +383,12 @@ class _FcpwFaceSearch:
             triangles = searched[self.triangle_faces] if len(self.point_faces) else searched
             self.scene.set_object_triangles(np.asfortranarray(triangles, dtype=np.int32), 0)
             self.scene.build(self.fcpw.aggregate_type.bvh_longest_axis_center, True)
-        self.point_tree = cKDTree(vertices[faces[self.point_faces, 0]]) if len(self.point_faces) else None
+        self.point_tree = None
+        if len(self.point_faces):
+            # Imported here: scipy.spatial's import takes 0.15 s, paid only by meshes with point-like faces.
+            from scipy.spatial import cKDTree
+
+            self.point_tree = cKDTree(vertices[faces[self.point_faces, 0]])
 
     def nearest_faces(self, points):
         """Index of the face nearest to every point ((n, 3) float64 array)."""
@@ -611,12 +614,36 @@ class TriangleMeshIndex:
 
     @cached_property
     def _fan_minimum(self):
-        """For the tie rule: the smallest index of the faces around each used vertex."""
-        vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
-        smallest = np.zeros(len(self.vertices), dtype=np.int64)
-        used = self._used_vertices
-        smallest[used] = np.minimum.reduceat(vertex_faces, vertex_start[used])
+        """For the tie rule: the smallest index of the faces around each used vertex (0 for unused ones).
+
+        One scatter of the face indices (``np.minimum.at``, 15x cheaper than sorting the corners
+        into :attr:`_faces_around_vertices`).
+        """
+        smallest = np.full(len(self.vertices), np.iinfo(np.int64).max)
+        np.minimum.at(smallest, self.faces.ravel(), np.repeat(np.arange(len(self.faces)), 3))
+        smallest[smallest == np.iinfo(np.int64).max] = 0
         return smallest
+
+    def _faces_around(self, anchor):
+        """The faces around each vertex of ``anchor``: (face, row of ``anchor``) pairs.
+
+        From :attr:`_faces_around_vertices` when it is built (the paper's method), else from the
+        corners of the few faces that touch ``anchor`` (the tie rule asks for a few percent of the
+        vertices: no sort of all the corners).
+        """
+        if "_faces_around_vertices" in self.__dict__:
+            vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
+        else:
+            corners = self.faces.ravel()
+            wanted = np.zeros(len(self.vertices), dtype=bool)
+            wanted[anchor] = True
+            hits = np.flatnonzero(wanted[corners])
+            hit_vertex = corners[hits]
+            vertex_count = np.bincount(hit_vertex, minlength=len(self.vertices))
+            vertex_start = np.cumsum(vertex_count) - vertex_count
+            vertex_faces = hits[np.argsort(hit_vertex, kind="stable")] // 3
+        position, owner = _expand(vertex_start[anchor], vertex_count[anchor])
+        return vertex_faces[position], owner
 
     def _first_of_the_tied_faces(self, points, face, point, barycentric):
         """At a closest point on a vertex or an edge, the face reported is chosen by a rule, not by the search.
@@ -698,9 +725,7 @@ class TriangleMeshIndex:
         rest[k, first] = False
         on_edge = rest.any(axis=1)
         other = np.where(on_edge, corners[k, np.argmax(rest, axis=1)], -1)
-        vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
-        position, owner = _expand(vertex_start[anchor], vertex_count[anchor])
-        candidate = vertex_faces[position]
+        candidate, owner = self._faces_around(anchor)
         candidate_corners = self.faces[candidate]
         holds_edge = (candidate_corners == other[owner][:, None]).any(axis=1)
         keep = ~on_edge[owner] | holds_edge
