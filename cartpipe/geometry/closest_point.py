@@ -435,20 +435,29 @@ def _slivers_as_edges(coordinates, faces, max_width=0.0, relative_width=0.0):
     point_like : (m,) bool ndarray
         The faces whose three corners coincide.
     """
-    corner = [[coordinate[faces[:, k]] for k in range(3)] for coordinate in coordinates.T]  # [axis][corner]
+    # Contiguous columns: 1-D gathers from contiguous arrays are 2.5x faster than from strided ones.
+    by_axis, corner_columns = np.ascontiguousarray(coordinates.T), np.ascontiguousarray(faces.T)
+    corner = [[coordinate[column] for column in corner_columns] for coordinate in by_axis]  # [axis][corner]
     edge = [[axis[(k + 1) % 3] - axis[k] for axis in corner] for k in range(3)]  # edge k: corner k -> k + 1
     length2 = [sum(component * component for component in edge[k]) for k in range(3)]
     u, w = edge[0], [-component for component in edge[2]]  # corner 0 -> 1 and corner 0 -> 2
     cross2 = sum((u[i] * w[j] - u[j] * w[i]) ** 2 for i, j in ((1, 2), (2, 0), (0, 1)))
-    longest = np.argmax(np.stack(length2), axis=0)
     longest2 = np.maximum.reduce(length2)
     point_like = longest2 == 0
-    # width = 2 area / longest edge = |cross| / |longest edge|
-    sliver = ~point_like & ((cross2 <= max_width ** 2 * longest2) | (cross2 <= relative_width ** 2 * longest2 ** 2))
+    # width = 2 area / longest edge = |cross| / |longest edge|. cross2 >= 0, so with one of the
+    # two widths 0 its test (cross2 <= 0) is implied by the other's and is skipped.
+    if relative_width == 0:
+        thin = cross2 <= max_width ** 2 * longest2
+    elif max_width == 0:
+        thin = cross2 <= relative_width ** 2 * longest2 ** 2
+    else:
+        thin = (cross2 <= max_width ** 2 * longest2) | (cross2 <= relative_width ** 2 * longest2 ** 2)
+    rows = np.flatnonzero(thin & ~point_like)
     searched = faces.copy()
-    rows = np.flatnonzero(sliver)
-    start, stop = faces[rows, longest[rows]], faces[rows, (longest[rows] + 1) % 3]
-    searched[rows] = np.column_stack([start, stop, stop])
+    if rows.size:
+        longest = np.argmax(np.stack([squared[rows] for squared in length2]), axis=0)
+        start, stop = faces[rows, longest], faces[rows, (longest + 1) % 3]
+        searched[rows] = np.column_stack([start, stop, stop])
     return searched, point_like
 
 
