@@ -87,6 +87,24 @@ class _Triangles:
         table[9], table[10], table[11] = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
         return cls(table)
 
+    @classmethod
+    def of_faces(cls, vertices_by_axis, corners):
+        """The table of faces with corner indices ``corners`` ((n, 3)), from the (3, v) coordinates.
+
+        The same numbers as :meth:`from_corners`, gathered axis by axis from contiguous rows
+        straight into the table (no (n, 3) corner arrays and their transposes).
+        """
+        table = np.empty((12, len(corners)))
+        for k in range(3):
+            column = np.ascontiguousarray(corners[:, k])
+            for axis in range(3):
+                np.take(vertices_by_axis[axis], column, out=table[3 * k + axis])
+        table[3:6] -= table[0:3]
+        table[6:9] -= table[0:3]
+        ab, ac = table[3:6], table[6:9]
+        table[9], table[10], table[11] = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
+        return cls(table)
+
     def take(self, index):
         return _Triangles(self.table[:, index])
 
@@ -524,8 +542,12 @@ class TriangleMeshIndex:
         return np.argsort(corners, kind="stable") // 3, np.cumsum(count) - count, count
 
     @cached_property
+    def _vertices_by_axis(self):
+        return np.ascontiguousarray(self.vertices.T)
+
+    @cached_property
     def _triangles(self):
-        return _Triangles.from_corners(*(self.vertices[self.faces[:, i]] for i in range(3)))
+        return _Triangles.of_faces(self._vertices_by_axis, self.faces)
 
     # Queries -------------------------------------------------------------------
     def nearest_vertices(self, points):
@@ -616,8 +638,10 @@ class TriangleMeshIndex:
         order, sorted_points = _along_the_curve(points)
         face = self._face_search.nearest_faces(sorted_points)
         nearest = self._nearest_vertices_in_order(sorted_points)[1] if with_nearest_vertex else None
-        point, barycentric = closest_point_on_triangles(
-            sorted_points, *(self.vertices[self.faces[face, i]] for i in range(3)))
+        # closest_point_on_triangles on the faces found, with the table gathered axis by axis.
+        tri = _Triangles.of_faces(self._vertices_by_axis, self.faces[face])
+        v, w = _barycentric_of_closest(np.ascontiguousarray(sorted_points.T), tri)
+        point, barycentric = tri.point(v, w).T, _weights(v, w)
         face, point, barycentric = self._first_of_the_tied_faces(sorted_points, face, point, barycentric)
         return _found(sorted_points, point, face, barycentric, nearest).take(_inverse(order))
 
