@@ -66,6 +66,9 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
     pairwise = (all(PAIR_FIELD in m.vertex_fields and PAIR_FIELD in m.face_fields for m in (surface, reference))
                 and len(np.unique(reference.face_fields[PAIR_FIELD])) > 1)
 
+    # The larger extent of the two, for coincident_share in both directions.
+    size = max(float(np.ptp(mesh.vertices, axis=0).max()) for mesh in (surface, reference))
+
     def measure(measured, other):
         started = time.perf_counter()
         fields = closest_fields(measured.vertices, other.vertices, other.faces, method,
@@ -78,7 +81,8 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
                  "distance_mean_mm": float(fields["distance"].mean()),
                  "vertices_closest_on_boundary": int(fields["closest_on_boundary"].sum()),
                  "seconds": round(time.perf_counter() - started, 3),
-                 "coincident_share": coincident_share(fields["distance"], measured.vertices, other.vertices),
+                 "coincident_share": coincident_share(fields["distance"], measured.vertices, other.vertices,
+                                                     size=size),
                  "behind_share": behind_share(measured.vertices, measured.faces, other.vertices, other.faces, fields,
                                               face_areas=measured.face_areas,
                                               other_face_normals=other.face_normal_vectors)}

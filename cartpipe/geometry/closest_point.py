@@ -819,10 +819,12 @@ def _along_the_curve(points):
 
 def _morton_order(points):
     """Permutation putting points in Z-curve order (neighbours in space become neighbours in memory)."""
-    extent = float(np.ptp(points, axis=0).max()) if len(points) else 0.0
+    if len(points) == 0:
+        return np.arange(0)
+    low = points.min(axis=0)
+    extent = float((points.max(axis=0) - low).max())  # np.ptp, without a second minimum
     if not extent > 0:
         return np.arange(len(points))
-    low = points.min(axis=0)
     scale = (2.0 ** _MORTON_BITS - 1) / extent
     return np.argsort(_morton_code(((points - low) * scale).astype(np.uint64)), kind="stable")
 

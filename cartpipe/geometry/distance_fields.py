@@ -93,15 +93,29 @@ def _closest_fields(points, vertices, faces, method, edges=None, boundary_vertic
     }
 
 
-def coincident_share(distances, vertices, other_vertices) -> float:
+def coincident_share(distances, vertices, other_vertices, size=None) -> float:
     """Share of the points lying on the other surface (within :data:`COINCIDENT_RELATIVE` of the larger size).
+
+    Parameters
+    ----------
+    distances : (n,) float ndarray
+        Distance of each of ``vertices`` to the other surface.
+    vertices, other_vertices : (n, 3) and (k, 3) float ndarrays
+    size : float, optional
+        The larger bounding-box extent of the two (what is computed from them when not
+        given), when the caller has it: a kernel measuring both ways computes it once.
+
+    Returns
+    -------
+    float
 
     Examples
     --------
     >>> coincident_share(np.array([0.0, 1.0]), np.eye(3), np.eye(3))
     0.5
     """
-    size = max(float(np.ptp(vertices, axis=0).max()), float(np.ptp(other_vertices, axis=0).max()))
+    if size is None:
+        size = max(float(np.ptp(vertices, axis=0).max()), float(np.ptp(other_vertices, axis=0).max()))
     return float(np.mean(distances <= COINCIDENT_RELATIVE * size))
 
 
