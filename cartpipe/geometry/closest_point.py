@@ -98,7 +98,7 @@ class _Triangles:
         for k in range(3):
             column = np.ascontiguousarray(corners[:, k])
             for axis in range(3):
-                np.take(vertices_by_axis[axis], column, out=table[3 * k + axis])
+                table[3 * k + axis] = vertices_by_axis[axis][column]
         table[3:6] -= table[0:3]
         table[6:9] -= table[0:3]
         ab, ac = table[3:6], table[6:9]
@@ -386,10 +386,11 @@ class _FcpwFaceSearch:
     def __init__(self, fcpw, vertices, faces, used_vertices):
         self.fcpw = fcpw
         self.vertices, self.faces = vertices, faces
-        used = vertices[used_vertices]
+        used = vertices if len(used_vertices) == len(vertices) else vertices[used_vertices]
         low, high = used.min(axis=0), used.max(axis=0)
         self.centre = 0.5 * (low + high)
-        shifted = (vertices - self.centre).astype(np.float32)
+        # In Fortran order, as fcpw takes it (and its columns contiguous for the sliver scan).
+        shifted = np.asfortranarray(vertices - self.centre, dtype=np.float32)
         searched, point_like = _as_fcpw_sees_them(shifted, faces, float((high - low).max()) / 2)
         self.point_faces = np.flatnonzero(point_like)
         self.triangle_faces = np.flatnonzero(~point_like) if len(self.point_faces) else np.arange(len(faces))
