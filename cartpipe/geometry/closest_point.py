@@ -87,6 +87,24 @@ class _Triangles:
         table[9], table[10], table[11] = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
         return cls(table)
 
+    @classmethod
+    def of_faces(cls, vertices_by_axis, corners):
+        """The table of faces with corner indices ``corners`` ((n, 3)), from the (3, v) coordinates.
+
+        The same numbers as :meth:`from_corners`, gathered axis by axis from contiguous rows
+        straight into the table (no (n, 3) corner arrays and their transposes).
+        """
+        table = np.empty((12, len(corners)))
+        for k in range(3):
+            column = np.ascontiguousarray(corners[:, k])
+            for axis in range(3):
+                table[3 * k + axis] = vertices_by_axis[axis][column]
+        table[3:6] -= table[0:3]
+        table[6:9] -= table[0:3]
+        ab, ac = table[3:6], table[6:9]
+        table[9], table[10], table[11] = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
+        return cls(table)
+
     def take(self, index):
         return _Triangles(self.table[:, index])
 
@@ -366,14 +384,13 @@ class _FcpwFaceSearch:
     """
 
     def __init__(self, fcpw, vertices, faces, used_vertices):
-        from scipy.spatial import cKDTree
-
         self.fcpw = fcpw
         self.vertices, self.faces = vertices, faces
-        used = vertices[used_vertices]
+        used = vertices if len(used_vertices) == len(vertices) else vertices[used_vertices]
         low, high = used.min(axis=0), used.max(axis=0)
         self.centre = 0.5 * (low + high)
-        shifted = (vertices - self.centre).astype(np.float32)
+        # In Fortran order, as fcpw takes it (and its columns contiguous for the sliver scan).
+        shifted = np.asfortranarray(vertices - self.centre, dtype=np.float32)
         searched, point_like = _as_fcpw_sees_them(shifted, faces, float((high - low).max()) / 2)
         self.point_faces = np.flatnonzero(point_like)
         self.triangle_faces = np.flatnonzero(~point_like) if len(self.point_faces) else np.arange(len(faces))
@@ -385,7 +402,12 @@ class _FcpwFaceSearch:
             triangles = searched[self.triangle_faces] if len(self.point_faces) else searched
             self.scene.set_object_triangles(np.asfortranarray(triangles, dtype=np.int32), 0)
             self.scene.build(self.fcpw.aggregate_type.bvh_longest_axis_center, True)
-        self.point_tree = cKDTree(vertices[faces[self.point_faces, 0]]) if len(self.point_faces) else None
+        self.point_tree = None
+        if len(self.point_faces):
+            # Imported here: scipy.spatial's import takes 0.15 s, paid only by meshes with point-like faces.
+            from scipy.spatial import cKDTree
+
+            self.point_tree = cKDTree(vertices[faces[self.point_faces, 0]])
 
     def nearest_faces(self, points):
         """Index of the face nearest to every point ((n, 3) float64 array)."""
@@ -432,20 +454,29 @@ def _slivers_as_edges(coordinates, faces, max_width=0.0, relative_width=0.0):
     point_like : (m,) bool ndarray
         The faces whose three corners coincide.
     """
-    corner = [[coordinate[faces[:, k]] for k in range(3)] for coordinate in coordinates.T]  # [axis][corner]
+    # Contiguous columns: 1-D gathers from contiguous arrays are 2.5x faster than from strided ones.
+    by_axis, corner_columns = np.ascontiguousarray(coordinates.T), np.ascontiguousarray(faces.T)
+    corner = [[coordinate[column] for column in corner_columns] for coordinate in by_axis]  # [axis][corner]
     edge = [[axis[(k + 1) % 3] - axis[k] for axis in corner] for k in range(3)]  # edge k: corner k -> k + 1
     length2 = [sum(component * component for component in edge[k]) for k in range(3)]
     u, w = edge[0], [-component for component in edge[2]]  # corner 0 -> 1 and corner 0 -> 2
     cross2 = sum((u[i] * w[j] - u[j] * w[i]) ** 2 for i, j in ((1, 2), (2, 0), (0, 1)))
-    longest = np.argmax(np.stack(length2), axis=0)
     longest2 = np.maximum.reduce(length2)
     point_like = longest2 == 0
-    # width = 2 area / longest edge = |cross| / |longest edge|
-    sliver = ~point_like & ((cross2 <= max_width ** 2 * longest2) | (cross2 <= relative_width ** 2 * longest2 ** 2))
+    # width = 2 area / longest edge = |cross| / |longest edge|. cross2 >= 0, so with one of the
+    # two widths 0 its test (cross2 <= 0) is implied by the other's and is skipped.
+    if relative_width == 0:
+        thin = cross2 <= max_width ** 2 * longest2
+    elif max_width == 0:
+        thin = cross2 <= relative_width ** 2 * longest2 ** 2
+    else:
+        thin = (cross2 <= max_width ** 2 * longest2) | (cross2 <= relative_width ** 2 * longest2 ** 2)
+    rows = np.flatnonzero(thin & ~point_like)
     searched = faces.copy()
-    rows = np.flatnonzero(sliver)
-    start, stop = faces[rows, longest[rows]], faces[rows, (longest[rows] + 1) % 3]
-    searched[rows] = np.column_stack([start, stop, stop])
+    if rows.size:
+        longest = np.argmax(np.stack([squared[rows] for squared in length2]), axis=0)
+        start, stop = faces[rows, longest], faces[rows, (longest + 1) % 3]
+        searched[rows] = np.column_stack([start, stop, stop])
     return searched, point_like
 
 
@@ -512,8 +543,12 @@ class TriangleMeshIndex:
         return np.argsort(corners, kind="stable") // 3, np.cumsum(count) - count, count
 
     @cached_property
+    def _vertices_by_axis(self):
+        return np.ascontiguousarray(self.vertices.T)
+
+    @cached_property
     def _triangles(self):
-        return _Triangles.from_corners(*(self.vertices[self.faces[:, i]] for i in range(3)))
+        return _Triangles.of_faces(self._vertices_by_axis, self.faces)
 
     # Queries -------------------------------------------------------------------
     def nearest_vertices(self, points):
@@ -604,19 +639,45 @@ class TriangleMeshIndex:
         order, sorted_points = _along_the_curve(points)
         face = self._face_search.nearest_faces(sorted_points)
         nearest = self._nearest_vertices_in_order(sorted_points)[1] if with_nearest_vertex else None
-        point, barycentric = closest_point_on_triangles(
-            sorted_points, *(self.vertices[self.faces[face, i]] for i in range(3)))
+        # closest_point_on_triangles on the faces found, with the table gathered axis by axis.
+        tri = _Triangles.of_faces(self._vertices_by_axis, self.faces[face])
+        v, w = _barycentric_of_closest(np.ascontiguousarray(sorted_points.T), tri)
+        point, barycentric = tri.point(v, w).T, _weights(v, w)
         face, point, barycentric = self._first_of_the_tied_faces(sorted_points, face, point, barycentric)
         return _found(sorted_points, point, face, barycentric, nearest).take(_inverse(order))
 
     @cached_property
     def _fan_minimum(self):
-        """For the tie rule: the smallest index of the faces around each used vertex."""
-        vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
-        smallest = np.zeros(len(self.vertices), dtype=np.int64)
-        used = self._used_vertices
-        smallest[used] = np.minimum.reduceat(vertex_faces, vertex_start[used])
+        """For the tie rule: the smallest index of the faces around each used vertex (0 for unused ones).
+
+        One scatter of the face indices (``np.minimum.at``, 15x cheaper than sorting the corners
+        into :attr:`_faces_around_vertices`).
+        """
+        smallest = np.full(len(self.vertices), np.iinfo(np.int64).max)
+        np.minimum.at(smallest, self.faces.ravel(), np.repeat(np.arange(len(self.faces)), 3))
+        smallest[smallest == np.iinfo(np.int64).max] = 0
         return smallest
+
+    def _faces_around(self, anchor):
+        """The faces around each vertex of ``anchor``: (face, row of ``anchor``) pairs.
+
+        From :attr:`_faces_around_vertices` when it is built (the paper's method), else from the
+        corners of the few faces that touch ``anchor`` (the tie rule asks for a few percent of the
+        vertices: no sort of all the corners).
+        """
+        if "_faces_around_vertices" in self.__dict__:
+            vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
+        else:
+            corners = self.faces.ravel()
+            wanted = np.zeros(len(self.vertices), dtype=bool)
+            wanted[anchor] = True
+            hits = np.flatnonzero(wanted[corners])
+            hit_vertex = corners[hits]
+            vertex_count = np.bincount(hit_vertex, minlength=len(self.vertices))
+            vertex_start = np.cumsum(vertex_count) - vertex_count
+            vertex_faces = hits[np.argsort(hit_vertex, kind="stable")] // 3
+        position, owner = _expand(vertex_start[anchor], vertex_count[anchor])
+        return vertex_faces[position], owner
 
     def _first_of_the_tied_faces(self, points, face, point, barycentric):
         """At a closest point on a vertex or an edge, the face reported is chosen by a rule, not by the search.
@@ -698,9 +759,7 @@ class TriangleMeshIndex:
         rest[k, first] = False
         on_edge = rest.any(axis=1)
         other = np.where(on_edge, corners[k, np.argmax(rest, axis=1)], -1)
-        vertex_faces, vertex_start, vertex_count = self._faces_around_vertices
-        position, owner = _expand(vertex_start[anchor], vertex_count[anchor])
-        candidate = vertex_faces[position]
+        candidate, owner = self._faces_around(anchor)
         candidate_corners = self.faces[candidate]
         holds_edge = (candidate_corners == other[owner][:, None]).any(axis=1)
         keep = ~on_edge[owner] | holds_edge
@@ -761,10 +820,12 @@ def _along_the_curve(points):
 
 def _morton_order(points):
     """Permutation putting points in Z-curve order (neighbours in space become neighbours in memory)."""
-    extent = float(np.ptp(points, axis=0).max()) if len(points) else 0.0
+    if len(points) == 0:
+        return np.arange(0)
+    low = points.min(axis=0)
+    extent = float((points.max(axis=0) - low).max())  # np.ptp, without a second minimum
     if not extent > 0:
         return np.arange(len(points))
-    low = points.min(axis=0)
     scale = (2.0 ** _MORTON_BITS - 1) / extent
     return np.argsort(_morton_code(((points - low) * scale).astype(np.uint64)), kind="stable")
 
