@@ -61,3 +61,24 @@ def test_faces_around_lists_every_face_of_each_vertex_in_order():
     vertices = np.array([0, 7, 20])
     expected = np.concatenate([np.flatnonzero((f == vertex).any(axis=1)) for vertex in vertices])
     assert np.array_equal(side.faces_around(vertices), expected)
+
+
+def test_nearest_alive_is_the_nearest_alive_vertex_also_deep_inside_a_removed_region(monkeypatch):
+    import cartpipe.geometry.trimming.surface as surface
+
+    v, f = wavy(60, 10.0, 0.0, 0.4, "bone")
+    side = TrimmedSurface(v, f, facts(v, v, f), normal_radius=0.0)
+    centre = v[f].mean(axis=1)
+    # A small hole (the 16 nearest suffice around it), a wide one (points at its middle
+    # find no alive vertex among their 16 nor their 128 nearest).
+    side.remove((np.hypot(centre[:, 0] - 2.0, centre[:, 1] - 2.0) < 0.4)
+                | (np.hypot(centre[:, 0] - 6.5, centre[:, 1] - 6.5) < 2.5), 1)
+    points = np.array([[2.0, 2.0, 0.5], [6.5, 6.5, 0.5], [6.5, 5.0, 0.2], [9.0, 1.0, 0.1], [6.4, 6.6, 3.0]])
+    alive = v[side.vertex_alive]
+    expected = np.linalg.norm(points[:, None, :] - alive[None, :, :], axis=2).min(axis=1)
+    for most in (surface._NEAREST_TRIES_MOST, 128, 16):  # escalating, and the alive-vertex tree alone
+        monkeypatch.setattr(surface, "_NEAREST_TRIES_MOST", most)
+        bound, nearest = side.nearest_alive(points)
+        np.testing.assert_allclose(bound, expected, rtol=0, atol=1e-12)
+        assert side.vertex_alive[nearest].all()
+        np.testing.assert_allclose(np.linalg.norm(v[nearest] - points, axis=1), bound, rtol=0, atol=1e-12)

@@ -22,6 +22,8 @@ from cartpipe.geometry.trimming.result import KEPT, Correspondence
 
 # Nearest vertices tried for an alive one before searching the alive vertices only.
 _NEAREST_TRIES = 16
+# ... and at most this many for the few points that found none alive among them.
+_NEAREST_TRIES_MOST = 8192
 # Faces whose longest edge exceeds this many times the median are searched apart.
 LONG_FACE_FACTOR = 2.0
 
@@ -220,8 +222,22 @@ class TrimmedSurface:
         first = np.argmax(alive, axis=1)
         rows = np.arange(len(points))
         bound, nearest = distance[rows, first], index[rows, first]
+        k_more = k
+        while not found.all() and k_more < min(_NEAREST_TRIES_MOST, len(self.vertices)):
+            # Deep inside a removed region: more of the nearest vertices first (a few points
+            # among many; a tree of the alive vertices costs ~0.2 s at 600k vertices).
+            k_more = min(k_more * 8, _NEAREST_TRIES_MOST, len(self.vertices))
+            lost = np.flatnonzero(~found)
+            distance, index = self._all_vertex_tree().query(points[lost], k=k_more)
+            distance, index = distance.reshape(len(lost), k_more), index.reshape(len(lost), k_more)
+            alive = self.vertex_alive[index]
+            now = alive.any(axis=1)
+            first = np.argmax(alive, axis=1)
+            rows = np.arange(len(lost))
+            bound[lost[now]], nearest[lost[now]] = distance[rows, first][now], index[rows, first][now]
+            found[lost[now]] = True
         if not found.all():
-            # Deep inside a removed region: search the alive vertices themselves.
+            # Farther still: search the alive vertices themselves.
             alive_vertices = np.flatnonzero(self.vertex_alive)
             bound[~found], local = cKDTree(self.vertices[alive_vertices]).query(points[~found])
             nearest[~found] = alive_vertices[local]
