@@ -171,10 +171,19 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     original_target = np.asarray(target_vertices, dtype=np.float64)
     # The two surfaces are prepared side by side: their diffusion passes (sparse products) and
     # sorts release the GIL, so on two cores the second surface costs little extra time.
+    # The worker, done with the other surface before this one's caster is built, then also takes
+    # what the rays do not change: the shared vertices, the components, the other surface's face
+    # normals at scale (the side-wall test reads them row by row: the same numbers as for the hit
+    # faces alone) and its area.
     with ThreadPoolExecutor(max_workers=1) as pool:
         target = pool.submit(_prepared, original_target, target_faces, normal_radius_mm, operators[1], None, at_scale)
+        shared = pool.submit(shared_vertices, vertices, original_target)
+        component_labels = pool.submit(vertex_components, faces, len(vertices), edges)
+        target_facts = pool.submit(lambda: _target_facts(target.result(), target_faces, normal_radius_mm))
         used, origins, self_caster, _ = _prepared(vertices, faces, normal_radius_mm, operators[0], raw, at_scale)
         target_normals, target_vertices, caster, target_face_normals = target.result()
+        target_face_normals_at_scale, target_area = target_facts.result()
+        shared, components = shared.result(), component_labels.result()
     # Bone normals point towards the cartilage; cartilage normals point away from the bone.
     sign = np.full(len(vertices), 1.0 if measured == "bone" else -1.0)
     if normals == "flip":
@@ -182,7 +191,6 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     casters = {"caster": caster, "self_caster": self_caster}
     args = (origins, faces, target_vertices, target_faces)
     result = normal_ray_thickness(*args, max_distance=max_distance, direction_sign=sign, normals=used, **casters)
-    components = vertex_components(faces, len(vertices), edges)
     inverted = inverted_components(result, np.maximum(components, 0))
     message = None
     if len(inverted):
@@ -206,12 +214,11 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     values = result.thickness.copy()
     # A ray from a vertex that is also a vertex of the target (where split_solid's two surfaces meet)
     # starts on its own target and would read 0: it is not a thickness.
-    starts_on_target = shared_vertices(vertices, original_target) & result.cast
+    starts_on_target = shared & result.cast
     values[starts_on_target] = np.nan
     directions = sign[:, None] * used
-    side_wall = side_wall_hits(values, result.hit_face, directions,
-                               lambda hit: face_normals_at_scale(target_vertices, target_faces[hit], normal_radius_mm,
-                                                                 target_normals), wall_angle_deg)
+    side_wall = side_wall_hits(values, result.hit_face, directions, target_face_normals_at_scale.__getitem__,
+                               wall_angle_deg)
     values[side_wall] = np.nan
     footprint = result.cast & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
                                | starts_on_target)
@@ -219,7 +226,6 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     if measured == "bone" and n_rays:
         if face_areas is None:
             face_areas = normal_lengths(face_normals) / 2.0  # = triangle_areas
-        target_area = float((normal_lengths(target_face_normals) / 2.0).sum())
         refuse_small_footprint(float(vertex_areas(vertices, faces, face_areas)[footprint].sum()), target_area,
                                cartilage=target_label, bone=measured_label)
     behind = int((footprint & result.hit_behind).sum())
@@ -234,6 +240,13 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
               "outside_footprint": int((result.cast & ~footprint).sum())}
     return OpenSurfaceThickness(values, footprint, counts, len(inverted), message, directions,
                                 sign[:, None] * raw)
+
+
+def _target_facts(prepared, faces, radius):
+    """The other surface's face normals at ``radius`` (from its vertex normals there) and its area."""
+    normals, vertices, _, face_normals = prepared
+    return (face_normals_at_scale(vertices, faces, radius, normals),
+            float((normal_lengths(face_normals) / 2.0).sum()))
 
 
 def _prepared(vertices, faces, radius, operator, raw, positions_at_scale):
