@@ -82,6 +82,14 @@ cleaned = subprocess.run([cartpipe_command, "run", "clean", "demo/bone.ply"], ca
 check(cleaned.returncode == 2 and "needs pymeshlab" in cleaned.stderr and "cartpipe[repair]" in cleaned.stderr,
       "without pymeshlab, the clean pipeline exits 2 saying how to install it")
 
+# The thickness pipeline by name, its saved meshes outside the working folder: the test venv
+# opens them with plyfile and VTK (.ci/check_saved_meshes.py), as MeshLab and ParaView users would.
+if len(sys.argv) > 3:
+    saved = Path(sys.argv[3])
+    run(cartpipe_command, "run", "thickness", "demo", "--out", str(saved), "--json")
+    check({"bone_thickness.ply", "bone_thickness.vtp", "results.json"} <= set(os.listdir(saved)),
+          f"`cartpipe run thickness demo` saves the bone with its thickness field ({sorted(os.listdir(saved))})")
+
 missing = subprocess.run([cartpipe_command, "run", "volume", "nowhere"], capture_output=True, text=True, cwd=here)
 check(missing.returncode == 2 and missing.stderr.startswith("cartpipe: error:"), "a bad input exits 2 with one line")
 check(sorted(os.listdir(here)) == ["demo"], "nothing but the specimen was written to the working folder")
