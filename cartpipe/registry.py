@@ -381,7 +381,9 @@ class Registry:
             if info.name.startswith(("_", "test_")):
                 continue
             module = f"{package.__name__}.{info.name}"
-            names = [] if info.ispkg else _declared_names(Path(info.module_finder.path) / f"{info.name}.py")
+            # A finder without a folder (a zip import) has no source to scan: import the module now.
+            folder = getattr(info.module_finder, "path", None)
+            names = [] if info.ispkg or folder is None else _declared_names(Path(folder) / f"{info.name}.py")
             if not names:
                 importlib.import_module(module)
             for name in names:
@@ -401,7 +403,7 @@ class Registry:
             except UserError:
                 raise
             except Exception as exc:  # a broken plugin file: say which, never a traceback
-                where = Path(info.module_finder.path) / (info.name if info.ispkg else f"{info.name}.py")
+                where = Path(getattr(info.module_finder, "path", name)) / (info.name if info.ispkg else f"{info.name}.py")
                 raise UserError(f"{where}: kernel file failed to import: {type(exc).__name__}: {exc}",
                                 hint=f"fix it, or leave {plugin} out") from exc
 
