@@ -1,8 +1,9 @@
 """Reading and writing mesh files, with clear errors and atomic writes.
 
-PLY files are read and written in numpy (:mod:`cartpipe.plyio`), so a pipeline on PLY files
-never imports trimesh; a PLY file in a rarer layout (polygons, texture lists, other elements)
-is read through trimesh, as are STL, OBJ and OFF. OpenInventor ASCII (``.iv``, the ATOS
+PLY and STL files are read in numpy (:mod:`cartpipe.plyio`, :mod:`cartpipe.stlio`) and PLY
+files written in numpy, so a pipeline on PLY or STL files never imports trimesh; a file in a
+rarer layout (PLY polygons, texture lists or other elements, an STL of several solids) is
+read through trimesh, as are OBJ and OFF. OpenInventor ASCII (``.iv``, the ATOS
 scanner export used by Grabner et al. 2007) has its own reader because trimesh has none.
 VTK XML PolyData (``.vtp``, what ParaView, 3D Slicer and pymskt read with every field)
 has a small writer here: one XML file, arrays base64-encoded inline.
@@ -112,6 +113,8 @@ def read_mesh(path):
         except OSError as exc:
             raise MeshFileError(f"cannot read file: {exc.strerror}", file=path) from None
         vertices, faces = _read_ply(data, path) if suffix == ".ply" else (None, None)
+        if suffix == ".stl":
+            vertices, faces = _read_stl(data, path)
         if vertices is None:
             vertices, faces = _read_with_trimesh(path, suffix, data)
     _check_arrays(vertices, faces, path)
@@ -130,6 +133,19 @@ def _read_ply(data: bytes, path=None):
         raise MeshFileError(f"not a readable PLY mesh: {exc} (a truncated or interrupted export?)", file=path,
                             hint=REEXPORT_HINT) from None
     return ply.vertices, ply.faces
+
+
+def _read_stl(data: bytes, path=None):
+    """(vertices, faces) of an STL file :func:`cartpipe.stlio.stl_corners` reads, joined as trimesh joins them; else (None, None)."""
+    from cartpipe.stlio import joined_corners, stl_corners
+
+    corners = stl_corners(_ascii_text(data, ".stl"))
+    if corners is None:
+        return None, None
+    if not np.isfinite(corners).all():
+        raise MeshFileError("vertex coordinates contain NaN or Inf", file=path, hint=CORRUPT_HINT)
+    _check_magnitude(corners, path)
+    return joined_corners(corners)
 
 
 def _read_with_trimesh(path, suffix, data: bytes):

@@ -76,3 +76,15 @@ def ctx(tmp_path):
     from cartpipe.context import KernelContext
 
     return KernelContext(step="test", pipeline_dir=tmp_path, quiet=True)
+
+
+def trimesh_modules_after_run(arguments):
+    """(exit code, trimesh modules imported) of ``cartpipe ARGUMENTS`` in a fresh interpreter."""
+    code = ("import sys, contextlib, io\nfrom cartpipe.apps.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            f"    code = main({list(map(str, arguments))!r})\n"
+            "print(__import__('json').dumps([code, sorted(m for m in sys.modules if m.split('.')[0] == 'trimesh')]))")
+    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=300,
+                               check=False)
+    assert completed.returncode == 0, completed.stderr
+    return json.loads(completed.stdout.splitlines()[-1])

@@ -7,7 +7,6 @@ reference for "what other programs read from cartpipe's files" is plyfile and VT
 from __future__ import annotations
 
 import io
-import json
 import subprocess
 import sys
 
@@ -19,7 +18,7 @@ import trimesh
 from cartpipe.errors import MeshFileError
 from cartpipe.meshio import _read_ply, _read_with_trimesh, mesh_to_trimesh, ply_file_bytes, read_mesh, write_mesh
 from cartpipe.plyio import UnusualPly, parse_ply, ply_bytes
-from tests.conftest import REPO, SYNTHETIC, icosphere_mesh
+from tests.conftest import REPO, SYNTHETIC, icosphere_mesh, trimesh_modules_after_run
 from tests.test_meshio import fielded_sphere
 
 ENCODINGS = ("binary_little_endian", "binary_big_endian", "ascii")
@@ -267,14 +266,7 @@ def test_field_names_a_ply_header_cannot_hold_are_refused(tmp_path):
 def test_a_run_on_ply_files_never_imports_trimesh(tmp_path, pipeline, inputs, saved):
     """Reading and saving PLY files leaves trimesh unimported (importing it costs 0.6 s or more)."""
     out = tmp_path / "out"
-    arguments = ["run", pipeline, *(f"{name}={SYNTHETIC / file}" for name, file in inputs.items()),
-                 "--out", str(out), "--json"]
-    code = ("import sys, contextlib, io\nfrom cartpipe.apps.cli import main\n"
-            "with contextlib.redirect_stdout(io.StringIO()):\n"
-            f"    code = main({arguments!r})\n"
-            "print(__import__('json').dumps([code, sorted(m for m in sys.modules if m.split('.')[0] == 'trimesh')]))")
-    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=300)
-    assert completed.returncode == 0, completed.stderr
-    code, imported = json.loads(completed.stdout.splitlines()[-1])
+    code, imported = trimesh_modules_after_run(["run", pipeline, *(f"{name}={SYNTHETIC / file}" for name, file in inputs.items()),
+                                                "--out", str(out), "--json"])
     assert code == 0 and (out / saved).is_file()
     assert imported == []
