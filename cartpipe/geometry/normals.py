@@ -19,6 +19,22 @@ collecting faces in a Euclidean ball, never mixes the two sides of a thin plate 
 separate parts. Each pass is one sparse product, so 1 mm on a 0.3 mm mesh (~11 passes)
 costs a few tens of milliseconds at 150k vertices.
 
+Limits
+------
+``k`` comes from one pass's variance averaged over all vertices, but a pass moves as far
+as the local edges are long. Where a mesh mixes regular triangles with stretched ones
+(the 2.5 mm rim flap of ``cartpipe synth layer --tissue 2.5``: 1 % of its edges are 7 to
+21 times the median length), the mean is inflated and the regular part is averaged over
+less than ``radius``: about 0.6 mm at 1 mm on that specimen's cartilage (measured by
+diffusing the coordinates), while its bone and every even mesh get the full radius.
+Excluding the stretched part from the mean gives the declared radius there, but then
+trimming criterion (c), whose defaults were set on these normals, no longer finds the
+flap's wall (noisy 2 x 300k volume 1492.8 -> 1601.2 mm^3): the two are to be changed
+together. Cost grows as ``k`` times the vertex count, i.e. as the square of the vertex
+count at a fixed radius: 0.36 s for both surfaces at 2 x 300k faces (0.09 mm spacing),
+5.7 s at 2 x 1.2M, while at the scanners' 0.3 mm spacing and on every mesh of
+``../shared/real-data`` ``k`` is 0 to 6.
+
 References
 ----------
 Ateshian G. A. et al. (1991), J. Biomech. 24(8): thickness along the bone normal.
