@@ -263,10 +263,14 @@ def averaging_operator(vertices, faces, edges=None) -> AveragingOperator:
         from cartpipe.geometry.topology import edge_table
 
         edges = edge_table(faces, n)[1]
-    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    edges = np.asarray(edges).reshape(-1, 2)
+    # Every index array in the smallest exact type: at 2 x 1.2M faces the int64 versions of the
+    # temporaries below held ~250 MB at the peak of the trimming step.
+    index = np.int32 if n < 2 ** 31 and 2 * len(edges) + n < 2 ** 31 else np.int64
     loop = edges[:, 0] == edges[:, 1]  # a degenerate face's repeated corner: counted on the diagonal
-    upper = edges[~loop]  # (low, high) pairs, sorted by low then high
-    low, high = np.ascontiguousarray(upper[:, 0]), np.ascontiguousarray(upper[:, 1])
+    upper = edges[~loop] if loop.any() else edges  # (low, high) pairs, sorted by low then high
+    low, high = upper[:, 0].astype(index), upper[:, 1].astype(index)
+    del upper
     up_count = np.bincount(low, minlength=n)
     low_count = np.bincount(high, minlength=n)
     diagonal = 1.0 + np.bincount(edges[loop, 0], minlength=n)
@@ -274,35 +278,50 @@ def averaging_operator(vertices, faces, edges=None) -> AveragingOperator:
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(row_length, out=indptr[1:])
     inverse_degree = 1.0 / ((up_count + low_count) + diagonal)
-    indices = np.empty(indptr[-1], dtype=np.int64)
+    indices = np.empty(indptr[-1], dtype=index)
     # Every entry of row i weighs 1 / degree(i), the diagonal that times its loop count.
     data = np.repeat(inverse_degree, row_length)
     # Row i holds, by decreasing column: its higher neighbours, itself, its lower neighbours.
     # The k-th of the n_i pairs (i, high) of the sorted edge list goes to row i's slot
     # n_i - 1 - k, i.e. (row start + n_i + first pair of i) - 1 - (its index in the list).
-    count = np.arange(len(upper))
-    at_up = (indptr[:-1] + np.cumsum(up_count))[low] - 1 - count
-    indices[at_up] = high
+    count = np.arange(len(low), dtype=np.int64)
+    slot = (indptr[:-1] + np.cumsum(up_count))[low]
+    slot -= 1
+    slot -= count
+    indices[slot] = high
     at = indptr[:-1] + up_count
     indices[at] = np.arange(n)
     data[at] *= diagonal
     order = np.argsort(high, kind="stable")  # lows ascending within each high
-    by_high, low_of = high[order], low[order]
     # Likewise for the lower neighbours, after the diagonal: (row start + n_i + 1 + end of its lows) - 1 - index.
-    at_low = (indptr[:-1] + up_count + np.cumsum(low_count))[by_high] - count
-    indices[at_low] = low_of
-    index_type = np.int32 if n < 2 ** 31 and len(indices) < 2 ** 31 else np.int64
-    step = sp.csr_matrix((data, indices.astype(index_type), indptr.astype(index_type)), shape=(n, n))
-    # Squared edge lengths once per edge, weighted and summed in the rows' order.
-    difference = vertices[low] - vertices[high]
-    difference *= difference
-    edge_squared = (difference[:, 0] + difference[:, 1]) + difference[:, 2]  # np.sum's order over 3 terms
-    squared = np.zeros(len(indices))
-    squared[at_up] = edge_squared * inverse_degree[low]
-    squared[at_low] = edge_squared[order] * inverse_degree[by_high]
+    slot = (indptr[:-1] + up_count + np.cumsum(low_count))[high[order]]
+    slot -= count
+    indices[slot] = low[order]
+    del slot, order, count, low, high
+    step = sp.csr_matrix((data, indices, indptr.astype(index)), shape=(n, n))
     used = np.bincount(faces.ravel(), minlength=n) > 0
-    per_vertex = np.bincount(np.repeat(np.arange(n), row_length), weights=squared, minlength=n)[used]
-    return AveragingOperator(step, float(per_vertex.mean() / 2.0) if len(per_vertex) else 0.0)
+    return AveragingOperator(step, _step_variance(vertices, step, inverse_degree, used))
+
+
+def _step_variance(vertices, step, inverse_degree, used, rows_per_block=1 << 16):
+    """Half the mean over the used vertices of each row's weighted squared edge lengths.
+
+    Summed row by row in the rows' order (the diagonal adds 0), in blocks of rows, so that
+    no array as long as all the entries is held.
+    """
+    n = len(vertices)
+    per_vertex = np.zeros(n)
+    for first in range(0, n, rows_per_block):
+        last = min(n, first + rows_per_block)
+        start, end = step.indptr[first], step.indptr[last]
+        rows = np.repeat(np.arange(first, last), np.diff(step.indptr[first:last + 1]))
+        difference = vertices[rows] - vertices[step.indices[start:end]]
+        difference *= difference
+        squared = (difference[:, 0] + difference[:, 1]) + difference[:, 2]  # np.sum's order over 3 terms
+        squared *= inverse_degree[rows]
+        per_vertex[first:last] = np.bincount(rows - first, weights=squared, minlength=last - first)
+    per_vertex = per_vertex[used]
+    return float(per_vertex.mean() / 2.0) if len(per_vertex) else 0.0
 
 
 def _unit(vectors):
