@@ -112,9 +112,8 @@ def read_mesh(path):
             data = path.read_bytes()
         except OSError as exc:
             raise MeshFileError(f"cannot read file: {exc.strerror}", file=path) from None
-        vertices, faces = _read_ply(data, path) if suffix == ".ply" else (None, None)
-        if suffix == ".stl":
-            vertices, faces = _read_stl(data, path)
+        numpy_reader = {".ply": _read_ply, ".stl": _read_stl}.get(suffix)
+        vertices, faces = numpy_reader(data, path) if numpy_reader else (None, None)
         if vertices is None:
             vertices, faces = _read_with_trimesh(path, suffix, data)
     _check_arrays(vertices, faces, path)

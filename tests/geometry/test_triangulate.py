@@ -16,7 +16,8 @@ from tests.conftest import SYNTHETIC
 # triangle has no wheels for CPython 3.14 or Linux aarch64, where pyproject.toml installs
 # meshpy alone: there is nothing to compare it with.
 pytest.importorskip("triangle", reason="the triangle binding has no wheel for this platform")
-pytest.importorskip("meshpy.triangle", reason="meshpy is a test dependency")
+# meshpy is in the test extra on every platform: its absence is a broken install, not a skip.
+import meshpy.triangle  # noqa: F401
 
 
 def star_polygon(k=80, seed=0):
