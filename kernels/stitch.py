@@ -55,9 +55,9 @@ def stitch(ctx, cartilage, bone, *, verify=False):
                   for pair in pairs]
     closed, areas, reports = [], [0.0, 0.0], []
     for pair, side_1, side_2 in pieces:
-        surface, side_1, side_2, facts = _stitch_pair(ctx, side_1, side_2, verify)
+        surface, (area_1, area_2), facts = _stitch_pair(ctx, side_1, side_2, verify)
         closed.append(surface)
-        areas = [areas[0] + side_1.area, areas[1] + side_2.area]
+        areas = [areas[0] + area_1, areas[1] + area_2]
         reports.append(facts if pair is None else {"pair": int(pair), **facts})
     vertices, faces = concatenate_surfaces([(surface.vertices, surface.faces) for surface in closed])
     fields = {"part": np.concatenate([surface.part for surface in closed])}
@@ -79,22 +79,28 @@ def stitch(ctx, cartilage, bone, *, verify=False):
 
 
 def _stitch_pair(ctx, cartilage, bone, verify):
-    """Stitch one cartilage surface and the bone under it; the closed surface, both as stitched, report facts."""
+    """Stitch one cartilage surface and the bone under it; the closed surface, the areas of both as stitched,
+    report facts."""
+    cartilage_label, bone_label = cartilage.label, bone.label
     (cartilage, cartilage_loop, cartilage_facts), (bone, bone_loop, bone_facts) = (
         _single_border(ctx, cartilage), _single_border(ctx, bone))
     try:
         closed = stitch_surfaces(cartilage.vertices, cartilage.faces, cartilage_loop,
                                  bone.vertices, bone.faces, bone_loop)
     except ValueError as exc:
-        raise KernelError(f"{cartilage.label} and {bone.label}: {exc}",
+        raise KernelError(f"{cartilage_label} and {bone_label}: {exc}",
                           hint="stitch needs two roughly parallel open surfaces") from None
+    # The pieces stitched are needed for their areas only: released before the proof, the
+    # step's largest allocation (when pieces were dropped, they are copies of both surfaces).
+    areas = cartilage.area, bone.area
+    del cartilage, bone
     if not closed.second_flipped:
-        ctx.warn(f"{cartilage.label} and {bone.label} face opposite ways: "
-                 f"kept {bone.label} unflipped to close the surface")
+        ctx.warn(f"{cartilage_label} and {bone_label} face opposite ways: "
+                 f"kept {bone_label} unflipped to close the surface")
     if closed.inverted:
-        ctx.warn(f"the stitched surface had inward normals: {cartilage.label} lies under {bone.label} as their "
-                 f"normals read; either the two files are swapped (then the areas of {cartilage.label} and "
-                 f"{bone.label} are exchanged; volume and mean thickness are not affected) or both scans are "
+        ctx.warn(f"the stitched surface had inward normals: {cartilage_label} lies under {bone_label} as their "
+                 f"normals read; either the two files are swapped (then the areas of {cartilage_label} and "
+                 f"{bone_label} are exchanged; volume and mean thickness are not affected) or both scans are "
                  "oriented opposite to the convention; reversed all faces")
     try:
         problems, genus, pinched, opposite = closed_surface_problems(closed, verify)
@@ -102,7 +108,7 @@ def _stitch_pair(ctx, cartilage, bone, verify):
         raise KernelError("stitch `verify: true` needs manifold3d, which is not installed",
                           hint="pip install manifold3d, or leave verify off (the numpy proof always runs)") from None
     if problems:
-        raise KernelError(f"stitching {cartilage.label} and {bone.label} did not give a closed, "
+        raise KernelError(f"stitching {cartilage_label} and {bone_label} did not give a closed, "
                           f"oriented 2-manifold: {'; '.join(problems)}",
                           hint="check that both surfaces are clean disks (largest_component, fill_holes, "
                                "trim_correspondence)")
@@ -112,8 +118,8 @@ def _stitch_pair(ctx, cartilage, bone, verify):
     facts = dict(cartilage_border_vertices=len(cartilage_loop), bone_border_vertices=len(bone_loop),
                  strip_faces=int(np.count_nonzero(closed.part == 2)), genus=genus, bone_flipped=closed.second_flipped,
                  opposite_face_pairs=int(opposite))
-    return closed, cartilage, bone, {**facts, **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
-                                     **{f"bone_{k}": v for k, v in bone_facts.items()}}
+    return closed, areas, {**facts, **{f"cartilage_{k}": v for k, v in cartilage_facts.items()},
+                           **{f"bone_{k}": v for k, v in bone_facts.items()}}
 
 
 def _single_border(ctx, mesh: Mesh):
@@ -123,6 +129,9 @@ def _single_border(ctx, mesh: Mesh):
         raise KernelError(f"{mesh.label} is closed: there is no border to stitch",
                           hint="stitch joins two open surfaces (a cartilage scan and the bone under it)")
     facts = {"pinch_faces_dropped": 0}
+    # Only the surface itself is stitched and measured: its fields (the distance step's closest
+    # points, the pairing) are not copied into the pieces below.
+    mesh = mesh.replace(vertex_fields={}, face_fields={})
     border_vertices = np.concatenate(loops)
     if len(np.unique(border_vertices)) < len(border_vertices):
         # A border touching itself at a vertex would make that vertex non-manifold once closed.

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+FACES_PER_BLOCK = 1 << 16
+
 
 def enclosed_volume(vertices: np.ndarray, faces: np.ndarray, centre: np.ndarray | None = None) -> float:
     """Signed volume of a closed triangle mesh, summed over tetrahedra to the mesh centre.
@@ -41,9 +43,14 @@ def enclosed_volume(vertices: np.ndarray, faces: np.ndarray, centre: np.ndarray 
         centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
     # Coordinate by coordinate (contiguous columns, one gather each): 3x faster than np.cross on rows.
     x, y, z = (vertices - centre).T.copy()
-    first, second, third = faces.T
-    ax, ay, az = x[first], y[first], z[first]
-    bx, by, bz = x[second], y[second], z[second]
-    cx, cy, cz = x[third], y[third], z[third]
-    triple = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+    # Each face's triple product in blocks of faces (the gathered corners of a whole 1M-face
+    # surface would hold ~100 MB), then one sum over all of them: the same sum as in one block.
+    triple = np.empty(len(faces))
+    for start in range(0, len(faces), FACES_PER_BLOCK):
+        first, second, third = faces[start:start + FACES_PER_BLOCK].T
+        ax, ay, az = x[first], y[first], z[first]
+        bx, by, bz = x[second], y[second], z[second]
+        cx, cy, cz = x[third], y[third], z[third]
+        triple[start:start + FACES_PER_BLOCK] = (ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz)
+                                                 + az * (bx * cy - by * cx))
     return float(triple.sum() / 6.0)

@@ -160,7 +160,12 @@ def face_normals_at_scale(vertices, faces, radius_mm: float, vertex_normals=None
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     if vertex_normals is None:
         vertex_normals = vertex_normals_at_scale(vertices, faces, radius_mm, operator=operator)
-    return _unit(vertex_normals[faces].sum(axis=1))
+    # Corner by corner into one array (the same sums as ``vertex_normals[faces].sum(axis=1)``,
+    # without its (m, 3, 3) gather: ~86 MB at 1.2M faces).
+    summed = vertex_normals[faces[:, 0]]
+    summed += vertex_normals[faces[:, 1]]
+    summed += vertex_normals[faces[:, 2]]
+    return _unit(summed)
 
 
 def tilt_deg(normals, reference) -> np.ndarray:

@@ -137,8 +137,11 @@ class TrimmedSurface:
         own, counterpart = (self.face_normals, other.face_normals) if at_scale else (self.own_normals, other.own_normals)
         if at_scale not in self._counterpart_cos:
             self._changed[at_scale] = []
-            self._counterpart_cos[at_scale] = np.abs(np.einsum(
-                "ij,ikj->ik", own, counterpart[self.facts.closest_face[self.faces]]))
+            # Corner by corner: the same products as one (m, 3, 3) gather, which held ~86 MB at 1.2M faces.
+            cos = np.empty(self.faces.shape)
+            for corner in range(3):
+                cos[:, corner] = np.einsum("ij,ij->i", own, counterpart[self.facts.closest_face[self.faces[:, corner]]])
+            self._counterpart_cos[at_scale] = np.abs(cos, out=cos)
         elif self._changed[at_scale]:
             faces = np.unique(self.faces_around(np.concatenate(self._changed[at_scale])))
             self._changed[at_scale] = []
