@@ -5,8 +5,9 @@ description: >
   (optional rigid 4x4 matrices), and the area of A that overlaps B by less than
   eps2 or lies within eps1 of it (inside B's border) is the contact area under
   load, measured with sub-triangle accuracy. Saves A with its gap map and a PNG of
-  the overlap map (like the paper's Fig. 12). Closed solids (MRI/CT segmentations)
-  are measured on the side facing the other surface.
+  the overlap map (like the paper's Fig. 12). Scan debris is dropped; every
+  substantial part is kept (a tibia's two plateaus). Closed solids (MRI/CT
+  segmentations) are measured on the side facing the other surface.
 inputs:
   surface_a: {description: "cartilage surface A (the one the contact is measured on)", glob: "*surface_a*"}
   surface_b: {description: "opposing cartilage surface B", glob: "*surface_b*"}
@@ -20,11 +21,11 @@ params:
   denoise_iterations: {default: 0, description: "bilateral denoising passes on both surfaces (Grabner 3.3); 0 = none"}
 steps:
   - load: {path: "${surface_a}", units: "${units}", label: surface_a}
-  - largest_component
+  - drop_debris
   - denoise: {iterations: "${denoise_iterations}", as: {denoise_area_change: surface_a_area_change, denoise_volume_change: surface_a_volume_change, denoise_swept_volume: surface_a_swept_volume}}
   - transform: {matrix: "${transform_a}"}
   - load: {path: "${surface_b}", units: "${units}", label: surface_b}
-  - largest_component
+  - drop_debris
   - denoise: {iterations: "${denoise_iterations}", as: {denoise_area_change: surface_b_area_change, denoise_volume_change: surface_b_volume_change, denoise_swept_volume: surface_b_swept_volume}}
   - transform: {matrix: "${transform_b}"}
   - contact: {eps1_mm: "${eps1_mm}", eps2_mm: "${eps2_mm}", normal_radius_mm: "${normal_radius_mm}"}

@@ -1,12 +1,13 @@
 name: denoise-study
 description: >
   How much bilateral denoising changes area and volume (Grabner et al. 2007,
-  5.2, Table 2): the volume pipeline with a denoise step on each surface. Both
-  scans are cleaned (largest component, holes filled), trimmed where they do
+  5.2, Table 2): the volume pipeline with its denoise steps' parameters exposed. Both
+  scans are cleaned (debris dropped, every substantial part paired with the bone part
+  under it, holes filled), trimmed where they do
   not correspond, denoised with `iterations` passes, stitched into one closed
   surface and measured; each denoise step's time is in the result document.
   Run it once per iteration count and compare with iterations=0 (the loop is
-  in the README, "Cleaning a scan").
+  in docs/methods/denoise.md).
 inputs:
   cartilage: {description: "articular cartilage surface scan (open, normals away from the bone)", glob: "*cart*"}
   bone: {description: "subchondral bone surface scan under it (open, normals towards the cartilage)", glob: "*bone*"}
@@ -23,13 +24,14 @@ params:
   max_trimmed_percent: {default: 20.0, description: "stop (exit 2) when criteria d0 and wall remove more of either surface than this (100: allow)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - fill_holes: {as: {holes_filled: cartilage_holes_filled, hole_area_added: cartilage_hole_area,
                       holes_fallback: cartilage_holes_fallback}}
   - load: {path: "${bone}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area,
                       holes_fallback: bone_holes_fallback}}
+  - pair_parts
   - distance
   - trim_correspondence:
       d0_mm: "${d0_mm}"

@@ -128,3 +128,13 @@ def test_each_tibial_plateau_keeps_its_thick_rim(cli, plateaus):
         assert abs(default["volume"] / wide["volume"] - 1.0) < 0.02
         # By quadrature 1398 and 1013 mm^3; the pipeline 1407 and 1016.
         assert abs(default["volume"] / quadrature_volume(cartilage, bone) - 1.0) < 0.02
+
+
+def test_denoise_study_pairs_the_tibial_plateaus_as_volume_does(cli, real_data):
+    # It took the largest part of each file, one plateau's cartilage over the other plateau's
+    # bone, and stopped blaming the registration; it is the volume pipeline, with its parts.
+    folder = real_data / "knee-lenhart2015"
+    cartilage, bone = folder / "lenhart2015-R-tibia-cartilage.stl", folder / "lenhart2015-R-tibia-subchondral-bone.stl"
+    study = cli("run", REPO / "pipelines" / "denoise-study.yaml", cartilage, bone, "--set", "units=m",
+                "--set", "iterations=3", "--json")
+    assert results(study)["volume"] == pytest.approx(results(volume_run(cli, cartilage, bone))["volume"], rel=1e-12)

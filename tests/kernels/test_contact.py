@@ -253,10 +253,33 @@ def test_a_scan_keeps_its_vertex_normals_as_a_fact_for_later_steps(ctx):
 
 def test_no_contact_is_warned_about_and_reported_as_nan_where_undefined(ctx):
     out = run(ctx, surface_a(), plane_b(lambda x, y: 3.0 + 0 * x))
-    assert out["contact_area"] == 0.0 and out["max_overlap"] == 0.0
-    assert np.isnan(out["mean_overlap"]) and np.isnan(out["contact_centroid_x"])
+    assert out["contact_area"] == 0.0
+    # No region: no overlap depth either (null in the results, never a silent 0).
+    assert np.isnan(out["max_overlap"]) and np.isnan(out["mean_overlap"]) and np.isnan(out["contact_centroid_x"])
     assert any("no contact found" in w for w in ctx.warnings)
     assert ctx.report["surface_a_smallest_abs_gap_mm"] == pytest.approx(3.0)
+
+
+def test_the_same_surface_twice_is_refused_not_read_as_contact(ctx):
+    # A file given twice lies on itself with its normals the same way: 100 % "contact" before.
+    a = surface_a()
+    with pytest.raises(KernelError, match="lies on .* with the same orientation: 100 % .*one surface given twice"):
+        run(ctx, a, a.replace(label="surface_b"))
+    # Touching surfaces that face each other are contact, however much of A touches.
+    facing = rect_patch(0, 10, 0, 10, 20, 20, facing_down=True)
+    assert run(ctx, a, facing)["contact_fraction"] == pytest.approx(100, abs=0.5)  # all but the border
+
+
+def test_a_b_whose_file_also_holds_a_is_refused(ctx):
+    # A combined export of a joint's cartilages (the opposing surface plus A itself, off by rounding).
+    a = surface_a()
+    opposing = plane_b(lambda x, y: 0.005 + 0 * x)
+    copy = a.vertices + 1e-7
+    combined = Mesh.from_arrays(np.r_[opposing.vertices + [0, 0, 3], copy],
+                                np.r_[opposing.faces, a.faces + opposing.n_vertices], label="surface_b")
+    with pytest.raises(KernelError, match="same orientation") as refused:
+        run(ctx, a, combined)
+    assert "split it first" in refused.value.hint
 
 
 def test_inconsistent_winding_is_refused(ctx):
@@ -370,6 +393,33 @@ def test_pipeline_denoising_removes_the_area_noise_adds(specimen, cli, noise):
                             check_json=True)["results"]["contact_area"]["value"] / truth["contact_area"] - 1
             for iterations in (0, 5)}
     assert area[0] > 0.01 and abs(area[5]) < 0.002
+
+
+def test_real_tibia_contact_keeps_both_plateaus(real_data, cli, tmp_path):
+    # The tibial cartilage is two plateaus: the pipeline measures both (it kept the larger one
+    # only, and reported its contact as a share of that half). B is the femoral cartilage: the
+    # largest of the three parts of the combined export, whose two tibial parts are A's surface.
+    knee = real_data / "knee-lenhart2015"
+    combined = Mesh.from_arrays(*read_mesh(knee / "combined_tibia_femur_cartilage.stl"))
+    femoral = combined.submesh(combined.face_labels == np.argmax(np.bincount(combined.face_labels)))
+    from cartpipe.meshio import write_mesh
+
+    write_mesh(femoral, tmp_path / "femoral.ply")
+    tibia = knee / "lenhart2015-R-tibia-cartilage.stl"
+    document = cli("run", PIPELINE, tibia, tmp_path / "femoral.ply", "--set", "units=m", "--out", tmp_path / "knee",
+                   "--json", check_json=True)
+    results = document["results"]
+    tibia_area = Mesh.from_arrays(*read_mesh(tibia)).area * 1e6  # m^2 -> mm^2
+    kept = next(s for s in document["steps"] if s["kernel"] == "drop_debris")["report"]["parts_kept"]
+    assert len(kept) == 2
+    area = results["contact_area"]["value"]
+    assert results["contact_fraction"]["value"] == pytest.approx(100 * area / tibia_area, rel=1e-6)
+    # Both plateaus touch the femur: more than either one alone (70 and 98 mm^2 by an independent split).
+    assert area > 150
+    # The combined export itself as B is refused: its tibial parts are A.
+    refused = cli("run", PIPELINE, tibia, knee / "combined_tibia_femur_cartilage.stl", "--set", "units=m",
+                  "--out", tmp_path / "refused")
+    assert refused.returncode == 2 and "one surface given twice" in refused.stderr
 
 
 def test_real_hip_contact_grows_with_eps1(real_data, cli, ctx, tmp_path):

@@ -29,7 +29,7 @@ class ContactRegion:
     mean_overlap : float
         Mean interpenetration depth ``max(0, -gap)`` over the region (NaN without contact).
     max_overlap : float
-        Largest interpenetration depth inside the region (0 without overlap).
+        Largest interpenetration depth inside the region (0 where it only touches; NaN without contact).
     full_faces, clipped_faces : int
         Faces counted whole, and faces cut along an iso-line (or decided whole by the
         per-triangle rule, for ``method="triangle"``).
@@ -182,5 +182,7 @@ def _region(face_area, centroid_sum, overlap_sum, max_overlap, full_faces, clipp
     total = float(face_area.sum())
     centroid = np.asarray(centroid_sum, dtype=np.float64) / total if total > 0 else np.full(3, np.nan)
     mean_overlap = overlap_sum / total if total > 0 else float("nan")
-    return ContactRegion(face_area, total, centroid, mean_overlap, max(max_overlap, 0.0), full_faces, clipped_faces,
+    # No contact region: no overlap to report (null, never a silent zero), like its mean and centroid.
+    max_overlap = max(max_overlap, 0.0) if total > 0 else float("nan")
+    return ContactRegion(face_area, total, centroid, mean_overlap, max_overlap, full_faces, clipped_faces,
                          float(area.sum()))

@@ -189,4 +189,41 @@ def contact_against(vertices, faces, mask, other_vertices, other_faces, other_ma
             f"{names[0]} and {names[1]} do not overlap: no point of one lies over the other "
             "(inside its border), so there is no gap to measure",
             hint="check that both surfaces are in the same frame, units and loaded pose (transform_a/transform_b)")
+    refuse_same_surface(result, names)
     return result
+
+
+#: Gaps under this (mm) at most of A's vertices, with B's normals pointing the same way, make A a copy of B.
+SAME_SURFACE_GAP_MM = 1e-3
+#: ... at more than this share of A's vertices.
+SAME_SURFACE_SHARE = 0.5
+
+
+def refuse_same_surface(result: ContactResult, names=("surface_a", "surface_b")):
+    """InputError when A lies on B with the same orientation: one surface given twice, not two in contact.
+
+    Two cartilage surfaces in contact face each other: their normals are opposed where they
+    touch. A file given twice, or a B whose file holds A's surface too (a combined export of
+    the joint's cartilages), lies on A within rounding with its normals pointing the same way,
+    and would read as contact everywhere. Refused when more than :data:`SAME_SURFACE_SHARE` of
+    A's vertices are within :data:`SAME_SURFACE_GAP_MM` of B and most of the normals near B
+    are not opposed (``result.opposed_fraction < 0.5``); the share is of the vertices over B on
+    A's classified faces (a closed solid's side facing B).
+
+    Examples
+    --------
+    >>> r = ContactResult(None, np.zeros(4), np.ones(4, bool), np.zeros(4, bool), 0.0, 0.0, 0, {})
+    >>> refuse_same_surface(r)
+    Traceback (most recent call last):
+    ...
+    cartpipe.geometry.input_error.InputError: surface_a lies on surface_b with the same orientation: 100 % of its vertices over it are within 0.001 mm of it and 100 % of the normals there point the same way; that is one surface given twice, not two surfaces in contact
+    """
+    measured = np.isfinite(result.gap)  # over B, on A's classified faces (a closed solid's facing side)
+    share = float(np.mean(np.abs(result.gap[measured]) < SAME_SURFACE_GAP_MM)) if measured.any() else 0.0
+    if share > SAME_SURFACE_SHARE and result.opposed_fraction < 0.5:
+        raise InputError(
+            f"{names[0]} lies on {names[1]} with the same orientation: {100 * share:.0f} % of its vertices over it are "
+            f"within {SAME_SURFACE_GAP_MM:g} mm of it and {100 * (1 - result.opposed_fraction):.0f} % of the normals "
+            "there point the same way; that is one surface given twice, not two surfaces in contact",
+            hint="give the two opposing cartilage surfaces (e.g. femoral and acetabular), each in its own file; "
+                 "if one file holds both (a combined export), split it first")
