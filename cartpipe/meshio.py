@@ -141,6 +141,10 @@ def _read_stl(data: bytes, path=None):
     corners = stl_corners(_ascii_text(data, ".stl"))
     if corners is None:
         return None, None
+    truncated = _incomplete_text(data, ".stl", len(corners) // 3)
+    if truncated:
+        raise MeshFileError(f"not a complete STL mesh: {truncated} (a truncated or interrupted export?)",
+                            file=path, hint=REEXPORT_HINT)
     if not np.isfinite(corners).all():
         raise MeshFileError("vertex coordinates contain NaN or Inf", file=path, hint=CORRUPT_HINT)
     _check_magnitude(corners, path)
@@ -163,13 +167,73 @@ def _read_with_trimesh(path, suffix, data: bytes):
         raise MeshFileError(f"file holds {len(loaded.vertices)} points but no faces (a point cloud?)", file=path,
                             hint="cartpipe needs a triangulated surface: mesh the points first (e.g. MeshLab)")
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.vertices) == 0:
-        raise MeshFileError(f"not a readable {kind} mesh (no vertices found)", file=path, hint=REEXPORT_HINT)
+        truncated = _incomplete_text(data, suffix, 0)
+        raise MeshFileError(f"not a readable {kind} mesh (no vertices found"
+                            + (f"; {truncated}: a truncated or interrupted export?)" if truncated else ")"),
+                            file=path, hint=REEXPORT_HINT)
     if suffix == ".stl":
         if not np.isfinite(loaded.vertices).all():
             raise MeshFileError("vertex coordinates contain NaN or Inf", file=path, hint=CORRUPT_HINT)
         _check_magnitude(np.asarray(loaded.vertices), path)
         loaded.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=None)
-    return np.asarray(loaded.vertices, dtype=np.float64), np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+    truncated = _incomplete_text(data, suffix, len(loaded.faces))
+    if truncated:
+        raise MeshFileError(f"not a complete {kind} mesh: {truncated} (a truncated or interrupted export?)",
+                            file=path, hint=REEXPORT_HINT)
+    vertices = np.asarray(loaded.vertices, dtype=np.float64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        # trimesh shapes every vertex like the first vertex line: "v 1 2" gives all of them 2 coordinates.
+        raise MeshFileError(f"its vertices have {vertices.shape[-1] if vertices.ndim == 2 else 'no'} coordinates, "
+                            "not 3 (a vertex line with too few or too many numbers?)", file=path, hint=CORRUPT_HINT)
+    return vertices, np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+
+
+def _incomplete_text(data: bytes, suffix: str, n_faces: int) -> str | None:
+    """Why a text file that trimesh read is not whole, if it is not (else None).
+
+    trimesh reads what it can and ignores the rest: a file cut off in its face list, or whose
+    header declares fewer elements than it holds, gives a smaller mesh without a word. The
+    counts a format states are checked against its lines: the facets of an ASCII STL (and its
+    closing ``endsolid``), an OFF file's vertex and face counts, an ASCII PLY's element counts.
+    An OBJ file states no counts (and trimesh drops the vertices no face uses): one cut off at
+    the end of a line is read as the smaller mesh it then is.
+    """
+    if suffix == ".stl":
+        if len(data) >= 84 and len(data) == 84 + 50 * int.from_bytes(data[80:84], "little"):
+            return None  # binary
+        facets = len(re.findall(rb"^\s*facet\b", data, re.M))
+        if facets != n_faces or facets != len(re.findall(rb"^\s*endfacet\b", data, re.M)):
+            return f"{facets} facets begin, {n_faces} were read whole"
+        if not re.search(rb"^\s*endsolid\b[^\n]*\s*\Z", data, re.M):
+            return "its last solid has no endsolid line"
+        return None
+    lines = [line for line in data.splitlines() if line.strip() and not line.lstrip().startswith(b"#")]
+    if suffix == ".off":
+        header = lines[0].split() if lines else []
+        rest = lines[1:]
+        if header and header[0].upper().endswith(b"OFF") and len(header) == 1:
+            header, rest = (rest[0].split() if rest else []), rest[1:]
+        else:
+            header = header[1:]
+        try:
+            declared_vertices, declared_faces = int(header[0]), int(header[1])
+        except (IndexError, ValueError):
+            return None  # trimesh read it in a layout not checked here
+        if len(rest) != declared_vertices + declared_faces:
+            return (f"its header declares {declared_vertices} vertices and {declared_faces} faces, "
+                    f"the file holds {len(rest)} lines of them")
+        return None
+    if suffix == ".ply":
+        end = data.find(b"end_header")
+        header = data[:end].decode("ascii", "replace")
+        if end < 0 or "format ascii" not in header:
+            return None
+        declared = sum(int(count) for count in re.findall(r"^element\s+\S+\s+(\d+)", header, re.M))
+        body = [line for line in data[end:].splitlines()[1:] if line.strip()]
+        if len(body) != declared:
+            return f"its header declares {declared} elements, the file holds {len(body)} lines of them"
+        return None
+    return None
 
 
 def _ascii_text(data: bytes, suffix: str) -> bytes:

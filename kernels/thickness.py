@@ -44,7 +44,10 @@ SCALE_DEFAULTS = {"normal_radius_mm": 1.0, "positions": "auto", "max_gap_mm": 0.
         Param("from", str, "bone", description="surface whose vertices are measured", choices=("bone", "cartilage")),
         Param("method", str, "ray", description="ray: along the normal (Ateshian 1991); nearest: closest point",
               choices=("ray", "nearest")),
-        Param("max_mm", float, 10.0, description="hits farther than this are misses (NaN)", unit="mm",
+        Param("max_mm", float, 10.0, unit="mm",
+              description="open surfaces: a vertex whose ray meets the other surface only farther than this "
+                          "is outside the footprint (NaN, not a miss); a closed solid: a ray that has not "
+                          "left it within this is a miss (NaN)",
               min=0, exclusive_min=True),
         Param("normals", str, "as_is",
               description="as_is: trust the orientation (refuse an inverted one); flip: reverse it; "

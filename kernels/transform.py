@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
+from cartpipe.meshio import MAX_COORDINATE
 from cartpipe.geometry.rigid_motion import RIGID_TOLERANCE, apply_transform, rigidity_error, rotation_angle_deg
 
 
@@ -113,6 +114,12 @@ def transform(ctx, mesh, *, matrix, allow_scale):
         ctx.warn(f"non-rigid transform: areas scale by about {abs(determinant) ** (2 / 3):.6g}"
                  + (" and the mesh is mirrored (winding reversed)" if determinant < 0 else ""))
     vertices, faces = apply_transform(mesh.vertices, mesh.faces, homogeneous)
+    largest = float(np.abs(vertices).max()) if len(vertices) else 0.0
+    if not largest <= MAX_COORDINATE:  # NaN too
+        # The bound every loaded file meets: beyond it float32 searches (and the joint) lose all meaning.
+        raise KernelError(f"{matrix}: the moved {mesh.label!r} reaches coordinates of {largest:.3g} mm; a joint "
+                          f"stays within {MAX_COORDINATE:.0e} mm",
+                          hint="check the matrix's translation column (mm) and that it is the pose of this mesh")
     ctx.note(matrix=str(matrix), rigidity_error=error, determinant=determinant,
              rotation_deg=rotation_angle_deg(linear) if error <= RIGID_TOLERANCE else None,
              translation_mm=homogeneous[:3, 3].tolist())

@@ -261,3 +261,48 @@ def test_every_written_format_reads_back_with_the_same_geometry(tmp_path, suffix
         assert polydata.GetNumberOfCells() == mesh.n_faces
         area = trimesh.Trimesh(vtk_to_numpy(polydata.GetPoints().GetData()), vtk_faces(polydata)[0]).area
         assert area == pytest.approx(mesh.to_trimesh().area, rel=1e-5)
+
+
+def _text_exports(mesh):
+    """The sphere as trimesh writes it in each text format whose counts can be checked."""
+    return {".off": trimesh.exchange.off.export_off(mesh).encode(),
+            ".ply": trimesh.exchange.ply.export_ply(mesh, encoding="ascii"),
+            ".stl": trimesh.exchange.stl.export_stl_ascii(mesh).encode()}
+
+
+@pytest.mark.parametrize("suffix", [".off", ".ply", ".stl"])
+def test_text_files_cut_short_are_refused_not_read_as_smaller_meshes(tmp_path, suffix):
+    # trimesh reads what it can: a cut file was a smaller mesh (and a smaller volume), exit 0.
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    data = _text_exports(mesh)[suffix]
+    whole, cut = tmp_path / f"whole{suffix}", tmp_path / f"cut{suffix}"
+    whole.write_bytes(data)
+    # Cut at a line end in the face list, so that every line left reads.
+    cut.write_bytes(data[:data.rfind(b"\n", 0, int(0.8 * len(data))) + 1])
+    assert len(read_mesh(whole)[1]) == len(mesh.faces)
+    with pytest.raises(MeshFileError, match="truncated|incomplete|not a complete") as refused:
+        read_mesh(cut)
+    assert str(cut) in str(refused.value)
+
+
+@pytest.mark.parametrize("suffix", [".off", ".ply"])
+def test_headers_declaring_fewer_faces_than_the_file_holds_are_refused(tmp_path, suffix):
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    text = _text_exports(mesh)[suffix].decode()
+    n = len(mesh.faces)
+    text = (text.replace(f"element face {n}", f"element face {n // 2}") if suffix == ".ply"
+            else text.replace(f"{len(mesh.vertices)} {n} ", f"{len(mesh.vertices)} {n // 2} ", 1))
+    path = tmp_path / f"half{suffix}"
+    path.write_text(text)
+    with pytest.raises(MeshFileError, match="header declares"):
+        read_mesh(path)
+
+
+def test_obj_vertices_with_two_coordinates_are_refused(tmp_path):
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    text = trimesh.exchange.obj.export_obj(mesh)
+    first = next(line for line in text.splitlines() if line.startswith("v "))
+    two = tmp_path / "two.obj"
+    two.write_text(text.replace(first, "v 1 2", 1))  # trimesh then gives every vertex 2 coordinates (exit 1 before)
+    with pytest.raises(MeshFileError, match="2 coordinates, not 3"):
+        read_mesh(two)

@@ -107,3 +107,12 @@ def test_a_transformed_mesh_is_a_new_object(ctx, tmp_path):
     moved = transform(ctx, mesh, matrix=write(tmp_path / "pose.txt", rigid_matrix()), allow_scale=False)
     assert isinstance(moved, Mesh) and moved is not mesh
     assert np.array_equal(mesh.vertices, before)
+
+
+@pytest.mark.parametrize("translation", [1e20, 1e308])
+def test_a_matrix_moving_the_mesh_beyond_any_joint_is_refused(ctx, tmp_path, translation):
+    # The load bound (1e7 mm) held only for the file: 1e308 then crashed the closest-point search (exit 1).
+    matrix = np.eye(4)
+    matrix[2, 3] = translation
+    with pytest.raises(KernelError, match="reaches coordinates of .* a joint stays within"):
+        transform(ctx, grid_patch(n=3), matrix=write(tmp_path / "far.txt", matrix), allow_scale=False)
