@@ -102,6 +102,13 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
                                f"(e.g. the bone under the cartilage), not a copy of {surface.label}")
     share = report[0]["behind_share"]
     if max_behind_fraction < 0.5 and share > max_behind_fraction:
+        if surface.edge_report.closed:
+            # A segmentation's cartilage solid lies on the bone with half its surface: it is no scan.
+            raise KernelError(
+                f"{surface.label} is a closed solid (an MRI/CT segmentation), not a scanned surface: "
+                f"{100 * share:.0f} % of its area lies behind {reference.label}",
+                hint="measure a closed cartilage solid with solid-volume.yaml (volume, area) or "
+                     "mri-thickness.yaml (thickness along the bone normal)")
         raise KernelError(
             f"{surface.label} and {reference.label} interpenetrate: {100 * share:.0f} % of "
             f"{surface.label}'s area lies behind {reference.label} (on the other side of it than the rest, "

@@ -15,6 +15,9 @@ from cartpipe.values import Mesh
 
 
 
+UNIT_NAMES = {"mm": "millimetres", "cm": "centimetres", "m": "metres"}
+
+
 @kernel(
     "load",
     pushes=[Output("mesh", description="the mesh, in mm")],
@@ -57,12 +60,15 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
             hint="set `units: m` on this load step (or --set units=m if the pipeline has a units param)",
         )
     if extent_mm < min_extent_mm:
+        # The units that would give the surface a joint's size, the largest first (cm before m).
+        fitting = [unit for unit, scale in SCALE_TO_MM.items()
+                   if scale > SCALE_TO_MM[units] and min_extent_mm <= extent * scale <= MAX_EXTENT_MM]
         raise KernelError(
             f"{path}: with units: {units} the surface spans only {extent_mm:.4g} mm{pieces()}, less than a "
             f"joint surface (min_extent_mm = {min_extent_mm:g}); it looks like it is in "
-            f"{'centimetres' if units == 'mm' else 'smaller units than declared'}",
-            hint="set the file's units (--set units=cm, or units: cm on the load step); for a specimen this "
-                 "small, lower min_extent_mm on the load step")
+            + (f"{UNIT_NAMES[fitting[0]]}" if fitting else "smaller units than declared"),
+            hint=(f"set the file's units (--set units={fitting[0]}, or units: {fitting[0]} on the load step); "
+                  if fitting else "") + "for a specimen this small, lower min_extent_mm on the load step")
     if extent_mm > MAX_EXTENT_MM:
         raise KernelError(f"{path}: with units: {units} the surface would span {extent_mm / 1000:.4g} m; "
                           + ("it is probably in mm already" if units != "mm" else "no joint surface is that large"),

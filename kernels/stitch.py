@@ -127,7 +127,9 @@ def _single_border(ctx, mesh: Mesh):
     loops = _borders(mesh)
     if not loops:
         raise KernelError(f"{mesh.label} is closed: there is no border to stitch",
-                          hint="stitch joins two open surfaces (a cartilage scan and the bone under it)")
+                          hint="stitch joins two open surfaces (a cartilage scan and the bone surface under it): "
+                               "for a closed bone give its subchondral surface under the cartilage; a closed "
+                               "cartilage solid (a segmentation) is measured by solid-volume.yaml")
     facts = {"pinch_faces_dropped": 0}
     # Only the surface itself is stitched and measured: its fields (the distance step's closest
     # points, the pairing) are not copied into the pieces below.

@@ -1,14 +1,15 @@
 name: solid-volume
 description: >
   Area and volume of one closed cartilage solid, e.g. from an MRI or CT
-  segmentation: largest component, area, enclosed volume (refused if not closed).
+  segmentation: scan debris dropped (every substantial part kept: e.g. two
+  compartments segmented apart), area, enclosed volume (refused if not closed).
 inputs:
   cartilage: {description: "closed cartilage solid", glob: "*cart*"}
 params:
   units: {default: mm, description: "units of the input file (mm; m or cm are scaled to mm)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - area
   - volume
 results: [area, volume]

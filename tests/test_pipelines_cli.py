@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import yaml
 
 from cartpipe.catalog import builtin_pipelines
@@ -98,3 +99,29 @@ def test_validate_and_batch_by_name(tmp_path):
     assert completed.returncode == 0, completed.stderr
     document = json.loads((tmp_path / "out" / "a" / "results.json").read_text())
     assert document["pipeline"]["path"] == str(REPO / "pipelines" / "area.yaml")
+
+
+def test_solid_volume_and_area_measure_every_substantial_part(tmp_path):
+    # Two compartments segmented as two solids: largest_component measured one (14107 of 23290 mm^3).
+    import numpy as np
+    import trimesh
+
+    spheres = [trimesh.creation.icosphere(subdivisions=4, radius=r).apply_translation([x, 0, 0])
+               for r, x in ((15.0, 0.0), (13.0, 40.0))]
+    trimesh.util.concatenate(spheres).export(tmp_path / "cartilage.ply")
+    document = cli_in(tmp_path, "run", "solid-volume", tmp_path / "cartilage.ply", "--json", check_json=True)
+    results = {name: value["value"] for name, value in document["results"].items()}
+    assert results["volume"] == pytest.approx(sum(s.volume for s in spheres), rel=1e-6)  # the file's float32
+    area = cli_in(tmp_path, "run", "area", tmp_path / "cartilage.ply", "--json", check_json=True)
+    assert area["results"]["area"]["value"] == pytest.approx(sum(s.area for s in spheres), rel=1e-6)
+    assert np.isfinite(results["area"])
+
+
+def test_a_closed_cartilage_solid_in_the_scan_pipelines_is_sent_to_the_solid_ones(tmp_path, real_data):
+    # The hip's femoral cartilage solid lies on the femur with half its surface: it was refused as
+    # "interpenetrating" scans, with advice to raise max_behind_fraction.
+    hip = real_data / "hip-libhip-m3"
+    for pipeline in ("volume", "thickness"):
+        completed = cli_in(tmp_path, "run", pipeline, hip / "m3_cg_jnt_rhip_fc_wo_gap.stl", hip / "m3_rfemur_mm.stl")
+        assert completed.returncode == 2
+        assert "closed solid" in completed.stderr and "mri-thickness.yaml" in completed.stderr

@@ -87,3 +87,11 @@ def test_centimetre_files_are_refused_as_mm_and_scaled_with_units_cm(ctx, tmp_pa
     # A small specimen (4 mm across) is accepted once the user lowers the declared bound.
     small = load(ctx, path=str(path), units="mm", label="", min_extent_mm=1.0)
     assert np.ptp(small.vertices, axis=0).max() == pytest.approx(4.0, rel=1e-9)
+
+
+def test_a_metre_file_read_as_centimetres_is_told_to_use_metres(ctx, tmp_path):
+    # The hint repeated the units the user had just set ("--set units=cm" on a units: cm run).
+    path = _layer_file(tmp_path, "m.ply", 0.001)
+    with pytest.raises(KernelError, match="metres") as refused:
+        load(ctx, path=str(path), units="cm", label="")
+    assert "units=m" in str(refused.value) and "units=cm" not in str(refused.value)

@@ -31,3 +31,15 @@ def test_single_component_is_returned_unchanged_and_idempotent(ctx):
     patch = grid_patch()
     assert largest_component(ctx, patch) is patch
     assert len(np.unique(face_components(patch.faces, patch.n_vertices))) == 1
+
+
+def test_dropping_a_substantial_part_is_warned_about(ctx):
+    # A second plateau is not debris: largest_component measures the largest part only, and says so.
+    left, right = grid_patch(n=10, label="tibia"), grid_patch(n=8)
+    two = Mesh.from_arrays(np.r_[left.vertices, right.vertices + [20.0, 0, 0]],
+                           np.r_[left.faces, right.faces + left.n_vertices], label="tibia")
+    assert largest_component(ctx, two).n_faces == left.n_faces
+    assert any("dropped 1 other substantial part" in w and "drop_debris" in w for w in ctx.warnings)
+    ctx.warnings.clear()
+    largest_component(ctx, with_fragments(icosphere_mesh(subdivisions=2)))  # specks: no warning
+    assert not ctx.warnings
