@@ -282,6 +282,33 @@ def test_a_b_whose_file_also_holds_a_is_refused(ctx):
     assert "split it first" in refused.value.hint
 
 
+def test_a_vertex_far_from_b_with_its_closest_point_beside_it_is_no_overlap():
+    # A part of A turned away from B, 1.2-3 mm under it (the side of a tibial plateau under the
+    # condyle): B lies behind those vertices, 79 degrees off their normals. Read as overlaps deeper
+    # than eps2 they were "too deep" (a registration warning); next to vertices in contact the
+    # clipping then ran a contact band through the triangles between (on the Lenhart knee: 1.3 mm^2
+    # of false area and max_overlap exactly eps2).
+    patch = surface_a()
+    y = np.linspace(0, 10, 21)
+    z = np.linspace(-1.2, -3, 7)  # all of it deeper than eps2 under B
+    yy, zz = np.meshgrid(y, z, indexing="ij")
+    wall = np.column_stack([10.0 + 0.2 * zz.ravel(), yy.ravel(), zz.ravel()])  # leans under B
+    idx = np.arange(len(wall)).reshape(yy.shape)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    wall_faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
+    normal = np.cross(wall[wall_faces[0, 1]] - wall[wall_faces[0, 0]], wall[wall_faces[0, 2]] - wall[wall_faces[0, 0]])
+    if normal[0] < 0:
+        wall_faces = wall_faces[:, ::-1]  # outward: +x, and slightly down
+    a_mesh = Mesh.from_arrays(np.r_[patch.vertices, wall + [1e-9, 0, 0]],
+                              np.r_[patch.faces, wall_faces + patch.n_vertices], label="surface_a")
+    b_mesh = plane_b(lambda x, y: 0.005 + 0 * x, x1=14.0, nx=27)
+    result = measure(a_mesh, b_mesh)
+    alone = measure(patch, b_mesh)
+    assert result.too_deep_vertices == 0 and result.beside_vertices == len(wall)
+    assert result.region.max_overlap < EPS2
+    assert result.region.area == pytest.approx(alone.region.area, rel=1e-9)
+
+
 def test_inconsistent_winding_is_refused(ctx):
     a = surface_a()
     faces = a.faces.copy()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -15,6 +16,8 @@ from cartpipe.geometry.vertex_geometry import vertex_normals
 #: Grabner et al. 2007, Section 3.8: "We used eps1 = 0.01 mm and eps2 = 1 mm".
 DEFAULT_EPS1_MM = 0.01
 DEFAULT_EPS2_MM = 1.0
+#: An overlap deeper than eps2 must lie behind the vertex within 60 degrees of its normal (see measure_contact).
+BESIDE_COS = 0.5
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,9 @@ class ContactResult:
     seconds : dict
         Run time of the stages: ``signed_gap`` (normals unless given, closest points on B,
         border test) and ``classify_and_clip`` (border margins, clipping, sums).
+    beside_vertices : int
+        Vertices farther than ``eps2`` from B whose closest point lies behind them but beside
+        (more than 60 degrees off the normal): read as gaps, not overlaps.
     """
 
     region: ContactRegion
@@ -51,6 +57,7 @@ class ContactResult:
     deepest_overlap: float
     too_deep_vertices: int
     seconds: dict
+    beside_vertices: int = 0
 
 
 def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEFAULT_EPS1_MM,
@@ -114,7 +121,16 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
                                           face_normals if face_mask_a is None else face_normals[face_mask])
     every_vertex = len(rows) == len(vertices_a)  # a scan: no copies of the (n, 3) arrays
     normals = vertex_normals_a if every_vertex else vertex_normals_a[rows]
-    found = signed_gap(vertices_a if every_vertex else vertices_a[rows], normals, surface_b)
+    points = vertices_a if every_vertex else vertices_a[rows]
+    found = signed_gap(points, normals, surface_b)
+    # Behind by eps2 or more, but with the closest point beside the vertex (more than 60 degrees
+    # off its normal): the vertex does not face B there (the side of a plateau, 10 mm from the
+    # condyle), so its sign says nothing and it is no overlap. Read as a gap, it neither counts
+    # as too deep nor makes the clipping run a contact band through its triangles.
+    along = np.einsum("ij,ij->i", found.closest.point - points, normals)
+    beside = (found.gap <= -eps2) & (along > -BESIDE_COS * found.closest.distance)
+    if beside.any():
+        found = dataclasses.replace(found, gap=np.where(beside, -found.gap, found.gap))
     gap_found = time.perf_counter()
 
     gap = np.zeros(len(vertices_a))
@@ -147,4 +163,5 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
         deepest_overlap=float(np.max(-gap[inside], initial=0.0)),
         too_deep_vertices=int(np.count_nonzero(inside & (gap <= -eps2))),
         seconds=seconds,
+        beside_vertices=int(np.count_nonzero(beside)),
     )
