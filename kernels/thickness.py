@@ -21,6 +21,8 @@ from cartpipe.geometry.thickness.open_surface import CATEGORY_MEANINGS as OPEN_S
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
 #: for callers that pass the kernel's older parameter set (benchmarks, other kernels' tests).
 SCALE_DEFAULTS = {"normal_radius_mm": 1.0, "positions": "auto", "max_gap_mm": 0.5, "wall_angle_deg": 60.0}
+#: Shares of the footprint's rays meeting the cartilage only beyond max_mm that are warned about and refused.
+BEYOND_WARNED_SHARE, BEYOND_REFUSED_SHARE = 0.01, 0.5
 
 
 @kernel(
@@ -45,9 +47,9 @@ SCALE_DEFAULTS = {"normal_radius_mm": 1.0, "positions": "auto", "max_gap_mm": 0.
         Param("method", str, "ray", description="ray: along the normal (Ateshian 1991); nearest: closest point",
               choices=("ray", "nearest")),
         Param("max_mm", float, 10.0, unit="mm",
-              description="open surfaces: a vertex whose ray meets the other surface only farther than this "
-                          "is outside the footprint (NaN, not a miss); a closed solid: a ray that has not "
-                          "left it within this is a miss (NaN)",
+              description="a ray meeting the other surface only farther than this (an open surface, crossing "
+                          "no bone first), or not leaving a closed solid within it, is a miss (NaN); over 1 % "
+                          "of the rays is warned about, over half stops the step",
               min=0, exclusive_min=True),
         Param("normals", str, "as_is",
               description="as_is: trust the orientation (refuse an inverted one); flip: reverse it; "
@@ -151,6 +153,16 @@ def _open(ctx, source, measured, target, params):
              components_reversed=result.components_reversed, normal_radius_mm=radius,
              normal_tilt_deg=tilt_summary(result.directions, result.raw_directions, result.footprint),
              positions="at_scale" if params["positions"] in ("auto", "at_scale") else "as_is")
+    beyond = counts["beyond_max_mm"]
+    if beyond > BEYOND_REFUSED_SHARE * result.n_rays:
+        # The map would be the thinnest part of the layer only: not a thickness map of the joint.
+        raise KernelError(f"{beyond} of the {result.n_rays} rays under the cartilage ({100 * beyond / result.n_rays:.0f} %) "
+                          f"meet it only beyond max_mm = {params['max_mm']:g} mm: the layer is thicker than "
+                          "any articular cartilage, or the files are not in the declared units",
+                          hint="check the units (--set units=mm, cm or m as the files are), or raise max_mm")
+    if beyond > BEYOND_WARNED_SHARE * result.n_rays:
+        ctx.warn(f"{beyond} rays ({100 * beyond / result.n_rays:.1f} %) meet the cartilage only beyond max_mm = "
+                 f"{params['max_mm']:g} mm and are misses: the map lacks its thickest part (raise max_mm)")
     return result.thickness, result.n_rays, result.n_misses
 
 

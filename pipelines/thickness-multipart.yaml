@@ -12,7 +12,7 @@ params:
   units: {default: mm, description: "units of the input files (mm; m or cm are scaled to mm)"}
   d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border, for trimming"}
   wall_angle_deg: {default: 45.0, description: "border faces steeper than this to the other surface are tissue wall (90: keep walls)"}
-  max_mm: {default: 10.0, description: "a vertex whose ray meets the cartilage only farther than this is not under it (outside the footprint: no value, not a miss); keep it above the thickest cartilage"}
+  max_mm: {default: 10.0, description: "rays that meet the cartilage only farther than this are misses (warned about over 1 %, refused over half)"}
   normal_radius_mm: {default: 1.0, description: "ray directions and ends are the surfaces within this radius (0: raw, noisy normals)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}

@@ -17,7 +17,7 @@ params:
   d0_everywhere: {default: false, description: "the paper's d0 rule: peel every border thicker than d0_mm (default: only tissue diverging from the other surface)"}
   max_trimmed_percent: {default: 20.0, description: "stop (exit 2) when criteria d0 and wall remove more of either surface than this (100: allow)"}
   denoise_iterations: {default: 0, description: "bilateral denoising passes on each trimmed surface, volume-preserving (Grabner 3.3); off by default: the rays already take both surfaces at normal_radius_mm"}
-  max_mm: {default: 10.0, description: "a vertex whose ray meets the cartilage only farther than this is not under it (outside the footprint: no value, not a miss); keep it above the thickest cartilage"}
+  max_mm: {default: 10.0, description: "rays that meet the cartilage only farther than this are misses (warned about over 1 %, refused over half)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
   - drop_debris

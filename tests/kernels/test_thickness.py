@@ -124,10 +124,27 @@ def test_rays_passing_through_the_bone_itself_are_misses(ctx):
 
 def test_hits_beyond_max_mm_are_misses(ctx):
     bone, cartilage = grid_patch(n=4, label="bone"), cartilage_over(10.0, 3.0)
-    with pytest.raises(KernelError, match="no ray from the bone reached"):
+    # Every ray meets the layer beyond max_mm: a layer thicker than any cartilage, or the units.
+    with pytest.raises(KernelError, match="meet it only beyond max_mm = 2.9 mm") as refused:
         run(ctx, cartilage, bone, max_mm=2.9)
+    assert "units" in refused.value.hint
     _, measured, miss_percent, _ = run(ctx, cartilage, bone, max_mm=3.1)
     assert miss_percent == 0 and np.allclose(measured.vertex_fields["thickness"], 3.0)
+
+
+def test_a_thicker_part_beyond_max_mm_is_a_miss_under_the_footprint_not_off_it(ctx):
+    # A layer from 1 to 3 mm thick, max_mm 2.5: its thick part went "outside the footprint", so the
+    # miss fraction stayed 0 % while the map lost it (a mean of the thin part only).
+    bone = grid_patch(n=10, size=10.0, label="bone")
+    cartilage = cartilage_over(10.0, 0.0, n=12)
+    cartilage = cartilage.replace(vertices=cartilage.vertices + np.c_[0 * cartilage.vertices[:, :2],
+                                                                      1.0 + 0.2 * cartilage.vertices[:, 0]])
+    _, measured, miss_percent, rays = run(ctx, cartilage, bone, max_mm=2.5)
+    thick = 1.0 + 0.2 * bone.vertices[:, 0] > 2.5 + 1e-9
+    assert rays == bone.n_vertices and ctx.report["beyond_max_mm"] == thick.sum()
+    assert miss_percent == pytest.approx(100 * thick.sum() / bone.n_vertices)
+    assert np.isnan(measured.vertex_fields["thickness"][thick]).all()
+    assert any("only beyond max_mm = 2.5 mm" in w for w in ctx.warnings)
 
 
 def test_inverted_bone_is_refused_not_guessed(ctx):

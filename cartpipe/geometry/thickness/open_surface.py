@@ -11,13 +11,15 @@ The thickness is the distance to the first crossing with the other surface
 (:func:`cartpipe.geometry.thickness.rays.normal_ray_thickness`).
 
 A vertex is under the footprint when its ray meets the other surface forwards or backwards
-within ``max_distance``; the rest (a closed bone's far side) are no rays at all. A
-footprint ray is a miss (NaN, never 0) when it
+within ``max_distance``, or forwards beyond it without crossing the measured surface first;
+the rest (a closed bone's far side) are no rays at all. A footprint ray is a miss (NaN,
+never 0) when it
 
 - crosses the measured surface itself first (``occluded``: a thin, curved rim),
 - meets the other surface only behind the vertex (``hits_behind``),
 - starts on the other surface (``starts_on_cartilage``: ``split_solid``'s shared border),
-- meets it on a face steeper than ``wall_angle_deg`` to the ray (``side_wall``).
+- meets it on a face steeper than ``wall_angle_deg`` to the ray (``side_wall``),
+- meets it only beyond ``max_distance`` (``beyond_max_mm``).
 
 Orientation is checked, not guessed: per connected component of the measured surface,
 when more rays hit backwards than forwards its normals point away from the other surface
@@ -42,7 +44,8 @@ from cartpipe.geometry.thickness.checks import (
     shared_vertices,
     vertex_components,
 )
-from cartpipe.geometry.thickness.rays import inverted_components, normal_ray_thickness, side_wall_hits
+from cartpipe.geometry.thickness.rays import (SELF_CLEARANCE_MM, inverted_components, normal_ray_thickness,
+                                              side_wall_hits)
 from cartpipe.geometry.areas import normal_lengths, triangle_normals
 from cartpipe.geometry.vertex_geometry import vertex_areas
 
@@ -55,6 +58,8 @@ CATEGORY_MEANINGS = {
     "starts_on_cartilage": "the vertex is a vertex of the other surface (split_solid's shared border): a miss, NaN",
     "side_wall": "the ray meets the other surface on a face steeper than wall_angle_deg to it (a tissue flap's "
                  "wall or the rim's edge, not the articular surface over the vertex): a miss, NaN",
+    "beyond_max_mm": "the ray meets the cartilage forwards only farther than max_mm, crossing no bone first "
+                     "(cartilage thicker than max_mm, or the files' units): a miss, NaN",
 }
 
 
@@ -222,6 +227,8 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     values[side_wall] = np.nan
     footprint = result.cast & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
                                | starts_on_target)
+    beyond = _beyond_max_distance(result.cast & ~footprint, origins, directions, caster, self_caster, max_distance)
+    footprint |= beyond
     n_rays = int(footprint.sum())
     if measured == "bone" and n_rays:
         if face_areas is None:
@@ -237,9 +244,27 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
                  "scan is the articular surface and not the bone side")
     counts = {"hits_behind": behind, "occluded": int(result.occluded.sum()),
               "starts_on_cartilage": int(starts_on_target.sum()), "side_wall": int(side_wall.sum()),
-              "outside_footprint": int((result.cast & ~footprint).sum())}
+              "beyond_max_mm": int(beyond.sum()), "outside_footprint": int((result.cast & ~footprint).sum())}
     return OpenSurfaceThickness(values, footprint, counts, len(inverted), message, directions,
                                 sign[:, None] * raw)
+
+
+def _beyond_max_distance(candidates, origins, directions, caster, self_caster, max_distance):
+    """Rays of ``candidates`` that meet the other surface forwards only beyond ``max_distance``, crossing no
+    part of the measured surface first: misses under the footprint (a thicker layer, or units), not
+    vertices off it. A closed bone's far side looks out, or through the bone, and stays off it."""
+    beyond = np.zeros(len(candidates), dtype=bool)
+    rows = np.flatnonzero(candidates)
+    if not len(rows):
+        return beyond
+    far, _ = caster.first_hit(origins[rows], directions[rows])
+    rows, far = rows[np.isfinite(far)], far[np.isfinite(far)]
+    if not len(rows):
+        return beyond
+    start = origins[rows] + SELF_CLEARANCE_MM * directions[rows]
+    own, _ = self_caster.first_hit(start, directions[rows])
+    beyond[rows[~(own + SELF_CLEARANCE_MM < far) & (far > max_distance)]] = True  # NaN compares False
+    return beyond
 
 
 def _target_facts(prepared, faces, radius):
