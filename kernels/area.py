@@ -5,7 +5,7 @@ Method: docs/methods/volume-area.md.
 
 from __future__ import annotations
 
-from cartpipe import Input, Output, kernel
+from cartpipe import Input, KernelError, Output, kernel
 
 
 @kernel(
@@ -17,6 +17,17 @@ def area(ctx, mesh):
     """Total surface area: the sum of the areas of all triangles.
 
     Works on open and closed meshes. Use ``as:`` to name the result
-    (``- area: {as: cartilage_area}``).
+    (``- area: {as: cartilage_area}``). A surface with edges shared by more than two faces
+    (duplicated faces, fins) or without area is refused: its sum is not a surface's area.
     """
+    fins = mesh.edge_report.nonmanifold_edges
+    if fins:
+        # A file whose faces are all listed twice measured twice its area, with exit 0.
+        raise KernelError(f"{mesh.label}: {fins} edges are shared by more than two faces (duplicated faces or "
+                          "fins), so the sum of its triangles is not the area of a surface",
+                          hint="add a `repair` step after `load` (pip install 'cartpipe[repair]'), or re-export "
+                               "the surface")
+    if not mesh.area > 0:
+        raise KernelError(f"{mesh.label}: its triangles have no area (all of them degenerate)",
+                          hint="the file is corrupt: re-export it from the scanner or segmentation software")
     return mesh.area

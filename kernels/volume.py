@@ -11,6 +11,8 @@ from cartpipe.geometry.pair_volumes import pair_volumes
 
 # Face fields of a stitched surface: ``part`` (0 cartilage, 1 bone, 2 strip), ``pair``.
 PART_FIELD, PAIR_FIELD = "part", "pair"
+# |V| / A^1.5 below this is no solid: a 0.1 mm thin 1000 mm^2 plate has 2e-4, a sphere 0.094.
+FLAT_VOLUME_RATIO = 1e-7
 
 
 @kernel(
@@ -32,6 +34,11 @@ def volume(ctx, mesh):
                  "or fill holes / repair the mesh",
         )
     signed = mesh.fact("enclosed_volume", lambda: enclosed_volume(mesh.vertices, mesh.faces))
+    if not abs(signed) > FLAT_VOLUME_RATIO * mesh.area ** 1.5:
+        # A closed surface flattened onto a plane (or folded onto itself) encloses nothing: no cartilage.
+        raise KernelError(f"mesh {mesh.label!r} encloses no volume ({abs(signed):.3g} mm^3 inside "
+                          f"{mesh.area:.4g} mm^2 of surface): it is flat or folded onto itself",
+                          hint="check the file: a segmentation's cartilage solid encloses its volume")
     if signed < 0:
         ctx.warn(f"mesh {mesh.label!r} has inward-facing normals; reporting |volume|")
     if PAIR_FIELD in mesh.face_fields and PART_FIELD in mesh.face_fields:

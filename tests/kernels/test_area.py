@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
+from cartpipe.errors import KernelError
 from cartpipe.kernels.area import area
+from cartpipe.values import Mesh
 from tests.conftest import grid_patch, icosphere_mesh
 
 
@@ -18,3 +20,15 @@ def test_area_is_invariant_under_rigid_motion_and_scales_quadratically(ctx):
     rotation, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
     moved = sphere.replace(vertices=sphere.vertices @ rotation.T * 2.0 + [100, -50, 7], faces=sphere.faces)
     assert area(ctx, moved) == pytest.approx(4 * area(ctx, sphere), rel=1e-12)
+
+
+def test_duplicated_faces_and_fins_are_refused_not_summed(ctx):
+    patch = grid_patch(n=4)
+    doubled = Mesh.from_arrays(patch.vertices, np.r_[patch.faces, patch.faces], label="scan")
+    with pytest.raises(KernelError, match="shared by more than two faces") as refused:
+        area(ctx, doubled)  # twice the area, exit 0, before
+    assert "repair" in refused.value.hint
+    flat = Mesh.from_arrays(np.c_[np.arange(4.0), np.zeros(4), np.zeros(4)], np.array([[0, 1, 2], [1, 2, 3]]),
+                            label="line")
+    with pytest.raises(KernelError, match="no area"):
+        area(ctx, flat)

@@ -38,3 +38,11 @@ def test_inside_out_sphere_warns_and_reports_magnitude(ctx):
     inverted = sphere.replace(vertices=sphere.vertices, faces=sphere.faces[:, ::-1])
     assert volume(ctx, inverted) == pytest.approx(volume(ctx, sphere), rel=1e-12)
     assert any("inward-facing" in w for w in ctx.warnings)
+
+
+def test_a_closed_surface_flattened_onto_a_plane_is_refused(ctx):
+    sphere = icosphere_mesh(radius=10.0)
+    flat = sphere.replace(vertices=sphere.vertices * [1.0, 1.0, 0.0])  # volume 0 with exit 0 before
+    with pytest.raises(KernelError, match="encloses no volume"):
+        volume(ctx, flat)
+    assert volume(ctx, sphere) > 0
