@@ -76,7 +76,7 @@ def discover(pipeline, folder) -> list:
     specimens = []
     for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
         try:
-            specimens.append(Specimen(sub.name, sub, bind_folder(pipeline, sub)))
+            specimens.append(Specimen(sub.name, sub, bind_folder(pipeline, sub, batch=True)))
         except UserError as exc:
             specimens.append(Specimen(sub.name, sub, None, str(exc)))
     if not specimens:

@@ -199,8 +199,13 @@ def _incomplete_text(data: bytes, suffix: str, n_faces: int) -> str | None:
     the end of a line is read as the smaller mesh it then is.
     """
     if suffix == ".stl":
-        if len(data) >= 84 and len(data) == 84 + 50 * int.from_bytes(data[80:84], "little"):
+        declared = int.from_bytes(data[80:84], "little") if len(data) >= 84 else None
+        if declared is not None and len(data) == 84 + 50 * declared:
             return None  # binary
+        if not data[:80].lstrip().lower().startswith(b"solid") or b"\x00" in data[:4096]:
+            return (f"as a binary STL its header declares {declared} facets ({84 + 50 * declared} bytes), but the "
+                    f"file has {len(data)} bytes" if declared is not None else
+                    f"it has {len(data)} bytes, less than a binary STL's 84-byte header")
         facets = len(re.findall(rb"^\s*facet\b", data, re.M))
         if facets != n_faces or facets != len(re.findall(rb"^\s*endfacet\b", data, re.M)):
             return f"{facets} facets begin, {n_faces} were read whole"

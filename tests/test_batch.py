@@ -224,3 +224,18 @@ def test_batch_says_what_it_starts_writes_counts_as_integers_a_long_table_and_a_
         took = json.loads((out / f"s{k}" / "results.json").read_text())["seconds_total"]
         assert took > 0 and float(rows[f"s{k}"]["seconds"]) == took
     assert "running 1" in resumed.stderr  # only the broken specimen runs again
+
+
+def test_a_specimen_without_its_file_gets_advice_a_batch_can_follow(tmp_path):
+    # "pass NAME=PATH" cannot be followed in a batch; a dangling link read as "no file".
+    from cartpipe.bindings import bind_folder
+    from cartpipe.errors import UserError
+    from cartpipe.pipeline import load_pipeline
+
+    pipeline = load_pipeline(REPO / "pipelines" / "solid-volume.yaml")
+    specimen = tmp_path / "s1"
+    specimen.mkdir()
+    (specimen / "cartilage.stl").symlink_to(tmp_path / "gone.stl")
+    with pytest.raises(UserError, match="broken symlink") as refused:
+        bind_folder(pipeline, specimen, batch=True)
+    assert "NAME=PATH" not in refused.value.hint and "glob" in refused.value.hint

@@ -44,7 +44,7 @@ def test_solid_volume_matches_manifold3d(cli, closed_stl):
     assert document["pipeline"]["name"] == "solid-volume"
     assert len(document["pipeline"]["sha256"]) == 64
     assert document["inputs"]["cartilage"]["sha256"]
-    assert [s["kernel"] for s in document["steps"]] == ["load", "largest_component", "area", "volume"]
+    assert [s["kernel"] for s in document["steps"]] == ["load", "drop_debris", "area", "volume"]
     assert all(s["seconds"] >= 0 and s["peak_memory_mb"] > 0 for s in document["steps"])
 
 
