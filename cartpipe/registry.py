@@ -94,6 +94,9 @@ class Param:
     writes : bool
         A ``path`` parameter naming an output file under ``--out``: checked by
         ``cartpipe validate`` (relative, no ``..``) and confined to ``--out`` before running.
+    suffixes : tuple of str, optional
+        The file suffixes a ``path`` parameter may end in (lower case, with the dot), checked
+        with the rest: a format the step cannot write is found before the run, not after it.
     """
 
     name: str
@@ -107,6 +110,7 @@ class Param:
     choices: tuple | None = None
     finite: bool = True
     writes: bool = False
+    suffixes: tuple | None = None
 
     @property
     def type_name(self) -> str:
@@ -151,6 +155,8 @@ class Param:
             raise ValueError(f"must be <= {self.max:g}{' ' + self.unit if self.unit else ''}, got {value!r}")
         if self.type is int and self.max is None and abs(value) > MAX_COUNT:
             raise ValueError(f"must be at most {MAX_COUNT:g} in size, got {value!r}")
+        if self.suffixes is not None and not value.lower().endswith(self.suffixes):
+            raise ValueError(f"must end in {', '.join(self.suffixes)}, got {value!r}")
         if self.writes:
             from cartpipe.outdir import check_output_path
 

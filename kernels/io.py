@@ -10,7 +10,7 @@ from pathlib import Path
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.units import (MAX_EXTENT_MM, METRE_SUSPICION_EXTENT, MIN_EXTENT_MM, MIN_SURFACE_FACES,
                                      SCALE_TO_MM, measured_extent, span)
-from cartpipe.meshio import read_mesh, write_mesh
+from cartpipe.meshio import WRITE_FORMATS, read_mesh, write_mesh
 from cartpipe.values import Mesh
 
 
@@ -88,7 +88,7 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
     params=[
         Param("path", "path", description="output file, relative to --out; the suffix picks the format: "
                                           ".ply or .vtp keep every field, .stl/.obj/.off only the geometry",
-              writes=True),
+              writes=True, suffixes=WRITE_FORMATS),
     ],
 )
 def save(ctx, mesh, *, path):

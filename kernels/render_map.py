@@ -29,7 +29,7 @@ from cartpipe.stats.field_statistics import field_statistics
         Param("field", str, "thickness", description="per-vertex field to show"),
         Param("path", "path", "thickness_map.png",
               description="figure to write, relative to --out: .png, or .pdf / .svg for a vector figure",
-              writes=True),
+              writes=True, suffixes=tuple(FORMATS)),
         Param("views", list, ["auto"], description=f"views side by side, each one of {', '.join(VIEW_NAMES)}"),
         Param("vmin", float, None, description="value at the low end of the colour bar (default 0, or the min)"),
         Param("vmax", float, None, description="value at the high end (default: the 99th percentile)"),

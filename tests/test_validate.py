@@ -52,6 +52,9 @@ results: [b_area]
     ("  - load: {path: '${cartilage}'}", 9, ["${cartilage} is not a pipeline param or input"]),
     ("  - swap", 9, ["stack check", "needs 2 mesh(es)", "holds 1"]),
     ("  - volume: {as: v}\n  - area: {as: [1]}", 10, ["'as' is a name or a mapping"]),
+    # A format save cannot write was found only after the whole run, naming a staging path.
+    ("  - save: {path: out.xyz}", 9, ["must end in .ply, .vtp, .stl, .obj, .off", "out.xyz"]),
+    ("  - render_map: {path: map.jpg}", 9, ["must end in .png, .pdf, .svg"]),
 ])
 def test_each_error_names_its_line(tmp_path, step, line, words):
     text = HEADER + '  - load: {path: "${a}"}\n' + step + "\n"
