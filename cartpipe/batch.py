@@ -97,6 +97,7 @@ def run_specimen(pipeline_path, name, bindings, overrides, out_dir, kernel_dirs)
         document = run_pipeline(pipeline, default_registry(kernel_dirs), bindings, overrides,
                                 out_dir=Path(out_dir), quiet=True)
         row["results"] = document["results"]
+        row["warnings"] = document.get("warnings", [])
     except UserError as exc:
         row.update(status="failed", error=str(exc))
     except Exception as exc:  # one broken specimen must not stop a batch of hundreds
@@ -217,12 +218,14 @@ class BatchTables:
         names = self.result_names()
         buffer = io.StringIO()
         writer = csv.writer(buffer, lineterminator="\n")
+        # The warnings are the row's: a run that warned (files swapped?) is not a plain "ok" in the table.
         writer.writerow(["specimen", "status", "error", "seconds"]
-                        + [f"{n} [{self.units.get(n, '')}]" for n in names])
+                        + [f"{n} [{self.units.get(n, '')}]" for n in names] + ["warnings"])
         for row in self.rows.values():
             values = [row["results"].get(n, {}).get("value") for n in names]
             writer.writerow([row["specimen"], row["status"], row["error"], row["seconds"]]
-                            + [format_value(v, self.units.get(n, "")) for v, n in zip(values, names)])
+                            + [format_value(v, self.units.get(n, "")) for v, n in zip(values, names)]
+                            + [" | ".join(row.get("warnings", []))])
         with atomic_write(self.out_dir / RESULTS_CSV, "w") as stream:
             stream.write(buffer.getvalue())
         if self.long_csv:
@@ -380,7 +383,8 @@ def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir):
             # A resumed row keeps the time its run took, so the table's seconds stay true.
             document = json.loads(result_file.read_text())
             row = {"specimen": specimen.name, "status": "ok", "error": "",
-                   "seconds": document.get("seconds_total", ""), "results": document["results"]}
+                   "seconds": document.get("seconds_total", ""), "results": document["results"],
+                   "warnings": document.get("warnings", [])}
         else:
             to_run.append(specimen)
             continue

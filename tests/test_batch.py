@@ -239,3 +239,18 @@ def test_a_specimen_without_its_file_gets_advice_a_batch_can_follow(tmp_path):
     with pytest.raises(UserError, match="broken symlink") as refused:
         bind_folder(pipeline, specimen, batch=True)
     assert "NAME=PATH" not in refused.value.hint and "glob" in refused.value.hint
+
+
+def test_the_table_shows_each_specimens_warnings(tmp_path):
+    # A swapped pair warned in its own results.json only; its row in results.csv read as a plain "ok".
+    from cartpipe.batch import BatchTables, Specimen
+    from cartpipe.pipeline import load_pipeline
+
+    pipeline = load_pipeline(REPO / "pipelines" / "solid-volume.yaml")
+    tables = BatchTables(tmp_path, pipeline, [Specimen("s1", tmp_path, {}), Specimen("s2", tmp_path, {})])
+    result = {"volume": {"value": 1.0, "unit": "mm^3"}, "area": {"value": 2.0, "unit": "mm^2"}}
+    tables.record({"specimen": "s1", "status": "ok", "error": "", "seconds": 1, "results": result,
+                   "warnings": ["files swapped?", "second"]})
+    tables.record({"specimen": "s2", "status": "ok", "error": "", "seconds": 1, "results": result})
+    rows = list(csv.DictReader((tmp_path / "results.csv").open()))
+    assert rows[0]["warnings"] == "files swapped? | second" and rows[1]["warnings"] == ""
