@@ -155,8 +155,6 @@ class Param:
             raise ValueError(f"must be <= {self.max:g}{' ' + self.unit if self.unit else ''}, got {value!r}")
         if self.type is int and self.max is None and abs(value) > MAX_COUNT:
             raise ValueError(f"must be at most {MAX_COUNT:g} in size, got {value!r}")
-        if self.suffixes is not None and not value.lower().endswith(self.suffixes):
-            raise ValueError(f"must end in {', '.join(self.suffixes)}, got {value!r}")
         if self.writes:
             from cartpipe.outdir import check_output_path
 
@@ -164,6 +162,8 @@ class Param:
                 check_output_path(value)
             except UserError as exc:
                 raise ValueError(exc.message + (f" ({exc.hint})" if exc.hint else "")) from None
+        if self.suffixes is not None and not value.lower().endswith(self.suffixes):
+            raise ValueError(f"must end in {', '.join(self.suffixes)}, got {value!r}")
         return value
 
     def describe_range(self) -> str:

@@ -4,7 +4,7 @@ No kernel imports another kernel (issue #17), so what two kernels share lives in
 :mod:`cartpipe.geometry` when it is numbers and here when it is engine-level: a check
 that refuses an input with a :class:`~cartpipe.errors.KernelError` naming the fix
 (:func:`refuse_unmerged_export`, :func:`vertex_scalar_field`), a field name two kernels
-must agree on (:data:`PIECE_FIELD`), and the alignment-target CSV files of
+must agree on (:data:`PIECE_FIELD`, :data:`MIN_PART_FRACTION`), and the alignment-target CSV files of
 ``align_targets`` and ``cartpipe precision`` (:func:`read_targets`, :func:`match_targets`).
 It imports the engine and the geometry library, never a kernel.
 """
@@ -32,6 +32,10 @@ def refuse_unmerged_export(mesh, pieces: str, consequence: str, step: str):
 
 # Face field of the pieces drop_debris keeps (0, 1, ... by area), read by pair_parts.
 PIECE_FIELD = "piece"
+# A tibial plateau is about half the tibial cartilage; scanner debris and the synthetic
+# fragments (0.6-2 mm across) hold well under 2 % of a joint surface's area: parts smaller than
+# this share of the largest are debris (drop_debris drops them, largest_component warns of larger ones).
+MIN_PART_FRACTION = 0.05
 
 
 def vertex_scalar_field(mesh, field: str, kernel_name: str) -> np.ndarray:

@@ -9,11 +9,8 @@ import numpy as np
 
 from cartpipe import Input, Output, Param, kernel
 from cartpipe.geometry.components import substantial_pieces
-from cartpipe.kernels._support import PIECE_FIELD, refuse_unmerged_export
+from cartpipe.kernels._support import MIN_PART_FRACTION, PIECE_FIELD, refuse_unmerged_export
 
-# A tibial plateau is about half the tibial cartilage; scanner debris and the synthetic
-# fragments (0.6-2 mm across) hold well under 2 % of a joint surface's area.
-MIN_PART_FRACTION = 0.05
 # The largest piece of a scan holds most of its area (a tibial plateau: half); under a quarter,
 # the pieces may be one surface whose faces do not share their corners.
 UNMERGED_SUSPICION_SHARE = 0.25

@@ -9,8 +9,7 @@ import numpy as np
 
 from cartpipe import Input, Output, kernel
 from cartpipe.geometry.components import largest_component_mask
-from cartpipe.kernels._support import refuse_unmerged_export
-from cartpipe.kernels.drop_debris import MIN_PART_FRACTION
+from cartpipe.kernels._support import MIN_PART_FRACTION, refuse_unmerged_export
 
 
 @kernel("largest_component", pops=[Input("mesh")], pushes=[Output("mesh", like="mesh")])

@@ -24,7 +24,10 @@ from tests.corpus.build import _ascii_ply
 VOLUME = REPO / "pipelines" / "volume.yaml"
 CONTACT = REPO / "pipelines" / "contact.yaml"
 SOLID = REPO / "pipelines" / "solid-volume.yaml"
-SOLID_LOAD = f"{SOLID}:10: step 1 (load): "  # where the load step of solid-volume.yaml is written
+# Where the load step of solid-volume.yaml is written.
+_LOAD_LINE = next(n for n, line in enumerate(SOLID.read_text().splitlines(), 1) if line.startswith("  - load:"))
+_INPUT_LINE = next(n for n, line in enumerate(SOLID.read_text().splitlines(), 1) if line.startswith("  cartilage:"))
+SOLID_LOAD = f"{SOLID}:{_LOAD_LINE}: step 1 (load): "
 
 
 def cli(*args):
@@ -80,7 +83,8 @@ def test_a_yaml_date_param_is_refused_by_validate_and_text_from_set_is_kept(tmp_
     body = SOLID.read_text().replace("params:\n", "params:\n  scan_date: 2024-05-01\n")
     pipeline.write_text(body)
     message = refused("validate", pipeline)
-    assert message.startswith(f"{pipeline}:8: param scan_date: datetime.date(2024, 5, 1) is a YAML date"), message
+    line = body.splitlines().index("  scan_date: 2024-05-01") + 1
+    assert message.startswith(f"{pipeline}:{line}: param scan_date: datetime.date(2024, 5, 1) is a YAML date"), message
     assert 'quote it to make it text: scan_date: "2024-05-01"' in message
     pipeline.write_text(body.replace("2024-05-01", '"2024-05-01"'))
     rc, stdout, stderr = cli("run", pipeline, SYNTHETIC / "layer-clean" / "cartilage.ply", "--json", "--set",
@@ -126,8 +130,8 @@ def test_counts_have_a_maximum(value):
 
 def test_a_count_without_a_declared_maximum_is_bounded(tmp_path):
     pipeline = tmp_path / "holes.yaml"
-    pipeline.write_text(SOLID.read_text().replace("  - largest_component\n",
-                                                  "  - largest_component\n  - fill_holes: {max_edges: 10000000}\n"))
+    pipeline.write_text(SOLID.read_text().replace("  - drop_debris\n",
+                                                  "  - drop_debris\n  - fill_holes: {max_edges: 10000000}\n"))
     assert "parameter max_edges (int) must be at most 1e+06" in refused("validate", pipeline)
 
 
@@ -161,7 +165,7 @@ def test_a_folder_a_symlink_loop_and_a_fifo_are_not_reported_missing(tmp_path):
     folder = tmp_path / "scan_cart.ply"
     folder.mkdir()
     assert refused("run", SOLID, f"cartilage={folder}").endswith(
-        f"{SOLID}:6: input cartilage: {folder}: is a folder, not a mesh file "
+        f"{SOLID}:{_INPUT_LINE}: input cartilage: {folder}: is a folder, not a mesh file "
         "(name a mesh file, or pass a specimen folder as the only input)")
     loop = tmp_path / "loop_cart.ply"
     os.symlink(tmp_path / "loop2.ply", loop)
