@@ -157,9 +157,10 @@ def _open(ctx, source, measured, target, params):
     if beyond > BEYOND_REFUSED_SHARE * result.n_rays:
         # The map would be the thinnest part of the layer only: not a thickness map of the joint.
         raise KernelError(f"{beyond} of the {result.n_rays} rays under the cartilage ({100 * beyond / result.n_rays:.0f} %) "
-                          f"meet it only beyond max_mm = {params['max_mm']:g} mm: the layer is thicker than "
-                          "any articular cartilage, or the files are not in the declared units",
-                          hint="check the units (--set units=mm, cm or m as the files are), or raise max_mm")
+                          f"meet it only beyond max_mm = {params['max_mm']:g} mm: over most of its footprint "
+                          "the layer is thicker than max_mm, so the map would show its thinnest part only",
+                          hint="check the files' units (--set units=mm, cm or m as they are: a layer 10 times "
+                               "too thick is a unit), or raise max_mm above the cartilage's thickness")
     if beyond > BEYOND_WARNED_SHARE * result.n_rays:
         ctx.warn(f"{beyond} rays ({100 * beyond / result.n_rays:.1f} %) meet the cartilage only beyond max_mm = "
                  f"{params['max_mm']:g} mm and are misses: the map lacks its thickest part (raise max_mm)")

@@ -11,7 +11,7 @@ The thickness is the distance to the first crossing with the other surface
 (:func:`cartpipe.geometry.thickness.rays.normal_ray_thickness`).
 
 A vertex is under the footprint when its ray meets the other surface forwards or backwards
-within ``max_distance``, or forwards beyond it without crossing the measured surface first;
+within ``max_distance``, or forwards beyond it over the vertex (:func:`_beyond_max_distance`);
 the rest (a closed bone's far side) are no rays at all. A footprint ray is a miss (NaN,
 never 0) when it
 
@@ -250,20 +250,41 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
 
 
 def _beyond_max_distance(candidates, origins, directions, caster, self_caster, max_distance):
-    """Rays of ``candidates`` that meet the other surface forwards only beyond ``max_distance``, crossing no
-    part of the measured surface first: misses under the footprint (a thicker layer, or units), not
-    vertices off it. A closed bone's far side looks out, or through the bone, and stays off it."""
+    """Rays of ``candidates`` that meet the other surface forwards only beyond ``max_distance`` over the vertex:
+    misses under the footprint (a thicker layer, or the files' units), not vertices off it.
+
+    Over the vertex: the ray crosses no part of the measured surface first, and from where it
+    meets the other surface, back along that surface's normal, the measured surface is met
+    within half the ray's length of the vertex (a layer: back next to the vertex; where the
+    way back passes the measured surface's border, its line must pass that close). A closed
+    bone's far side looks out or through the bone, and a ray from a condyle's rim across the
+    notch meets the other condyle, whose normal leads back to its own bone: both stay off it.
+    """
     beyond = np.zeros(len(candidates), dtype=bool)
     rows = np.flatnonzero(candidates)
     if not len(rows):
         return beyond
-    far, _ = caster.first_hit(origins[rows], directions[rows])
-    rows, far = rows[np.isfinite(far)], far[np.isfinite(far)]
+    far, face = caster.first_hit(origins[rows], directions[rows])
+    ahead = np.isfinite(far) & (far > max_distance)
+    rows, far, face = rows[ahead], far[ahead], face[ahead]
     if not len(rows):
         return beyond
-    start = origins[rows] + SELF_CLEARANCE_MM * directions[rows]
-    own, _ = self_caster.first_hit(start, directions[rows])
-    beyond[rows[~(own + SELF_CLEARANCE_MM < far) & (far > max_distance)]] = True  # NaN compares False
+    ray = directions[rows]
+    own, _ = self_caster.first_hit(origins[rows] + SELF_CLEARANCE_MM * ray, ray)
+    clear = ~(own + SELF_CLEARANCE_MM < far)  # NaN compares False
+    rows, far, face, ray = rows[clear], far[clear], face[clear], ray[clear]
+    corners = caster.vertices[caster.faces[face]]
+    back = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    back /= np.maximum(np.linalg.norm(back, axis=1), np.finfo(float).tiny)[:, None]
+    back *= -np.sign(np.einsum("ij,ij->i", back, ray))[:, None]  # towards the side the ray came from
+    hit = origins[rows] + far[:, None] * ray
+    returned, _ = self_caster.first_hit(hit, back)
+    landing = hit + np.nan_to_num(returned)[:, None] * back
+    # Past the measured surface's border the way back meets nothing: then its line must pass the vertex.
+    offset = np.where(np.isfinite(returned), np.linalg.norm(landing - origins[rows], axis=1),
+                      np.linalg.norm(np.cross(origins[rows] - hit, back), axis=1))
+    near = offset < 0.5 * far
+    beyond[rows[near]] = True
     return beyond
 
 
