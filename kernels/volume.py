@@ -5,14 +5,16 @@ Method: docs/methods/volume-area.md.
 
 from __future__ import annotations
 
+import numpy as np
+
 from cartpipe import Input, KernelError, Output, kernel
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.pair_volumes import pair_volumes
 
 # Face fields of a stitched surface: ``part`` (0 cartilage, 1 bone, 2 strip), ``pair``.
 PART_FIELD, PAIR_FIELD = "part", "pair"
-# |V| / A^1.5 below this is no solid: a 0.1 mm thin 1000 mm^2 plate has 2e-4, a sphere 0.094.
-FLAT_VOLUME_RATIO = 1e-7
+# |V| / extent^3 below this is no solid: a plate 0.1 mm thin and 30 mm across has 1e-4, a sphere 0.52.
+FLAT_VOLUME_RATIO = 1e-8
 
 
 @kernel(
@@ -34,10 +36,11 @@ def volume(ctx, mesh):
                  "or fill holes / repair the mesh",
         )
     signed = mesh.fact("enclosed_volume", lambda: enclosed_volume(mesh.vertices, mesh.faces))
-    if not abs(signed) > FLAT_VOLUME_RATIO * mesh.area ** 1.5:
+    extent = float(np.ptp(mesh.vertices, axis=0).max())
+    if not abs(signed) > FLAT_VOLUME_RATIO * extent ** 3:
         # A closed surface flattened onto a plane (or folded onto itself) encloses nothing: no cartilage.
-        raise KernelError(f"mesh {mesh.label!r} encloses no volume ({abs(signed):.3g} mm^3 inside "
-                          f"{mesh.area:.4g} mm^2 of surface): it is flat or folded onto itself",
+        raise KernelError(f"mesh {mesh.label!r} encloses no volume ({abs(signed):.3g} mm^3 inside a surface "
+                          f"{extent:.4g} mm across): it is flat or folded onto itself",
                           hint="check the file: a segmentation's cartilage solid encloses its volume")
     if signed < 0:
         ctx.warn(f"mesh {mesh.label!r} has inward-facing normals; reporting |volume|")
