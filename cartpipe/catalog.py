@@ -180,9 +180,10 @@ def configure_parser(parser):
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     show = actions.add_parser("show", help="print a built-in pipeline's YAML")
     show.add_argument("name", metavar="NAME")
-    copy = actions.add_parser("copy", help="copy a built-in pipeline into DIR, to edit it")
+    copy = actions.add_parser("copy", help="copy a built-in pipeline into DIR (or to FILE.yaml), to edit it")
     copy.add_argument("name", metavar="NAME")
-    copy.add_argument("dir", metavar="DIR", help="folder to copy it into (created if missing)")
+    copy.add_argument("dir", metavar="DIR", help="folder to copy it into (created if missing), or a file name "
+                                                 "ending in .yaml")
     copy.add_argument("--force", action="store_true", help="overwrite an existing file of that name")
 
 
@@ -204,9 +205,12 @@ def run(args) -> int:
     if args.action == "copy":
         source = _builtin(args.name)
         folder = Path(args.dir)
-        if folder.exists() and not folder.is_dir():
-            raise UserError(f"{folder} is not a folder", hint="give the folder to copy the pipeline into")
-        target = folder / source.name
+        if folder.suffix.lower() in (".yaml", ".yml") and not folder.is_dir():
+            folder, target = folder.parent, folder  # a file name: `copy contact mine.yaml` means that file
+        else:
+            if folder.exists() and not folder.is_dir():
+                raise UserError(f"{folder} is not a folder", hint="give the folder to copy the pipeline into")
+            target = folder / source.name
         if target.exists() and not args.force:
             raise UserError(f"{target} already exists", hint="pass --force to overwrite it, or choose another DIR")
         folder.mkdir(parents=True, exist_ok=True)

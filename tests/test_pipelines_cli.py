@@ -125,3 +125,11 @@ def test_a_closed_cartilage_solid_in_the_scan_pipelines_is_sent_to_the_solid_one
         completed = cli_in(tmp_path, "run", pipeline, hip / "m3_cg_jnt_rhip_fc_wo_gap.stl", hip / "m3_rfemur_mm.stl")
         assert completed.returncode == 2
         assert "closed solid" in completed.stderr and "mri-thickness.yaml" in completed.stderr
+
+
+def test_copy_to_a_yaml_file_name_writes_that_file(tmp_path):
+    # `copy contact mine.yaml` made a folder mine.yaml/ holding contact.yaml.
+    completed = cli_in(tmp_path, "pipelines", "copy", "contact", "mine.yaml")
+    assert completed.returncode == 0, completed.stderr
+    assert (tmp_path / "mine.yaml").is_file()
+    assert (tmp_path / "mine.yaml").read_text() == (REPO / "pipelines" / "contact.yaml").read_text()

@@ -226,4 +226,5 @@ def refuse_same_surface(result: ContactResult, names=("surface_a", "surface_b"))
             f"within {SAME_SURFACE_GAP_MM:g} mm of it and {100 * (1 - result.opposed_fraction):.0f} % of the normals "
             "there point the same way; that is one surface given twice, not two surfaces in contact",
             hint="give the two opposing cartilage surfaces (e.g. femoral and acetabular), each in its own file; "
-                 "if one file holds both (a combined export), split it first")
+                 "if one file holds both (a combined export), split it first, or keep only its largest part "
+                 "(cartpipe pipelines copy contact mine.yaml, then largest_component after its load)")
