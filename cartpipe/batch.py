@@ -353,6 +353,12 @@ def run(args) -> int:
     out_dir = Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
         raise UserError(f"--out {out_dir} exists and is a file, not a folder", hint="choose a folder path")
+    specimens_dir = Path(args.specimens).resolve()
+    if out_dir.resolve() == specimens_dir or specimens_dir in out_dir.resolve().parents:
+        # Its results would be read as a specimen (or its files as the specimens' inputs) by the next run.
+        raise UserError(f"--out {out_dir} is inside the specimens folder {args.specimens}",
+                        hint="write the results to a folder outside the specimens folder")
+    discover(pipeline, args.specimens)  # a missing or empty specimens folder is refused before --out is made
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -14,7 +14,7 @@ import time
 import pytest
 
 from cartpipe.apps.synth import SpecimenParams, generate_specimen, load_truth
-from tests.conftest import REPO
+from tests.conftest import REPO, run_cli
 
 AREA_PIPELINE = """\
 name: shell-area
@@ -254,3 +254,14 @@ def test_the_table_shows_each_specimens_warnings(tmp_path):
     tables.record({"specimen": "s2", "status": "ok", "error": "", "seconds": 1, "results": result})
     rows = list(csv.DictReader((tmp_path / "results.csv").open()))
     assert rows[0]["warnings"] == "files swapped? | second" and rows[1]["warnings"] == ""
+
+
+def test_a_batch_refused_before_it_starts_leaves_no_out_folder_and_out_stays_outside_the_specimens(tmp_path):
+    missing = run_cli("batch", "solid-volume", tmp_path / "nothing", "--out", tmp_path / "out")
+    assert missing.returncode == 2 and not (tmp_path / "out").exists()  # an empty out/ was left behind
+    specimens = tmp_path / "specimens"
+    (specimens / "s1").mkdir(parents=True)
+    inside = run_cli("batch", "solid-volume", specimens, "--out", specimens / "results")
+    # Its results folder was read as one more specimen (and --out specimens wrote into every specimen).
+    assert inside.returncode == 2 and "inside the specimens folder" in inside.stderr
+    assert not (specimens / "results").exists()
