@@ -127,6 +127,13 @@ def _read_ply(data: bytes, path=None):
     try:
         ply = parse_ply(data)
     except UnusualPly:
+        format_line = data[:256].split(b"\n")[1:2]
+        words = format_line[0].split() if format_line else []
+        if len(words) >= 2 and words[0] == b"format" and words[1] not in (
+                b"ascii", b"binary_little_endian", b"binary_big_endian"):
+            # trimesh reads the vertices of such a file and calls it a point cloud.
+            raise MeshFileError(f"its PLY format is {words[1].decode('latin-1')!r}, not ascii, "
+                                "binary_little_endian or binary_big_endian", file=path, hint=CORRUPT_HINT) from None
         return None, None
     except BrokenPly as exc:
         raise MeshFileError(f"not a readable PLY mesh: {exc} (a truncated or interrupted export?)", file=path,

@@ -47,6 +47,10 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
     # the arrays are new, so the Mesh may keep them rather than copy them.
     vertices.flags.writeable = faces.flags.writeable = False
     read = Mesh(vertices, faces)
+    if not read.area > 0:
+        # Else the extent of nothing reads as a file in smaller units.
+        raise KernelError(f"{path}: all {len(faces)} triangles of the mesh are degenerate (no area)",
+                          hint="the file is corrupt: re-export it from the scanner or segmentation software")
     extent = measured_extent(read.vertices, read.faces, read.face_labels, read.face_areas)
     extent_mm = extent * SCALE_TO_MM[units]
 

@@ -306,3 +306,13 @@ def test_obj_vertices_with_two_coordinates_are_refused(tmp_path):
     two.write_text(text.replace(first, "v 1 2", 1))  # trimesh then gives every vertex 2 coordinates (exit 1 before)
     with pytest.raises(MeshFileError, match="2 coordinates, not 3"):
         read_mesh(two)
+
+
+def test_a_ply_format_that_does_not_exist_is_named(tmp_path):
+    # trimesh read the vertices of a "binary_middle_endian" file and it was refused as "a point cloud?".
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    text = trimesh.exchange.ply.export_ply(mesh, encoding="ascii").replace(b"format ascii", b"format binary_middle_endian")
+    path = tmp_path / "odd.ply"
+    path.write_bytes(text)
+    with pytest.raises(MeshFileError, match="PLY format is 'binary_middle_endian'"):
+        read_mesh(path)

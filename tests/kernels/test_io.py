@@ -5,6 +5,8 @@ import trimesh
 from cartpipe.context import KernelContext
 from cartpipe.errors import KernelError, UserError
 from cartpipe.kernels.io import load, save
+from cartpipe.meshio import write_mesh
+from cartpipe.values import Mesh
 from tests.conftest import grid_patch, icosphere_mesh
 
 
@@ -95,3 +97,11 @@ def test_a_metre_file_read_as_centimetres_is_told_to_use_metres(ctx, tmp_path):
     with pytest.raises(KernelError, match="metres") as refused:
         load(ctx, path=str(path), units="cm", label="")
     assert "units=m" in str(refused.value) and "units=cm" not in str(refused.value)
+
+
+def test_a_file_of_degenerate_triangles_is_called_that_not_centimetres(ctx, tmp_path):
+    path = tmp_path / "flat.ply"
+    line = np.c_[np.arange(6.0), np.zeros(6), np.zeros(6)] * 10.0
+    write_mesh(Mesh.from_arrays(line, np.array([[0, 1, 2], [1, 2, 3], [2, 3, 4], [3, 4, 5]])), path)
+    with pytest.raises(KernelError, match="all 4 triangles of the mesh are degenerate"):
+        load(ctx, path=str(path), units="mm", label="")
