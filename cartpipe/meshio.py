@@ -148,7 +148,8 @@ def _read_stl(data: bytes, path=None):
     corners = stl_corners(_ascii_text(data, ".stl"))
     if corners is None:
         return None, None
-    truncated = _incomplete_text(data, ".stl", len(corners) // 3)
+    # Corners that parse as whole facets can still stop before the end: the end must be there.
+    truncated = _incomplete_text(data, ".stl", None)
     if truncated:
         raise MeshFileError(f"not a complete STL mesh: {truncated} (a truncated or interrupted export?)",
                             file=path, hint=REEXPORT_HINT)
@@ -195,13 +196,14 @@ def _read_with_trimesh(path, suffix, data: bytes):
     return vertices, np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
 
 
-def _incomplete_text(data: bytes, suffix: str, n_faces: int) -> str | None:
+def _incomplete_text(data: bytes, suffix: str, n_faces: int | None) -> str | None:
     """Why a text file that trimesh read is not whole, if it is not (else None).
 
     trimesh reads what it can and ignores the rest: a file cut off in its face list, or whose
     header declares fewer elements than it holds, gives a smaller mesh without a word. The
     counts a format states are checked against its lines: the facets of an ASCII STL (and its
-    closing ``endsolid``), an OFF file's vertex and face counts, an ASCII PLY's element counts.
+    closing ``endsolid``; ``n_faces`` None checks only that end), an OFF file's vertex and face
+    counts, an ASCII PLY's element counts.
     An OBJ file states no counts (and trimesh drops the vertices no face uses): one cut off at
     the end of a line is read as the smaller mesh it then is.
     """
@@ -213,11 +215,17 @@ def _incomplete_text(data: bytes, suffix: str, n_faces: int) -> str | None:
             return (f"as a binary STL its header declares {declared} facets ({84 + 50 * declared} bytes), but the "
                     f"file has {len(data)} bytes" if declared is not None else
                     f"it has {len(data)} bytes, less than a binary STL's 84-byte header")
-        facets = len(re.findall(rb"^\s*facet\b", data, re.M))
-        if facets != n_faces or facets != len(re.findall(rb"^\s*endfacet\b", data, re.M)):
-            return f"{facets} facets begin, {n_faces} were read whole"
-        if not re.search(rb"^\s*endsolid\b[^\n]*\s*\Z", data, re.M):
+        # Keywords in any case, as both readers take them; counted with bytes.count (a regex over a
+        # 100 MB file took as long as reading it).
+        last_line = data[-4096:].lower().rstrip().rsplit(b"\n", 1)[-1].strip()
+        if not last_line.startswith(b"endsolid"):
             return "its last solid has no endsolid line"
+        if n_faces is not None:
+            lower = data.lower()
+            ends = lower.count(b"endfacet")
+            starts = lower.count(b"facet") - ends
+            if starts != n_faces or ends != n_faces:
+                return f"{starts} facets begin and {ends} end, {n_faces} were read whole"
         return None
     lines = [line for line in data.splitlines() if line.strip() and not line.lstrip().startswith(b"#")]
     if suffix == ".off":

@@ -47,9 +47,9 @@ BEYOND_WARNED_SHARE, BEYOND_REFUSED_SHARE = 0.01, 0.5
         Param("method", str, "ray", description="ray: along the normal (Ateshian 1991); nearest: closest point",
               choices=("ray", "nearest")),
         Param("max_mm", float, 10.0, unit="mm",
-              description="a ray meeting the other surface only farther than this (an open surface, crossing "
-                          "no bone first), or not leaving a closed solid within it, is a miss (NaN); over 1 % "
-                          "of the rays is warned about, over half stops the step",
+              description="a ray meeting the other surface only farther than this (over its vertex), or not "
+                          "leaving a closed solid within it, is a miss (NaN); between open surfaces, such rays "
+                          "are warned about over 1 % and stop the step over half",
               min=0, exclusive_min=True),
         Param("normals", str, "as_is",
               description="as_is: trust the orientation (refuse an inverted one); flip: reverse it; "

@@ -1,8 +1,8 @@
 name: clean
 description: >
   Clean one scanned surface (Grabner et al. 2007, 3.1-3.3): repair the mesh
-  (duplicate vertices, degenerate and non-manifold faces, winding), keep the
-  largest connected component, close its holes with surface-fitted quality patches (the
+  (duplicate vertices, degenerate and non-manifold faces, winding), drop loose
+  fragments (every substantial part stays, e.g. both tibial plateaus), close its holes with surface-fitted quality patches (the
   outer border, the longest boundary loop, stays open), optionally denoise it
   with the bilateral filter (off by default), save the cleaned mesh and report
   the area before and after. The fill_holes step report lists every hole.
@@ -18,7 +18,7 @@ params:
 steps:
   - load: {path: "${surface}", units: "${units}"}
   - repair
-  - largest_component
+  - drop_debris
   - area: {as: area_before}
   - fill_holes: {max_perimeter_mm: "${max_perimeter_mm}"}
   - denoise: {iterations: "${denoise_iterations}", sigma_c_mm: "${sigma_c_mm}", sigma_s_mm: "${sigma_s_mm}"}

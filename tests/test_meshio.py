@@ -316,3 +316,15 @@ def test_a_ply_format_that_does_not_exist_is_named(tmp_path):
     path.write_bytes(text)
     with pytest.raises(MeshFileError, match="PLY format is 'binary_middle_endian'"):
         read_mesh(path)
+
+
+def test_an_upper_case_ascii_stl_is_whole(tmp_path):
+    # The end and count checks read the keywords in any case, as both STL readers do.
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    text = trimesh.exchange.stl.export_stl_ascii(mesh).upper().replace("E+", "e+").replace("E-", "e-")
+    path = tmp_path / "upper.stl"
+    path.write_text(text)
+    assert len(read_mesh(path)[1]) == len(mesh.faces)
+    path.write_text(text.rsplit("ENDSOLID", 1)[0])  # cut at the last facet's end: no ENDSOLID
+    with pytest.raises(MeshFileError, match="no endsolid line"):
+        read_mesh(path)

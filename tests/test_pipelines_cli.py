@@ -133,3 +133,14 @@ def test_copy_to_a_yaml_file_name_writes_that_file(tmp_path):
     assert completed.returncode == 0, completed.stderr
     assert (tmp_path / "mine.yaml").is_file()
     assert (tmp_path / "mine.yaml").read_text() == (REPO / "pipelines" / "contact.yaml").read_text()
+
+
+def test_clean_keeps_both_tibial_plateaus(tmp_path, real_data):
+    # It kept the largest part: the area of one plateau (1024 of 2024 mm^2), with exit 0.
+    tibia = real_data / "knee-lenhart2015" / "lenhart2015-R-tibia-cartilage.stl"
+    document = cli_in(tmp_path, "run", "clean", tibia, "--set", "units=m", "--out", tmp_path / "out", "--json",
+                      check_json=True)
+    kept = next(s for s in document["steps"] if s["kernel"] == "drop_debris")["report"]["parts_kept"]
+    assert len(kept) == 2
+    assert document["results"]["area_before"]["value"] == pytest.approx(sum(p["area_mm2"] for p in kept), rel=1e-12)
+    assert not document["warnings"]

@@ -58,8 +58,9 @@ CATEGORY_MEANINGS = {
     "starts_on_cartilage": "the vertex is a vertex of the other surface (split_solid's shared border): a miss, NaN",
     "side_wall": "the ray meets the other surface on a face steeper than wall_angle_deg to it (a tissue flap's "
                  "wall or the rim's edge, not the articular surface over the vertex): a miss, NaN",
-    "beyond_max_mm": "the ray meets the cartilage forwards only farther than max_mm, crossing no bone first "
-                     "(cartilage thicker than max_mm, or the files' units): a miss, NaN",
+    "beyond_max_mm": "the ray meets the cartilage forwards only farther than max_mm, over the vertex (crossing "
+                     "no bone first, the cartilage's normal there leading back to it): cartilage thicker than "
+                     "max_mm, or the files' units: a miss, NaN",
 }
 
 
