@@ -3,7 +3,7 @@
 No kernel imports another kernel (issue #17), so what two kernels share lives in
 :mod:`cartpipe.geometry` when it is numbers and here when it is engine-level: a check
 that refuses an input with a :class:`~cartpipe.errors.KernelError` naming the fix
-(:func:`refuse_unmerged_export`, :func:`vertex_scalar_field`), a field name two kernels
+(:func:`refuse_unmerged_export`, :func:`vertex_scalar_field`), a part named in a message (:func:`describe_part`), a field name two kernels
 must agree on (:data:`PIECE_FIELD`, :data:`MIN_PART_FRACTION`), and the alignment-target CSV files of
 ``align_targets`` and ``cartpipe precision`` (:func:`read_targets`, :func:`match_targets`).
 It imports the engine and the geometry library, never a kernel.
@@ -28,6 +28,15 @@ def refuse_unmerged_export(mesh, pieces: str, consequence: str, step: str):
             f"mesh {mesh.label!r} falls apart into {pieces} that touch through {coincident} duplicate vertices "
             f"(an unmerged export: faces do not share their corners); {consequence}",
             hint=f"add a `repair` step before {step} (it merges duplicate vertices)")
+
+
+def describe_part(mesh, labels, part) -> str:
+    """``"cartilage part 2 of 3 (1234 mm^2, centred at (x, y, z) mm)"``: part ``part`` of ``labels`` (per face), for messages."""
+    inside = labels == part
+    area = float(mesh.face_areas[inside].sum())
+    centre = mesh.vertices[np.unique(mesh.faces[inside])].mean(axis=0)
+    return (f"{mesh.label} part {part + 1} of {int(labels.max()) + 1} ({area:.4g} mm^2, centred at "
+            f"({centre[0]:.1f}, {centre[1]:.1f}, {centre[2]:.1f}) mm)")
 
 
 # Face field of the pieces drop_debris keeps (0, 1, ... by area), read by pair_parts.

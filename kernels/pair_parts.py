@@ -9,7 +9,7 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.part_pairing import pair_numbers, pair_parts as pair_surface_parts, parts_by_decreasing_area
-from cartpipe.kernels._support import PIECE_FIELD
+from cartpipe.kernels._support import PIECE_FIELD, describe_part
 
 PAIR_FIELD = "pair"
 # Half of a cartilage part must lie over its bone part: a plateau over its own bone patch
@@ -21,13 +21,6 @@ MAX_NAMED = 3
 
 def _one_piece(mesh):
     return PIECE_FIELD in mesh.face_fields and not np.any(mesh.face_fields[PIECE_FIELD])
-
-
-def _describe(mesh, labels, part):
-    area = float(mesh.face_areas[labels == part].sum())
-    centre = mesh.vertices[np.unique(mesh.faces[labels == part])].mean(axis=0)
-    return (f"{mesh.label} part {part + 1} of {int(labels.max()) + 1} ({area:.4g} mm^2, centred at "
-            f"({centre[0]:.1f}, {centre[1]:.1f}, {centre[2]:.1f}) mm)")
 
 
 @kernel(
@@ -74,10 +67,10 @@ def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
                                      reference.faces, labels[1], min_overlap=min_overlap, one_to_one=one_to_one)
         partner_1 = pairing.partner_1
         overlaps = [float(pairing.overlap_1[i, j]) if j >= 0 else None for i, j in enumerate(partner_1)]
-    lonely = [_describe(surface, labels[0], i) + _why_unpaired(i, pairing, partner_1, surface.label,
+    lonely = [describe_part(surface, labels[0], i) + _why_unpaired(i, pairing, partner_1, surface.label,
                                                               reference.label, min_overlap)
               for i in np.flatnonzero(partner_1 < 0)]
-    lonely += [_describe(reference, labels[1], j) + " has no part of " + surface.label + " over it"
+    lonely += [describe_part(reference, labels[1], j) + " has no part of " + surface.label + " over it"
                for j in np.flatnonzero(np.bincount(partner_1[partner_1 >= 0], minlength=counts[1]) == 0)]
     if not np.any(partner_1 >= 0):
         raise KernelError(f"no part of {surface.label} lies over a part of {reference.label} "

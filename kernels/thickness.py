@@ -17,6 +17,7 @@ from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
 from cartpipe.geometry.thickness import closed_solid_thickness, nearest_thickness, open_surface_thickness
 from cartpipe.geometry.thickness.checks import refuse_coincident, refuse_identical
 from cartpipe.geometry.thickness.open_surface import CATEGORY_MEANINGS as OPEN_SURFACE_CATEGORIES
+from cartpipe.kernels._support import describe_part
 
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
 #: for callers that pass the kernel's older parameter set (benchmarks, other kernels' tests).
@@ -37,7 +38,8 @@ BEYOND_WARNED_SHARE, BEYOND_REFUSED_SHARE = 0.01, 0.5
                description="the cartilage; with from: cartilage it carries `thickness` (mm, NaN = miss)"),
         Output("bone", like="bone", adds_fields=("thickness",), fields_when={"from": "bone"},
                description="the bone (under a closed solid: the bone faces under its footprint); with "
-                           "from: bone (default) it carries `thickness` (mm, NaN = miss)"),
+                           "from: bone (default) it carries `thickness` (mm, NaN = miss); under a solid of "
+                           "several parts, also the face field `pair` (the part each face measures)"),
         Output("thickness_miss_fraction", unit="%",
                description="share of the rays under the cartilage footprint that gave no thickness"),
         Output("thickness_rays", unit="count", description="rays under the cartilage footprint"),
@@ -176,12 +178,23 @@ def _solid(ctx, solid, bone, params):
         wall_angle_deg=params["wall_angle_deg"], normal_radius_mm=radius,
         positions="at_scale" if params["positions"] == "at_scale" else "as_is", flip=params["normals"] == "flip",
         bone_operator=_operator(bone) if radius > 0 else None, bone_face_areas=bone.face_areas,
-        labels=(solid.label, bone.label))
+        solid_face_labels=solid.face_labels, labels=(solid.label, bone.label))
     rays, footprint, face_mask = result.rays, result.rays.footprint, result.bone_face_mask
     counts = rays.counts()
     if result.reoriented:
         ctx.note(solid_reoriented=True)
-    pushed = bone.with_fields(vertex={"thickness": rays.thickness}).submesh(
+    if result.parts_reversed:
+        ctx.warn(f"{result.parts_reversed} part(s) of the cartilage solid {solid.label!r} were wound inwards, "
+                 "unlike the rest: their faces were reversed")
+    for part in result.lonely_parts:
+        ctx.warn(f"{describe_part(solid, solid.face_labels, part)} has no bone vertex of {bone.label!r} under it: not measured "
+                 "(a part of another joint surface, or a bone missing from the file)")
+    fields = {}
+    if len(result.part_areas) > 1:
+        # Which part each bone face measures, for thickness_stats' per-part table (as pair_parts' pairs).
+        vertex_part = np.where(footprint, result.vertex_part, -1)
+        fields = {"pair": vertex_part[bone.faces].max(axis=1)}
+    pushed = bone.with_fields(vertex={"thickness": rays.thickness}, face=fields or None).submesh(
         face_mask, step="thickness (ray from the bone under a closed solid)")
     ctx.note(method="ray", measured="bone", solid=True, max_mm=params["max_mm"], rays=result.n_rays,
              misses=result.n_misses, rays_by_category={k: v for k, v in counts.items() if v},
@@ -189,5 +202,5 @@ def _solid(ctx, solid, bone, params):
              normal_tilt_deg=tilt_summary(result.directions, result.raw_directions, footprint),
              positions=params["positions"], bone_inside_solid=int(np.isfinite(rays.depth_inside[footprint]).sum()),
              footprint_vertices_dropped=int(footprint.sum() - np.unique(bone.faces[face_mask]).size),
-             solid_volume_mm3=result.solid_volume)
+             solid_volume_mm3=result.solid_volume, solid_parts=len(result.part_areas))
     return solid, pushed, 100.0 * result.n_misses / result.n_rays, result.n_rays

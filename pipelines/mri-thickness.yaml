@@ -17,9 +17,9 @@ params:
   max_mm: {default: 10.0, description: "rays that have not left the solid within this count as misses"}
 steps:
   - load: {path: "${cartilage}", units: "${units}", label: cartilage}
-  - largest_component
+  - drop_debris
   - load: {path: "${bone}", units: "${units}"}
-  - largest_component
+  - drop_debris
   - thickness: {max_mm: "${max_mm}", max_gap_mm: "${max_gap_mm}", wall_angle_deg: "${wall_angle_deg}",
                 normal_radius_mm: "${normal_radius_mm}"}
   - thickness_stats

@@ -37,6 +37,41 @@ def enclosed_volume(vertices: np.ndarray, faces: np.ndarray, centre: np.ndarray 
     >>> round(enclosed_volume(v, f), 12)
     0.166666666667
     """
+    return float(_triple_products(vertices, faces, centre).sum() / 6.0)
+
+
+def component_volumes(vertices: np.ndarray, faces: np.ndarray, face_labels: np.ndarray) -> np.ndarray:
+    """Signed volume of every closed component of a mesh (outward normals: positive).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+    face_labels : (m,) int ndarray
+        Component of every face, 0 to k - 1 (``mesh.face_labels``).
+
+    Returns
+    -------
+    (k,) float ndarray
+
+    Examples
+    --------
+    A tetrahedron and a copy wound inwards, 5 units away:
+
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    >>> f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    >>> both = np.vstack([v, v + 5]), np.vstack([f, f[:, ::-1] + 4])
+    >>> np.round(component_volumes(*both, np.repeat([0, 1], 4)), 12).tolist()
+    [0.166666666667, -0.166666666667]
+    """
+    face_labels = np.asarray(face_labels)
+    count = int(face_labels.max()) + 1 if len(face_labels) else 0
+    # Any apex gives a closed component's volume; the common one keeps the rounding of enclosed_volume.
+    return np.bincount(face_labels, weights=_triple_products(vertices, faces, None), minlength=count) / 6.0
+
+
+def _triple_products(vertices, faces, centre):
+    """Each face's triple product of its corners relative to ``centre`` (default: the bounding-box centre)."""
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces)
     if centre is None:
@@ -53,4 +88,4 @@ def enclosed_volume(vertices: np.ndarray, faces: np.ndarray, centre: np.ndarray 
         cx, cy, cz = x[third], y[third], z[third]
         triple[start:start + FACES_PER_BLOCK] = (ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz)
                                                  + az * (bx * cy - by * cx))
-    return float(triple.sum() / 6.0)
+    return triple

@@ -91,12 +91,17 @@ class SolidThickness:
     depth_inside : (n,) float ndarray
         For a vertex inside the solid, how far behind it the ray entered the solid (how
         deep the bone penetrates the cartilage there); NaN otherwise or beyond ``max_distance``.
+    first_face : (n,) int ndarray
+        The solid face the ray meets first (the exit for a vertex inside the solid, the entry
+        otherwise) for the vertices under the footprint; -1 elsewhere. It tells which part of a
+        solid made of several (two compartments segmented apart) a ray measures.
     """
 
     thickness: np.ndarray
     category: np.ndarray
     entry: np.ndarray
     depth_inside: np.ndarray
+    first_face: np.ndarray
 
     @property
     def footprint(self) -> np.ndarray:
@@ -178,6 +183,8 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
     distance, face = caster.first_hit(origins[cast], directions[cast], max_gap + max_distance)
     hit = face >= 0
     rows, distance, face = cast[hit], distance[hit], face[hit]
+    first_face = np.full(n, -1, dtype=np.int64)
+    first_face[rows] = face
     leaving = leaves(face, rows)
     # (1) on or inside the solid: the entry is the vertex itself, this crossing is the exit.
     # A vertex on the articular surface itself (leaving at 0) is where the cartilage has ended.
@@ -228,4 +235,6 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
         entered = back_face >= 0
         entered[entered] = ~leaves(back_face[entered], inside_rows[entered])  # seen backwards: an entry face
         depth_inside[inside_rows[entered]] = back[entered]
-    return SolidThickness(thickness, category, entry, depth_inside)
+    result = SolidThickness(thickness, category, entry, depth_inside, first_face)
+    first_face[~result.footprint] = -1
+    return result

@@ -143,6 +143,91 @@ def test_an_inside_out_solid_is_reoriented(ctx):
     assert subchondral.n_faces == n_inner and ctx.report["solid_reoriented"] is True
 
 
+def _two_solids(shift=(100.0, 0.0, 0.0), second_bone=True, reverse_second=False):
+    """Two layer solids side by side (two compartments segmented apart), over one bone file of one or two spheres."""
+    solid, bone, _ = layer_solid()
+    second = solid.faces[:, ::-1] if reverse_second else solid.faces
+    both = Mesh.from_arrays(np.vstack([solid.vertices, solid.vertices + shift]),
+                            np.vstack([solid.faces, second + solid.n_vertices]), label="solid")
+    if second_bone:
+        bone = Mesh.from_arrays(np.vstack([bone.vertices, bone.vertices + shift]),
+                                np.vstack([bone.faces, bone.faces + bone.n_vertices]), label="bone")
+    return solid, both, bone
+
+
+def test_a_solid_of_two_parts_is_measured_part_by_part(ctx, tmp_path):
+    from cartpipe.context import KernelContext
+    from cartpipe.kernels.thickness_stats import thickness_stats
+
+    single, both, bone = _two_solids()
+    one_bone = bone.submesh(np.arange(bone.n_faces) < bone.n_faces // 2)
+    _, alone, _, alone_rays = thickness(KernelContext(step="one", pipeline_dir=tmp_path, quiet=True), single,
+                                        one_bone, **THICKNESS_DEFAULTS)
+    _, measured, _, rays = thickness(ctx, both, bone, **THICKNESS_DEFAULTS)
+    assert ctx.report["solid_parts"] == 2 and not ctx.warnings
+    assert ctx.report["rays_by_category"]["sample"] == 2 * 489 == 2 * np.isfinite(alone.vertex_fields["thickness"]).sum()
+    # The same bone vertex in both maps (the second part's moved back): the same thickness.
+    from scipy.spatial import cKDTree
+
+    points = measured.vertices - np.where(measured.vertices[:, :1] > 50.0, [100.0, 0.0, 0.0], 0.0)
+    distance, index = cKDTree(alone.vertices).query(points)
+    found = distance < 1e-9
+    values, expected = measured.vertex_fields["thickness"][found], alone.vertex_fields["thickness"][index[found]]
+    same = np.isfinite(values) & np.isfinite(expected)
+    assert np.allclose(values[same], expected[same], atol=1e-6)
+    # Only rays along this coarse solid's rim wall (it runs along them) change category with the
+    # float32 rounding of the other frame: nowhere inside the rim.
+    differ = np.isfinite(values) != np.isfinite(expected)
+    assert (points[found][differ, 2] / BONE_RADIUS < 0.62).all() and differ.sum() <= 20
+    assert (points[~found, 2] / BONE_RADIUS < 0.62).all()
+    # Each bone face knows the part it measures: thickness_stats reports both parts.
+    assert set(np.unique(measured.face_fields["pair"])) == {0, 1}
+    thickness_stats(ctx, measured, field="thickness", weighting="area")
+    parts = ctx.report["parts"]
+    assert sorted(parts) == ["1", "2"]
+    assert parts["1"]["mean"] == pytest.approx(parts["2"]["mean"], rel=1e-9)
+    assert parts["1"]["mean"] == pytest.approx(np.nanmean(expected), rel=0.05)
+
+
+def test_a_part_wound_inwards_is_reversed_on_its_own(ctx):
+    _, both, bone = _two_solids()
+    _, right, _, rays = thickness(ctx, both, bone, **THICKNESS_DEFAULTS)
+    _, reversed_part, _, reversed_rays = thickness(ctx, _two_solids(reverse_second=True)[1], bone, **THICKNESS_DEFAULTS)
+    assert reversed_rays == rays
+    assert np.allclose(reversed_part.vertex_fields["thickness"], right.vertex_fields["thickness"], equal_nan=True)
+    assert any("wound inwards" in w for w in ctx.warnings)
+
+
+def test_a_solid_part_with_no_bone_under_it_is_named(ctx):
+    single, both, bone = _two_solids(second_bone=False)
+    _, measured, _, rays = thickness(ctx, both, bone, **THICKNESS_DEFAULTS)
+    assert any("solid part 2 of 2" in w and "no bone vertex" in w for w in ctx.warnings)
+    samples = ctx.report["rays_by_category"]["sample"]
+    thickness(ctx, single, bone, **THICKNESS_DEFAULTS)
+    # The part alone under its bone: the same samples (a few rim rays along the wall of this coarse
+    # solid change category with the float32 frame of the larger bounding box).
+    assert samples == ctx.report["rays_by_category"]["sample"] and abs(rays - ctx.report["rays"]) <= 10
+
+
+def test_the_shipped_mri_pipeline_measures_every_compartment(tmp_path, cli):
+    single, both, bone = _two_solids()
+    for name, mesh in (("one_cart.ply", single), ("two_cart.ply", both), ("bone.ply", bone)):
+        trimesh.Trimesh(mesh.vertices, mesh.faces).export(tmp_path / name)
+    one = cli("run", "mri-thickness", f"cartilage={tmp_path / 'one_cart.ply'}", f"bone={tmp_path / 'bone.ply'}",
+              "--json", check_json=True)
+    two = cli("run", "mri-thickness", f"cartilage={tmp_path / 'two_cart.ply'}", f"bone={tmp_path / 'bone.ply'}",
+              "--json", check_json=True)
+    def samples(document):
+        results = document["results"]
+        return round(results["thickness_rays"]["value"] * (1 - results["thickness_miss_fraction"]["value"] / 100))
+
+    # Both compartments (largest_component kept one: half the samples); a rim ray or two along the
+    # wall of this coarse solid changes category with the float32 frame of the larger bounding box.
+    assert abs(samples(two) - 2 * samples(one)) <= 4
+    assert two["results"]["thickness_median"]["value"] == pytest.approx(one["results"]["thickness_median"]["value"], abs=0.01)
+    assert not any("dropped" in w for w in two.get("warnings", []))
+
+
 def test_open_or_unrelated_meshes_are_refused(ctx):
     solid, bone, _ = layer_solid()
     with pytest.raises(KernelError, match="not a closed"):

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe.geometry.areas import triangle_areas, triangle_normals
-from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.boundary import edge_connected_face_labels
+from cartpipe.geometry.enclosed_volume import component_volumes, enclosed_volume
 from cartpipe.geometry.facing import bone_facing_faces
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import face_normals_at_scale, vertex_normals_at_scale
@@ -44,6 +45,13 @@ class ClosedSolidThickness:
         The solid's faces were wound inwards and have been reversed.
     directions, raw_directions : (p, 3) float ndarray
         The ray directions used and the bone's raw one-ring normals.
+    vertex_part : (p,) int ndarray
+        Per bone vertex under the footprint, the part (edge-connected component) of the solid its
+        ray measures; -1 elsewhere.
+    part_areas : (k,) float ndarray
+        Area of every part of the solid (mm^2).
+    parts_reversed : int
+        Parts wound inwards (not a cavity inside another part) whose faces were reversed.
     """
 
     rays: SolidThickness
@@ -52,6 +60,15 @@ class ClosedSolidThickness:
     reoriented: bool
     directions: np.ndarray
     raw_directions: np.ndarray
+    vertex_part: np.ndarray
+    part_areas: np.ndarray
+    parts_reversed: int = 0
+
+    @property
+    def lonely_parts(self) -> np.ndarray:
+        """Parts of the solid with no bone vertex under them (not measured)."""
+        rays = np.bincount(self.vertex_part[self.vertex_part >= 0], minlength=len(self.part_areas))
+        return np.flatnonzero(rays == 0)
 
     @property
     def n_rays(self) -> int:
@@ -65,7 +82,7 @@ class ClosedSolidThickness:
 def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_faces, *, solid_report, bone_closed,
                            max_distance=10.0, max_gap=0.5, wall_angle_deg=60.0, normal_radius_mm=1.0,
                            positions="as_is", flip=False, bone_operator=None, bone_face_areas=None,
-                           labels=("cartilage", "bone")) -> ClosedSolidThickness:
+                           solid_face_labels=None, labels=("cartilage", "bone")) -> ClosedSolidThickness:
     """Thickness of a closed solid along the bone normals, from the bone vertices under its footprint.
 
     Parameters
@@ -92,6 +109,10 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
         :func:`cartpipe.geometry.normals.averaging_operator` of the bone, when the caller keeps one.
     bone_face_areas : (q,) float ndarray, optional
         Areas of the bone faces.
+    solid_face_labels : (m,) int ndarray, optional
+        Edge-connected component of every solid face (``mesh.face_labels``): a solid of several
+        parts (two compartments segmented apart) is measured part by part (``vertex_part``), and a
+        part wound inwards is reversed on its own. Computed when not given.
     labels : (str, str)
         Labels of the solid and the bone, for messages.
 
@@ -129,7 +150,12 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
         raise InputError(f"cartilage solid {solid_label!r} has {solid_report.inconsistent_edges} edges with "
                          "inconsistent winding, so inside and outside are undefined",
                          hint="re-orient the faces coherently (e.g. MeshLab 'Re-Orient all faces coherently')")
+    if solid_face_labels is None:
+        solid_face_labels = edge_connected_face_labels(faces)
     volume = enclosed_volume(solid_vertices, faces)
+    faces, parts_reversed = _parts_wound_outwards(solid_vertices, faces, solid_face_labels, volume)
+    if parts_reversed:
+        volume = enclosed_volume(solid_vertices, faces)
     reoriented = volume < 0
     if reoriented:
         faces, volume = faces[:, ::-1], -volume
@@ -164,9 +190,14 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
             f"or facing it across at most {max_gap:g} mm)",
             hint="check that the cartilage and bone inputs are not swapped, that they share a frame and units "
                  "(--set units=m for metres), and that the bone's normals point out of it")
-    # A thin layer's bone side is about half its surface; the footprint should cover most of that.
+    solid_face_areas = triangle_areas(solid_vertices, faces)
+    part_areas = np.bincount(solid_face_labels, weights=solid_face_areas)
+    vertex_part = np.where(rays.first_face >= 0, solid_face_labels[np.maximum(rays.first_face, 0)], -1)
+    measured_parts = np.bincount(vertex_part[vertex_part >= 0], minlength=len(part_areas)) > 0
+    # A thin layer's bone side is about half its surface; the footprint should cover most of that
+    # (of the parts that have a bone under them: a part with none is named by the caller).
     footprint_area = float(vertex_areas(bone_vertices, bone_faces, bone_face_areas)[footprint].sum())
-    refuse_small_footprint(footprint_area, 0.5 * float(triangle_areas(solid_vertices, faces).sum()),
+    refuse_small_footprint(footprint_area, 0.5 * float(part_areas[measured_parts].sum()),
                            cartilage=solid_label, bone=bone_label)
     depth = rays.depth_inside[footprint]
     deep = np.isfinite(depth) & (depth > max_gap)
@@ -180,7 +211,37 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
                          f"within {max_distance:g} mm ({category_text(counts)})",
                          hint="raise max_mm or wall_angle_deg, or check the orientation of the bone")
     refuse_coincident(rays.thickness, cartilage=solid_label, bone=bone_label)
-    return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw)
+    return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw,
+                                vertex_part, part_areas, parts_reversed)
+
+
+def _parts_wound_outwards(vertices, faces, face_labels, volume):
+    """The faces with every part wound against the whole solid's orientation reversed, and how many were.
+
+    A part whose signed volume has the other sign than the whole's is a part exported inwards,
+    unless its bounding box lies inside another part's: then it is a cavity, wound inwards on purpose.
+    """
+    if len(faces) == 0 or face_labels.max() == 0:
+        return faces, 0
+    volumes = component_volumes(vertices, faces, face_labels)
+    sign = 1.0 if volume >= 0 else -1.0
+    against = np.flatnonzero(sign * volumes < 0)
+    if not len(against):
+        return faces, 0
+    corners = vertices[faces[:, 0]]
+    low = np.full((len(volumes), 3), np.inf)
+    high = np.full((len(volumes), 3), -np.inf)
+    np.minimum.at(low, face_labels, corners)
+    np.maximum.at(high, face_labels, corners)
+    along = np.flatnonzero(sign * volumes >= 0)
+    cavity = [bool(np.any(np.all((low[along] <= low[k]) & (high[k] <= high[along]), axis=1))) for k in against]
+    reverse = against[~np.array(cavity, dtype=bool)]
+    if not len(reverse):
+        return faces, 0
+    faces = faces.copy()
+    flip = np.isin(face_labels, reverse)
+    faces[flip] = faces[flip, ::-1]
+    return faces, len(reverse)
 
 
 def articular_face_normals(vertices, faces, bone_vertices, bone_faces, radius_mm, max_gap):
