@@ -39,6 +39,39 @@ def describe_part(mesh, labels, part) -> str:
             f"({centre[0]:.1f}, {centre[1]:.1f}, {centre[2]:.1f}) mm)")
 
 
+#: A normal radius above this share of a surface part's size (its bounding-box diagonal) averages the
+#: normals and ray ends over the part's shape, not the surface around each vertex. On the Lenhart
+#: patella (cartilage 55.6 mm across, limit 3.5 mm) the median thickness moves by -1.5 % at 3 mm,
+#: -3.3 % at 5 mm and -6.3 % at 10 mm against the default 1 mm.
+NORMAL_RADIUS_SHARE = 1 / 16
+
+
+def normal_radius_warning(radius_mm: float, *meshes) -> str | None:
+    """A warning when ``radius_mm`` exceeds :data:`NORMAL_RADIUS_SHARE` of the smallest substantial part of ``meshes``.
+
+    Substantial: at least :data:`MIN_PART_FRACTION` of its mesh's largest part by area (debris does not count).
+    """
+    if radius_mm <= 0:
+        return None
+    smallest = None
+    for mesh in meshes:
+        labels, areas = mesh.face_labels, mesh.face_areas
+        part_area = np.bincount(labels, weights=areas)
+        corners = mesh.vertices[mesh.faces[:, 0]]
+        for part in np.flatnonzero(part_area >= MIN_PART_FRACTION * part_area.max()):
+            inside = corners[labels == part]
+            size = float(np.linalg.norm(inside.max(axis=0) - inside.min(axis=0)))
+            if smallest is None or size < smallest[0]:
+                smallest = (size, mesh.label)
+    if smallest is None or radius_mm <= NORMAL_RADIUS_SHARE * smallest[0]:
+        return None
+    size, label = smallest
+    return (f"normal_radius_mm = {radius_mm:g} mm is {100 * radius_mm / size:.0f} % of the size of {label!r} "
+            f"({size:.3g} mm across): the normals and ray ends follow the shape of the whole part there, not the "
+            f"surface around each vertex, which biases the values (lower it to at most {NORMAL_RADIUS_SHARE * size:.2g} "
+            "mm; the default 1 mm suits human joints, a small animal's needs less)")
+
+
 # Face field of the pieces drop_debris keeps (0, 1, ... by area), read by pair_parts.
 PIECE_FIELD = "piece"
 # A tibial plateau is about half the tibial cartilage; scanner debris and the synthetic

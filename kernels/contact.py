@@ -16,6 +16,7 @@ from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator
 from cartpipe.geometry.vertex_geometry import vertex_normals
+from cartpipe.kernels._support import normal_radius_warning
 
 #: Default reach of the facing rule for closed solids (see :func:`cartpipe.geometry.facing.facing_faces`).
 DEFAULT_FACING_GAP_MM = 2.0
@@ -57,7 +58,8 @@ DEFAULT_FACING_GAP_MM = 2.0
                           "form its articular side"),
         Param("normal_radius_mm", float, 0.0, unit="mm", min=0,
               description="closed solids only: the facing rule looks along the face normals at this scale "
-                          "(0, default: each face's own normal; at 1 mm a solid's sharp rim starts to face)"),
+                          "(0, default: each face's own normal; at 1 mm a solid's sharp rim starts to face; warned "
+                          "about above 1/16 of a part's size)"),
     ],
 )
 def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing_gap_mm, normal_radius_mm=0.0):
@@ -74,6 +76,9 @@ def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing
     if eps1_mm == 0 and eps2_mm == 0:
         raise KernelError("eps1_mm and eps2_mm are both 0: no point can be in contact",
                           hint="Grabner et al. use eps1_mm: 0.01 and eps2_mm: 1.0")
+    warning = normal_radius_warning(normal_radius_mm, surface_a, surface_b)
+    if warning:
+        ctx.warn(warning)
     try:
         (a, role_a, faces_a), (b, role_b, faces_b) = (_side(ctx, mesh, role) for mesh, role in
                                                       ((surface_a, "surface_a"), (surface_b, "surface_b")))

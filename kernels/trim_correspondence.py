@@ -15,6 +15,7 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.trimming import (CRITERIA, EXTENT, KEPT, NORMAL_RADIUS_MM, THICK, WALL, WALL_ANGLE_DEG,
                                         Correspondence, SurfacesVanished, reindexed_correspondence,
                                         trim_correspondence)
+from cartpipe.kernels._support import normal_radius_warning
 
 CORRESPONDENCE_FIELDS = ("distance", "closest_face", "closest_point")
 # Criteria (b) and (c) removing more than this share of a surface's footprint stop the run.
@@ -53,7 +54,7 @@ MAX_TRIMMED_PERCENT = 20.0
                           "(90: keep walls)"),
         Param("normal_radius_mm", float, NORMAL_RADIUS_MM, unit="mm", min=0.0,
               description="the wall criterion judges normals averaged over this radius, so vertex noise "
-                          "finds no walls (0: each face's own normal)"),
+                          "finds no walls (0: each face's own normal); warned about above 1/16 of a part's size"),
         Param("d0_everywhere", bool, False,
               description="the paper's d0 rule: peel every border thicker than d0_mm, also where the layer "
                           "is that thick from both sides (false: only tissue diverging from the other surface)"),
@@ -75,6 +76,9 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
     Method: docs/methods/trimming.md.
     """
     meshes = (surface, reference)
+    warning = normal_radius_warning(normal_radius_mm, *meshes)
+    if warning:
+        ctx.warn(warning)
     try:
         result = trim_correspondence(*_arrays(surface), *_arrays(reference), d0=d0_mm, wall_angle_deg=wall_angle_deg,
                                      normal_radius=normal_radius_mm, d0_everywhere=d0_everywhere,

@@ -392,3 +392,25 @@ def test_the_bone_leaves_with_the_face_areas_a_mesh_computes_itself(ctx):
 
     assert np.array_equal(measured.face_areas, triangle_areas(np.asarray(bone.vertices), np.asarray(bone.faces)))
     assert not measured.face_areas.flags.writeable
+
+
+def test_a_normal_radius_large_against_the_joint_is_warned_about(layer, ctx):
+    from cartpipe.kernels._support import NORMAL_RADIUS_SHARE, normal_radius_warning
+
+    cartilage, bone, _ = layer
+    # A rat's joint: the same layer at a tenth of the size, with the default radius made for human joints.
+    small = [mesh.replace(vertices=mesh.vertices * 0.1, faces=mesh.faces) for mesh in (cartilage, bone)]
+    run(ctx, *small)
+    assert any("normal_radius_mm = 1 mm" in w and "lower it" in w for w in ctx.warnings)
+    ctx.warnings.clear()
+    run(ctx, cartilage, bone)
+    assert not ctx.warnings
+    # Debris does not set the size: a speck far smaller than the radius beside the layer is ignored.
+    speck = grid_patch(n=1, size=0.2, z=30.0)
+    with_speck = Mesh.from_arrays(np.vstack([cartilage.vertices, speck.vertices]),
+                                  np.vstack([cartilage.faces, speck.faces + cartilage.n_vertices]), label="cartilage")
+    assert normal_radius_warning(1.0, with_speck, bone) is None
+    size = np.linalg.norm(np.ptp(cartilage.vertices, axis=0))
+    assert normal_radius_warning(0.99 * NORMAL_RADIUS_SHARE * size, cartilage) is None
+    assert normal_radius_warning(1.01 * NORMAL_RADIUS_SHARE * size, cartilage) is not None
+    assert normal_radius_warning(0.0, *small) is None
