@@ -148,6 +148,7 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
         f"{role}_vertices_past_border": int(result.past_border.sum()),
         f"{role}_faces_whole": region.full_faces,
         f"{role}_faces_clipped" if method == "clip" else f"{role}_faces_counted": region.clipped_faces,
+        f"{role}_faces_split": region.split_faces,
         f"{role}_smallest_abs_gap_mm": smallest_gap,
         f"{role}_vertices_beside_not_behind": result.beside_vertices,
         f"{role}_normals_opposed_fraction": result.opposed_fraction,

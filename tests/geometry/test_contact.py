@@ -114,3 +114,24 @@ def test_facing_side_with_the_mesh_facts_handed_in_is_unchanged(radius):
     assert bool(plain.normal_tilt_deg) == (radius > 0)
     # The top (100 mm^2); at 3 mm the normals at scale turn the top rows of the side walls towards B too.
     assert plain.facing_area == pytest.approx(100.0, rel=1e-12) if radius == 0 else 100.0 < plain.facing_area < 110.0
+
+
+def test_coincident_curved_surfaces_give_the_same_area_however_a_is_triangulated():
+    """Two tessellations of one sphere, facing each other: the chord sags (~0.05 mm) exceed eps1.
+
+    With the gap interpolated linearly across A's triangles the area fell with A's resolution
+    (1572.7, 1566.3, 1512.1 mm^2 for A split 0, 1 and 2 times: the same geometry); with exact
+    gaps inside the triangles where that matters it stays within 0.3 %.
+    """
+    from scipy.spatial.transform import Rotation
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=25.0)
+    a = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.vertices[sphere.faces].mean(axis=1)[:, 2] > 15])
+    other = trimesh.creation.icosphere(subdivisions=4, radius=25.0)
+    other.vertices = Rotation.from_euler("xyz", [7, 11, 13], degrees=True).apply(other.vertices)
+    b = other.faces[other.vertices[other.faces].mean(axis=1)[:, 2] > 10][:, ::-1]  # the cup, facing A
+    surface = OpposingSurface(other.vertices, b)
+    areas = [measure_contact(m.vertices, m.faces, surface).region for m in (a, a.subdivide(), a.subdivide().subdivide())]
+    assert areas[0].split_faces > 0
+    assert max(r.area for r in areas) - min(r.area for r in areas) < 0.003 * areas[0].area
+    assert areas[0].area < 0.95 * a.area  # the chords of A dip away from B between its vertices

@@ -363,7 +363,10 @@ def test_clipping_converges_at_second_order_and_per_triangle_does_not(specimen):
             area = measure_contact(a.vertices, a.faces, surface, method=method).region.area
             errors[method].append(abs(area / truth["contact_area"] - 1))
     clip, triangle = np.array(errors["clip"]), np.array(errors["triangle"])
-    assert np.all(clip[1:] <= clip[:-1] / 2), clip  # the criterion; measured: 3.5x to 20x
+    # The criterion (measured: 3.5x to 20x), down to where the exact sub-triangle gaps
+    # (refine.py, REFINE_SHARE of eps1) hold the error: 5.6e-5 and 6.1e-5 at 10k and 40k faces.
+    assert np.all(clip[1:] <= np.maximum(clip[:-1] / 2, 1e-4)), clip
+    assert clip[-1] < 1e-4
     assert np.all(triangle[1:] > triangle[:-1] / 3), triangle  # first order: about 2x
     assert np.all(triangle > 5 * clip)
 

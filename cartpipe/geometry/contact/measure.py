@@ -9,7 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe.geometry.areas import normal_lengths, triangle_normals
-from cartpipe.geometry.contact.region import ContactRegion, contact_region, corners_flagged
+from cartpipe.geometry.chord_sag import chord_sag
+from cartpipe.geometry.contact.refine import split_where_not_linear
+from cartpipe.geometry.contact.region import ContactRegion, contact_region, corners_flagged, with_sub_triangles
 from cartpipe.geometry.contact.surface import OpposingSurface, across_border, signed_gap
 from cartpipe.geometry.vertex_geometry import vertex_normals
 
@@ -58,6 +60,30 @@ class ContactResult:
     too_deep_vertices: int
     seconds: dict
     beside_vertices: int = 0
+
+
+def _scattered(values, rows, n):
+    """(n, ...) zeros with ``values`` at ``rows``."""
+    out = np.zeros((n,) + values.shape[1:])
+    out[rows] = values
+    return out
+
+
+def _signed_gap_facing(points, normals, surface_b, eps2):
+    """:func:`signed_gap`, with an overlap deeper than eps2 whose closest point lies beside the point read as a gap.
+
+    Behind by eps2 or more, but with the closest point beside the vertex (more than 60 degrees
+    off its normal): the vertex does not face B there (the side of a plateau, 10 mm from the
+    condyle), so its sign says nothing and it is no overlap. Read as a gap, it neither counts
+    as too deep nor makes the clipping run a contact band through its triangles.
+    Returns the SignedGap and the mask of the points read so.
+    """
+    found = signed_gap(points, normals, surface_b)
+    along = np.einsum("ij,ij->i", found.closest.point - points, normals)
+    beside = (found.gap <= -eps2) & (along > -BESIDE_COS * found.closest.distance)
+    if beside.any():
+        found = dataclasses.replace(found, gap=np.where(beside, -found.gap, found.gap))
+    return found, beside
 
 
 def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEFAULT_EPS1_MM,
@@ -122,15 +148,7 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     every_vertex = len(rows) == len(vertices_a)  # a scan: no copies of the (n, 3) arrays
     normals = vertex_normals_a if every_vertex else vertex_normals_a[rows]
     points = vertices_a if every_vertex else vertices_a[rows]
-    found = signed_gap(points, normals, surface_b)
-    # Behind by eps2 or more, but with the closest point beside the vertex (more than 60 degrees
-    # off its normal): the vertex does not face B there (the side of a plateau, 10 mm from the
-    # condyle), so its sign says nothing and it is no overlap. Read as a gap, it neither counts
-    # as too deep nor makes the clipping run a contact band through its triangles.
-    along = np.einsum("ij,ij->i", found.closest.point - points, normals)
-    beside = (found.gap <= -eps2) & (along > -BESIDE_COS * found.closest.distance)
-    if beside.any():
-        found = dataclasses.replace(found, gap=np.where(beside, -found.gap, found.gap))
+    found, beside = _signed_gap_facing(points, normals, surface_b, eps2)
     gap_found = time.perf_counter()
 
     gap = np.zeros(len(vertices_a))
@@ -147,13 +165,38 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
         margin[corners], clip_gap[corners] = across_border(vertices_a[corners], normals[local], found.take(local),
                                                            surface_b)
     face_areas = normal_lengths(face_normals) / 2.0 if face_areas_a is None else face_areas_a
-    region = contact_region(vertices_a, faces_a, clip_gap, eps1=eps1, eps2=eps2, past=past, margin=margin,
-                            method=method, face_mask=face_mask, face_areas=face_areas, corners_past=corners_past)
+    region_args = dict(eps1=eps1, eps2=eps2, past=past, margin=margin, method=method, face_areas=face_areas,
+                       corners_past=corners_past)
+    split, split_started = None, time.perf_counter()
+    if method == "clip":
+        unit_normals = face_normals / np.maximum(2.0 * face_areas, np.finfo(float).tiny)[:, None]
+        candidates = np.flatnonzero(face_mask & (corners_past == 0))
+        # How far the exact gap may leave the linear one: A's chord sag plus B's under the corners.
+        sag_b = np.zeros(len(vertices_a))
+        sag_b[rows] = surface_b.chord_sag()[found.closest.face]
+        corner_faces = faces_a[candidates]
+        reach = (chord_sag(vertices_a, corner_faces, vertex_normals_a if every_vertex else _scattered(normals, rows, len(vertices_a)))
+                 + np.maximum.reduce([sag_b[corner_faces[:, k]] for k in range(3)]))
+        split = split_where_not_linear(
+            vertices_a, faces_a, gap, unit_normals, surface_b, candidates, reach,
+            eps1=eps1, eps2=eps2, signed=lambda p, n: _signed_gap_facing(p, n, surface_b, eps2)[0].as_pair())
+    split_seconds = time.perf_counter() - split_started
+    if split is not None and len(split.split_faces):
+        whole = face_mask.copy()
+        whole[split.split_faces] = False
+        base = contact_region(vertices_a, faces_a, clip_gap, face_mask=whole, **region_args)
+        k = len(split.parent)
+        pieces = contact_region(split.corners.reshape(-1, 3), np.arange(3 * k).reshape(k, 3), split.gap.ravel(),
+                                eps1=eps1, eps2=eps2)
+        region = with_sub_triangles(base, pieces, split.parent, split.split_faces)
+    else:
+        region = contact_region(vertices_a, faces_a, clip_gap, face_mask=face_mask, **region_args)
 
     inside = used & ~past
     near = ~found.past_border & (np.abs(found.gap) < max(eps1, eps2))
     opposition = np.einsum("ij,ij->i", normals[near], surface_b.face_normals(found.closest.face[near]))
-    seconds = {"signed_gap": gap_found - started, "classify_and_clip": time.perf_counter() - gap_found}
+    seconds = {"signed_gap": gap_found - started, "classify_and_clip": time.perf_counter() - gap_found,
+               "sub_triangle_gaps": split_seconds}
     return ContactResult(
         region=region,
         gap=np.where(inside, gap, np.nan),

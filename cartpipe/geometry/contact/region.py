@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,8 @@ class ContactRegion:
         per-triangle rule, for ``method="triangle"``).
     surface_area : float
         Area of all the faces given (masked or not), mm^2: the contact fraction's denominator.
+    split_faces : int
+        Faces measured by sub-triangles with exact gaps (:func:`with_sub_triangles`).
     """
 
     face_area: np.ndarray
@@ -45,6 +48,7 @@ class ContactRegion:
     full_faces: int
     clipped_faces: int
     surface_area: float
+    split_faces: int = 0
 
 
 def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, method="clip",
@@ -164,6 +168,24 @@ def _whole_triangles(vertices, faces, depth, past, area, face_mask, eps1, eps2) 
     overlap_sum = float((weight * counted_depth.mean(axis=1)).sum())
     max_overlap = float(np.max(counted_depth, initial=0.0))
     return _region(face_area, centroid_sum, overlap_sum, max_overlap, 0, int(counted.sum()), area)
+
+
+def with_sub_triangles(base: ContactRegion, pieces: ContactRegion, parent, split_faces) -> ContactRegion:
+    """The region of A whose faces ``split_faces`` (left out of ``base``) are measured by their sub-triangles.
+
+    ``pieces`` is the :func:`contact_region` of the sub-triangles, ``parent`` the face of A each lies in
+    (:class:`cartpipe.geometry.contact.refine.SubTriangles`).
+    """
+    face_area = base.face_area + np.bincount(parent, weights=pieces.face_area, minlength=len(base.face_area))
+    centroid_sum, overlap_sum = np.zeros(3), 0.0
+    for part in (base, pieces):
+        if part.area > 0:
+            centroid_sum = centroid_sum + part.centroid * part.area
+            overlap_sum += part.mean_overlap * part.area
+    max_overlap = float(np.nanmax([base.max_overlap, pieces.max_overlap, 0.0]))
+    region = _region(face_area, centroid_sum, overlap_sum, max_overlap, base.full_faces, base.clipped_faces,
+                     np.array([base.surface_area]))
+    return dataclasses.replace(region, split_faces=len(split_faces))
 
 
 def corners_flagged(flag, faces) -> np.ndarray:

@@ -7,8 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe.geometry.areas import triangle_normals
+from cartpipe.geometry.chord_sag import chord_sag
 from cartpipe.geometry.closest_point import ClosestPoints, TriangleMeshIndex, closest_on_boundary
 from cartpipe.geometry.topology import EdgeReport, edge_report
+from cartpipe.geometry.vertex_geometry import vertex_normals
 
 
 class OpposingSurface:
@@ -31,10 +33,17 @@ class OpposingSurface:
         self.index = TriangleMeshIndex(self.vertices, self.faces)
         self.edges = edges or edge_report(self.faces)
         self._border_index = None
+        self._chord_sag = None
 
     def face_normals(self, face) -> np.ndarray:
         """Normals (twice the area long) of the faces ``face``: asked for the few it needs, not all."""
         return triangle_normals(self.vertices, self.faces[face])
+
+    def chord_sag(self) -> np.ndarray:
+        """Per face, a bound of how far it departs from the smooth surface (:func:`cartpipe.geometry.chord_sag.chord_sag`)."""
+        if self._chord_sag is None:
+            self._chord_sag = chord_sag(self.vertices, self.faces, vertex_normals(self.vertices, self.faces))
+        return self._chord_sag
 
     def border_index(self) -> TriangleMeshIndex:
         """Closest-point index of the border polyline (its segments as degenerate triangles)."""
@@ -67,6 +76,10 @@ class SignedGap:
     gap: np.ndarray
     past_border: np.ndarray
     closest: ClosestPoints
+
+    def as_pair(self):
+        """``(gap, past_border)``."""
+        return self.gap, self.past_border
 
     def take(self, rows) -> "SignedGap":
         """The results for the points ``rows`` (an index array), in that order."""
