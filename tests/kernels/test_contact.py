@@ -469,3 +469,24 @@ def test_real_hip_contact_grows_with_eps1(real_data, cli, ctx, tmp_path):
     contact_step = next(s for s in document["steps"] if s["kernel"] == "contact")
     assert contact_step["report"]["surface_a_closed"] and contact_step["report"]["surface_b_closed"]
     json.dumps(document)  # the result document is plain JSON
+
+
+def test_real_hip_contact_does_not_depend_on_the_triangulation(real_data, ctx):
+    """m3 without gap: the two surfaces coincide, so the chords of their triangles (sags ~0.02-0.04 mm) decide.
+
+    With the gap linear inside each triangle the area was 687.9 mm^2 on A, 411.8 on A split once
+    (the same geometry) and 60.8 mm^2 measured on B; an independent sampling of the exact signed
+    distance (36 points per triangle of A) gives 349 mm^2.
+    """
+    import trimesh
+
+    folder = real_data / "hip-libhip-m3"
+    a, b = (Mesh.from_arrays(*read_mesh(folder / f"m3_cg_jnt_rhip_{part}_wo_gap.stl"), label=part)
+            for part in ("fc", "ac"))
+    fine = trimesh.Trimesh(a.vertices, a.faces, process=False).subdivide()
+    fine = Mesh.from_arrays(fine.vertices, fine.faces, label="fc")
+    out = run(ctx, a, b, both=True)
+    again = run(ctx, fine, b)
+    assert out["contact_area"] == pytest.approx(349.0, rel=0.03)
+    assert again["contact_area"] == pytest.approx(out["contact_area"], rel=0.02)
+    assert out["contact_area_b"] == pytest.approx(out["contact_area"], rel=0.05)
