@@ -242,3 +242,45 @@ def test_bad_input_is_a_user_error_naming_the_file(tmp_path, capsys, rescans):
     message = error_of(capsys, "type2", "--scans", *bone, "--max-mm", 0.001)
     assert "do not overlap" in message and "scan_01" in message and "scan_02" in message
     assert "target files for 2 scans" in error_of(capsys, "type2", "--scans", *bone, "--targets", good)
+
+
+def test_type2_of_one_closed_solid_given_twice_is_zero(real_data, tmp_path):
+    # The first crossing from --max-mm behind a vertex was the solid's far side where it is thinner than
+    # that: two copies of the m3 hip cartilage gave a -374 um mean and a 284 um index.
+    solid = real_data / "hip-libhip-m3" / "m3_cg_jnt_rhip_fc_wo_gap.stl"
+    assert precision("type2", "--scans", solid, solid, "--out", tmp_path) == 0
+    results = result(tmp_path, "type2")["results"]
+    # Two vertices whose rays slip through a vertex of the copy are cast again beside it: 0.06 um.
+    assert results["precision_index"]["value"]["normal"] < 1e-4
+    assert results["node_precision_index"]["value"] < 1e-4
+
+
+def test_type2_node_index_of_scans_sharing_a_triangulation_is_the_noise(real_data, tmp_path):
+    """Four copies of the Lenhart patella cartilage, 30 um noise along the normals, moved and aligned by targets.
+
+    The tips then land next to the vertices (g 0.94-1): the free fit of the squared deviations against
+    g had a slope of -0.35 mm^2 there and read 16.4 um at g = 1.
+    """
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    patella = trimesh.load(real_data / "knee-lenhart2015" / "lenhart2015-R-patella-cartilage.stl")
+    vertices = patella.vertices * 1000.0
+    normals = patella.vertex_normals
+    rng = np.random.default_rng(0)
+    centre = vertices.mean(axis=0)
+    targets = centre + rng.uniform(-30, 30, (12, 3))
+    scans, target_files = [], []
+    for k in range(4):
+        noisy = vertices + rng.normal(0, 0.03, len(vertices))[:, None] * normals
+        rotation = Rotation.from_rotvec(rng.normal(0, 0.05, 3)).as_matrix() if k else np.eye(3)
+        shift = rng.uniform(-2, 2, 3) if k else np.zeros(3)
+        scans.append(tmp_path / f"scan{k + 1}.ply")
+        trimesh.Trimesh((noisy - centre) @ rotation.T + centre + shift, patella.faces, process=False).export(scans[-1])
+        target_files.append(tmp_path / f"targets{k + 1}.csv")
+        write_points(target_files[-1], (targets - centre) @ rotation.T + centre + shift)
+    assert precision("type2", "--scans", *scans, "--targets", *target_files, "--out", tmp_path) == 0
+    results = result(tmp_path, "type2")["results"]
+    assert results["node_fit"]["mean_corner_weight_square"] > 0.95
+    assert results["node_precision_index"]["value"] == pytest.approx(0.03, rel=0.05)
+    assert results["precision_index"]["value"]["normal"] == pytest.approx(0.03, rel=0.05)

@@ -149,20 +149,40 @@ def surface_deviation(vertices, faces, target_vertices, target_faces, *, method=
                             int(np.count_nonzero(rim)))
 
 
+#: Rays are cast again from this far beside the vertex (relative to the target's size): a ray through a
+#: target vertex or edge can slip between its faces in the tracer's float32 (2 of 5992 vertices of a
+#: hip cartilage compared with itself), the one beside it cannot.
+BESIDE_RELATIVE = 1e-5
+
+
 def _ray_tips(vertices, faces, target_vertices, target_faces, max_distance, caster):
-    """Tips of the rays along each vertex normal, cast from ``max_distance`` behind the vertex.
+    """Tips on the target where the line along each vertex normal crosses it nearest the vertex.
+
+    Cast forwards and backwards from the vertex, each up to ``max_distance``, and the same from a
+    point :data:`BESIDE_RELATIVE` of the target's size beside it; the nearest hit is the tip. (The
+    first crossing from ``max_distance`` behind the vertex is the far side of a closed solid thinner
+    than that: two copies of one hip cartilage solid gave a -0.37 mm mean.)
 
     Returns tips, hit faces, signed distances along the normal, and the far / rim masks.
     """
     caster = caster or RayCaster(target_vertices, target_faces)
     normals = vertex_normals(vertices, faces)
     rim = ~np.any(normals != 0.0, axis=1)
-    along, face = np.full(len(vertices), np.nan), np.full(len(vertices), -1, dtype=np.int64)
-    cast = ~rim
-    along[cast], face[cast] = caster.first_hit(vertices[cast] - max_distance * normals[cast], normals[cast],
-                                               2.0 * max_distance)
-    signed = along - max_distance
-    return vertices + signed[:, None] * normals, face, signed, face < 0, rim
+    signed, face = np.full(len(vertices), np.nan), np.full(len(vertices), -1, dtype=np.int64)
+    cast = np.flatnonzero(~rim)
+    direction = normals[cast]
+    helper = np.where(np.abs(direction[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    beside = np.cross(direction, helper)
+    beside /= np.maximum(np.linalg.norm(beside, axis=1, keepdims=True), np.finfo(float).tiny)
+    size = float(np.ptp(target_vertices, axis=0).max()) if len(target_vertices) else 0.0
+    best, best_face = np.full(len(cast), np.nan), np.full(len(cast), -1, dtype=np.int64)
+    for origin in (vertices[cast], vertices[cast] + BESIDE_RELATIVE * size * beside):
+        for sign in (1.0, -1.0):
+            along, hit = caster.first_hit(origin, sign * direction, max_distance)
+            nearer = np.isfinite(along) & ~(np.abs(best) <= along)  # NaN compares False
+            best[nearer], best_face[nearer] = sign * along[nearer], hit[nearer]
+    signed[cast], face[cast] = best, best_face
+    return vertices + np.nan_to_num(signed)[:, None] * normals, face, signed, face < 0, rim
 
 
 def _closest_tips(vertices, faces, target_vertices, target_faces, max_distance, index):

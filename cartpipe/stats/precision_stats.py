@@ -452,7 +452,8 @@ def node_precision(deviations, corner_weight_squares) -> NodePrecision:
     Notes
     -----
     The squared deviations, centred per pair, are fitted against g and read at ``g = 1``:
-    ``s = sqrt((intercept + slope) / 2)``.
+    ``s = sqrt((intercept + slope) / 2)``; a fit outside the model (``0 <= slope <= intercept``)
+    is fitted again on its border.
     Method: docs/methods/precision.md#type-ii-precision-the-papers-index-and-the-node-index
 
     Examples
@@ -478,6 +479,14 @@ def node_precision(deviations, corner_weight_squares) -> NodePrecision:
     # fit, whose value at g = 1 is still the mean squared deviation.
     (intercept, slope), *_ = np.linalg.lstsq(np.column_stack([np.ones_like(weights), weights]), squared,
                                              rcond=None)
+    # The model holds intercept = s^2 (1 + rho) >= slope = s^2 (1 - rho) >= 0 (rho in [0, 1]). A fit
+    # outside it is the noise of a narrow range of g, or tips drawn towards the vertices by the
+    # deviation itself (scans sharing one triangulation: g 0.94-1, slope -0.35 mm^2, which read
+    # at g = 1 gave half the true noise): fitted again on the border of the model.
+    if slope < 0:  # rho = 1: a constant
+        intercept, slope = float(squared.mean()), 0.0
+    elif slope > intercept:  # rho = 0: intercept = slope
+        intercept = slope = float(squared.sum() / (1.0 + weights).sum())
     return NodePrecision(float(np.sqrt(max(intercept + slope, 0.0) / 2.0)), float(intercept), float(slope),
                          float(weights.mean()))
 
