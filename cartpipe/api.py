@@ -29,6 +29,7 @@ import csv
 import io
 import json
 import math
+import os
 import tempfile
 from pathlib import Path
 from types import SimpleNamespace
@@ -112,22 +113,46 @@ class Result:
         return format_results(self.document)
 
 
-def _split_values(pipeline, values):
-    """Keyword arguments -> (input bindings, param overrides); an unknown name is a UserError."""
+def _split_values(pipeline, values, *, batch=False):
+    """Keyword arguments -> (input bindings, param overrides); an unknown name is a UserError.
+
+    numpy scalars (what a loop over ``np.linspace`` gives) are taken as the Python numbers they hold.
+    In a batch every specimen folder binds the inputs: an input given by name is refused, not ignored.
+    """
     from cartpipe.registry import did_you_mean
 
     inputs = {decl.name for decl in pipeline.inputs}
     bindings, overrides = {}, {}
     for name, value in values.items():
         if name in inputs:
+            if batch:
+                raise UserError(f"{name} is an input of pipeline {pipeline.name}: a batch binds it in every "
+                                "specimen folder by its glob, it cannot be given once for all",
+                                hint=f"put the file in each specimen folder, or call cartpipe.run per specimen "
+                                     f"with {name}=PATH")
+            if not isinstance(value, (str, os.PathLike)):
+                raise UserError(f"input {name}: give a file path, not a {type(value).__name__}",
+                                hint="save the mesh to a file first (e.g. mesh.export('cartilage.ply')) and pass its path")
             bindings[name] = Path(value)
         elif name in pipeline.params:
-            overrides[name] = value
+            overrides[name] = _plain(value)
         else:
             raise UserError(f"pipeline {pipeline.name} has no input or param {name!r}"
                             f"{did_you_mean(name, [*inputs, *pipeline.params])}",
                             hint=f"inputs: {', '.join(inputs) or 'none'}; params: {', '.join(pipeline.params) or 'none'}")
     return bindings, overrides
+
+
+def _plain(value):
+    """A param value with numpy scalars as Python numbers and paths as text (lists element by element)."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    item = getattr(value, "item", None)
+    if item is not None and getattr(value, "shape", None) == ():  # a numpy scalar or 0-d array
+        return item()
+    return value
 
 
 def run(pipeline, specimen=None, /, *, out=None, kernels=(), progress=False, **values) -> Result:
@@ -147,7 +172,8 @@ def run(pipeline, specimen=None, /, *, out=None, kernels=(), progress=False, **v
         Print one line per step on stderr.
     **values
         Inputs by name (a file path, overriding the specimen folder's file) and params
-        by name, with Python values (``d0_mm=2.5``, ``units="m"``).
+        by name, with Python values (``d0_mm=2.5``, ``units="m"``; numpy scalars are taken as the
+        numbers they hold).
 
     Returns
     -------
@@ -290,7 +316,7 @@ def batch(pipeline, specimens, /, *, out=None, jobs=None, resume=False, kernels=
     from cartpipe.pipeline import load_pipeline
 
     loaded = load_pipeline(pipeline)
-    _, overrides = _split_values(loaded, {name: value for name, value in params.items()})
+    _, overrides = _split_values(loaded, dict(params), batch=True)
     keep_alive = None
     if out is None:
         keep_alive = tempfile.TemporaryDirectory(prefix="cartpipe-batch-")

@@ -112,6 +112,23 @@ def test_unknown_name_and_missing_input():
         cartpipe.run("volum", SYNTHETIC / "layer-scan")
 
 
+def test_numpy_values_are_taken_as_the_numbers_they_hold():
+    # A notebook loop over np.linspace gives numpy scalars: they were refused as "a YAML int64".
+    plain = cartpipe.run("volume", CLEAN, d0_mm=2.5, denoise_iterations=3)
+    with_numpy = cartpipe.run("volume", CLEAN, d0_mm=np.float32(2.5), denoise_iterations=np.int64(3))
+    assert with_numpy.results == plain.results
+    assert with_numpy.document["params"]["denoise_iterations"] == 3
+
+
+def test_a_mesh_object_or_a_batch_wide_input_is_refused_clearly(tmp_path):
+    with pytest.raises(UserError, match=r"input cartilage: give a file path, not a Trimesh"):
+        cartpipe.run("solid-volume", cartilage=trimesh.creation.icosphere())
+    (tmp_path / "a").mkdir()
+    # A batch binds the inputs per specimen: a cartilage given once was silently ignored.
+    with pytest.raises(UserError, match=r"cartilage is an input .* a batch binds it in every specimen folder"):
+        cartpipe.batch("solid-volume", tmp_path, cartilage=CLEAN / "cartilage.ply")
+
+
 def test_batch(tmp_path):
     specimens = tmp_path / "specimens"
     for name in ("a", "b"):
