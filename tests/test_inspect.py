@@ -22,3 +22,16 @@ def test_inspect_unreadable_file_exits_2(cli, tmp_path):
     path.write_text("garbage")
     completed = cli("inspect", path)
     assert completed.returncode == 2 and "broken.ply" in completed.stderr
+
+
+def test_inspect_does_not_advise_dropping_a_substantial_part(cli, tmp_path):
+    # Two plateaus are two substantial parts: `largest_component` (the old advice) would drop one.
+    cap = icosphere_mesh(radius=10.0, subdivisions=3)
+    plateaus = trimesh.util.concatenate([trimesh.Trimesh(cap.vertices, cap.faces),
+                                         trimesh.Trimesh(cap.vertices + [30.0, 0, 0], cap.faces)])
+    path = tmp_path / "two_plateaus.ply"
+    plateaus.export(path)
+    report = json.loads(cli("inspect", path, "--json").stdout)
+    assert report["components"] == 2 and report["substantial_components"] == 2
+    problem = next(p for p in report["problems"] if "components" in p)
+    assert "keep every substantial part" in problem and "measure the largest only" in problem

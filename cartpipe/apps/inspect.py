@@ -18,10 +18,11 @@ def configure_parser(parser):
 def run(args) -> int:
     from cartpipe.meshio import read_mesh
     from cartpipe.geometry.diagnose import diagnose
+    from cartpipe.kernels._support import MIN_PART_FRACTION
 
     for path in args.meshes:
         vertices, faces = read_mesh(path)
-        report = diagnose(vertices, faces)
+        report = diagnose(vertices, faces, MIN_PART_FRACTION)
         if args.json:
             json.dump({"file": path, **report}, sys.stdout)
             sys.stdout.write("\n")

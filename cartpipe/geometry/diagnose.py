@@ -13,6 +13,7 @@ import numpy as np
 
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.boundary import edge_connected_face_labels
+from cartpipe.geometry.components import substantial_pieces
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.topology import boundary_edge_mask, directed_edges, edge_report
 from cartpipe.geometry.units import (
@@ -55,18 +56,21 @@ def count_boundary_loops(faces: np.ndarray, n_vertices: int) -> int:
     return int(len(np.unique(labels[edges[:, 0]])))
 
 
-def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
+def diagnose(vertices: np.ndarray, faces: np.ndarray, min_part_fraction: float = 0.05) -> dict:
     """Topology, duplicates, size and units guess of a triangle mesh.
 
     Parameters
     ----------
     vertices : (n, 3) float ndarray
     faces : (m, 3) int ndarray
+    min_part_fraction : float
+        Components holding at least this share of the largest one's area are substantial parts
+        (``substantial_components``), the rest debris (as ``drop_debris`` judges them).
 
     Returns
     -------
     dict
-        Counts (``components``, ``boundary_loops``, ``nonmanifold_edges``,
+        Counts (``components``, ``substantial_components``, ``boundary_loops``, ``nonmanifold_edges``,
         ``inconsistent_edges``, ``duplicate_vertices``, ``unreferenced_vertices``,
         ``degenerate_faces``, ``duplicate_faces``), geometry (``bbox_min``, ``bbox_max``,
         ``extent``, ``area``, ``mean_edge_length``, ``volume`` when closed),
@@ -86,12 +90,15 @@ def diagnose(vertices: np.ndarray, faces: np.ndarray) -> dict:
     duplicate_faces = len(faces) - len(np.unique(np.sort(faces, axis=1), axis=0))
     duplicate_vertices = n - len(np.unique(vertices, axis=0))
     unreferenced = n - len(np.unique(faces))
-    components = len(np.unique(edge_connected_face_labels(faces)))  # as largest_component counts them
+    labels = edge_connected_face_labels(faces)  # components as largest_component and drop_debris count them
+    components = len(np.unique(labels))
+    substantial = len(substantial_pieces(labels, areas, min_part_fraction)[0]) if len(faces) else 0
     measured = measured_extent(vertices, faces) if len(faces) else extent
     report = {
         "vertices": n,
         "faces": len(faces),
         "components": components,
+        "substantial_components": substantial,
         "boundary_edges": edges.boundary_edges,
         "boundary_loops": count_boundary_loops(faces, n),
         "nonmanifold_edges": edges.nonmanifold_edges,
@@ -128,7 +135,14 @@ def _problems(r) -> list:
         problems.append(f"the surface spans {r['measured_extent']:.3g} units: it is probably in centimetres (or a "
                         "specimen smaller than a human joint); load it with `units: cm` (or lower min_extent_mm)")
     if r["components"] > 1:
-        problems.append(f"{r['components']} separate components: `largest_component` keeps the surface of interest")
+        parts, debris = r["substantial_components"], r["components"] - r["substantial_components"]
+        if parts > 1:
+            problems.append(f"{r['components']} separate components, {parts} of them substantial (e.g. two tibial "
+                            f"plateaus or compartments) and {debris} debris: the shipped pipelines keep every "
+                            "substantial part (`drop_debris`); `largest_component` would measure the largest only")
+        else:
+            problems.append(f"{r['components']} separate components: one surface and {debris} pieces of debris, "
+                            "which `drop_debris` removes")
     for key, what in (("duplicate_vertices", "duplicate vertices"), ("degenerate_faces", "zero-area faces"),
                       ("duplicate_faces", "duplicate faces"), ("nonmanifold_edges", "non-manifold edges"),
                       ("inconsistent_edges", "edges with inconsistent winding (flipped patches)")):
