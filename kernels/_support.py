@@ -47,20 +47,17 @@ NORMAL_RADIUS_SHARE = 1 / 16
 
 
 def normal_radius_warning(radius_mm: float, *meshes) -> str | None:
-    """A warning when ``radius_mm`` exceeds :data:`NORMAL_RADIUS_SHARE` of the smallest substantial part of ``meshes``.
+    """A warning when ``radius_mm`` exceeds :data:`NORMAL_RADIUS_SHARE` of the smallest of ``meshes``.
 
-    Substantial: at least :data:`MIN_PART_FRACTION` of its mesh's largest part by area (debris does not count).
+    The size is the bounding-box diagonal of each mesh's smallest substantial part (at least
+    :data:`MIN_PART_FRACTION` of its largest part by area) where its components are known already
+    (``drop_debris`` found them), else of the whole mesh: the check adds no sort of its own.
     """
     if radius_mm <= 0:
         return None
     smallest = None
     for mesh in meshes:
-        labels, areas = mesh.face_labels, mesh.face_areas
-        part_area = np.bincount(labels, weights=areas)
-        corners = mesh.vertices[mesh.faces[:, 0]]
-        for part in np.flatnonzero(part_area >= MIN_PART_FRACTION * part_area.max()):
-            inside = corners[labels == part]
-            size = float(np.linalg.norm(inside.max(axis=0) - inside.min(axis=0)))
+        for size in _part_sizes(mesh):
             if smallest is None or size < smallest[0]:
                 smallest = (size, mesh.label)
     if smallest is None or radius_mm <= NORMAL_RADIUS_SHARE * smallest[0]:
@@ -70,6 +67,22 @@ def normal_radius_warning(radius_mm: float, *meshes) -> str | None:
             f"({size:.3g} mm across): the normals and ray ends follow the shape of the whole part there, not the "
             f"surface around each vertex, which biases the values (lower it to at most {NORMAL_RADIUS_SHARE * size:.2g} "
             "mm; the default 1 mm suits human joints, a small animal's needs less)")
+
+
+def _part_sizes(mesh):
+    """Bounding-box diagonals of the mesh's substantial parts (or of the whole mesh, components unknown)."""
+    if not mesh.n_faces:
+        return []
+    if "face_labels" not in mesh._facts:
+        return [float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))]
+    labels, areas = mesh.face_labels, mesh.face_areas
+    part_area = np.bincount(labels, weights=areas)
+    corners = mesh.vertices[mesh.faces[:, 0]]
+    sizes = []
+    for part in np.flatnonzero(part_area >= MIN_PART_FRACTION * part_area.max()):
+        inside = corners[labels == part]
+        sizes.append(float(np.linalg.norm(inside.max(axis=0) - inside.min(axis=0))))
+    return sizes
 
 
 # Face field of the pieces drop_debris keeps (0, 1, ... by area), read by pair_parts.

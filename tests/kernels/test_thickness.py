@@ -409,7 +409,13 @@ def test_a_normal_radius_large_against_the_joint_is_warned_about(layer, ctx):
     speck = grid_patch(n=1, size=0.2, z=30.0)
     with_speck = Mesh.from_arrays(np.vstack([cartilage.vertices, speck.vertices]),
                                   np.vstack([cartilage.faces, speck.faces + cartilage.n_vertices]), label="cartilage")
+    with_speck.face_labels  # components known (as after drop_debris): the parts' sizes are used
     assert normal_radius_warning(1.0, with_speck, bone) is None
+    tiny = Mesh.from_arrays(np.vstack([cartilage.vertices * 0.05, speck.vertices + 100.0]),
+                            np.vstack([cartilage.faces, speck.faces + cartilage.n_vertices]), label="cartilage")
+    assert normal_radius_warning(1.0, tiny) is None  # components unknown: the whole mesh's box, speck included
+    tiny.face_labels
+    assert "'cartilage'" in normal_radius_warning(1.0, tiny)  # the substantial part alone is 2 mm across
     size = np.linalg.norm(np.ptp(cartilage.vertices, axis=0))
     assert normal_radius_warning(0.99 * NORMAL_RADIUS_SHARE * size, cartilage) is None
     assert normal_radius_warning(1.01 * NORMAL_RADIUS_SHARE * size, cartilage) is not None
