@@ -60,6 +60,10 @@ def parse_overrides(pairs) -> dict:
             value = text
         if isinstance(value, str):
             value = _number(value)
+        if name in overrides and overrides[name] != value:
+            # Which one a run used would be read off the command line's order: say which one is meant.
+            raise UserError(f"--set {name} is given twice, as {overrides[name]!r} and {value!r}",
+                            hint=f"give --set {name}=... once")
         overrides[name] = value
     return overrides
 

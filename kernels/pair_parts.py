@@ -31,9 +31,9 @@ def _one_piece(mesh):
     ],
     pushes=[
         Output("surface", like="surface", adds_fields=(PAIR_FIELD,),
-               description="the paired parts, vertex and face field `pair`"),
+               description="the paired parts, vertex and face field `pair` (0, 1, ...; reports number pairs from 1)"),
         Output("reference", like="reference", adds_fields=(PAIR_FIELD,),
-               description="the paired parts, vertex and face field `pair`"),
+               description="the paired parts, vertex and face field `pair` (0, 1, ...; reports number pairs from 1)"),
     ],
     params=[
         Param("min_overlap", float, MIN_OVERLAP, min=0.0, max=1.0, exclusive_min=True,
@@ -92,7 +92,7 @@ def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
     outputs = [_with_pairs(mesh, pair_of[lab]) for mesh, pair_of, lab in
                ((surface, pair_of_1, labels[0]), (reference, pair_of_2, labels[1]))]
     ctx.note(surface_parts=counts[0], reference_parts=counts[1],
-             pairs=[{"pair": int(pair_of_1[i]), f"{surface.label}_part": int(i + 1),
+             pairs=[{"pair": int(pair_of_1[i]) + 1, f"{surface.label}_part": int(i + 1),
                      f"{reference.label}_part": int(partner_1[i] + 1), "overlap": overlaps[i]} for i in paired],
              unpaired=lonely)
     if len(paired) > 1:

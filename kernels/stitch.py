@@ -58,7 +58,7 @@ def stitch(ctx, cartilage, bone, *, verify=False):
         surface, (area_1, area_2), facts = _stitch_pair(ctx, side_1, side_2, verify)
         closed.append(surface)
         areas = [areas[0] + area_1, areas[1] + area_2]
-        reports.append(facts if pair is None else {"pair": int(pair), **facts})
+        reports.append(facts if pair is None else {"pair": int(pair) + 1, **facts})  # numbered from 1, as in every report
     vertices, faces = concatenate_surfaces([(surface.vertices, surface.faces) for surface in closed])
     fields = {"part": np.concatenate([surface.part for surface in closed])}
     if len(closed) > 1:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from tests.conftest import REPO, icosphere_mesh
+from tests.conftest import REPO, SYNTHETIC, icosphere_mesh
 
 SOLID = REPO / "pipelines" / "solid-volume.yaml"
 AREA = REPO / "pipelines" / "area.yaml"
@@ -185,3 +185,9 @@ def test_each_command_module_is_configured_when_chosen(cli, command):
         completed = cli(*argv)
         assert completed.returncode == 0, completed.stderr
         assert completed.stdout.startswith(f"usage: cartpipe {command} ") and OWN_ARGUMENT[command] in completed.stdout
+
+
+def test_a_param_set_twice_with_two_values_is_refused(cli):
+    # Last-wins was silent: which d0 a result used was only in the order of the command line.
+    completed = cli("run", "volume", SYNTHETIC / "layer-scan", "--set", "d0_mm=3", "--set", "d0_mm=2.5")
+    assert completed.returncode == 2 and "--set d0_mm is given twice, as 3 and 2.5" in completed.stderr

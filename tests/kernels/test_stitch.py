@@ -117,7 +117,7 @@ def test_pairs_of_parts_are_stitched_pair_by_pair_into_one_closed_piece_each(ctx
     closed, cartilage_area, bone_area = stitch(ctx, cartilage, bone)
     assert edge_report(closed.faces).is_closed_oriented_manifold
     assert cartilage_area == pytest.approx(136.0) and bone_area == pytest.approx(136.0)
-    assert [p["pair"] for p in ctx.report["pairs"]] == [0, 1]
+    assert [p["pair"] for p in ctx.report["pairs"]] == [1, 2]  # reports number pairs from 1
     total = volume(ctx, closed)
     assert total == pytest.approx(236.0, rel=1e-12)
     table = ctx.report["parts"]
