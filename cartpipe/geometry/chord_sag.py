@@ -24,9 +24,14 @@ def chord_sag(vertices, faces, vertex_normals) -> np.ndarray:
     >>> round(float(chord_sag(v, np.array([[0, 1, 2]]), n)[0]), 4)
     0.025
     """
-    corners = [np.asarray(vertices, dtype=np.float64)[faces[:, k]] for k in range(3)]
-    normals = [np.asarray(vertex_normals, dtype=np.float64)[faces[:, k]] for k in range(3)]
-    longest2 = np.maximum.reduce([np.einsum("ij,ij->i", corners[k] - corners[k - 1], corners[k] - corners[k - 1])
+    # Coordinate by coordinate on contiguous 1-D arrays (gathers from (n, 3) rows by a strided
+    # column of faces are several times slower).
+    columns = np.ascontiguousarray(np.asarray(faces).T)
+    by_axis = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
+    normal_axis = np.ascontiguousarray(np.asarray(vertex_normals, dtype=np.float64).T)
+    position = [[axis[column] for column in columns] for axis in by_axis]  # [axis][corner]
+    normal = [[axis[column] for column in columns] for axis in normal_axis]
+    longest2 = np.maximum.reduce([sum((position[a][k] - position[a][k - 1]) ** 2 for a in range(3))
                                   for k in range(3)])
-    cosine = np.minimum.reduce([np.einsum("ij,ij->i", normals[k], normals[k - 1]) for k in range(3)])
+    cosine = np.minimum.reduce([sum(normal[a][k] * normal[a][k - 1] for a in range(3)) for k in range(3)])
     return SAG_FACTOR * np.sqrt(longest2) * np.arccos(np.clip(cosine, -1.0, 1.0)) / 8.0

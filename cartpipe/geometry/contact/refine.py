@@ -96,12 +96,16 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
             return found.gap, found.past_border
     tolerance = REFINE_SHARE * (eps1 if eps1 > 0 else eps2)
     candidates = np.asarray(candidates, dtype=np.int64)
-    corners = np.asarray(vertices, dtype=np.float64)[faces[candidates]]
-    corner_gap = np.asarray(gap, dtype=np.float64)[faces[candidates]]
+    gap = np.asarray(gap, dtype=np.float64)
+    # The gap ranges corner by corner (1-D gathers); the corners only of the faces near a threshold.
+    columns = [gap[faces[candidates, k]] for k in range(3)]
     reach = np.asarray(reach, dtype=np.float64) + tolerance
-    low, high = corner_gap.min(axis=1) - reach, corner_gap.max(axis=1) + reach
+    low = np.minimum(np.minimum(columns[0], columns[1]), columns[2]) - reach
+    high = np.maximum(np.maximum(columns[0], columns[1]), columns[2]) + reach
     near = ((low < eps1) & (high > eps1)) | ((low < -eps2) & (high > -eps2))
-    parent, corners, corner_gap = candidates[near], corners[near], corner_gap[near]
+    parent = candidates[near]
+    corners = np.asarray(vertices, dtype=np.float64)[faces[parent]]
+    corner_gap = gap[faces[parent]]
     normal = np.asarray(face_normals, dtype=np.float64)[parent]
     unsplittable = np.zeros(0, dtype=np.int64)
     kept_parent, kept_corners, kept_gap = [], [], []
