@@ -62,6 +62,26 @@ class ContactResult:
     beside_vertices: int = 0
 
 
+def _sub_triangles(vertices, faces, gap, face_normals, face_areas, candidate_mask, vertex_normals, surface_b,
+                   closest_face, rows, eps1, eps2):
+    """:func:`split_where_not_linear` of the candidate faces, their reach the chord sags of A and of B under them."""
+    candidates = np.flatnonzero(candidate_mask)
+    corner_faces = faces if len(candidates) == len(faces) else faces[candidates]
+    sag_b = np.zeros(len(vertices))
+    sag_b[rows] = surface_b.chord_sag()[closest_face]
+    reach = chord_sag(vertices, corner_faces, vertex_normals)
+    reach += np.maximum(np.maximum(sag_b[corner_faces[:, 0]], sag_b[corner_faces[:, 1]]), sag_b[corner_faces[:, 2]])
+
+    def unit_normals(face):
+        return face_normals[face] / np.maximum(2.0 * face_areas[face], np.finfo(float).tiny)[:, None]
+
+    def signed(points, normals):
+        return _signed_gap_facing(points, normals, surface_b, eps2)[0].as_pair()
+
+    return split_where_not_linear(vertices, faces, gap, unit_normals, surface_b, candidates, reach,
+                                  eps1=eps1, eps2=eps2, signed=signed)
+
+
 def _scattered(values, rows, n):
     """(n, ...) zeros with ``values`` at ``rows``."""
     out = np.zeros((n,) + values.shape[1:])
@@ -167,19 +187,12 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     face_areas = normal_lengths(face_normals) / 2.0 if face_areas_a is None else face_areas_a
     region_args = dict(eps1=eps1, eps2=eps2, past=past, margin=margin, method=method, face_areas=face_areas,
                        corners_past=corners_past)
-    split, split_started = None, time.perf_counter()
+    split_started = time.perf_counter()
+    split = None
     if method == "clip":
-        unit_normals = face_normals / np.maximum(2.0 * face_areas, np.finfo(float).tiny)[:, None]
-        candidates = np.flatnonzero(face_mask & (corners_past == 0))
-        # How far the exact gap may leave the linear one: A's chord sag plus B's under the corners.
-        sag_b = np.zeros(len(vertices_a))
-        sag_b[rows] = surface_b.chord_sag()[found.closest.face]
-        corner_faces = faces_a[candidates]
-        reach = (chord_sag(vertices_a, corner_faces, vertex_normals_a if every_vertex else _scattered(normals, rows, len(vertices_a)))
-                 + np.maximum.reduce([sag_b[corner_faces[:, k]] for k in range(3)]))
-        split = split_where_not_linear(
-            vertices_a, faces_a, gap, unit_normals, surface_b, candidates, reach,
-            eps1=eps1, eps2=eps2, signed=lambda p, n: _signed_gap_facing(p, n, surface_b, eps2)[0].as_pair())
+        split = _sub_triangles(vertices_a, faces_a, gap, face_normals, face_areas, face_mask & (corners_past == 0),
+                               vertex_normals_a if every_vertex else _scattered(normals, rows, len(vertices_a)),
+                               surface_b, found.closest.face, rows, eps1, eps2)
     split_seconds = time.perf_counter() - split_started
     if split is not None and len(split.split_faces):
         whole = face_mask.copy()

@@ -73,8 +73,9 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
         Surface A.
     gap : (n,) float ndarray
         Exact signed gap at A's vertices.
-    face_normals : (m, 3) float ndarray
-        Unit normals of A's faces (outward: towards B where they face).
+    face_normals : callable
+        ``face_normals(face_ids)``: unit normals of those faces of A (outward: towards B where they
+        face), asked for the faces near a threshold only.
     surface_b : OpposingSurface
     candidates : (c,) int ndarray
         Faces that may be split (in contact's reach, no corner past B's border).
@@ -106,7 +107,7 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
     parent = candidates[near]
     corners = np.asarray(vertices, dtype=np.float64)[faces[parent]]
     corner_gap = gap[faces[parent]]
-    normal = np.asarray(face_normals, dtype=np.float64)[parent]
+    normal = np.asarray(face_normals(parent), dtype=np.float64)
     unsplittable = np.zeros(0, dtype=np.int64)
     kept_parent, kept_corners, kept_gap = [], [], []
     for level in range(MAX_LEVELS + 1):
