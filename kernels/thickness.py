@@ -17,7 +17,7 @@ from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
 from cartpipe.geometry.thickness import closed_solid_thickness, nearest_thickness, open_surface_thickness
 from cartpipe.geometry.thickness.checks import refuse_coincident, refuse_identical
 from cartpipe.geometry.thickness.open_surface import CATEGORY_MEANINGS as OPEN_SURFACE_CATEGORIES
-from cartpipe.kernels._support import describe_part, normal_radius_warning
+from cartpipe.kernels._support import PIECE_FIELD, describe_part, normal_radius_warning
 
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
 #: for callers that pass the kernel's older parameter set (benchmarks, other kernels' tests).
@@ -102,9 +102,10 @@ def thickness(ctx, cartilage, bone, **params):
         if params["method"] == "nearest":
             values, _ = nearest_thickness(measured.vertices, target.vertices, target.faces, max_distance=max_mm)
             n_rays, n_misses = measured.n_vertices, int(np.isnan(values).sum())
+            part_field = None
             ctx.note(method="nearest")
         else:
-            values, n_rays, n_misses = _open(ctx, source, measured, target, params)
+            values, n_rays, n_misses, part_field = _open(ctx, source, measured, target, params)
         ctx.note(rays=n_rays, misses=n_misses, measured=source, max_mm=max_mm)
         if n_rays == 0 or n_misses == n_rays:
             raise KernelError(
@@ -113,7 +114,8 @@ def thickness(ctx, cartilage, bone, **params):
         refuse_coincident(values, cartilage=cartilage.label, bone=bone.label)
     except InputError as exc:
         raise KernelError(str(exc), hint=exc.hint) from None
-    measured = measured.with_fields(vertex={"thickness": values},
+    parts = None if part_field is None else {"pair": part_field}
+    measured = measured.with_fields(vertex={"thickness": values}, face=parts,
                                     step=f"thickness ({params['method']} from {source})")
     return ((cartilage, measured) if source == "bone" else (measured, bone)) + (100.0 * n_misses / n_rays, n_rays)
 
@@ -157,6 +159,7 @@ def _open(ctx, source, measured, target, params):
     if result.reversed_message:
         ctx.warn(result.reversed_message)
     counts = result.counts
+    part_field = _parts_measured(measured, target, result.hit_face)
     ctx.note(method="ray", **counts,
              categories={name: OPEN_SURFACE_CATEGORIES[name] for name, count in counts.items() if count},
              components_reversed=result.components_reversed, normal_radius_mm=radius,
@@ -173,7 +176,21 @@ def _open(ctx, source, measured, target, params):
     if beyond > BEYOND_WARNED_SHARE * result.n_rays:
         ctx.warn(f"{beyond} rays ({100 * beyond / result.n_rays:.1f} %) meet the cartilage only beyond max_mm = "
                  f"{params['max_mm']:g} mm and are misses: the map lacks its thickest part (raise max_mm)")
-    return result.thickness, result.n_rays, result.n_misses
+    return result.thickness, result.n_rays, result.n_misses, part_field
+
+
+def _parts_measured(measured, target, hit_face):
+    """The face field ``pair`` of the map: which part of the other surface each face's rays meet.
+
+    For thickness_stats' per-part table when the other surface is in several pieces (drop_debris's
+    face field) and the measured one carries no pairing of its own (pair_parts'): e.g. the two
+    tibial plateaus over one closed tibia. None otherwise.
+    """
+    pieces = target.face_fields.get(PIECE_FIELD)
+    if "pair" in measured.face_fields or pieces is None or not np.any(pieces):
+        return None
+    vertex_part = np.where(hit_face >= 0, np.asarray(pieces)[np.maximum(hit_face, 0)], -1)
+    return vertex_part[measured.faces].max(axis=1).astype(np.int64)
 
 
 def _solid(ctx, solid, bone, params):

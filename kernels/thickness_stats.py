@@ -51,8 +51,8 @@ def thickness_stats(ctx, mesh, *, field, weighting):
 
     When the mesh carries a per-face field ``region`` (e.g. medial/lateral), the
     same statistics per region go into the step report (``regions``); likewise per pair
-    of parts (``parts``) when it carries ``pair_parts``' face field ``pair`` (e.g. the two
-    tibial plateaus).
+    of parts (``parts``, numbered from 1) when it carries the face field ``pair`` (``pair_parts``'
+    pairs, or the part of the cartilage the rays of ``thickness`` meet: e.g. the two tibial plateaus).
 
     ``field`` picks another per-vertex field (e.g. one saved under a different
     name); the results keep the ``thickness_`` names: rename them with ``as:``.
@@ -68,6 +68,8 @@ def thickness_stats(ctx, mesh, *, field, weighting):
                                     weighting=weighting, face_areas=face_areas)
         ctx.note(regions=regions)
     if "pair" in mesh.face_fields:
-        ctx.note(parts=region_statistics(values, mesh.vertices, mesh.faces, mesh.face_fields["pair"] + 1,
-                                         weighting=weighting, face_areas=face_areas))
+        parts = region_statistics(values, mesh.vertices, mesh.faces, mesh.face_fields["pair"] + 1,
+                                  weighting=weighting, face_areas=face_areas)
+        parts.pop("0", None)  # faces no ray attributes to a part (pair -1): off the map's parts
+        ctx.note(parts=parts)
     return tuple(stats[name] for name in STAT_NAMES)

@@ -1,10 +1,12 @@
 name: thickness-multipart
 description: >
   Cartilage thickness map (Ateshian et al. 1991) for a joint surface in several parts
-  (e.g. the medial and lateral tibial plateau): every component is kept. Fill holes of
-  each scan, trim the parts that do not correspond (Grabner 3.5), then
-  at every bone vertex the distance along the bone normal to the cartilage surface;
-  Table-6 statistics, a PNG map, and the bone mesh with its thickness field.
+  (e.g. the medial and lateral tibial plateau): every substantial part is kept, scan
+  debris dropped. Fill holes of each scan, trim the parts that do not correspond
+  (Grabner 3.5), then at every bone vertex the distance along the bone normal to the
+  cartilage surface; Table-6 statistics of the whole map and, in thickness_stats'
+  report, of each cartilage part the rays meet; a PNG map, and the bone mesh with its
+  thickness field.
 inputs:
   cartilage: {description: "articular cartilage surface (open scan, normals away from the bone)", glob: "*cart*"}
   bone: {description: "bone surface under it (open or closed, normals out of the bone)", glob: "*bone*"}
@@ -16,8 +18,10 @@ params:
   normal_radius_mm: {default: 1.0, description: "ray directions and ends are the surfaces within this radius (0: raw, noisy normals)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
+  - drop_debris
   - fill_holes
   - load: {path: "${bone}", units: "${units}"}
+  - drop_debris
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area_added, holes_fallback: bone_holes_fallback}}
   - distance
   - trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: "${wall_angle_deg}"}

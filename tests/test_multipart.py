@@ -19,6 +19,7 @@ from tests.conftest import REPO
 
 VOLUME = REPO / "pipelines" / "volume.yaml"
 THICKNESS = REPO / "pipelines" / "thickness.yaml"
+MULTIPART = REPO / "pipelines" / "thickness-multipart.yaml"
 TIBIA = ("lenhart2015-R-tibia-cartilage.stl", "lenhart2015-R-tibia-subchondral-bone.stl")
 
 
@@ -213,3 +214,25 @@ def test_the_terminal_table_lists_each_pair(cli, two_layers):
     lines = shown.stdout.splitlines()
     start = lines.index("  per pair of parts (volume):")
     assert lines[start + 1].startswith("    pair 1, volume_mm3 ") and lines[start + 2].startswith("    pair 2, ")
+
+
+def test_thickness_multipart_reports_each_plateau_over_one_closed_tibia(cli, real_data, tmp_path):
+    # One closed bone under two cartilage plateaus: the rays tell the plateaus apart (the shipped
+    # pipeline reported the pooled statistics only).
+    knee = real_data / "knee-lenhart2015"
+    document = cli("run", MULTIPART, knee / "lenhart2015-R-tibia-cartilage.stl",
+                   knee / "lenhart2015-R-tibia-bone.stl", "--set", "units=m", "--out", tmp_path / "out", "--json",
+                   check_json=True)
+    results = document["results"]
+    parts = next(s for s in document["steps"] if s["kernel"] == "thickness_stats")["report"]["parts"]
+    assert sorted(parts) == ["1", "2"]
+    valid = round(results["thickness_rays"]["value"] * (1 - results["thickness_miss_fraction"]["value"] / 100))
+    assert parts["1"]["n_valid"] + parts["2"]["n_valid"] == valid
+    assert parts["1"]["median"] == pytest.approx(1.754, abs=0.01) and parts["2"]["median"] == pytest.approx(1.224, abs=0.01)
+
+
+def test_thickness_multipart_drops_debris(cli):
+    # The bundled scan has loose fragments: one bone fragment facing away stopped the run (exit 2).
+    document = cli("run", MULTIPART, REPO / "data" / "synthetic" / "layer-scan", "--json",
+                   check_json=True)
+    assert document["results"]["thickness_miss_fraction"]["value"] < 1.0

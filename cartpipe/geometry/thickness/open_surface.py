@@ -82,6 +82,9 @@ class OpenSurfaceThickness:
         What was reversed and why, for a warning.
     directions, raw_directions : (n, 3) float ndarray
         The ray directions used and the raw one-ring normals, signed alike.
+    hit_face : (n,) int ndarray
+        The face of the other surface each ray with a thickness meets (-1 for the NaN values):
+        which part of a surface in several parts (two plateaus) a vertex measures.
     """
 
     thickness: np.ndarray
@@ -91,6 +94,7 @@ class OpenSurfaceThickness:
     reversed_message: str | None
     directions: np.ndarray
     raw_directions: np.ndarray
+    hit_face: np.ndarray | None = None
 
     @property
     def n_rays(self) -> int:
@@ -246,8 +250,9 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     counts = {"hits_behind": behind, "occluded": int(result.occluded.sum()),
               "starts_on_cartilage": int(starts_on_target.sum()), "side_wall": int(side_wall.sum()),
               "beyond_max_mm": int(beyond.sum()), "outside_footprint": int((result.cast & ~footprint).sum())}
+    hit_face = np.where(np.isfinite(values), result.hit_face, -1)
     return OpenSurfaceThickness(values, footprint, counts, len(inverted), message, directions,
-                                sign[:, None] * raw)
+                                sign[:, None] * raw, hit_face)
 
 
 def _beyond_max_distance(candidates, origins, directions, caster, self_caster, max_distance):
