@@ -108,14 +108,19 @@ def test_step1_eps1_and_eps2_bound_the_contact(ctx, height, expected):
         assert any("overlap the other surface by eps2" in w for w in ctx.warnings)
 
 
-def test_step2_the_side_is_read_off_a_normal(ctx):
+def test_step2_the_side_is_read_off_a_normal_unless_a_lies_in_front_of_b(ctx):
     b = plane_b(lambda x, y: 0.5 + 0 * x)  # 0.5 mm ahead of A along +z: a gap, not in contact
     assert run(ctx, surface_a(), b)["contact_area"] == 0.0
+    # B 0.3 mm behind A, its normal still towards -z: A lies inside B's body (above B), an overlap.
+    out = run(ctx, surface_a(), plane_b(lambda x, y: -0.3 + 0 * x))
+    assert np.allclose(out["surface_a"].vertex_fields["gap"], -0.3) and out["contact_area"] == pytest.approx(100.0)
     flipped = surface_a()
     flipped = Mesh.from_arrays(flipped.vertices, flipped.faces[:, ::-1], label="surface_a")
-    out = run(ctx, flipped, b)  # A's normal now points away: B lies behind it, an overlap of 0.5 mm
-    assert out["contact_area"] == pytest.approx(100.0)
-    assert np.allclose(out["surface_a"].vertex_fields["gap"], -0.5)
+    # A's normal now points away, so B lies behind it along A's normal; but A lies in front of B's
+    # face (outside B): no overlap (the paper's step 2 alone read 0.5 mm of it, 100 mm^2 of contact).
+    out = run(ctx, flipped, b)
+    assert out["contact_area"] == 0.0 and np.allclose(out["surface_a"].vertex_fields["gap"], 0.5)
+    assert ctx.report["surface_a_vertices_beside_not_behind"] == flipped.n_vertices
     assert any("normals point the same way" in w for w in ctx.warnings)
 
 
@@ -490,3 +495,24 @@ def test_real_hip_contact_does_not_depend_on_the_triangulation(real_data, ctx):
     assert out["contact_area"] == pytest.approx(349.0, rel=0.03)
     assert again["contact_area"] == pytest.approx(out["contact_area"], rel=0.02)
     assert out["contact_area_b"] == pytest.approx(out["contact_area"], rel=0.05)
+
+
+def test_real_knee_both_sides_do_not_read_the_far_femur_as_overlap(real_data, ctx):
+    """Femoral vertices 30-47 mm from the plateau, in front of the tibial faces, read as overlaps with
+    ``both: true``: a false "deeper than eps2, check the registration" warning, and, eps2 raised as it
+    advised (10, 50 mm), a femoral contact of 204.9 and 1653.5 mm^2 (168.1-169.4 at any eps2 by an
+    independent check signed by the other surface's face normal)."""
+    knee = real_data / "knee-lenhart2015"
+    combined = Mesh.from_arrays(*read_mesh(knee / "combined_tibia_femur_cartilage.stl"))
+    femoral = combined.submesh(combined.face_labels == np.argmax(np.bincount(combined.face_labels)))
+    femoral = femoral.replace(vertices=femoral.vertices * 1000.0, faces=femoral.faces, label="femur")
+    tibia = Mesh.from_arrays(*read_mesh(knee / "lenhart2015-R-tibia-cartilage.stl"))
+    tibia = tibia.replace(vertices=tibia.vertices * 1000.0, faces=tibia.faces, label="tibia")
+    areas = []
+    for eps2 in (1.0, 10.0, 50.0):
+        ctx.warnings.clear()
+        out = run(ctx, tibia, femoral, both=True, eps2_mm=eps2)
+        areas.append((out["contact_area"], out["contact_area_b"]))
+        assert not any("check the registration" in w for w in ctx.warnings), eps2
+    assert areas[0][0] == pytest.approx(168.1, abs=1.0) and areas[0][1] == pytest.approx(169.4, abs=1.0)
+    assert all(a == pytest.approx(areas[0], rel=1e-3) for a in areas)

@@ -47,8 +47,9 @@ class ContactResult:
         Run time of the stages: ``signed_gap`` (normals unless given, closest points on B,
         border test) and ``classify_and_clip`` (border margins, clipping, sums).
     beside_vertices : int
-        Vertices farther than ``eps2`` from B whose closest point lies behind them but beside
-        (more than 60 degrees off the normal): read as gaps, not overlaps.
+        Vertices whose closest point on B lies behind them but which are no overlap: farther than
+        ``eps2`` with the closest point beside them (more than 60 degrees off the normal), or in
+        front of B's face there. Read as gaps.
     """
 
     region: ContactRegion
@@ -90,17 +91,28 @@ def _scattered(values, rows, n):
 
 
 def _signed_gap_facing(points, normals, surface_b, eps2):
-    """:func:`signed_gap`, with an overlap deeper than eps2 whose closest point lies beside the point read as a gap.
+    """:func:`signed_gap`, with what cannot be an overlap read as a gap.
 
-    Behind by eps2 or more, but with the closest point beside the vertex (more than 60 degrees
-    off its normal): the vertex does not face B there (the side of a plateau, 10 mm from the
-    condyle), so its sign says nothing and it is no overlap. Read as a gap, it neither counts
-    as too deep nor makes the clipping run a contact band through its triangles.
+    * Behind by eps2 or more, but with the closest point beside the vertex (more than 60 degrees
+      off its normal): the vertex does not face B there (the side of a plateau, 10 mm from the
+      condyle), so its sign says nothing and it is no overlap. Read as a gap, it neither counts
+      as too deep nor makes the clipping run a contact band through its triangles.
+    * Behind, but in front of B's face at the closest point (within 60 degrees of its normal):
+      a point outside B is not inside it, whatever A's normal says. B's far side seen from A
+      with ``both: true`` (femoral vertices 30-47 mm from the tibial plateau read as overlaps
+      "deeper than eps2", and counted as contact once eps2 was raised as the warning advised).
+
     Returns the SignedGap and the mask of the points read so.
     """
     found = signed_gap(points, normals, surface_b)
     along = np.einsum("ij,ij->i", found.closest.point - points, normals)
     beside = (found.gap <= -eps2) & (along > -BESIDE_COS * found.closest.distance)
+    behind = np.flatnonzero((found.gap < 0) & ~beside)
+    if len(behind):
+        face_normal = surface_b.face_normals(found.closest.face[behind])
+        outward = np.einsum("ij,ij->i", points[behind] - found.closest.point[behind], face_normal)
+        in_front = outward > BESIDE_COS * found.closest.distance[behind] * np.linalg.norm(face_normal, axis=1)
+        beside[behind[in_front]] = True
     if beside.any():
         found = dataclasses.replace(found, gap=np.where(beside, -found.gap, found.gap))
     return found, beside

@@ -16,7 +16,8 @@ The rule
 A triangle whose gap range, widened by the chord sags of A and of B there
 (:func:`cartpipe.geometry.chord_sag.chord_sag`: twice the circle's ``L theta / 8`` for the
 longest edge ``L`` and the largest angle ``theta`` between the corners' normals), reaches
-``eps1`` or ``-eps2`` is a candidate. Its exact gap at the centroid is measured (:func:`signed_gap` along the face normal); where it
+``eps1``, ``-eps2`` or 0 (where the overlap starts: its depth and mean) is a candidate.
+Its exact gap at the centroid is measured (:func:`signed_gap` along the face normal); where it
 differs from the mean of the corners' by more than :data:`REFINE_SHARE` of ``eps1`` and the
 difference can move the triangle across a threshold, the triangle is split into four at its
 edge midpoints, whose exact gaps are measured, and the same test is applied to the four, up
@@ -40,6 +41,12 @@ from cartpipe.geometry.contact.surface import OpposingSurface, signed_gap
 REFINE_SHARE = 0.03
 #: Splits per triangle at most: 4**4 = 256 sub-triangles.
 MAX_LEVELS = 4
+def _crosses(low, high, eps1, eps2):
+    """Gap ranges that reach a threshold of the region (eps1, -eps2) or 0, where the overlap starts."""
+    return (((low < eps1) & (high > eps1)) | ((low < -eps2) & (high > -eps2))
+            | ((low < 0.0) & (high > 0.0) & (eps2 > 0)))
+
+
 @dataclass(frozen=True)
 class SubTriangles:
     """Triangles of A split where their gap is not linear (:func:`split_where_not_linear`).
@@ -103,7 +110,7 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
     reach = np.asarray(reach, dtype=np.float64) + tolerance
     low = np.minimum(np.minimum(columns[0], columns[1]), columns[2]) - reach
     high = np.maximum(np.maximum(columns[0], columns[1]), columns[2]) + reach
-    near = ((low < eps1) & (high > eps1)) | ((low < -eps2) & (high > -eps2))
+    near = _crosses(low, high, eps1, eps2)
     parent = candidates[near]
     corners = np.asarray(vertices, dtype=np.float64)[faces[parent]]
     corner_gap = gap[faces[parent]]
@@ -117,7 +124,7 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
         error = centre_gap - corner_gap.mean(axis=1)
         low = np.minimum(corner_gap.min(axis=1), centre_gap) - np.abs(error)
         high = np.maximum(corner_gap.max(axis=1), centre_gap) + np.abs(error)
-        crosses = ((low < eps1) & (high > eps1)) | ((low < -eps2) & (high > -eps2))
+        crosses = _crosses(low, high, eps1, eps2)
         split = (np.abs(error) > tolerance) & crosses & (level < MAX_LEVELS)
         unsplittable = np.concatenate([unsplittable, parent[centre_past]])
         if level == 0:
