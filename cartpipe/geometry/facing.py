@@ -11,10 +11,12 @@ from cartpipe.geometry.raycast import RayCaster
 #: Largest angle between a face's own normal and its normal at scale still taken as noise (see
 #: :func:`facing_faces`); scanner noise at 0.02 mm and 0.3 mm spacing tilts faces by a median ~5 degrees.
 FACING_NOISE_TILT_DEG = 30.0
+#: Surfaces closer than this are taken to coincide: a face this little behind the other surface is on it.
+COINCIDENT_MM = 1e-3
 
 
 def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_gap, caster=None,
-                 normal_radius_mm=0.0, face_normals=None, normals_at_scale=None) -> np.ndarray:
+                 normal_radius_mm=0.0, face_normals=None, normals_at_scale=None, within_other=False) -> np.ndarray:
     """Faces of a closed solid that face the other surface: its articular side towards it.
 
     A face faces the other surface when the ray along its outward normal, started
@@ -42,6 +44,12 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
         (:func:`cartpipe.geometry.normals.face_normals_at_scale`), so scanner noise does not
         tilt them, wherever the two are within :data:`FACING_NOISE_TILT_DEG` (beyond that the
         face is on a feature edge and keeps its own); 0 (default) uses each face's own normal.
+    within_other : bool
+        A face that meets the other surface behind itself (an overlap) must lie inside the other
+        solid: the ray forwards from its centroid leaves it (meets it first on a face whose normal
+        points along the ray). Without it a ``behind`` larger than both solids' thickness lets
+        the far (bone) side of one see the far side of the other through both (the m4 hip at
+        eps2 3 mm: 1606 mm^2 of contact for 737).
 
     Returns
     -------
@@ -73,9 +81,20 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
         unit[noise_tilt] = at_scale[noise_tilt]
     centroid = (a[usable] + b[usable] + c[usable]) / 3.0
     caster = caster or RayCaster(other_vertices, other_faces)
-    _, hit = caster.first_hit(centroid - behind * unit, unit, max_distance=behind + max_gap)
+    along, hit = caster.first_hit(centroid - behind * unit, unit, max_distance=behind + max_gap)
     hit_rows = np.flatnonzero(hit >= 0)
     opposed = np.einsum("ij,ij->i", triangle_normals(other_vertices, other_faces[hit[hit_rows]]), unit[hit_rows]) < 0
+    if within_other:
+        # Met behind the face (beyond the rounding of coincident surfaces): an overlap only if
+        # the face lies inside the other solid.
+        overlap = hit_rows[opposed & (along[hit_rows] < behind - COINCIDENT_MM)]
+        _, ahead = caster.first_hit(centroid[overlap], unit[overlap], max_distance=behind + max_gap)
+        inside = ahead >= 0
+        inside[inside] = np.einsum("ij,ij->i", triangle_normals(other_vertices, other_faces[ahead[inside]]),
+                                   unit[overlap[inside]]) > 0
+        keep = np.ones(len(faces) if len(usable) == 0 else len(usable), dtype=bool)
+        keep[overlap[~inside]] = False
+        opposed &= keep[hit_rows]
     facing = np.zeros(len(faces), dtype=bool)
     facing[usable[hit_rows[opposed]]] = True
     return facing

@@ -40,6 +40,19 @@ def test_facing_side_of_two_boxes_is_the_pair_of_facing_faces():
         facing_side(low.vertices, low.faces, True, far, high.faces, behind=1.0, reach=2.0)
 
 
+def test_an_overlap_looked_for_deeper_than_both_solids_finds_no_far_side():
+    # Two 1 mm boxes 0.005 mm apart, eps2 3 mm: the low box's bottom, started 3 mm under (past
+    # both boxes), saw the high box's top facing it and was counted (the m4 hip at eps2 3:
+    # 1606 mm^2 of contact for 737).
+    low, high = boxes()
+    side = facing_side(low.vertices, low.faces, True, high.vertices, high.faces, behind=3.0, reach=2.0)
+    assert side.facing_area == pytest.approx(100.0, rel=1e-12)
+    # A real overlap deeper than the box is still seen: the high box pushed 0.3 mm into the low one.
+    pushed = high.vertices - [0, 0, 0.305]
+    side = facing_side(low.vertices, low.faces, True, pushed, high.faces, behind=3.0, reach=2.0)
+    assert side.facing_area == pytest.approx(100.0, rel=1e-12)
+
+
 def test_contact_against_a_part_is_measuring_against_that_submesh():
     low, high = boxes()
     mask_low = facing_side(low.vertices, low.faces, True, high.vertices, high.faces, behind=1.0, reach=2.0).mask

@@ -516,3 +516,15 @@ def test_real_knee_both_sides_do_not_read_the_far_femur_as_overlap(real_data, ct
         assert not any("check the registration" in w for w in ctx.warnings), eps2
     assert areas[0][0] == pytest.approx(168.1, abs=1.0) and areas[0][1] == pytest.approx(169.4, abs=1.0)
     assert all(a == pytest.approx(areas[0], rel=1e-3) for a in areas)
+
+
+def test_real_hip_contact_does_not_grow_with_an_eps2_deeper_than_the_cartilage(real_data, ctx):
+    # m4: 1.5 mm thick solids touching, nothing deeper than 0.08 mm: at eps2 3 mm the far (bone)
+    # sides saw each other through both and the area doubled (1606 for 743 mm^2; independent: 737).
+    folder = real_data / "hip-libhip-m4-m7" / "m4"
+    a, b = (Mesh.from_arrays(*read_mesh(folder / f"m4_cg_jnt_rhip_{part}_wo_gap.stl"), label=part)
+            for part in ("fc", "ac"))
+    usual, deep = (run(ctx, a, b, eps2_mm=eps2, both=True) for eps2 in (1.0, 3.0))
+    assert deep["contact_area"] == pytest.approx(usual["contact_area"], rel=1e-6)
+    assert deep["contact_area_b"] == pytest.approx(usual["contact_area_b"], rel=1e-6)
+    assert usual["contact_area"] == pytest.approx(737.3, rel=0.02) and deep["max_overlap"] < 0.1

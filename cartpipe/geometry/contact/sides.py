@@ -122,7 +122,8 @@ def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind,
         at_scale = face_normals_at_scale(vertices, faces, normal_radius_mm, vertex_normals=vertex_normals_at_scale(
             vertices, faces, normal_radius_mm, operator=operator, face_normals=face_normals))
     mask = facing_faces(vertices, faces, other_vertices, other_faces, behind=behind, max_gap=reach,
-                        normal_radius_mm=normal_radius_mm, face_normals=face_normals, normals_at_scale=at_scale)
+                        normal_radius_mm=normal_radius_mm, face_normals=face_normals, normals_at_scale=at_scale,
+                        within_other=True)
     if not mask.any():
         raise InputError(
             f"no face of the closed {what} faces the other surface within {reach:g} mm (or overlaps it by up to "
