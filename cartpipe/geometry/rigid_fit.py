@@ -21,6 +21,11 @@ import numpy as np
 # Targets whose spread perpendicular to their main line is below this fraction of their
 # size do not fix the rotation about that line.
 COLLINEAR_RATIO = 1e-6
+# Nearly collinear targets fix the rotation about their line only to the fit's residual over
+# their spread across it: a fit whose misplacement at the targets' own extent is predicted
+# larger than this many times its residual is refused (six targets on an 80 mm line with
+# 0.05 mm noise: 0.06 mm residual, 27 mm misplacement).
+ILL_CONDITIONED_FACTOR = 10.0
 
 
 def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
@@ -77,4 +82,16 @@ def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
     translation = fixed_centre - rotation @ moving_centre
     residual = moving @ rotation.T + translation - fixed
     rms = float(np.sqrt((residual ** 2).sum(axis=1).mean()))
+    # The rotation about the targets' main line rests on their spread across it: its error is about
+    # the residual over that spread (root-sum-square of the two smaller singular values), and it moves
+    # the farthest targets (sqrt(3) RMS lengths along the line from their centre) by that angle times it.
+    spread = np.linalg.svd(moving - moving_centre, compute_uv=False)
+    across = float(np.hypot(spread[1], spread[2]))
+    reach = np.sqrt(3.0 / len(moving)) * float(spread[0])
+    misplacement = rms * reach / max(across, np.finfo(float).tiny)
+    if misplacement > ILL_CONDITIONED_FACTOR * rms and misplacement > 1e-9 * reach:
+        raise ValueError(f"the targets lie nearly on a line ({2 * reach:.3g} long, {across / np.sqrt(len(moving)):.2g} "
+                         f"RMS across it): the rotation about it is fixed only to about {misplacement / reach:.2g} rad, "
+                         f"which can move the farthest targets by ~{misplacement:.2g} in the targets' units although "
+                         f"the residual is {rms:.2g}; spread the targets in two directions")
     return rotation, translation, rms

@@ -61,3 +61,23 @@ def test_collinear_targets_are_refused():
     line = np.outer(np.linspace(0, 50, 6), [1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match="collinear"):
         rigid_fit(line, line + 1.0)
+
+
+def test_noisy_targets_nearly_on_a_line_are_refused():
+    # Six targets on an 80 mm line with 0.05 mm digitising noise: the fit's residual (0.06 mm)
+    # looked excellent while the mesh landed 27 mm off (the rotation about the line is free).
+    rng = np.random.default_rng(0)
+    line = np.column_stack([np.linspace(0, 80, 6), np.zeros(6), np.zeros(6)])
+    rotation = Rotation.from_euler("xyz", [10, 20, 30], degrees=True).as_matrix()
+    moved = line @ rotation.T + [5.0, 6.0, 7.0]
+    with pytest.raises(ValueError, match="nearly on a line"):
+        rigid_fit(line + rng.normal(0, 0.05, line.shape), moved + rng.normal(0, 0.05, line.shape))
+    # Noise-free, the same near-line fixes the rotation exactly: accepted.
+    near = line + [[0, 0, 0], [0, 1e-3, 0], [0, 0, 1e-3], [0, 0, 0], [0, -1e-3, 0], [0, 0, 0]]
+    R, t, rms = rigid_fit(near, near @ rotation.T + [5.0, 6.0, 7.0])
+    assert np.allclose(R, rotation, atol=1e-6) and rms < 1e-9
+    # Spread in two directions, the same noise is harmless.
+    spread = rng.uniform(0, 80, (12, 3))
+    R, _, rms = rigid_fit(spread + rng.normal(0, 0.05, spread.shape),
+                          spread @ rotation.T + [5.0, 6.0, 7.0] + rng.normal(0, 0.05, spread.shape))
+    assert np.degrees(np.arccos((np.trace(R @ rotation.T) - 1) / 2)) < 0.2 and rms < 0.2
