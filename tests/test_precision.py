@@ -284,3 +284,19 @@ def test_type2_node_index_of_scans_sharing_a_triangulation_is_the_noise(real_dat
     assert results["node_fit"]["mean_corner_weight_square"] > 0.95
     assert results["node_precision_index"]["value"] == pytest.approx(0.03, rel=0.05)
     assert results["precision_index"]["value"]["normal"] == pytest.approx(0.03, rel=0.05)
+
+
+def test_type2_leaves_out_the_knife_edge_rim_of_a_closed_solid(real_data, tmp_path):
+    # The m4 hip cartilage against a copy with 10 um noise along the normals (true index 10/sqrt(2)):
+    # three rim vertices whose faces turn by 150-156 degrees cast along no real normal (-0.46 to
+    # -0.64 mm deviations) and gave 10.4 um.
+    import trimesh
+
+    solid = trimesh.load(real_data / "hip-libhip-m4-m7" / "m4" / "m4_cg_jnt_rhip_fc_wo_gap.stl")
+    rng = np.random.default_rng(0)
+    noisy = solid.vertices + rng.normal(0, 0.01, len(solid.vertices))[:, None] * solid.vertex_normals
+    trimesh.Trimesh(noisy, solid.faces, process=False).export(tmp_path / "noisy.ply")
+    solid.export(tmp_path / "solid.ply")
+    assert precision("type2", "--scans", tmp_path / "solid.ply", tmp_path / "noisy.ply", "--out", tmp_path) == 0
+    results = result(tmp_path, "type2")["results"]
+    assert results["precision_index"]["value"]["normal"] == pytest.approx(0.01 / np.sqrt(2), rel=0.05)

@@ -19,7 +19,7 @@ import numpy as np
 from cartpipe.geometry.areas import triangle_normals
 from cartpipe.geometry.closest_point import TriangleMeshIndex, closest_on_boundary
 from cartpipe.geometry.raycast import RayCaster
-from cartpipe.geometry.vertex_geometry import vertex_normals
+from cartpipe.geometry.vertex_geometry import area_weighted_normal_sums, vertex_normals
 
 DEVIATION_METHODS = ("ray", "closest")
 
@@ -45,7 +45,8 @@ class SurfaceDeviation:
     excluded_rim : int
         Vertices whose closest target point lies on the target's boundary (method
         ``closest``: the scans do not overlap there), and vertices no face uses (both
-        methods) or without a normal (``ray``).
+        methods) or without a normal (``ray``: none, or a knife edge whose faces turn by
+        more than about 120 degrees around it).
 
     Examples
     --------
@@ -149,6 +150,9 @@ def surface_deviation(vertices, faces, target_vertices, target_faces, *, method=
                             int(np.count_nonzero(rim)))
 
 
+#: A vertex whose faces' area-weighted normals sum to less than this share of their total length
+#: (they turn by more than about 120 degrees around it: a knife edge) has no normal: excluded as rim.
+KNIFE_EDGE_CANCELLATION = 0.5
 #: Rays are cast again from this far beside the vertex (relative to the target's size): a ray through a
 #: target vertex or edge can slip between its faces in the tracer's float32 (2 of 5992 vertices of a
 #: hip cartilage compared with itself), the one beside it cannot.
@@ -166,8 +170,17 @@ def _ray_tips(vertices, faces, target_vertices, target_faces, max_distance, cast
     Returns tips, hit faces, signed distances along the normal, and the far / rim masks.
     """
     caster = caster or RayCaster(target_vertices, target_faces)
-    normals = vertex_normals(vertices, faces)
+    face_normals = triangle_normals(vertices, faces)
+    normals = vertex_normals(vertices, faces, face_normals)
     rim = ~np.any(normals != 0.0, axis=1)
+    # A knife edge (a solid's thin rim: faces turning by 150 degrees around the vertex) has no
+    # normal to cast along: its area-weighted normal sum nearly cancels. Three such vertices of a
+    # hip cartilage solid gave deviations of -0.46 to -0.64 mm (their surface lay 0.004-0.026 mm
+    # away) and raised a Type II index from 7.0 to 10.4 um.
+    summed = np.linalg.norm(area_weighted_normal_sums(vertices, faces, face_normals), axis=1)
+    total = np.bincount(faces.ravel(), weights=np.repeat(np.linalg.norm(face_normals, axis=1), 3),
+                        minlength=len(vertices))
+    rim |= summed < KNIFE_EDGE_CANCELLATION * total
     signed, face = np.full(len(vertices), np.nan), np.full(len(vertices), -1, dtype=np.int64)
     cast = np.flatnonzero(~rim)
     direction = normals[cast]
