@@ -26,6 +26,10 @@ COLLINEAR_RATIO = 1e-6
 # larger than this many times its residual is refused (six targets on an 80 mm line with
 # 0.05 mm noise: 0.06 mm residual, 27 mm misplacement).
 ILL_CONDITIONED_FACTOR = 10.0
+# Point sets whose spreads differ by more than this factor are not one set moved rigidly (units).
+SIZE_RATIO = 1.5
+# A residual above this share of the targets' spread means the points do not correspond.
+MISMATCH_SHARE = 0.2
 
 
 def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
@@ -53,8 +57,9 @@ def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
     Raises
     ------
     ValueError
-        Fewer than three targets, mismatched shapes, or collinear targets (the
-        rotation about their line would be undetermined).
+        Fewer than three targets, mismatched shapes, collinear targets or nearly collinear ones
+        with noise (the rotation about their line would be undetermined), two sets of different
+        sizes (units), or a residual of a fifth of their spread (the points do not correspond).
 
     Examples
     --------
@@ -75,6 +80,12 @@ def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
             raise ValueError(f"the {name} targets are collinear (or coincide): the rotation about their line "
                              "is undetermined; at least 3 non-collinear targets are needed")
     moving_centre, fixed_centre = moving.mean(axis=0), fixed.mean(axis=0)
+    # A rigid motion keeps the points' spread: two sets of very different sizes are in other units.
+    size = [float(np.sqrt(((points - points.mean(axis=0)) ** 2).sum(axis=1).mean())) for points in (moving, fixed)]
+    if max(size) > SIZE_RATIO * max(min(size), np.finfo(float).tiny):
+        raise ValueError(f"the moving targets spread {size[0]:.4g} and the fixed ones {size[1]:.4g} (RMS about their "
+                         f"centres), {max(size) / max(min(size), np.finfo(float).tiny):.3g} times apart: no rigid motion "
+                         "changes a size; check that both are in the same units (mm, m)")
     covariance = (fixed - fixed_centre).T @ (moving - moving_centre)
     u, _, vt = np.linalg.svd(covariance)
     correction = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
@@ -82,6 +93,9 @@ def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
     translation = fixed_centre - rotation @ moving_centre
     residual = moving @ rotation.T + translation - fixed
     rms = float(np.sqrt((residual ** 2).sum(axis=1).mean()))
+    if rms > MISMATCH_SHARE * size[1]:
+        raise ValueError(f"the fit leaves a residual of {rms:.4g}, {100 * rms / size[1]:.0f} % of the targets' spread: "
+                         "the points do not correspond (check their names or order in both files)")
     # The rotation about the targets' main line rests on their spread across it: its error is about
     # the residual over that spread (root-sum-square of the two smaller singular values), and it moves
     # the farthest targets (sqrt(3) RMS lengths along the line from their centre) by that angle times it.

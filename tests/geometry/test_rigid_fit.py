@@ -47,9 +47,20 @@ def test_noise_free_targets_fit_exactly():
 def test_a_mirror_image_never_gives_a_reflection():
     moving = targets(3)
     mirrored = moving * [-1.0, 1.0, 1.0]
-    R, _, rms = rigid_fit(moving, mirrored)
+    # The best proper rotation cannot explain a mirror image: its residual is refused as no correspondence.
+    with pytest.raises(ValueError, match="do not correspond"):
+        rigid_fit(moving, mirrored)
+    slightly = moving * [-1.0, 1.0, 1.0] * 0.02 + moving * 0.98  # nearly the same set: a proper rotation
+    R, _, _ = rigid_fit(moving, slightly)
     assert np.linalg.det(R) == pytest.approx(1.0) and np.allclose(R @ R.T, np.eye(3))
-    assert rms > 1.0  # the best proper rotation cannot explain a mirror image
+
+
+def test_point_sets_in_other_units_or_order_are_refused():
+    moving = targets(3)
+    with pytest.raises(ValueError, match="same units"):
+        rigid_fit(moving, moving / 1000.0)  # the fixed targets in metres
+    with pytest.raises(ValueError, match="do not correspond"):
+        rigid_fit(moving, moving[::-1] + 5.0)  # the same points listed in another order
 
 
 def test_two_targets_are_refused():
