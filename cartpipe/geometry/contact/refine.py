@@ -25,8 +25,8 @@ to :data:`MAX_LEVELS` times (256 sub-triangles). The sub-triangles are then clip
 whole ones. A triangle with a sample past B's border stays whole (its cut along the border
 is :func:`~cartpipe.geometry.contact.surface.across_border`'s). Where the gaps are linear
 enough (separated or well-resolved surfaces) nothing is split. On those hip surfaces the area
-becomes 356.0 mm^2, and 353.0 and 352.6 mm^2 on A split once and twice; measured on B
-(``both: true``) 348.1 mm^2, where the linear gaps gave 60.8.
+becomes 353.7 mm^2, and 352.8 and 352.6 mm^2 on A split once and twice; measured on B
+(``both: true``) 348.0 mm^2, where the linear gaps gave 60.8.
 """
 
 from __future__ import annotations
