@@ -115,6 +115,10 @@ def _side(ctx, mesh, role):
     return mesh, role, faces
 
 
+#: A closed solid with more than this share of its facing area inside the other solid beyond eps2 is warned about.
+DEEP_SHARE = 0.05
+
+
 def _facing(ctx, mesh, role, faces, other, other_faces, facing):
     """The faces of ``mesh`` that take part (all of an open scan); notes a closed solid's facing side."""
     closed = mesh.edge_report.closed
@@ -129,6 +133,12 @@ def _facing(ctx, mesh, role, faces, other, other_faces, facing):
                     f"{role}_facing_area_mm2": side.facing_area})
         if side.normal_tilt_deg:
             ctx.note(**{f"{role}_facing_normal_tilt_deg": side.normal_tilt_deg})
+        ctx.note(**{f"{role}_area_inside_other_beyond_eps2_mm2": side.deep_area})
+        if side.deep_area > DEEP_SHARE * max(side.facing_area, np.finfo(float).tiny):
+            ctx.warn(f"{role} {mesh.label!r}: {side.deep_area:.4g} mm^2 of it lie inside {other.label!r} deeper than "
+                     f"eps2 = {facing['behind']:g} mm (not counted as contact; the facing side is "
+                     f"{side.facing_area:.4g} mm^2): the solids interpenetrate; check the pose (transform_a/_b: "
+                     "their translation is read in mm), or raise eps2_mm if the cartilage deforms that much")
     return side.mask
 
 

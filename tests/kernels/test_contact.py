@@ -528,3 +528,29 @@ def test_real_hip_contact_does_not_grow_with_an_eps2_deeper_than_the_cartilage(r
     assert deep["contact_area"] == pytest.approx(usual["contact_area"], rel=1e-6)
     assert deep["contact_area_b"] == pytest.approx(usual["contact_area_b"], rel=1e-6)
     assert usual["contact_area"] == pytest.approx(737.3, rel=0.02) and deep["max_overlap"] < 0.1
+
+
+def test_closed_solids_interpenetrating_beyond_eps2_are_warned_about(ctx):
+    # A pose whose translation was written in metres put the acetabulum through the femoral head:
+    # 25 mm^2 of contact, exit 0, no word (the faces deeper than eps2 are no facing side to count).
+    low = trimesh.creation.box(extents=(10, 10, 4)).subdivide().subdivide().subdivide()
+    high = trimesh.creation.box(extents=(20, 20, 4)).subdivide().subdivide().subdivide().subdivide()
+    a = Mesh.from_arrays(low.vertices, low.faces, label="a")
+    for deepest, warned in ((0.6, False), (2.5, True)):
+        ctx.warnings.clear()
+        # B tilted across A: from a 0.5 mm gap at one edge of A's top to `deepest` inside at the other.
+        slope = (deepest + 0.5) / 10.0
+        tilt = trimesh.transformations.rotation_matrix(np.arctan(slope), [0, 1, 0])[:3, :3]
+        moved = (high.vertices + [0, 0, 2.0]) @ tilt.T + [0, 0, 2.5 - 5.0 * slope]  # bottom: z = c - x slope
+        b = Mesh.from_arrays(moved, high.faces, label="b")
+        run(ctx, a, b)
+        assert any("deeper than eps2" in w and "check the pose" in w for w in ctx.warnings) == warned, deepest
+        assert (ctx.report["surface_a_area_inside_other_beyond_eps2_mm2"] > 0) == warned
+
+
+def test_clipping_what_is_already_clipped_away_is_empty():
+    # Sub-triangles all out of range were cut to nothing, and the next cut failed to reshape them.
+    polygons = ConvexPolygons.from_triangles(np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]]))
+    empty = polygons.clip(np.full((1, 3), -1.0))
+    again = empty.clip(np.zeros((1, 0)))
+    assert again.areas().tolist() == [0.0]

@@ -80,6 +80,8 @@ class ConvexPolygons:
             At most one corner more than before (a convex polygon cut by a line).
         """
         k, width, _ = self.corners.shape
+        if width == 0:  # every polygon already clipped away: nothing left to cut
+            return self
         positions = np.arange(width)
         valid = positions[None, :] < self.count[:, None]
         following = np.where(positions[None, :] + 1 < self.count[:, None], positions[None, :] + 1, 0)

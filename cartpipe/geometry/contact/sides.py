@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.closest_point import TriangleMeshIndex
 from cartpipe.geometry.contact.measure import ContactResult, measure_contact
 from cartpipe.geometry.contact.surface import OpposingSurface
 from cartpipe.geometry.enclosed_volume import enclosed_volume
@@ -57,6 +58,10 @@ def outward_faces(vertices, faces, report, *, what="surface", volume=None):
     return faces, False
 
 
+#: How deep inside the other solid a closed solid's faces are looked for, to tell a wrong pose (mm).
+DEEP_LOOK_MM = 10.0
+
+
 @dataclass(frozen=True)
 class FacingSide:
     """The faces of one surface that take part: all of an open scan, the facing side of a closed solid.
@@ -70,12 +75,16 @@ class FacingSide:
     normal_tilt_deg : dict
         :func:`cartpipe.geometry.normals.tilt_summary` of the facing rule's normals at scale
         against the faces' own (closed solids with ``normal_radius_mm`` > 0, else empty).
+    deep_area : float
+        Area of the faces that lie inside the other solid deeper than ``behind`` (looked for down
+        to :data:`DEEP_LOOK_MM`): not measured (an overlap beyond eps2), but a sign of a wrong pose.
     """
 
     mask: np.ndarray
     closed: bool
     facing_area: float
     normal_tilt_deg: dict
+    deep_area: float = 0.0
 
 
 def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind, reach, normal_radius_mm=0.0,
@@ -130,12 +139,23 @@ def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind,
             f"{behind:g} mm)",
             hint="check that both surfaces are in the loaded pose (transform) and in mm, or raise facing_gap_mm")
     area = triangle_areas(vertices, faces) if face_areas is None else face_areas
+    deep_area = 0.0
+    if behind < DEEP_LOOK_MM:
+        deep = np.flatnonzero(facing_faces(vertices, faces, other_vertices, other_faces, behind=DEEP_LOOK_MM,
+                                           max_gap=0.0, normal_radius_mm=normal_radius_mm, face_normals=face_normals,
+                                           normals_at_scale=at_scale, within_other=True) & ~mask)
+        if len(deep):
+            # Inside the other solid, but how deep: the distance to its surface, not along the normal
+            # (a side wall grazing into it meets its surface far behind along its own normal).
+            centroid = vertices[faces[deep]].mean(axis=1)
+            depth = TriangleMeshIndex(other_vertices, other_faces).exact(centroid, with_nearest_vertex=False).distance
+            deep_area = float(area[deep[depth > behind]].sum())
     tilt = {}
     if normal_radius_mm > 0:
         at_zero = face_normals_at_scale(vertices, faces, 0.0, vertex_normals=vertex_normals_at_scale(
             vertices, faces, 0.0, face_normals=face_normals))
         tilt = tilt_summary(at_scale, at_zero)
-    return FacingSide(mask, True, float(area[mask].sum()), tilt)
+    return FacingSide(mask, True, float(area[mask].sum()), tilt, deep_area)
 
 
 def contact_against(vertices, faces, mask, other_vertices, other_faces, other_mask, *, eps1, eps2, method="clip",
