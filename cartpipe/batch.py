@@ -119,10 +119,12 @@ def is_up_to_date(result_file, pipeline, params, bindings) -> bool:
         recorded[name].get("sha256") == file_sha256(path) for name, path in bindings.items())
 
 
-def summarize(rows, units) -> dict:
+def summarize(rows, units, without_cov=()) -> dict:
     """Per-result n, mean, SD (n-1), min, max and CoV (SD / mean, %) over the successful specimens.
 
-    The papers' mean +- SD over specimens (Ateshian et al. 1991, Table 6).
+    The papers' mean +- SD over specimens (Ateshian et al. 1991, Table 6). Results named in
+    ``without_cov`` (coordinates, signed changes: their kernels' outputs declare ``ratio=False``)
+    get no CoV: their mean depends on the frame or crosses zero.
     """
     summary = {}
     for name, unit in units.items():
@@ -137,7 +139,7 @@ def summarize(rows, units) -> dict:
             "sd": sd,
             "min": float(values.min()) if values.size else None,
             "max": float(values.max()) if values.size else None,
-            "cov": 100.0 * sd / abs(mean) if sd is not None and mean else None,
+            "cov": 100.0 * sd / abs(mean) if sd is not None and mean and name not in without_cov else None,
         }
     return summary
 
@@ -195,9 +197,10 @@ def summary_table(summary, n_specimens) -> str:
 class BatchTables:
     """results.csv and summary.json, rewritten atomically whenever a specimen finishes."""
 
-    def __init__(self, out_dir, pipeline, specimens, long_csv=False):
+    def __init__(self, out_dir, pipeline, specimens, long_csv=False, without_cov=()):
         self.out_dir = out_dir
         self.pipeline = pipeline
+        self.without_cov = frozenset(without_cov)
         self.long_csv = long_csv
         self.summary = {"results": {}}
         self.rows = {s.name: {"specimen": s.name, "status": "pending", "error": "", "seconds": "", "results": {}}
@@ -234,7 +237,8 @@ class BatchTables:
                   for status in ("ok", "failed", "skipped", "pending")}
         summary = {"pipeline": {"name": self.pipeline.name, "sha256": self.pipeline.sha256},
                    "specimens": counts,
-                   "results": summarize(list(self.rows.values()), {n: self.units.get(n, "") for n in names})}
+                   "results": summarize(list(self.rows.values()), {n: self.units.get(n, "") for n in names},
+                                        self.without_cov)}
         with atomic_write(self.out_dir / SUMMARY_JSON, "w") as stream:
             json.dump(summary, stream, indent=2)
             stream.write("\n")
@@ -337,6 +341,16 @@ def _remove_stale_staging(out_dir):
             shutil.rmtree(stale, ignore_errors=True)
 
 
+def _not_ratio(static) -> set:
+    """Result names (after ``as:``) of the scalar outputs declared ``ratio=False`` (no CoV over specimens)."""
+    names = set()
+    for step in static.steps:
+        for output, name in zip(step.spec.pushes, step.outputs):
+            if output.unit and not output.ratio:
+                names.add(name)
+    return names
+
+
 def run(args) -> int:
     from cartpipe.check import check, parse_overrides
     from cartpipe.pipeline import load_pipeline
@@ -368,15 +382,15 @@ def run(args) -> int:
         if lock.took_over:
             time.sleep(3 * WATCHDOG_SECONDS)  # the dead batch's workers notice and exit first
         _remove_stale_staging(out_dir)
-        return _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir)
+        return _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, _not_ratio(static))
 
 
-def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir):
+def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, without_cov=()):
     specimens = discover(pipeline, args.specimens)
     # Said at once: checking --resume hashes every input, and workers take seconds to start.
     print(f"cartpipe batch: {pipeline.name} on {len(specimens)} specimen{'s' if len(specimens) != 1 else ''} "
           f"in {args.specimens} -> {out_dir} ({args.executor}, -j {args.jobs})", file=sys.stderr, flush=True)
-    tables = BatchTables(out_dir, pipeline, specimens, long_csv=args.long_csv)
+    tables = BatchTables(out_dir, pipeline, specimens, long_csv=args.long_csv, without_cov=without_cov)
     progress = Progress(len(specimens))
 
     to_run = []

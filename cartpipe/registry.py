@@ -218,6 +218,10 @@ class Output:
     fields_when : dict, optional
         Parameter values under which ``adds_fields`` are added (all must hold), e.g.
         ``{"both": True}``: the static check then knows exactly which mesh carries them.
+    ratio : bool
+        For a scalar: its zero means none of it (an area, a thickness), so its coefficient of
+        variation over specimens means something. False for coordinates and signed changes,
+        whose batch summary has no CoV.
     """
 
     name: str
@@ -227,6 +231,7 @@ class Output:
     like: str | None = None
     adds_fields: tuple = ()
     fields_when: dict = field(default_factory=dict)
+    ratio: bool = True
 
     def fields_added(self, params: dict) -> frozenset:
         """The fields this output gains for these (resolved) parameter values."""

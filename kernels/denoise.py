@@ -20,8 +20,8 @@ from cartpipe.geometry.vertex_geometry import mean_edge_length
     pops=[Input("mesh", description="noisy surface")],
     pushes=[
         Output("mesh", like="mesh", description="the denoised surface"),
-        Output("denoise_area_change", unit="%", description="100 (area after - area before) / area before"),
-        Output("denoise_volume_change", unit="%",
+        Output("denoise_area_change", ratio=False, unit="%", description="100 (area after - area before) / area before"),
+        Output("denoise_volume_change", ratio=False, unit="%",
                description="closed mesh: relative enclosed-volume change; open surface: NaN (see swept volume)"),
         Output("denoise_swept_volume", unit="mm^3",
                description="signed volume between the surfaces before and after (negative: moved against normals)"),

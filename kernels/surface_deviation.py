@@ -20,7 +20,7 @@ from cartpipe.geometry.surface_deviation import DEVIATION_METHODS, surface_devia
         Output("scan", like="scan", adds_fields=("deviation",),
                description="the scan with `deviation` (mm, signed along its normal; NaN: no overlap)"),
         Output("reference", like="reference", description="the reference, unchanged"),
-        Output("deviation_mean", unit="mm", description="mean signed deviation (the systematic offset)"),
+        Output("deviation_mean", ratio=False, unit="mm", description="mean signed deviation (the systematic offset)"),
         Output("deviation_sd", unit="mm", description="SD of the signed deviation"),
         Output("deviation_overlap", unit="%", description="share of the scan's vertices compared"),
     ],

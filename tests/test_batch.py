@@ -265,3 +265,20 @@ def test_a_batch_refused_before_it_starts_leaves_no_out_folder_and_out_stays_out
     # Its results folder was read as one more specimen (and --out specimens wrote into every specimen).
     assert inside.returncode == 2 and "inside the specimens folder" in inside.stderr
     assert not (specimens / "results").exists()
+
+
+def test_the_summary_gives_no_cov_for_coordinates_or_signed_changes():
+    # A CoV of the contact centroid's y (119.6 % on three hips) depends on where the frame's origin is.
+    from cartpipe.batch import _not_ratio, summarize
+    from cartpipe.check import check
+    from cartpipe.pipeline import load_pipeline
+    from cartpipe.registry import default_registry
+
+    contact = load_pipeline(REPO / "pipelines" / "contact.yaml")
+    names = _not_ratio(check(contact, default_registry(()), {}))
+    assert {"contact_centroid_x", "contact_centroid_y", "contact_centroid_z"} <= names
+    assert "contact_area" not in names and "surface_a_area_change" in names  # denoise's change, renamed by as:
+    rows = [{"status": "ok", "results": {"contact_area": {"value": v}, "contact_centroid_y": {"value": -v}}}
+            for v in (1.0, 2.0)]
+    summary = summarize(rows, {"contact_area": "mm^2", "contact_centroid_y": "mm"}, names)
+    assert summary["contact_area"]["cov"] is not None and summary["contact_centroid_y"]["cov"] is None
