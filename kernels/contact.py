@@ -164,6 +164,10 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
         f"{role}_normals_opposed_fraction": result.opposed_fraction,
         f"{role}_seconds": {stage: round(t, 3) for stage, t in result.seconds.items()},
     })
+    if region.split_capped:
+        ctx.warn(f"{role} {mesh.label!r}: more triangles needed exact sub-triangle gaps than the memory bound "
+                 "allows (their chord sags are comparable to eps1): the area depends on the triangulation there; "
+                 "remesh finer or raise eps1_mm")
     if region.area == 0:
         ctx.warn(f"{role} {mesh.label!r}: no contact found (smallest |gap| {smallest_gap:.4g} mm, "
                  f"eps1 {eps1_mm:g} mm); are the surfaces in their loaded pose?")

@@ -148,3 +148,23 @@ def test_coincident_curved_surfaces_give_the_same_area_however_a_is_triangulated
     assert areas[0].split_faces > 0
     assert max(r.area for r in areas) - min(r.area for r in areas) < 0.003 * areas[0].area
     assert areas[0].area < 0.95 * a.area  # the chords of A dip away from B between its vertices
+
+
+def test_the_sub_triangles_are_capped_per_level(monkeypatch):
+    # A large coarse pair of coincident surfaces could ask for 256 sub-triangles per face: each
+    # level is split only while it stays under MAX_SUB_TRIANGLES.
+    from scipy.spatial.transform import Rotation
+
+    from cartpipe.geometry.contact import refine
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=25.0)
+    a = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.vertices[sphere.faces].mean(axis=1)[:, 2] > 15])
+    other = trimesh.creation.icosphere(subdivisions=4, radius=25.0)
+    other.vertices = Rotation.from_euler("xyz", [7, 11, 13], degrees=True).apply(other.vertices)
+    surface = OpposingSurface(other.vertices, other.faces[other.vertices[other.faces].mean(axis=1)[:, 2] > 10][:, ::-1])
+    full = measure_contact(a.vertices, a.faces, surface).region
+    monkeypatch.setattr(refine, "MAX_SUB_TRIANGLES", 4 * 200)
+    capped = measure_contact(a.vertices, a.faces, surface).region
+    # Past the bound the faces keep their linear gaps (the area of A's triangulation), and say so.
+    assert capped.split_capped and not full.split_capped
+    assert capped.split_faces < full.split_faces and np.isfinite(capped.area)

@@ -213,9 +213,11 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
         k = len(split.parent)
         pieces = contact_region(split.corners.reshape(-1, 3), np.arange(3 * k).reshape(k, 3), split.gap.ravel(),
                                 eps1=eps1, eps2=eps2)
-        region = with_sub_triangles(base, pieces, split.parent, split.split_faces)
+        region = with_sub_triangles(base, pieces, split.parent, split.split_faces, split.capped)
     else:
         region = contact_region(vertices_a, faces_a, clip_gap, face_mask=face_mask, **region_args)
+        if split is not None and split.capped:
+            region = dataclasses.replace(region, split_capped=True)
 
     inside = used & ~past
     near = ~found.past_border & (np.abs(found.gap) < max(eps1, eps2))

@@ -41,6 +41,8 @@ from cartpipe.geometry.contact.surface import OpposingSurface, signed_gap
 REFINE_SHARE = 0.03
 #: Splits per triangle at most: 4**4 = 256 sub-triangles.
 MAX_LEVELS = 4
+#: Sub-triangles made in one level at most (~0.1 GB of corners and gaps): past it the level is not split.
+MAX_SUB_TRIANGLES = 1_000_000
 def _crosses(low, high, eps1, eps2):
     """Gap ranges that reach a threshold of the region (eps1, -eps2) or 0, where the overlap starts."""
     return (((low < eps1) & (high > eps1)) | ((low < -eps2) & (high > -eps2))
@@ -61,12 +63,16 @@ class SubTriangles:
         The exact signed gap at their corners.
     split_faces : (s,) int ndarray
         The faces of A replaced by their sub-triangles.
+    capped : bool
+        A level was left unsplit for :data:`MAX_SUB_TRIANGLES`: some triangles keep a gap that
+        is not linear enough.
     """
 
     parent: np.ndarray
     corners: np.ndarray
     gap: np.ndarray
     split_faces: np.ndarray
+    capped: bool = False
 
 
 def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: OpposingSurface, candidates, reach, *,
@@ -117,6 +123,7 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
     normal = np.asarray(face_normals(parent), dtype=np.float64)
     unsplittable = np.zeros(0, dtype=np.int64)
     kept_parent, kept_corners, kept_gap = [], [], []
+    capped = False
     for level in range(MAX_LEVELS + 1):
         if not len(parent):
             break
@@ -126,6 +133,9 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
         high = np.maximum(corner_gap.max(axis=1), centre_gap) + np.abs(error)
         crosses = _crosses(low, high, eps1, eps2)
         split = (np.abs(error) > tolerance) & crosses & (level < MAX_LEVELS)
+        if 4 * int(split.sum()) > MAX_SUB_TRIANGLES:  # memory: keep this level's triangles as they are
+            split[:] = False
+            capped = True
         unsplittable = np.concatenate([unsplittable, parent[centre_past]])
         if level == 0:
             # Faces that need no split at the first look stay whole faces of A: nothing changes for them.
@@ -150,10 +160,11 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
         corner_gap = values[:, children].reshape(-1, 3)
         parent, normal = np.repeat(parent, 4), np.repeat(normal, 4, axis=0)
     if not kept_parent:
-        return SubTriangles(np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
+        return SubTriangles(np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0, np.int64),
+                            capped)
     parent, corners, corner_gap = (np.concatenate(kept_parent), np.concatenate(kept_corners),
                                    np.concatenate(kept_gap))
     # A sample past B's border: the whole face keeps its corners' clipping (and the border cut).
     keep = ~np.isin(parent, unsplittable)
     parent, corners, corner_gap = parent[keep], corners[keep], corner_gap[keep]
-    return SubTriangles(parent, corners, corner_gap, np.unique(parent))
+    return SubTriangles(parent, corners, corner_gap, np.unique(parent), capped)

@@ -38,6 +38,8 @@ class ContactRegion:
         Area of all the faces given (masked or not), mm^2: the contact fraction's denominator.
     split_faces : int
         Faces measured by sub-triangles with exact gaps (:func:`with_sub_triangles`).
+    split_capped : bool
+        Some faces needed more sub-triangles than the memory bound allowed (their gap is linear).
     """
 
     face_area: np.ndarray
@@ -49,6 +51,7 @@ class ContactRegion:
     clipped_faces: int
     surface_area: float
     split_faces: int = 0
+    split_capped: bool = False
 
 
 def contact_region(vertices, faces, gap, *, eps1, eps2, past=None, margin=None, method="clip",
@@ -170,7 +173,7 @@ def _whole_triangles(vertices, faces, depth, past, area, face_mask, eps1, eps2) 
     return _region(face_area, centroid_sum, overlap_sum, max_overlap, 0, int(counted.sum()), area)
 
 
-def with_sub_triangles(base: ContactRegion, pieces: ContactRegion, parent, split_faces) -> ContactRegion:
+def with_sub_triangles(base: ContactRegion, pieces: ContactRegion, parent, split_faces, capped=False) -> ContactRegion:
     """The region of A whose faces ``split_faces`` (left out of ``base``) are measured by their sub-triangles.
 
     ``pieces`` is the :func:`contact_region` of the sub-triangles, ``parent`` the face of A each lies in
@@ -185,7 +188,7 @@ def with_sub_triangles(base: ContactRegion, pieces: ContactRegion, parent, split
     max_overlap = float(np.nanmax([base.max_overlap, pieces.max_overlap, 0.0]))
     region = _region(face_area, centroid_sum, overlap_sum, max_overlap, base.full_faces, base.clipped_faces,
                      np.array([base.surface_area]))
-    return dataclasses.replace(region, split_faces=len(split_faces))
+    return dataclasses.replace(region, split_faces=len(split_faces), split_capped=bool(capped))
 
 
 def corners_flagged(flag, faces) -> np.ndarray:
