@@ -193,6 +193,13 @@ def test_thickness_from_two_type2_results(type2_results, tmp_path):
     assert [i["role"] for i in document["inputs"]] == ["bone", "cartilage"]
 
 
+def test_thickness_from_one_type2_result_twice_is_refused(type2_results, tmp_path, capsys):
+    # It read as sqrt(2) times one surface's index, with exit 0.
+    same = type2_results / "type2-bone.json"
+    assert precision("thickness", "--bone", same, "--cartilage", same, "--out", tmp_path) == 2
+    assert "are the same type2 result" in capsys.readouterr().err
+
+
 def test_rescans_command_writes_a_study_folder(cli, tmp_path):
     completed = cli("precision", "rescans", "--out", tmp_path, "--n", 2, "--faces", 600, "--targets", 5)
     assert completed.returncode == 0, completed.stderr

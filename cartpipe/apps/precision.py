@@ -297,6 +297,10 @@ def study_thickness(args) -> int:
             raise UserError("give --bone and --cartilage type2 results, or the four --*-index/--*-dof options")
         bone, cartilage = _type2_index(args.bone), _type2_index(args.cartilage)
         inputs = [_input("bone", args.bone), _input("cartilage", args.cartilage)]
+        if inputs[0]["sha256"] == inputs[1]["sha256"]:
+            # One surface's index twice reads as sqrt(2) times it: not a thickness precision.
+            raise UserError(f"--bone {args.bone} and --cartilage {args.cartilage} are the same type2 result",
+                            hint="give the type2 result of the bone scans and that of the cartilage scans")
     elif all(v is not None for v in explicit):
         scale = SCALE_TO_MM[args.units]
         bone = _given_index(args.bone_index, args.bone_dof, scale, "--bone-index")
