@@ -307,3 +307,15 @@ def test_type2_leaves_out_the_knife_edge_rim_of_a_closed_solid(real_data, tmp_pa
     assert precision("type2", "--scans", tmp_path / "solid.ply", tmp_path / "noisy.ply", "--out", tmp_path) == 0
     results = result(tmp_path, "type2")["results"]
     assert results["precision_index"]["value"]["normal"] == pytest.approx(0.01 / np.sqrt(2), rel=0.05)
+
+
+def test_type1_of_sets_in_two_frames_is_refused(tmp_path, capsys):
+    # Repeats digitised in one frame differ by their noise; these differ by a rigid move (6-18 mm "index").
+    rng = np.random.default_rng(0)
+    points = rng.uniform(0, 40, (6, 3))
+    moved = points + [8.0, -5.0, 3.0]
+    first, second = write_points(tmp_path / "a.csv", points), write_points(tmp_path / "b.csv", moved)
+    assert precision("type1", "--sets", first, second, "--out", tmp_path) == 2
+    assert "not the same points digitised in one frame" in capsys.readouterr().err
+    near = write_points(tmp_path / "c.csv", points + rng.normal(0, 0.02, points.shape))
+    assert precision("type1", "--sets", first, near, "--out", tmp_path) == 0

@@ -176,6 +176,10 @@ def study_accuracy(args) -> int:
                    _factor_text(factor, dof, args))
 
 
+#: Type I sets whose points lie farther apart than this share of their spread are not one frame's repeats.
+TYPE1_APART_SHARE = 0.1
+
+
 def study_type1(args) -> int:
     """Type I precision: the same points digitised N times (Ateshian et al. 1991, eqs. 12, 13).
 
@@ -200,6 +204,16 @@ def study_type1(args) -> int:
         points.append(matched)
     if len(reference) < 3:
         raise UserError(f"{args.sets[0]}: {len(reference)} points; a precision index needs at least 3")
+    spread = float(np.sqrt(((reference - reference.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    for path, other in zip(args.sets[1:], points[1:]):
+        # Repeated digitising moves a point by its noise, not by a share of the specimen: sets in two
+        # frames (or units) gave a 6-18 mm "index" with exit 0.
+        apart = float(np.sqrt(((other - reference) ** 2).sum(axis=1).mean()))
+        if apart > TYPE1_APART_SHARE * spread:
+            raise UserError(f"{path}: its points lie {apart:.4g} mm (RMS) from those of {args.sets[0]}, "
+                            f"{100 * apart / spread:.0f} % of their spread: not the same points digitised in one frame",
+                            hint="Type I compares sets in one frame and units; sets in different frames are a "
+                                 "Type II study (align them by targets), or check the point order and --units")
     result = stats.pairwise_precision(np.stack(points))
     uncertainty, factor = _uncertainty(result.index, result.dof, args)
     results = {"precision_index": _xyz(result.index), "uncertainty": _xyz(uncertainty),
