@@ -92,7 +92,7 @@ def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_ga
         inside = ahead >= 0
         inside[inside] = np.einsum("ij,ij->i", triangle_normals(other_vertices, other_faces[ahead[inside]]),
                                    unit[overlap[inside]]) > 0
-        keep = np.ones(len(faces) if len(usable) == 0 else len(usable), dtype=bool)
+        keep = np.ones(len(usable), dtype=bool)
         keep[overlap[~inside]] = False
         opposed &= keep[hit_rows]
     facing = np.zeros(len(faces), dtype=bool)

@@ -43,6 +43,8 @@ REFINE_SHARE = 0.03
 MAX_LEVELS = 4
 #: Sub-triangles made in one level at most (~0.1 GB of corners and gaps): past it the level is not split.
 MAX_SUB_TRIANGLES = 1_000_000
+
+
 def _crosses(low, high, eps1, eps2):
     """Gap ranges that reach a threshold of the region (eps1, -eps2) or 0, where the overlap starts."""
     return (((low < eps1) & (high > eps1)) | ((low < -eps2) & (high > -eps2))

@@ -14,6 +14,7 @@ from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.facing import facing_faces
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator, face_normals_at_scale, tilt_summary, vertex_normals_at_scale
+from cartpipe.geometry.raycast import RayCaster
 
 
 def outward_faces(vertices, faces, report, *, what="surface", volume=None):
@@ -130,7 +131,8 @@ def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind,
         operator = operator or averaging_operator(vertices, faces)
         at_scale = face_normals_at_scale(vertices, faces, normal_radius_mm, vertex_normals=vertex_normals_at_scale(
             vertices, faces, normal_radius_mm, operator=operator, face_normals=face_normals))
-    mask = facing_faces(vertices, faces, other_vertices, other_faces, behind=behind, max_gap=reach,
+    caster = RayCaster(other_vertices, other_faces)  # one scene for the facing side and the deep look
+    mask = facing_faces(vertices, faces, other_vertices, other_faces, behind=behind, max_gap=reach, caster=caster,
                         normal_radius_mm=normal_radius_mm, face_normals=face_normals, normals_at_scale=at_scale,
                         within_other=True)
     if not mask.any():
@@ -142,8 +144,9 @@ def facing_side(vertices, faces, closed, other_vertices, other_faces, *, behind,
     deep_area = 0.0
     if behind < DEEP_LOOK_MM:
         deep = np.flatnonzero(facing_faces(vertices, faces, other_vertices, other_faces, behind=DEEP_LOOK_MM,
-                                           max_gap=0.0, normal_radius_mm=normal_radius_mm, face_normals=face_normals,
-                                           normals_at_scale=at_scale, within_other=True) & ~mask)
+                                           max_gap=0.0, caster=caster, normal_radius_mm=normal_radius_mm,
+                                           face_normals=face_normals, normals_at_scale=at_scale,
+                                           within_other=True) & ~mask)
         if len(deep):
             # Inside the other solid, but how deep: the distance to its surface, not along the normal
             # (a side wall grazing into it meets its surface far behind along its own normal).
