@@ -69,6 +69,13 @@ def normal_radius_warning(radius_mm: float, *meshes) -> str | None:
             "mm; the default 1 mm suits human joints, a small animal's needs less)")
 
 
+def warn_normal_radius(ctx, radius_mm: float, *meshes):
+    """Warn in the step report when :func:`normal_radius_warning` has something to say."""
+    warning = normal_radius_warning(radius_mm, *meshes)
+    if warning:
+        ctx.warn(warning)
+
+
 def _part_sizes(mesh):
     """Bounding-box diagonals of the mesh's substantial parts (or of the whole mesh, components unknown)."""
     if not mesh.n_faces:

@@ -16,7 +16,7 @@ from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator
 from cartpipe.geometry.vertex_geometry import vertex_normals
-from cartpipe.kernels._support import normal_radius_warning
+from cartpipe.kernels._support import warn_normal_radius
 
 #: Default reach of the facing rule for closed solids (see :func:`cartpipe.geometry.facing.facing_faces`).
 DEFAULT_FACING_GAP_MM = 2.0
@@ -76,9 +76,7 @@ def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing
     if eps1_mm == 0 and eps2_mm == 0:
         raise KernelError("eps1_mm and eps2_mm are both 0: no point can be in contact",
                           hint="Grabner et al. use eps1_mm: 0.01 and eps2_mm: 1.0")
-    warning = normal_radius_warning(normal_radius_mm, surface_a, surface_b)
-    if warning:
-        ctx.warn(warning)
+    warn_normal_radius(ctx, normal_radius_mm, surface_a, surface_b)
     try:
         (a, role_a, faces_a), (b, role_b, faces_b) = (_side(ctx, mesh, role) for mesh, role in
                                                       ((surface_a, "surface_a"), (surface_b, "surface_b")))

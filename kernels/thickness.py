@@ -17,7 +17,7 @@ from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
 from cartpipe.geometry.thickness import closed_solid_thickness, nearest_thickness, open_surface_thickness
 from cartpipe.geometry.thickness.checks import refuse_coincident, refuse_identical
 from cartpipe.geometry.thickness.open_surface import CATEGORY_MEANINGS as OPEN_SURFACE_CATEGORIES
-from cartpipe.kernels._support import PIECE_FIELD, describe_part, normal_radius_warning
+from cartpipe.kernels._support import PIECE_FIELD, describe_part, warn_normal_radius
 
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
 #: for callers that pass the kernel's older parameter set (benchmarks, other kernels' tests).
@@ -120,12 +120,6 @@ def thickness(ctx, cartilage, bone, **params):
     return ((cartilage, measured) if source == "bone" else (measured, bone)) + (100.0 * n_misses / n_rays, n_rays)
 
 
-def _warn_radius(ctx, radius, *meshes):
-    warning = normal_radius_warning(radius, *meshes)
-    if warning:
-        ctx.warn(warning)
-
-
 def _operator(mesh):
     """The mesh's averaging operator for normals at scale, from its cached edge table.
 
@@ -148,7 +142,7 @@ def _face_areas(mesh):
 
 def _open(ctx, source, measured, target, params):
     radius = params["normal_radius_mm"]
-    _warn_radius(ctx, radius, measured, target)
+    warn_normal_radius(ctx, radius, measured, target)
     operators = (lambda: _operator(measured), lambda: _operator(target)) if radius > 0 else (None, None)
     result = open_surface_thickness(
         measured.vertices, measured.faces, target.vertices, target.faces, measured=source,
@@ -196,7 +190,7 @@ def _parts_measured(measured, target, hit_face):
 def _solid(ctx, solid, bone, params):
     """Thickness of a closed cartilage solid from the bone vertices under its footprint."""
     radius = params["normal_radius_mm"]
-    _warn_radius(ctx, radius, solid)
+    warn_normal_radius(ctx, radius, solid)
     result = closed_solid_thickness(
         solid.vertices, solid.faces, bone.vertices, bone.faces, solid_report=solid.edge_report,
         bone_closed=bone.edge_report.closed, max_distance=params["max_mm"], max_gap=params["max_gap_mm"],

@@ -15,7 +15,7 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.trimming import (CRITERIA, EXTENT, KEPT, NORMAL_RADIUS_MM, THICK, WALL, WALL_ANGLE_DEG,
                                         Correspondence, SurfacesVanished, reindexed_correspondence,
                                         trim_correspondence)
-from cartpipe.kernels._support import normal_radius_warning
+from cartpipe.kernels._support import warn_normal_radius
 
 CORRESPONDENCE_FIELDS = ("distance", "closest_face", "closest_point")
 # Criteria (b) and (c) removing more than this share of a surface's footprint stop the run.
@@ -76,9 +76,7 @@ def trim_correspondence_kernel(ctx, surface, reference, *, d0_mm, wall_angle_deg
     Method: docs/methods/trimming.md.
     """
     meshes = (surface, reference)
-    warning = normal_radius_warning(normal_radius_mm, *meshes)
-    if warning:
-        ctx.warn(warning)
+    warn_normal_radius(ctx, normal_radius_mm, *meshes)
     try:
         result = trim_correspondence(*_arrays(surface), *_arrays(reference), d0=d0_mm, wall_angle_deg=wall_angle_deg,
                                      normal_radius=normal_radius_mm, d0_everywhere=d0_everywhere,

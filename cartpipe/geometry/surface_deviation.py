@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cartpipe.geometry.areas import triangle_normals
+from cartpipe.geometry.areas import normal_lengths, triangle_normals
 from cartpipe.geometry.closest_point import TriangleMeshIndex, closest_on_boundary
 from cartpipe.geometry.raycast import RayCaster
-from cartpipe.geometry.vertex_geometry import area_weighted_normal_sums, vertex_normals
+from cartpipe.geometry.vertex_geometry import area_weighted_normal_sums
 
 DEVIATION_METHODS = ("ray", "closest")
 
@@ -171,16 +171,16 @@ def _ray_tips(vertices, faces, target_vertices, target_faces, max_distance, cast
     """
     caster = caster or RayCaster(target_vertices, target_faces)
     face_normals = triangle_normals(vertices, faces)
-    normals = vertex_normals(vertices, faces, face_normals)
-    rim = ~np.any(normals != 0.0, axis=1)
+    sums = area_weighted_normal_sums(vertices, faces, face_normals)
+    summed = normal_lengths(sums)  # vertex_normals' lengths, bit for bit
+    normals = np.divide(sums, summed[:, None], out=np.zeros_like(sums), where=summed[:, None] > 0)
     # A knife edge (a solid's thin rim: faces turning by 150 degrees around the vertex) has no
     # normal to cast along: its area-weighted normal sum nearly cancels. Three such vertices of a
     # hip cartilage solid gave deviations of -0.46 to -0.64 mm (their surface lay 0.004-0.026 mm
     # away) and raised a Type II index from 7.0 to 10.4 um.
-    summed = np.linalg.norm(area_weighted_normal_sums(vertices, faces, face_normals), axis=1)
     total = np.bincount(faces.ravel(), weights=np.repeat(np.linalg.norm(face_normals, axis=1), 3),
                         minlength=len(vertices))
-    rim |= summed < KNIFE_EDGE_CANCELLATION * total
+    rim = ~(summed > 0) | (summed < KNIFE_EDGE_CANCELLATION * total)
     signed, face = np.full(len(vertices), np.nan), np.full(len(vertices), -1, dtype=np.int64)
     cast = np.flatnonzero(~rim)
     direction = normals[cast]
