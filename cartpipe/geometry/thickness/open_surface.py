@@ -179,28 +179,29 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     at_scale = positions in ("auto", "at_scale")
     # The two surfaces' diffusion passes are independent sparse products that release the GIL.
     original_target = np.asarray(target_vertices, dtype=np.float64)
-    # The two surfaces are prepared side by side: their diffusion passes (sparse products) and
-    # sorts release the GIL, so on two cores the second surface costs little extra time.
-    # The worker, done with the other surface before this one's caster is built, then also takes
-    # what the rays do not change: the shared vertices, the components, the other surface's face
-    # normals at scale (the side-wall test reads them row by row: the same numbers as for the hit
-    # faces alone) and its area.
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        target = pool.submit(_prepared, original_target, target_faces, normal_radius_mm, operators[1], None, at_scale)
-        shared = pool.submit(shared_vertices, vertices, original_target)
-        component_labels = pool.submit(vertex_components, faces, len(vertices), edges)
-        target_facts = pool.submit(lambda: _target_facts(target.result(), target_faces, normal_radius_mm))
-        used, origins, self_caster, _ = _prepared(vertices, faces, normal_radius_mm, operators[0], raw, at_scale)
-        target_normals, target_vertices, caster, target_face_normals = target.result()
-        target_face_normals_at_scale, target_area = target_facts.result()
-        shared, components = shared.result(), component_labels.result()
     # Bone normals point towards the cartilage; cartilage normals point away from the bone.
     sign = np.full(len(vertices), 1.0 if measured == "bone" else -1.0)
     if normals == "flip":
         sign = -sign
-    casters = {"caster": caster, "self_caster": self_caster}
-    args = (origins, faces, target_vertices, target_faces)
-    result = normal_ray_thickness(*args, max_distance=max_distance, direction_sign=sign, normals=used, **casters)
+    # The two surfaces are prepared side by side: their diffusion passes (sparse products) and
+    # sorts release the GIL, so on two cores the second surface costs little extra time.
+    # While the rays are cast (Embree releases the GIL too) the worker takes what they do not
+    # change: the other surface's face normals at scale (the side-wall test reads them row by
+    # row: the same numbers as for the hit faces alone) and area, the shared vertices and the
+    # components.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        target = pool.submit(_prepared, original_target, target_faces, normal_radius_mm, operators[1], None, at_scale)
+        target_facts = pool.submit(lambda: _target_facts(target.result(), target_faces, normal_radius_mm))
+        shared = pool.submit(shared_vertices, vertices, original_target)
+        component_labels = pool.submit(vertex_components, faces, len(vertices), edges)
+        used, origins, self_caster, _ = _prepared(vertices, faces, normal_radius_mm, operators[0], raw, at_scale)
+        target_normals, target_vertices, caster, target_face_normals = target.result()
+        casters = {"caster": caster, "self_caster": self_caster}
+        args = (origins, faces, target_vertices, target_faces)
+        result = normal_ray_thickness(*args, max_distance=max_distance, direction_sign=sign, normals=used,
+                                      **casters)
+        target_face_normals_at_scale, target_area = target_facts.result()
+        shared, components = shared.result(), component_labels.result()
     inverted = inverted_components(result, np.maximum(components, 0))
     message = None
     if len(inverted):
