@@ -29,6 +29,11 @@ WRITE_FORMATS = (".ply", ".vtp", ".stl", ".obj", ".off")
 # No scan of a joint reaches this far from its origin in mm or m; 1e30 or 1e300 is a broken
 # export, and closest-point searches (float32 inside) cannot work at such magnitudes.
 MAX_COORDINATE = 1e7
+# A stored coordinate type (float32 in every STL) may round by at most this share of the median edge:
+# each vertex is then within 2.5 % of an edge of where it was scanned (0.009 mm on a 0.36 mm
+# mesh, under half a structured-light scanner's noise) and the area is off by under 0.05 %.
+# The real joints of ../shared/real-data round by at most 0.007 % of an edge.
+ROUNDING_SHARE = 0.05
 REEXPORT_HINT = "re-export the scan as a triangulated PLY or STL, and check the copy is complete (file size)"
 CORRUPT_HINT = "the file is corrupt: re-export it from the scanner or segmentation software"
 
@@ -105,6 +110,7 @@ def read_mesh(path):
                             file=path, hint=f"use one of {', '.join(READ_FORMATS)}")
     if path.stat().st_size == 0:
         raise MeshFileError("file is empty", file=path, hint=REEXPORT_HINT)
+    stored = None  # the coordinates' stored float type, where the format fixes it
     if suffix == ".iv":
         vertices, faces = read_inventor(path)
     else:
@@ -113,10 +119,13 @@ def read_mesh(path):
         except OSError as exc:
             raise MeshFileError(f"cannot read file: {exc.strerror}", file=path) from None
         numpy_reader = {".ply": _read_ply, ".stl": _read_stl}.get(suffix)
-        vertices, faces = numpy_reader(data, path) if numpy_reader else (None, None)
+        vertices, faces, stored = numpy_reader(data, path) if numpy_reader else (None, None, None)
         if vertices is None:
             vertices, faces = _read_with_trimesh(path, suffix, data)
+            stored = np.float32 if suffix == ".stl" else None  # STL stores float32, always
     _check_arrays(vertices, faces, path)
+    if stored is not None:
+        _check_rounding(vertices, faces, stored, path)
     return vertices, faces
 
 
@@ -134,11 +143,13 @@ def _read_ply(data: bytes, path=None):
             # trimesh reads the vertices of such a file and calls it a point cloud.
             raise MeshFileError(f"its PLY format is {words[1].decode('latin-1')!r}, not ascii, "
                                 "binary_little_endian or binary_big_endian", file=path, hint=CORRUPT_HINT) from None
-        return None, None
+        return None, None, None
     except BrokenPly as exc:
         raise MeshFileError(f"not a readable PLY mesh: {exc} (a truncated or interrupted export?)", file=path,
                             hint=REEXPORT_HINT) from None
-    return ply.vertices, ply.faces
+    kinds = [ply.vertex.dtype[name] for name in "xyz"]
+    stored = min((kind for kind in kinds if kind.kind == "f"), key=lambda kind: kind.itemsize, default=None)
+    return ply.vertices, ply.faces, stored
 
 
 def _read_stl(data: bytes, path=None):
@@ -147,7 +158,7 @@ def _read_stl(data: bytes, path=None):
 
     corners = stl_corners(_ascii_text(data, ".stl"))
     if corners is None:
-        return None, None
+        return None, None, None
     # Corners that parse as whole facets can still stop before the end: the end must be there.
     truncated = _incomplete_text(data, ".stl", None)
     if truncated:
@@ -156,7 +167,7 @@ def _read_stl(data: bytes, path=None):
     if not np.isfinite(corners).all():
         raise MeshFileError("vertex coordinates contain NaN or Inf", file=path, hint=CORRUPT_HINT)
     _check_magnitude(corners, path)
-    return joined_corners(corners)
+    return (*joined_corners(corners), np.float32)
 
 
 def _read_with_trimesh(path, suffix, data: bytes):
@@ -305,6 +316,29 @@ def _check_magnitude(vertices, path):
         raise MeshFileError(f"coordinates reach {largest:.3g}; a joint scan in mm or m stays within "
                             f"{MAX_COORDINATE:.0e}", file=path,
                             hint="the export's scale or units are broken: re-export in mm (or m with units: m)")
+
+
+def _check_rounding(vertices, faces, stored, path):
+    """Refuse coordinates whose stored float type rounds them by more than ROUNDING_SHARE of an edge.
+
+    float32 keeps 24 bits: far from the origin (a scanner's or CT's frame) a step of the
+    stored value can reach the size of the mesh's edges, and every area, distance and
+    thickness then measures the rounding (9e6 mm from the origin: 1 mm steps, and the
+    bundled layer scan's area, 0.36 mm edges, read 41.5 % too large).
+    """
+    largest = float(np.abs(vertices).max())
+    rounding = float(np.spacing(np.asarray(largest, dtype=stored)))
+    sample = faces[::max(1, len(faces) // 20_000)]  # ~20k faces: their median edge is the mesh's to a few %
+    lengths = np.linalg.norm(vertices[sample[:, 0]] - vertices[sample[:, 1]], axis=1)
+    lengths = lengths[lengths > 0]  # edges the rounding collapsed do not hide it
+    edge = float(np.median(lengths)) if len(lengths) else 0.0
+    if edge > 0 and rounding > ROUNDING_SHARE * edge:
+        raise MeshFileError(
+            f"its {np.dtype(stored).name} coordinates, up to {largest:.4g} from the origin, are stored in steps of "
+            f"{rounding:.3g}, {100 * rounding / edge:.0f} % of the median edge ({edge:.3g}): areas, distances and "
+            "thicknesses would measure the file's rounding", file=path,
+            hint="re-export the mesh with double-precision coordinates (PLY with double properties), or moved "
+                 "near the origin (the scanner software's 'move to origin'), and transform the results back if needed")
 
 
 def _check_arrays(vertices, faces, path):

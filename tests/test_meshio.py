@@ -328,3 +328,56 @@ def test_an_upper_case_ascii_stl_is_whole(tmp_path):
     path.write_text(text.rsplit("ENDSOLID", 1)[0])  # cut at the last facet's end: no ENDSOLID
     with pytest.raises(MeshFileError, match="no endsolid line"):
         read_mesh(path)
+
+
+def far_layer(shift):
+    """The bundled layer-scan cartilage (0.36 mm edges) moved ``shift`` mm from the origin."""
+    vertices, faces = read_mesh(REPO / "data" / "synthetic" / "layer-scan" / "cartilage.ply")
+    return vertices + shift, faces
+
+
+@pytest.mark.parametrize("shift, words", [(3e5, "steps of 0.0312, 9 %"), (9e6, "steps of 1, 100 %")])
+def test_float32_files_far_from_the_origin_are_refused_not_measured_as_their_rounding(tmp_path, shift, words):
+    """At 9e6 mm float32 rounds to 1 mm steps: the area read +41.5 % (most edges collapse to 0, which must
+    not hide it); at 3e5 mm, 0.03 mm steps: +0.13 %, and every vertex up to 0.016 mm off."""
+    vertices, faces = far_layer(shift)
+    path = tmp_path / "far.stl"
+    trimesh.Trimesh(vertices, faces, process=False).export(path)
+    with pytest.raises(MeshFileError, match="float32 coordinates") as error:
+        read_mesh(path)
+    assert words in str(error.value) and "far.stl" in str(error.value) and "double-precision" in error.value.hint
+    # A PLY of float32 properties is judged the same; one of doubles keeps the coordinates.
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
+              + "".join(f"property {{0}} {axis}\n" for axis in "xyz")
+              + f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
+    rows = np.empty(len(faces), dtype=[("n", "u1"), ("f", "<i4", 3)])
+    rows["n"], rows["f"] = 3, faces
+    for kind, code in (("float", "<f4"), ("double", "<f8")):
+        (tmp_path / f"{kind}.ply").write_bytes(header.format(kind).encode() + vertices.astype(code).tobytes()
+                                               + rows.tobytes())
+    with pytest.raises(MeshFileError, match="float32 coordinates"):
+        read_mesh(tmp_path / "float.ply")
+    read, _ = read_mesh(tmp_path / "double.ply")
+    assert np.array_equal(read, vertices)
+
+
+def test_float32_rounding_below_the_limit_is_read(tmp_path):
+    """At 1e5 mm float32 steps are 0.0078 mm, 2 % of an edge: the area moves by 0.002 %, the file is read."""
+    vertices, faces = far_layer(1e5)
+    path = tmp_path / "near.stl"
+    trimesh.Trimesh(vertices, faces, process=False).export(path)
+    read, read_faces = read_mesh(path)
+    assert len(read_faces) == len(faces)
+    area = trimesh.Trimesh(read, read_faces, process=False).area
+    assert area == pytest.approx(trimesh.Trimesh(vertices, faces, process=False).area, rel=1e-4)
+
+
+def test_a_far_float32_file_stops_the_pipeline_with_exit_2_naming_the_load_step(tmp_path):
+    vertices, faces = far_layer(3e5)
+    path = tmp_path / "far_cartilage.stl"
+    trimesh.Trimesh(vertices, faces, process=False).export(path)
+    run = subprocess.run([sys.executable, "-m", "cartpipe", "run", str(REPO / "pipelines" / "area.yaml"), str(path),
+                          "--out", str(tmp_path / "out"), "--quiet"], capture_output=True, text=True)
+    assert run.returncode == 2, run.stderr
+    assert "step 1 (load)" in run.stderr and "far_cartilage.stl" in run.stderr and "Traceback" not in run.stderr
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())

@@ -14,7 +14,7 @@ from tests.conftest import icosphere_mesh, trimesh_modules_after_run
 
 def both_readers(data: bytes, path="specimen.stl"):
     """(numpy reader's arrays, trimesh path's arrays) of the same STL bytes."""
-    return meshio._read_stl(data, path), meshio._read_with_trimesh(path, ".stl", data)
+    return meshio._read_stl(data, path)[:2], meshio._read_with_trimesh(path, ".stl", data)
 
 
 def assert_same(ours, theirs):
@@ -28,7 +28,7 @@ def test_every_real_stl_file_reads_as_through_trimesh(real_data):
     assert len(files) >= 20  # the knee and the three hips, binary and ASCII
     for path in files:
         data = path.read_bytes()
-        ours = meshio._read_stl(data, path)
+        ours = meshio._read_stl(data, path)[:2]
         assert ours[0] is not None, path.name  # none falls back: all are single-solid or binary
         assert_same(ours, meshio._read_with_trimesh(path, ".stl", data))
 
