@@ -118,10 +118,24 @@ def test_step2_the_side_is_read_off_a_normal_unless_a_lies_in_front_of_b(ctx):
     flipped = Mesh.from_arrays(flipped.vertices, flipped.faces[:, ::-1], label="surface_a")
     # A's normal now points away, so B lies behind it along A's normal; but A lies in front of B's
     # face (outside B): no overlap (the paper's step 2 alone read 0.5 mm of it, 100 mm^2 of contact).
-    out = run(ctx, flipped, b)
-    assert out["contact_area"] == 0.0 and np.allclose(out["surface_a"].vertex_fields["gap"], 0.5)
-    assert ctx.report["surface_a_vertices_beside_not_behind"] == flipped.n_vertices
-    assert any("normals point the same way" in w for w in ctx.warnings)
+    result = measure(flipped, b, eps1=EPS1, eps2=EPS2)
+    assert np.allclose(result.gap, 0.5) and not result.in_contact.any() and result.opposed_fraction == 0.0
+    # The kernel stops there: with one surface inside out, its overlaps would read as gaps.
+    with pytest.raises(KernelError, match="100 % of its normals point the same way as 'surface_b'"):
+        run(ctx, flipped, b)
+
+
+def test_one_open_scan_inside_out_stops_instead_of_reading_overlaps_as_gaps(tmp_path):
+    """The synthetic pair with A (or B) inside out measured 13.7 (13.1) mm^2 instead of 257.0, exit 0."""
+    specimen = REPO / "data" / "synthetic" / "contact"
+    for name in ("surface_a", "surface_b"):
+        vertices, faces = read_mesh(specimen / f"{name}.ply")
+        trimesh.Trimesh(vertices, faces[:, ::-1], process=False).export(tmp_path / f"{name}_inverted.ply")
+    for a, b in ((tmp_path / "surface_a_inverted.ply", specimen / "surface_b.ply"),
+                 (specimen / "surface_a.ply", tmp_path / "surface_b_inverted.ply")):
+        code = main(["run", str(PIPELINE), str(a), str(b), "--out", str(tmp_path / "out"), "--quiet"])
+        assert code == 2
+        assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
 def test_step3_a_region_past_b_border_is_out_with_the_border_cut_inside_triangles(ctx):
