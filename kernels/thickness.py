@@ -11,6 +11,7 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.areas import normal_lengths
+from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator, tilt_summary
 from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
@@ -89,6 +90,7 @@ def thickness(ctx, cartilage, bone, **params):
     params = {**SCALE_DEFAULTS, **params}
     try:
         refuse_identical(cartilage.vertices, bone.vertices, cartilage=cartilage.label, bone=bone.label)
+        bone = _bone_wound_outwards(ctx, bone)
         if cartilage.edge_report.closed:
             if params["from"] == "bone" and params["method"] == "ray":
                 return _solid(ctx, cartilage, bone, params)
@@ -118,6 +120,24 @@ def thickness(ctx, cartilage, bone, **params):
     measured = measured.with_fields(vertex={"thickness": values}, face=parts,
                                     step=f"thickness ({params['method']} from {source})")
     return ((cartilage, measured) if source == "bone" else (measured, bone)) + (100.0 * n_misses / n_rays, n_rays)
+
+
+def _bone_wound_outwards(ctx, bone):
+    """The bone, or, when it is a closed surface wound inwards (its normals into the bone), the bone reversed.
+
+    A closed bone knows its outside (its enclosed volume is positive when wound outwards), so an
+    inside-out export is not a reason to stop: before, the rays went into the bone and the step
+    stopped blaming interpenetration or suggesting a `normals` param that no pipeline sets.
+    """
+    report = bone.edge_report
+    if not report.closed or report.inconsistent_edges:
+        return bone
+    volume = bone.fact("enclosed_volume", lambda: enclosed_volume(bone.vertices, bone.faces))
+    if volume >= 0:
+        return bone
+    ctx.warn(f"the bone {bone.label!r} is a closed surface wound inwards (its normals point into the bone; enclosed "
+             f"volume {volume:.4g} mm^3): its faces were reversed")
+    return bone.replace(faces=np.ascontiguousarray(bone.faces[:, ::-1]), step="faces reversed (wound inwards)")
 
 
 def _operator(mesh):

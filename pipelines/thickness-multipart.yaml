@@ -15,6 +15,7 @@ params:
   d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border, for trimming"}
   wall_angle_deg: {default: 45.0, description: "border faces steeper than this to the other surface are tissue wall (90: keep walls)"}
   max_mm: {default: 10.0, description: "rays that meet the cartilage only farther than this are misses (warned about over 1 %, refused over half)"}
+  normals: {default: as_is, description: "an open bone whose normals point away from the cartilage: as_is stops, flip reverses all, auto reverses the components that point away (with a warning); a closed bone is turned outwards by itself"}
   normal_radius_mm: {default: 1.0, description: "ray directions and ends are the surfaces within this radius (0: raw, noisy normals)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
@@ -25,7 +26,7 @@ steps:
   - fill_holes: {as: {holes_filled: bone_holes_filled, hole_area_added: bone_hole_area_added, holes_fallback: bone_holes_fallback}}
   - distance
   - trim_correspondence: {d0_mm: "${d0_mm}", wall_angle_deg: "${wall_angle_deg}"}
-  - thickness: {max_mm: "${max_mm}", normal_radius_mm: "${normal_radius_mm}"}
+  - thickness: {max_mm: "${max_mm}", normal_radius_mm: "${normal_radius_mm}", normals: "${normals}"}
   - thickness_stats
   - render_map: {path: thickness_map.png, views: [auto]}
   - save: {path: bone_thickness.ply}

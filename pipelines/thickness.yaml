@@ -18,6 +18,7 @@ params:
   max_trimmed_percent: {default: 20.0, description: "stop (exit 2) when criteria d0 and wall remove more of either surface than this (100: allow)"}
   denoise_iterations: {default: 0, description: "bilateral denoising passes on each trimmed surface, volume-preserving (Grabner 3.3); off by default: the rays already take both surfaces at normal_radius_mm"}
   max_mm: {default: 10.0, description: "rays that meet the cartilage only farther than this are misses (warned about over 1 %, refused over half)"}
+  normals: {default: as_is, description: "an open bone whose normals point away from the cartilage: as_is stops, flip reverses all, auto reverses the components that point away (with a warning); a closed bone is turned outwards by itself"}
 steps:
   - load: {path: "${cartilage}", units: "${units}"}
   - drop_debris
@@ -40,7 +41,7 @@ steps:
   - swap
   - denoise: {iterations: "${denoise_iterations}", as: {denoise_area_change: cartilage_denoise_area_change, denoise_volume_change: cartilage_denoise_volume_change, denoise_swept_volume: cartilage_denoise_swept_volume}}
   - swap
-  - thickness: {max_mm: "${max_mm}", normal_radius_mm: "${normal_radius_mm}"}
+  - thickness: {max_mm: "${max_mm}", normal_radius_mm: "${normal_radius_mm}", normals: "${normals}"}
   - thickness_stats
   - render_map: {path: thickness_map.png, views: [auto]}
   - save: {path: bone_thickness.ply}

@@ -171,3 +171,54 @@ def test_knee_thickness_matches_a_first_hit_reference(real_data, cli, tmp_path, 
     compare(on_bone(bone.vertices, saved_vertices, field), surface_reference(cartilage, bone), results)
     assert report["outside_footprint"] > 0.5 * len(bone.vertices)  # a closed bone, cartilage on one side
     assert report["misses"] == report["hits_behind"] + report["occluded"] + report["starts_on_cartilage"]
+
+
+def assert_same_results(measured, expected):
+    """The same results, to rounding: a file written back (STL) joins its vertices in another order."""
+    assert measured.keys() == expected.keys()
+    for name, value in expected.items():
+        assert measured[name] == pytest.approx(value, rel=1e-5, abs=1e-6), name
+
+
+def inside_out(mesh_file, folder):
+    """``mesh_file`` written with every face reversed (normals into the bone), as a wrong export would be."""
+    mesh = trimesh.load(mesh_file, process=False)
+    path = folder / f"inside_out_{mesh_file.name}"
+    trimesh.Trimesh(mesh.vertices, mesh.faces[:, ::-1], process=False).export(path)
+    return path
+
+
+@pytest.mark.parametrize("case", ["m4", "patella"])
+def test_a_closed_bone_wound_inwards_is_turned_outwards_with_the_same_map(real_data, cli, tmp_path, case):
+    """Before: the m4 hip stopped blaming interpenetration, the patella suggested a `normals` param no
+    pipeline set (exit 2 both); a closed bone knows its outside, so both now give the upright map."""
+    if case == "m4":
+        pipeline, (cartilage, bone), extra = "mri-thickness.yaml", (real_data / p for p in HIPS["m4"]), ()
+    else:
+        folder = real_data / "knee-lenhart2015"
+        pipeline, cartilage, bone = KNEE["patella"][0], folder / KNEE["patella"][1], folder / KNEE["patella"][2]
+        extra = ("--set", "units=m")
+    upright = run_pipeline(cli, tmp_path / "upright", pipeline, cartilage, bone, *extra)
+    turned = run_pipeline(cli, tmp_path / "turned", pipeline, cartilage, inside_out(bone, tmp_path), *extra)
+    assert_same_results(turned[0], upright[0])
+    # the same map (the STL written back joins the vertices in another order: last digits only)
+    np.testing.assert_allclose(np.sort(turned[3][np.isfinite(turned[3])]), np.sort(upright[3][np.isfinite(upright[3])]),
+                               atol=1e-5)
+    completed = cli("run", REPO / "pipelines" / pipeline, f"cartilage={cartilage}",
+                    f"bone={inside_out(bone, tmp_path)}", "--out", tmp_path / "again", "--quiet", *extra)
+    assert "closed surface wound inwards" in completed.stderr and "faces were reversed" in completed.stderr
+
+
+def test_an_open_bone_inside_out_is_measured_with_the_normals_param_the_message_names(real_data, cli, tmp_path):
+    folder = real_data / "knee-lenhart2015"
+    cartilage, bone = folder / "combined_tibia_femur_cartilage.stl", folder / "lenhart2015-R-femur-subchondral-bone.stl"
+    stopped = cli("run", REPO / "pipelines" / "thickness.yaml", f"cartilage={cartilage}",
+                  f"bone={inside_out(bone, tmp_path)}", "--set", "units=m", "--out", tmp_path / "stopped", "--quiet")
+    assert stopped.returncode == 2 and "--set normals=flip or normals=auto" in stopped.stderr
+    upright = run_pipeline(cli, tmp_path / "upright", "thickness.yaml", cartilage, bone, "--set", "units=m")
+    for policy in ("flip", "auto"):
+        measured = run_pipeline(cli, tmp_path / policy, "thickness.yaml", cartilage, inside_out(bone, tmp_path),
+                                "--set", "units=m", "--set", f"normals={policy}")
+        # the thickness map's figures (the trimming before it reads the reversed faces with other roundings)
+        assert_same_results({k: v for k, v in measured[0].items() if k.startswith("thickness")},
+                            {k: v for k, v in upright[0].items() if k.startswith("thickness")})

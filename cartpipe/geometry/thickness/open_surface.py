@@ -216,8 +216,9 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
             raise InputError(message, hint="with `normals: flip` these point the wrong way: use `normals: as_is` "
                                            "or `normals: auto`")
         if normals == "as_is":
-            raise InputError(message, hint="fix the mesh orientation, or set `normals: flip` "
-                                           "(all) or `normals: auto` (just those components)")
+            raise InputError(message, hint="fix the mesh orientation, or set `normals: flip` (all) or `normals: "
+                                           "auto` (just those components); thickness.yaml and "
+                                           "thickness-multipart.yaml take --set normals=flip or normals=auto")
         message += "; reversed them (normals: auto)"
         sign[flipped] = -sign[flipped]
         result = normal_ray_thickness(*args, max_distance=max_distance, direction_sign=sign, normals=used,
