@@ -29,9 +29,12 @@ UNIT_NAMES = {"mm": "millimetres", "cm": "centimetres", "m": "metres"}
         Param("min_extent_mm", float, MIN_EXTENT_MM, unit="mm", min=0.0,
               description="the measured surface (largest piece) must span at least this; smaller means the "
                           "units are wrong (human joints span 20-100 mm; lower it for small specimens)"),
+        Param("max_extent_mm", float, MAX_EXTENT_MM, unit="mm", min=0.0, exclusive_min=True,
+              description="and at most this; larger means the units are wrong (the shipped pipelines set "
+                          "300 on their cartilage loads: a joint's cartilage spans 20-150 mm)"),
     ],
 )
-def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
+def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM, max_extent_mm=MAX_EXTENT_MM):
     """Read a mesh file and push it, scaled to millimetres.
 
     Refused (exit 2) when the size of the surface that will be measured does not fit the
@@ -73,10 +76,15 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM):
             + (f"{UNIT_NAMES[fitting[0]]}" if fitting else "smaller units than declared"),
             hint=(f"set the file's units (--set units={fitting[0]}, or units: {fitting[0]} on the load step); "
                   if fitting else "") + "for a specimen this small, lower min_extent_mm on the load step")
-    if extent_mm > MAX_EXTENT_MM:
-        raise KernelError(f"{path}: with units: {units} the surface would span {extent_mm / 1000:.4g} m; "
-                          + ("it is probably in mm already" if units != "mm" else "no joint surface is that large"),
-                          hint="use `units: mm`" if units != "mm" else "check the file's units and scale")
+    if extent_mm > max_extent_mm:
+        what = "joint surface" if max_extent_mm >= MAX_EXTENT_MM else "cartilage surface"
+        raise KernelError(f"{path}: with units: {units} the surface would span {extent_mm:.4g} mm{pieces()}, "
+                          f"more than a {what} does (max_extent_mm = {max_extent_mm:g}); "
+                          + ("it is probably in mm already" if units != "mm" else
+                             "check the file's units and scale (an inch export is 25.4 times too large)"),
+                          hint=("use --set units=mm (or `units: mm` on the load step)" if units != "mm" else
+                                "scale the file to mm") + "; for a specimen this large, raise max_extent_mm on the "
+                                                          "load step")
     name = label or Path(path).stem
     ctx.note(path=str(path), vertices=len(vertices), faces=len(faces), units=units,
              scaled_by=SCALE_TO_MM[units], extent_mm=round(extent_mm, 6))

@@ -51,7 +51,7 @@ BEYOND_WARNED_SHARE, BEYOND_REFUSED_SHARE = 0.01, 0.5
               choices=("ray", "nearest")),
         Param("max_mm", float, 10.0, unit="mm",
               description="a ray meeting the other surface only farther than this (over its vertex), or not "
-                          "leaving a closed solid within it, is a miss (NaN); between open surfaces, such rays "
+                          "leaving a closed solid within it, is a miss (NaN); such rays (open surfaces or a solid) "
                           "are warned about over 1 % and stop the step over half",
               min=0, exclusive_min=True),
         Param("normals", str, "as_is",
@@ -179,18 +179,26 @@ def _open(ctx, source, measured, target, params):
              components_reversed=result.components_reversed, normal_radius_mm=radius,
              normal_tilt_deg=tilt_summary(result.directions, result.raw_directions, result.footprint),
              positions="at_scale" if params["positions"] in ("auto", "at_scale") else "as_is")
-    beyond = counts["beyond_max_mm"]
-    if beyond > BEYOND_REFUSED_SHARE * result.n_rays:
-        # The map would be the thinnest part of the layer only: not a thickness map of the joint.
-        raise KernelError(f"{beyond} of the {result.n_rays} rays under the cartilage ({100 * beyond / result.n_rays:.0f} %) "
-                          f"meet it only beyond max_mm = {params['max_mm']:g} mm: over most of its footprint "
-                          "the layer is thicker than max_mm, so the map would show its thinnest part only",
+    _refuse_or_warn_beyond(ctx, counts["beyond_max_mm"], result.n_rays, params["max_mm"],
+                           "meet the cartilage only beyond")
+    return result.thickness, result.n_rays, result.n_misses, part_field
+
+
+def _refuse_or_warn_beyond(ctx, beyond, n_rays, max_mm, what):
+    """Rays of the footprint cut short by max_mm: warned about over 1 %, refused over half.
+
+    The map would lack its thickest part, or over half the footprint be only the thinnest
+    part of the layer (a max_mm below the cartilage's thickness, or files 10 times too large).
+    """
+    if beyond > BEYOND_REFUSED_SHARE * n_rays:
+        raise KernelError(f"{beyond} of the {n_rays} rays under the cartilage ({100 * beyond / n_rays:.0f} %) "
+                          f"{what} max_mm = {max_mm:g} mm: over most of its footprint the layer is thicker than "
+                          "max_mm, so the map would show its thinnest part only",
                           hint="check the files' units (--set units=mm, cm or m as they are: a layer 10 times "
                                "too thick is a unit), or raise max_mm above the cartilage's thickness")
-    if beyond > BEYOND_WARNED_SHARE * result.n_rays:
-        ctx.warn(f"{beyond} rays ({100 * beyond / result.n_rays:.1f} %) meet the cartilage only beyond max_mm = "
-                 f"{params['max_mm']:g} mm and are misses: the map lacks its thickest part (raise max_mm)")
-    return result.thickness, result.n_rays, result.n_misses, part_field
+    if beyond > BEYOND_WARNED_SHARE * n_rays:
+        ctx.warn(f"{beyond} rays ({100 * beyond / n_rays:.1f} %) {what} max_mm = {max_mm:g} mm and are "
+                 "misses: the map lacks its thickest part (raise max_mm)")
 
 
 def _parts_measured(measured, target, hit_face):
@@ -220,6 +228,8 @@ def _solid(ctx, solid, bone, params):
         solid_face_labels=solid.face_labels, labels=(solid.label, bone.label))
     rays, footprint, face_mask = result.rays, result.rays.footprint, result.bone_face_mask
     counts = rays.counts()
+    _refuse_or_warn_beyond(ctx, counts["no_exit"], result.n_rays, params["max_mm"],
+                           "do not leave the cartilage solid within")
     if result.reoriented:
         ctx.note(solid_reoriented=True)
     if result.parts_reversed:

@@ -20,11 +20,11 @@ params:
   normal_radius_mm: {default: 0.0, description: "closed solids: the facing rule looks along the face normals at this scale (0: each face's own)"}
   denoise_iterations: {default: 0, description: "bilateral denoising passes on both surfaces (Grabner 3.3); 0 = none"}
 steps:
-  - load: {path: "${surface_a}", units: "${units}", label: surface_a}
+  - load: {path: "${surface_a}", units: "${units}", label: surface_a, max_extent_mm: 300}
   - drop_debris
   - denoise: {iterations: "${denoise_iterations}", as: {denoise_area_change: surface_a_area_change, denoise_volume_change: surface_a_volume_change, denoise_swept_volume: surface_a_swept_volume}}
   - transform: {matrix: "${transform_a}"}
-  - load: {path: "${surface_b}", units: "${units}", label: surface_b}
+  - load: {path: "${surface_b}", units: "${units}", label: surface_b, max_extent_mm: 300}
   - drop_debris
   - denoise: {iterations: "${denoise_iterations}", as: {denoise_area_change: surface_b_area_change, denoise_volume_change: surface_b_volume_change, denoise_swept_volume: surface_b_swept_volume}}
   - transform: {matrix: "${transform_b}"}

@@ -23,7 +23,7 @@ params:
   d0_everywhere: {default: false, description: "the paper's d0 rule: peel every border thicker than d0_mm (default: only tissue diverging from the other surface)"}
   max_trimmed_percent: {default: 20.0, description: "stop (exit 2) when criteria d0 and wall remove more of either surface than this (100: allow)"}
 steps:
-  - load: {path: "${cartilage}", units: "${units}"}
+  - load: {path: "${cartilage}", units: "${units}", max_extent_mm: 300}
   - drop_debris
   - fill_holes: {as: {holes_filled: cartilage_holes_filled, hole_area_added: cartilage_hole_area,
                       holes_fallback: cartilage_holes_fallback}}

@@ -16,7 +16,7 @@ params:
   normal_radius_mm: {default: 1.0, description: "bone normals (ray directions) are those of the surface within this radius"}
   max_mm: {default: 10.0, description: "rays that have not left the solid within this count as misses"}
 steps:
-  - load: {path: "${cartilage}", units: "${units}", label: cartilage}
+  - load: {path: "${cartilage}", units: "${units}", label: cartilage, max_extent_mm: 300}
   - drop_debris
   - load: {path: "${bone}", units: "${units}"}
   - drop_debris

@@ -8,7 +8,7 @@ inputs:
 params:
   units: {default: mm, description: "units of the input file (mm; m or cm are scaled to mm)"}
 steps:
-  - load: {path: "${cartilage}", units: "${units}"}
+  - load: {path: "${cartilage}", units: "${units}", max_extent_mm: 300}
   - drop_debris
   - area
   - volume

@@ -18,7 +18,7 @@ params:
   normals: {default: as_is, description: "an open bone whose normals point away from the cartilage: as_is stops, flip reverses all, auto reverses the components that point away (with a warning); a closed bone is turned outwards by itself"}
   normal_radius_mm: {default: 1.0, description: "ray directions and ends are the surfaces within this radius (0: raw, noisy normals)"}
 steps:
-  - load: {path: "${cartilage}", units: "${units}"}
+  - load: {path: "${cartilage}", units: "${units}", max_extent_mm: 300}
   - drop_debris
   - fill_holes
   - load: {path: "${bone}", units: "${units}"}

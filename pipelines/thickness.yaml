@@ -20,7 +20,7 @@ params:
   max_mm: {default: 10.0, description: "rays that meet the cartilage only farther than this are misses (warned about over 1 %, refused over half)"}
   normals: {default: as_is, description: "an open bone whose normals point away from the cartilage: as_is stops, flip reverses all, auto reverses the components that point away (with a warning); a closed bone is turned outwards by itself"}
 steps:
-  - load: {path: "${cartilage}", units: "${units}"}
+  - load: {path: "${cartilage}", units: "${units}", max_extent_mm: 300}
   - drop_debris
   - fill_holes
   - load: {path: "${bone}", units: "${units}"}

@@ -20,7 +20,7 @@ params:
   denoise_iterations: {default: 3, description: "bilateral denoising passes on each trimmed surface, volume-preserving (Grabner 3.3; 0 = off)"}
   distance_method: {default: exact, description: "exact point-to-triangle distances, or paper (nearest vertex + adjacent faces)"}
 steps:
-  - load: {path: "${cartilage}", units: "${units}"}
+  - load: {path: "${cartilage}", units: "${units}", max_extent_mm: 300}
   - drop_debris
   - fill_holes: {as: {holes_filled: cartilage_holes_filled, hole_area_added: cartilage_hole_area_added, holes_fallback: cartilage_holes_fallback}}
   - load: {path: "${bone}", units: "${units}"}

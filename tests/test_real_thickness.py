@@ -222,3 +222,17 @@ def test_an_open_bone_inside_out_is_measured_with_the_normals_param_the_message_
         # the thickness map's figures (the trimming before it reads the reversed faces with other roundings)
         assert_same_results({k: v for k, v in measured[0].items() if k.startswith("thickness")},
                             {k: v for k, v in upright[0].items() if k.startswith("thickness")})
+
+
+def test_a_solid_thicker_than_max_mm_is_warned_about_and_refused_as_between_open_surfaces(real_data, cli, tmp_path):
+    """m3 left at max_mm 1.5: mean 1.043 mm against 1.298, 31 % misses, with no warning and exit 0; at 0.8: 0.480."""
+    cartilage, bone = (real_data / path for path in HIPS["m3-left"])
+    files = (f"cartilage={cartilage}", f"bone={bone}")
+    warned = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--set", "max_mm=1.5",
+                 "--out", tmp_path / "warned", "--quiet")
+    assert warned.returncode == 0 and "do not leave the cartilage solid within max_mm = 1.5 mm" in warned.stderr
+    refused = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--set", "max_mm=0.8",
+                  "--out", tmp_path / "refused", "--quiet")
+    assert refused.returncode == 2 and "thicker than max_mm" in refused.stderr
+    plain = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--out", tmp_path / "plain", "--quiet")
+    assert plain.returncode == 0 and "max_mm" not in plain.stderr

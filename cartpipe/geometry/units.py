@@ -22,6 +22,12 @@ MIN_EXTENT_MM = 10.0
 # No joint surface spans 2 m: a file that would is in a smaller unit than declared.
 MAX_EXTENT_MM = 2000.0
 
+# A joint's cartilage spans 20-150 mm (a knee's femoral cartilage the most): one over 300 mm
+# is in a smaller unit than declared (a mm file read as cm: 10x; an inch export read as mm:
+# 25.4x), which a bone (a whole femur spans ~500 mm) would pass under MAX_EXTENT_MM. The
+# shipped pipelines set it as max_extent_mm on their cartilage loads.
+MAX_CARTILAGE_EXTENT_MM = 300.0
+
 # A tetrahedron is the smallest closed surface; fewer faces cannot be a scan of a joint.
 MIN_SURFACE_FACES = 4
 

@@ -7,7 +7,7 @@ from cartpipe.errors import KernelError, UserError
 from cartpipe.kernels.io import load, save
 from cartpipe.meshio import write_mesh
 from cartpipe.values import Mesh
-from tests.conftest import grid_patch, icosphere_mesh
+from tests.conftest import REPO, grid_patch, icosphere_mesh
 
 
 def sphere_file(tmp_path, radius=10.0, name="bone.stl"):
@@ -105,3 +105,26 @@ def test_a_file_of_degenerate_triangles_is_called_that_not_centimetres(ctx, tmp_
     write_mesh(Mesh.from_arrays(line, np.array([[0, 1, 2], [1, 2, 3], [2, 3, 4], [3, 4, 5]])), path)
     with pytest.raises(KernelError, match="all 4 triangles of the mesh are degenerate"):
         load(ctx, path=str(path), units="mm", label="")
+
+
+def test_a_cartilage_surface_larger_than_any_joint_is_refused_where_a_bone_would_pass(ctx, tmp_path):
+    """A 60 mm hip cartilage read with units: cm (600 mm), or exported in inches (1.5 m), gave 1000 and 16000
+    times its volume with exit 0: under the 2 m bound for any surface, over the 300 mm of a cartilage."""
+    path = sphere_file(tmp_path, radius=30.0, name="cartilage.stl")
+    assert load(ctx, path=str(path), units="cm", label="").n_faces == 320  # a bone could be 600 mm
+    with pytest.raises(KernelError, match=r"would span 600 mm.*max_extent_mm = 300.*probably in mm already") as error:
+        load(ctx, path=str(path), units="cm", label="", max_extent_mm=300.0)
+    assert "--set units=mm" in error.value.hint
+    inches = sphere_file(tmp_path, radius=30.0 * 25.4, name="inches.stl")
+    with pytest.raises(KernelError, match="an inch export is 25.4 times too large"):
+        load(ctx, path=str(inches), units="mm", label="", max_extent_mm=300.0)
+    assert load(ctx, path=str(path), units="mm", label="", max_extent_mm=300.0).n_faces == 320
+
+
+@pytest.mark.parametrize("pipeline, extra", [("solid-volume.yaml", ()), ("mri-thickness.yaml", ("bone",))])
+def test_the_shipped_pipelines_refuse_a_hip_cartilage_read_as_centimetres(real_data, cli, tmp_path, pipeline, extra):
+    hip = real_data / "hip-libhip-m3"
+    files = [f"cartilage={hip / 'm3_cg_jnt_lhip_fc_wo_gap.stl'}"] + [f"bone={hip / 'm3_lfemur_mm.stl'}" for _ in extra]
+    completed = cli("run", REPO / "pipelines" / pipeline, *files, "--set", "units=cm", "--out", tmp_path / "out",
+                    "--quiet")
+    assert completed.returncode == 2 and "max_extent_mm = 300" in completed.stderr, completed.stderr

@@ -125,7 +125,7 @@ def test_rays_passing_through_the_bone_itself_are_misses(ctx):
 def test_hits_beyond_max_mm_are_misses(ctx):
     bone, cartilage = grid_patch(n=4, label="bone"), cartilage_over(10.0, 3.0)
     # Every ray meets the layer beyond max_mm: a layer thicker than any cartilage, or the units.
-    with pytest.raises(KernelError, match="meet it only beyond max_mm = 2.9 mm") as refused:
+    with pytest.raises(KernelError, match="meet the cartilage only beyond max_mm = 2.9 mm") as refused:
         run(ctx, cartilage, bone, max_mm=2.9)
     assert "units" in refused.value.hint
     _, measured, miss_percent, _ = run(ctx, cartilage, bone, max_mm=3.1)
