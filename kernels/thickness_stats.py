@@ -12,6 +12,11 @@ from cartpipe.stats.field_statistics import STAT_NAMES, field_statistics, region
 from cartpipe.kernels._support import vertex_scalar_field
 
 
+#: A plain (per-vertex) mean this far from the area-weighted mean is warned about: the real joints'
+#: meshes differ by at most 1.7 % (m3 left hip), a decimated tibia bone by 15 %.
+UNEVEN_MEAN_SHARE = 0.05
+
+
 @kernel(
     "thickness_stats",
     pops=[Input("mesh", keep=True, requires_fields=("thickness",),
@@ -63,6 +68,14 @@ def thickness_stats(ctx, mesh, *, field, weighting):
     ctx.note(field=field, weighting=weighting, n_valid=stats["n_valid"], n_nan=stats["n_nan"])
     if stats["n_valid"] == 0:
         ctx.warn(f"field {field!r} of mesh {mesh.label!r} holds no valid value: every statistic is NaN")
+    plain, by_area = stats["mean"], stats["area_weighted_mean"]
+    if abs(plain - by_area) > UNEVEN_MEAN_SHARE * abs(by_area):
+        # The plain mean counts vertices, so it follows the meshing: a tibia whose bone was decimated
+        # (dense at the rim, where the layer is thin) read 1.338 mm against 1.572 before (area: 1.578).
+        ctx.warn(f"the plain mean over the vertices, {plain:.4g} mm, differs from the area-weighted mean, "
+                 f"{by_area:.4g} mm, by {100 * abs(plain / by_area - 1):.0f} %: the mesh of {mesh.label!r} is much "
+                 "denser in some parts than others, so thickness_mean weighs them by their vertex count; report "
+                 "thickness_area_weighted_mean (a statistic of the surface, not of its meshing)")
     if "region" in mesh.face_fields:
         regions = region_statistics(values, mesh.vertices, mesh.faces, mesh.face_fields["region"],
                                     weighting=weighting, face_areas=face_areas)

@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cartpipe.errors import KernelError
-from cartpipe.values import Scalar
+from cartpipe.values import Mesh, Scalar
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.vertex_geometry import vertex_areas
 from cartpipe.stats.field_statistics import STAT_NAMES, field_statistics, weighted_percentiles
@@ -100,3 +100,20 @@ def test_cov_of_a_mean_near_zero_is_null_not_a_number():
     stats = field_statistics(values, np.ones(len(values)))
     assert np.isnan(stats["cov"]) and stats["mean"] == pytest.approx(values.mean())
     assert Scalar("thickness_cov", stats["cov"], "%").as_json()["value"] is None  # null in results.json
+
+
+def test_a_plain_mean_that_follows_the_meshing_is_warned_about(ctx):
+    """A decimated tibia bone (dense at the rim) read thickness_mean 1.338 mm against 1.572, area-weighted 1.578,
+    with no word: the kernel now says which mean is the surface's."""
+    fine, coarse = grid_patch(n=16, size=4.0), grid_patch(n=4, size=4.0)
+    vertices = np.vstack([fine.vertices, coarse.vertices + [5.0, 0, 0]])
+    faces = np.vstack([fine.faces, coarse.faces + fine.n_vertices])
+    values = np.where(vertices[:, 0] < 4.5, 1.0, 3.0)
+    uneven = Mesh.from_arrays(vertices, faces, label="bone").with_fields(vertex={"thickness": values})
+    pushed = dict(zip(STAT_NAMES, thickness_stats(ctx, uneven, field="thickness", weighting="area")))
+    assert pushed["area_weighted_mean"] == pytest.approx(2.0) and pushed["mean"] < 1.2
+    assert any("report thickness_area_weighted_mean" in w for w in ctx.warnings)
+    ctx.warnings.clear()
+    even = grid_patch(n=8).with_fields(vertex={"thickness": 1.0 + grid_patch(n=8).vertices[:, 0] / 10.0})
+    thickness_stats(ctx, even, field="thickness", weighting="area")
+    assert not ctx.warnings
