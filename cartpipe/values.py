@@ -193,9 +193,15 @@ class Mesh:
     @property
     def face_areas(self) -> np.ndarray:
         """(m,) float: area of every triangle (mm^2)."""
-        from cartpipe.geometry.areas import triangle_areas
+        from cartpipe.geometry.areas import normal_lengths, triangle_areas
 
-        return self.fact("face_areas", lambda: _read_only(triangle_areas(self.vertices, self.faces)))
+        def compute():
+            # From the cross products when the mesh holds them (triangle_areas' numbers, bit for bit).
+            cross = self._facts.get("face_normal_vectors")
+            return _read_only(triangle_areas(self.vertices, self.faces) if cross is None
+                              else normal_lengths(cross) / 2.0)
+
+        return self.fact("face_areas", compute)
 
     @property
     def area(self) -> float:

@@ -228,8 +228,8 @@ def _solid(ctx, solid, bone, params):
         solid_face_labels=solid.face_labels, labels=(solid.label, bone.label))
     rays, footprint, face_mask = result.rays, result.rays.footprint, result.bone_face_mask
     counts = rays.counts()
-    _refuse_or_warn_beyond(ctx, counts["no_exit"], result.n_rays, params["max_mm"],
-                           "do not leave the cartilage solid within")
+    _refuse_or_warn_beyond(ctx, int(np.count_nonzero(rays.exits_beyond & footprint)), result.n_rays,
+                           params["max_mm"], "leave the cartilage solid only beyond")
     if result.reoriented:
         ctx.note(solid_reoriented=True)
     if result.parts_reversed:

@@ -230,7 +230,7 @@ def test_a_solid_thicker_than_max_mm_is_warned_about_and_refused_as_between_open
     files = (f"cartilage={cartilage}", f"bone={bone}")
     warned = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--set", "max_mm=1.5",
                  "--out", tmp_path / "warned", "--quiet")
-    assert warned.returncode == 0 and "do not leave the cartilage solid within max_mm = 1.5 mm" in warned.stderr
+    assert warned.returncode == 0 and "leave the cartilage solid only beyond max_mm = 1.5 mm" in warned.stderr
     refused = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--set", "max_mm=0.8",
                   "--out", tmp_path / "refused", "--quiet")
     assert refused.returncode == 2 and "thicker than max_mm" in refused.stderr

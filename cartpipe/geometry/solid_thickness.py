@@ -95,6 +95,9 @@ class SolidThickness:
         The solid face the ray meets first (the exit for a vertex inside the solid, the entry
         otherwise) for the vertices under the footprint; -1 elsewhere. It tells which part of a
         solid made of several (two compartments segmented apart) a ray measures.
+    exits_beyond : (n,) bool ndarray
+        The ``NO_EXIT`` rays that do leave the solid, beyond ``max_distance``: the solid is
+        thicker than that there (the other ``NO_EXIT`` rays run out along its wall at the rim).
     """
 
     thickness: np.ndarray
@@ -102,6 +105,7 @@ class SolidThickness:
     entry: np.ndarray
     depth_inside: np.ndarray
     first_face: np.ndarray
+    exits_beyond: np.ndarray | None = None
 
     @property
     def footprint(self) -> np.ndarray:
@@ -212,6 +216,8 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
 
     status = np.full(len(rows), SAMPLE, dtype=np.int8)
     status[length > max_distance] = NO_EXIT
+    exits_beyond = np.zeros(n, dtype=bool)
+    exits_beyond[rows[length > max_distance]] = True
     raw_cos = np.einsum("ij,ij->i", raw_normals[exit_face], directions[rows]) / np.maximum(
         np.linalg.norm(raw_normals[exit_face], axis=1), np.finfo(float).tiny)
     grazing = at_restart | (raw_cos < np.sin(np.radians(GRAZING_DEG)))
@@ -235,6 +241,6 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
         entered = back_face >= 0
         entered[entered] = ~leaves(back_face[entered], inside_rows[entered])  # seen backwards: an entry face
         depth_inside[inside_rows[entered]] = back[entered]
-    result = SolidThickness(thickness, category, entry, depth_inside, first_face)
+    result = SolidThickness(thickness, category, entry, depth_inside, first_face, exits_beyond)
     first_face[~result.footprint] = -1
     return result
