@@ -29,7 +29,7 @@ WRITE_FORMATS = (".ply", ".vtp", ".stl", ".obj", ".off")
 # No scan of a joint reaches this far from its origin in mm or m; 1e30 or 1e300 is a broken
 # export, and closest-point searches (float32 inside) cannot work at such magnitudes.
 MAX_COORDINATE = 1e7
-# A stored coordinate type (float32 in every STL) may round by at most this share of the median edge:
+# A stored coordinate type (float32 in every binary STL) may round by at most this share of the median edge:
 # each vertex is then within 2.5 % of an edge of where it was scanned (0.009 mm on a 0.36 mm
 # mesh, under half a structured-light scanner's noise) and the area is off by under 0.05 %.
 # The real joints of ../shared/real-data round by at most 0.007 % of an edge.
@@ -122,7 +122,7 @@ def read_mesh(path):
         vertices, faces, stored = numpy_reader(data, path) if numpy_reader else (None, None, None)
         if vertices is None:
             vertices, faces = _read_with_trimesh(path, suffix, data)
-            stored = np.float32 if suffix == ".stl" else None  # STL stores float32, always
+            stored = np.float32 if suffix == ".stl" and _binary_stl(data) else None  # binary STL: float32
     _check_arrays(vertices, faces, path)
     if stored is not None:
         _check_rounding(vertices, faces, stored, path)
@@ -167,7 +167,7 @@ def _read_stl(data: bytes, path=None):
     if not np.isfinite(corners).all():
         raise MeshFileError("vertex coordinates contain NaN or Inf", file=path, hint=CORRUPT_HINT)
     _check_magnitude(corners, path)
-    return (*joined_corners(corners), np.float32)
+    return (*joined_corners(corners), np.float32 if _binary_stl(data) else None)  # ASCII holds decimals
 
 
 def _read_with_trimesh(path, suffix, data: bytes):
@@ -318,6 +318,13 @@ def _check_magnitude(vertices, path):
                             hint="the export's scale or units are broken: re-export in mm (or m with units: m)")
 
 
+def _binary_stl(data: bytes) -> bool:
+    """True when ``data`` is a binary STL (its facet count fits its length), whose coordinates are float32."""
+    from cartpipe.stlio import FACET
+
+    return len(data) >= 84 and len(data) - 84 == FACET.itemsize * int.from_bytes(data[80:84], "little")
+
+
 def _check_rounding(vertices, faces, stored, path):
     """Refuse coordinates whose stored float type rounds them by more than ROUNDING_SHARE of an edge.
 
@@ -326,7 +333,9 @@ def _check_rounding(vertices, faces, stored, path):
     thickness then measures the rounding (9e6 mm from the origin: 1 mm steps, and the
     bundled layer scan's area, 0.36 mm edges, read 41.5 % too large).
     """
-    largest = float(np.abs(vertices).max())
+    referenced = np.zeros(len(vertices), dtype=bool)
+    referenced[faces.ravel()] = True  # a stray vertex far away rounds nothing that is measured
+    largest = float(np.abs(vertices[referenced]).max())
     rounding = float(np.spacing(np.asarray(largest, dtype=stored)))
     sample = faces[::max(1, len(faces) // 20_000)]  # ~20k faces: their median edge is the mesh's to a few %
     lengths = np.linalg.norm(vertices[sample[:, 0]] - vertices[sample[:, 1]], axis=1)

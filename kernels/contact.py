@@ -71,8 +71,8 @@ def contact(ctx, surface_a, surface_b, *, eps1_mm, eps2_mm, both, method, facing
     Closed solids take part with their side facing the other surface. Pushes B, then A with
     ``gap``, ``in_contact`` and ``overlap`` (the Fig. 12 map), then the area, its share of A
     (Table 3), the overlaps and the centroid (with ``both: true`` also B against A); warns when
-    no contact is found or when A penetrates B deeper than eps2, and stops (exit 2) when the normals
-    of A and B point the same way where they are close (one of them inside out).
+    no contact is found, when A penetrates B deeper than eps2 or when the normals do not oppose, and
+    stops (exit 2) when almost none oppose where the surfaces are close (one of them inside out).
     """
     if eps1_mm == 0 and eps2_mm == 0:
         raise KernelError("eps1_mm and eps2_mm are both 0: no point can be in contact",
@@ -114,6 +114,9 @@ def _side(ctx, mesh, role):
     return mesh, role, faces
 
 
+#: Below this share of opposed normals where the surfaces are close, one of them is inside out: the step stops
+#: (warned about below a half).
+OPPOSED_REFUSED_SHARE = 0.1
 #: A closed solid with more than this share of its facing area inside the other solid beyond eps2 is warned about.
 DEEP_SHARE = 0.05
 
@@ -174,15 +177,21 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
         ctx.warn(f"{role} {mesh.label!r}: {result.too_deep_vertices} vertices overlap the other surface by "
                  f"eps2 = {eps2_mm:g} mm or more (deepest {result.deepest_overlap:.3g} mm); they are not counted "
                  "as contact: check the registration, or raise eps2_mm if the cartilage deforms that much")
-    if result.opposed_fraction < 0.5:
+    if result.opposed_fraction < OPPOSED_REFUSED_SHARE:
         # One surface is inside out: its overlaps read as gaps and its gaps as overlaps (the synthetic
-        # pair gave 13.7 mm^2 instead of 257.0 with exit 0). Every real pair here opposes at 100 %.
+        # pair gave 13.7 mm^2 instead of 257.0 with exit 0): 0 % opposed. The hip pairs oppose at 100 %,
+        # the Lenhart patella against the femoral cartilage at 50 % (rim vertices whose closest point is
+        # on a far part of the femoral cartilage), so only the clear case stops.
         raise KernelError(
             f"{role} {mesh.label!r}: where the surfaces are close, {100 * (1 - result.opposed_fraction):.0f} % of its "
             f"normals point the same way as {other.label!r}'s: one of the two is inside out, so its overlaps would "
             "read as gaps", hint="each surface's normals must point towards the other: re-export the one whose "
                                  "normals point away from the joint with its faces reversed (MeshLab: Invert Faces "
                                  "Orientation)")
+    if result.opposed_fraction < 0.5:
+        ctx.warn(f"{role} {mesh.label!r}: where the surfaces are close, {100 * (1 - result.opposed_fraction):.0f} % "
+                 "of its normals point the same way as the other surface's: each surface's normals must point "
+                 "towards the other, or overlaps are read as gaps")
     return result, 100.0 * region.area / region.surface_area
 
 

@@ -15,7 +15,12 @@ from cartpipe.values import Mesh
 
 
 
-UNIT_NAMES = {"mm": "millimetres", "cm": "centimetres", "m": "metres"}
+UNIT_NAMES = {"mm": "millimetres", "cm": "centimetres", "in": "inches", "m": "metres"}
+
+
+def _ratio(units) -> str:
+    """How far apart the lengths of the first and last of ``units`` are, e.g. '2.54 times'."""
+    return f"{SCALE_TO_MM[units[-1]] / SCALE_TO_MM[units[0]]:.3g} times"
 
 
 @kernel(
@@ -23,8 +28,8 @@ UNIT_NAMES = {"mm": "millimetres", "cm": "centimetres", "m": "metres"}
     pushes=[Output("mesh", description="the mesh, in mm")],
     params=[
         Param("path", "path", description="mesh file (.ply, .stl, .obj, .off, .iv); usually ${input_name}"),
-        Param("units", str, "mm", description="units of the file; cm and m are scaled to mm",
-              choices=("mm", "cm", "m")),
+        Param("units", str, "mm", description="units of the file; cm, in and m are scaled to mm",
+              choices=tuple(SCALE_TO_MM)),
         Param("label", str, "", description="label of the mesh (default: the input name, else the file name)"),
         Param("min_extent_mm", float, MIN_EXTENT_MM, unit="mm", min=0.0,
               description="the measured surface (largest piece) must span at least this; smaller means the "
@@ -73,15 +78,17 @@ def load(ctx, *, path, units, label, min_extent_mm=MIN_EXTENT_MM, max_extent_mm=
         raise KernelError(
             f"{path}: with units: {units} the surface spans only {extent_mm:.4g} mm{pieces()}, less than a "
             f"joint surface (min_extent_mm = {min_extent_mm:g}); it looks like it is in "
-            + (f"{UNIT_NAMES[fitting[0]]}" if fitting else "smaller units than declared"),
-            hint=(f"set the file's units (--set units={fitting[0]}, or units: {fitting[0]} on the load step); "
+            + (" or ".join(UNIT_NAMES[unit] for unit in fitting) if fitting else "smaller units than declared"),
+            hint=(f"set the units the file is in ({' or '.join(f'--set units={unit}' for unit in fitting)}, or "
+                  f"units: on the load step{'; they give sizes ' + _ratio(fitting) + ' apart' if len(fitting) > 1 else ''}); "
                   if fitting else "") + "for a specimen this small, lower min_extent_mm on the load step")
     if extent_mm > max_extent_mm:
         what = "joint surface" if max_extent_mm >= MAX_EXTENT_MM else "cartilage surface"
         raise KernelError(f"{path}: with units: {units} the surface would span {extent_mm:.4g} mm{pieces()}, "
                           f"more than a {what} does (max_extent_mm = {max_extent_mm:g}); "
                           + ("it is probably in mm already" if units != "mm" else
-                             "check the file's units and scale (an inch export is 25.4 times too large)"),
+                             "check the file's units and scale (a file converted from inches twice is 25.4 "
+                             "times too large)"),
                           hint=("use --set units=mm (or `units: mm` on the load step)" if units != "mm" else
                                 "scale the file to mm") + "; for a specimen this large, raise max_extent_mm on the "
                                                           "load step")

@@ -12,6 +12,7 @@ import numpy as np
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.areas import normal_lengths
 from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.outward_parts import parts_wound_outwards
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator, tilt_summary
 from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
@@ -133,11 +134,16 @@ def _bone_wound_outwards(ctx, bone):
     if not report.closed or report.inconsistent_edges:
         return bone
     volume = bone.fact("enclosed_volume", lambda: enclosed_volume(bone.vertices, bone.faces))
-    if volume >= 0:
+    if volume < 0 and bone.face_labels.max() == 0:
+        faces, reversed_parts = np.ascontiguousarray(bone.faces[:, ::-1]), 1
+    else:  # part by part (a femur and a patella in one file), a marrow cavity left as it is
+        faces, reversed_parts = parts_wound_outwards(bone.vertices, bone.faces, bone.face_labels, 1.0)
+    if not reversed_parts:
         return bone
-    ctx.warn(f"the bone {bone.label!r} is a closed surface wound inwards (its normals point into the bone; enclosed "
-             f"volume {volume:.4g} mm^3): its faces were reversed")
-    return bone.replace(faces=np.ascontiguousarray(bone.faces[:, ::-1]), step="faces reversed (wound inwards)")
+    which = "it is" if bone.face_labels.max() == 0 else f"{reversed_parts} of its {bone.face_labels.max() + 1} parts are"
+    ctx.warn(f"the bone {bone.label!r} is a closed surface and {which} wound inwards (normals into the bone): "
+             "those faces were reversed")
+    return bone.replace(faces=faces, step=f"faces reversed ({reversed_parts} part(s) wound inwards)")
 
 
 def _operator(mesh):

@@ -6,7 +6,7 @@ description: >
 inputs:
   surface: {description: "a triangulated surface (.ply, .stl, .obj, .off, .iv)", glob: "*.*"}
 params:
-  units: {default: mm, description: "units of the input file (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input file (mm; cm, in or m are scaled to mm)"}
 steps:
   - load: {path: "${surface}", units: "${units}"}
   - drop_debris

@@ -9,7 +9,7 @@ description: >
 inputs:
   surface: {description: "a scanned surface (.ply, .stl, .obj, .off, .iv)", glob: "*.*"}
 params:
-  units: {default: mm, description: "units of the input file (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input file (mm; cm, in or m are scaled to mm)"}
   max_perimeter_mm: {default: 0.0, description: "holes with a longer border stay open (mm); 0 = no limit"}
   denoise_iterations: {default: 0, description: "bilateral denoising passes; 0 = no denoising"}
   sigma_c_mm: {default: 0.0, description: "denoising closeness scale (mm); 0 = the mean edge length"}

@@ -12,7 +12,7 @@ inputs:
   surface_a: {description: "cartilage surface A (the one the contact is measured on)", glob: "*surface_a*"}
   surface_b: {description: "opposing cartilage surface B", glob: "*surface_b*"}
 params:
-  units: {default: mm, description: "units of the input files (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input files (mm; cm, in or m are scaled to mm)"}
   transform_a: {default: "", description: "4x4 matrix file [R t; 0 0 0 1] (t in mm) placing A in the loaded pose; empty: as scanned"}
   transform_b: {default: "", description: "4x4 matrix file placing B in the loaded pose; empty: as scanned"}
   eps1_mm: {default: 0.01, description: "largest gap still in contact (Grabner: 0.01 mm)"}

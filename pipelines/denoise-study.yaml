@@ -12,7 +12,7 @@ inputs:
   cartilage: {description: "articular cartilage surface scan (open, normals away from the bone)", glob: "*cart*"}
   bone: {description: "subchondral bone surface scan under it (open, normals towards the cartilage)", glob: "*bone*"}
 params:
-  units: {default: mm, description: "units of the input files (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input files (mm; cm, in or m are scaled to mm)"}
   iterations: {default: 0, description: "bilateral denoising passes on each surface"}
   sigma_c_mm: {default: 0.0, description: "closeness scale (mm); 0 = each surface's mean edge length"}
   sigma_s_mm: {default: 0.03, description: "similarity scale (mm); Grabner 5.2 uses 0.03"}

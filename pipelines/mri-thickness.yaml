@@ -10,7 +10,7 @@ inputs:
   cartilage: {description: "closed cartilage solid from a segmentation", glob: "*cart*"}
   bone: {description: "bone surface from the same segmentation", glob: "*bone*"}
 params:
-  units: {default: mm, description: "units of the input files (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input files (mm; cm, in or m are scaled to mm)"}
   max_gap_mm: {default: 0.5, description: "largest gap between bone and solid still under the cartilage footprint"}
   wall_angle_deg: {default: 60.0, description: "a ray leaving through a face steeper than this to it leaves through the side wall (NaN)"}
   normal_radius_mm: {default: 1.0, description: "bone normals (ray directions) are those of the surface within this radius"}

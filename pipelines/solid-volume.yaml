@@ -6,7 +6,7 @@ description: >
 inputs:
   cartilage: {description: "closed cartilage solid", glob: "*cart*"}
 params:
-  units: {default: mm, description: "units of the input file (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input file (mm; cm, in or m are scaled to mm)"}
 steps:
   - load: {path: "${cartilage}", units: "${units}", max_extent_mm: 300}
   - drop_debris

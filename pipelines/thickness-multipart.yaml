@@ -11,7 +11,7 @@ inputs:
   cartilage: {description: "articular cartilage surface (open scan, normals away from the bone)", glob: "*cart*"}
   bone: {description: "bone surface under it (open or closed, normals out of the bone)", glob: "*bone*"}
 params:
-  units: {default: mm, description: "units of the input files (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input files (mm; cm, in or m are scaled to mm)"}
   d0_mm: {default: 2.0, description: "maximum cartilage thickness at the border, for trimming"}
   wall_angle_deg: {default: 45.0, description: "border faces steeper than this to the other surface are tissue wall (90: keep walls)"}
   max_mm: {default: 10.0, description: "rays that meet the cartilage only farther than this are misses (warned about over 1 %, refused over half)"}

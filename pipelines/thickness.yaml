@@ -10,7 +10,7 @@ inputs:
   cartilage: {description: "articular cartilage surface (open scan, normals away from the bone)", glob: "*cart*"}
   bone: {description: "bone surface under it (open or closed, normals out of the bone)", glob: "*bone*"}
 params:
-  units: {default: mm, description: "units of the input files (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input files (mm; cm, in or m are scaled to mm)"}
   d0_mm: {default: 2.0, description: "rim tissue standing more than this off the other surface is trimmed (Grabner 3.5: 2 mm)"}
   wall_angle_deg: {default: 45.0, description: "border faces steeper than this to the other surface are tissue wall (90: keep walls)"}
   normal_radius_mm: {default: 1.0, description: "normals at this scale: the wall criterion's, the rays' directions and ends (0: raw, noisy normals)"}

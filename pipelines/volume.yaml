@@ -11,7 +11,7 @@ inputs:
   cartilage: {description: "articular cartilage surface scan (open, normals away from the bone)", glob: "*cart*"}
   bone: {description: "subchondral bone surface scan under it (open, normals towards the cartilage)", glob: "*bone*"}
 params:
-  units: {default: mm, description: "units of the input files (mm; m or cm are scaled to mm)"}
+  units: {default: mm, description: "units of the input files (mm; cm, in or m are scaled to mm)"}
   d0_mm: {default: 2.0, description: "rim tissue standing more than this off the other surface is trimmed (Grabner 3.5: 2 mm)"}
   wall_angle_deg: {default: 45.0, description: "border faces steeper than this to the other surface are tissue wall (90: keep walls)"}
   normal_radius_mm: {default: 1.0, description: "the wall criterion judges normals averaged over this radius (0: each face's own)"}

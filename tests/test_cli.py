@@ -134,7 +134,7 @@ def test_validate_and_kernels_commands(cli, tmp_path):
     listing = cli("kernels")
     assert listing.returncode == 0 and "largest_component" in listing.stdout and "( mesh:Mesh -- mesh:Mesh )" in listing.stdout
     one = cli("kernels", "load")
-    assert "units (str, default 'mm'" in one.stdout and "one of mm, cm, m" in one.stdout
+    assert "units (str, default 'mm'" in one.stdout and "one of mm, cm, in, m" in one.stdout
     unknown = cli("kernels", "lod")
     assert unknown.returncode == 2 and "did you mean 'load'" in unknown.stderr
 

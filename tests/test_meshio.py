@@ -381,3 +381,21 @@ def test_a_far_float32_file_stops_the_pipeline_with_exit_2_naming_the_load_step(
     assert run.returncode == 2, run.stderr
     assert "step 1 (load)" in run.stderr and "far_cartilage.stl" in run.stderr and "Traceback" not in run.stderr
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_an_ascii_stl_or_a_stray_vertex_far_away_is_not_judged_as_float32(tmp_path):
+    """An ASCII STL holds decimals, not float32; an unreferenced vertex 4e5 mm away rounds nothing measured."""
+    vertices, faces = far_layer(3e5)
+    path = tmp_path / "far_ascii.stl"
+    path.write_bytes(trimesh.Trimesh(vertices, faces, process=False).export(file_type="stl_ascii").encode())
+    read, read_faces = read_mesh(path)
+    assert len(read_faces) == len(faces)
+    near, near_faces = far_layer(0.0)
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(near) + 1}\n"
+              + "".join(f"property float {axis}\n" for axis in "xyz")
+              + f"element face {len(near_faces)}\nproperty list uchar int vertex_indices\nend_header\n")
+    rows = np.empty(len(near_faces), dtype=[("n", "u1"), ("f", "<i4", 3)])
+    rows["n"], rows["f"] = 3, near_faces
+    stray = np.vstack([near, [[4e5, 0.0, 0.0]]]).astype("<f4")
+    (tmp_path / "stray.ply").write_bytes(header.encode() + stray.tobytes() + rows.tobytes())
+    assert len(read_mesh(tmp_path / "stray.ply")[1]) == len(near_faces)

@@ -206,7 +206,7 @@ def test_a_closed_bone_wound_inwards_is_turned_outwards_with_the_same_map(real_d
                                atol=1e-5)
     completed = cli("run", REPO / "pipelines" / pipeline, f"cartilage={cartilage}",
                     f"bone={inside_out(bone, tmp_path)}", "--out", tmp_path / "again", "--quiet", *extra)
-    assert "closed surface wound inwards" in completed.stderr and "faces were reversed" in completed.stderr
+    assert "is a closed surface and it is wound inwards" in completed.stderr and "faces were reversed" in completed.stderr
 
 
 def test_an_open_bone_inside_out_is_measured_with_the_normals_param_the_message_names(real_data, cli, tmp_path):
@@ -225,14 +225,16 @@ def test_an_open_bone_inside_out_is_measured_with_the_normals_param_the_message_
 
 
 def test_a_solid_thicker_than_max_mm_is_warned_about_and_refused_as_between_open_surfaces(real_data, cli, tmp_path):
-    """m3 left at max_mm 1.5: mean 1.043 mm against 1.298, 31 % misses, with no warning and exit 0; at 0.8: 0.480."""
+    """m3 left at max_mm 1.5: mean 1.043 mm against 1.298, 31 % misses, with no warning and exit 0; at 0.8: 0.480;
+    at 0.3, 0.143 (rays from inside the solid that did not leave it within max_mm read as off the footprint)."""
     cartilage, bone = (real_data / path for path in HIPS["m3-left"])
     files = (f"cartilage={cartilage}", f"bone={bone}")
     warned = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--set", "max_mm=1.5",
                  "--out", tmp_path / "warned", "--quiet")
     assert warned.returncode == 0 and "leave the cartilage solid only beyond max_mm = 1.5 mm" in warned.stderr
-    refused = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--set", "max_mm=0.8",
-                  "--out", tmp_path / "refused", "--quiet")
-    assert refused.returncode == 2 and "thicker than max_mm" in refused.stderr
+    for max_mm in ("0.8", "0.3", "0.1"):  # the footprint must not shrink with max_mm (0.3 read 0.143 mm, exit 0)
+        refused = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--set", f"max_mm={max_mm}",
+                      "--out", tmp_path / f"refused{max_mm}", "--quiet")
+        assert refused.returncode == 2 and "of the 8605 rays under the cartilage" in refused.stderr, max_mm
     plain = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--out", tmp_path / "plain", "--quiet")
     assert plain.returncode == 0 and "max_mm" not in plain.stderr

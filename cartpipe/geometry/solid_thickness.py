@@ -184,10 +184,21 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
     def leaves(face, rows):
         return np.einsum("ij,ij->i", raw_normals[face], directions[rows]) > 0
 
-    distance, face = caster.first_hit(origins[cast], directions[cast], max_gap + max_distance)
+    # Cast without a limit, so that a vertex inside a solid thicker than max_distance is told from
+    # one off the footprint: it leaves the solid farther on (before, it read as off the footprint, and
+    # a max_mm below the cartilage's thickness shrank the footprint instead of cutting its rays short).
+    distance, face = caster.first_hit(origins[cast], directions[cast])
+    first_face = np.full(n, -1, dtype=np.int64)
+    exits_beyond = np.zeros(n, dtype=bool)
+    far = (face >= 0) & ~(distance <= max_gap + max_distance)
+    far_rows, far_face = cast[far], face[far]
+    far_leaving = leaves(far_face, far_rows)
+    category[far_rows[far_leaving]] = NO_EXIT
+    exits_beyond[far_rows[far_leaving]] = True
+    first_face[far_rows[far_leaving]] = far_face[far_leaving]
+    face[far] = -1  # the rest, as within the limit before: entering too far away is off the footprint
     hit = face >= 0
     rows, distance, face = cast[hit], distance[hit], face[hit]
-    first_face = np.full(n, -1, dtype=np.int64)
     first_face[rows] = face
     leaving = leaves(face, rows)
     # (1) on or inside the solid: the entry is the vertex itself, this crossing is the exit.
@@ -201,7 +212,10 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
     gap_rows, gap_entry = rows[entering], distance[entering]
     entry[gap_rows] = gap_entry
     restart = origins[gap_rows] + (gap_entry + RESTART_MM)[:, None] * directions[gap_rows]
-    second, second_face = caster.first_hit(restart, directions[gap_rows], max_distance)
+    second, second_face = caster.first_hit(restart, directions[gap_rows])
+    beyond = (second_face >= 0) & ~(second <= max_distance)
+    exits_beyond[gap_rows[beyond][leaves(second_face[beyond], gap_rows[beyond])]] = True
+    second_face[beyond] = -1  # not left within max_distance, as before
     found = second_face >= 0
     category[gap_rows[~found]] = NO_EXIT
     twice = found.copy()
@@ -216,7 +230,6 @@ def solid_thickness_along_normals(origins, directions, solid_vertices, solid_fac
 
     status = np.full(len(rows), SAMPLE, dtype=np.int8)
     status[length > max_distance] = NO_EXIT
-    exits_beyond = np.zeros(n, dtype=bool)
     exits_beyond[rows[length > max_distance]] = True
     raw_cos = np.einsum("ij,ij->i", raw_normals[exit_face], directions[rows]) / np.maximum(
         np.linalg.norm(raw_normals[exit_face], axis=1), np.finfo(float).tiny)

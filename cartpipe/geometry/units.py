@@ -10,7 +10,8 @@ import numpy as np
 from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.boundary import edge_connected_face_labels
 
-SCALE_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+# Inches too: some scanner and CAD software exports in them (a 55 mm cartilage is 2.2 in).
+SCALE_TO_MM = {"mm": 1.0, "cm": 10.0, "in": 25.4, "m": 1000.0}
 
 # A joint surface in mm spans tens of mm; the same surface in metres spans hundredths.
 METRE_SUSPICION_EXTENT = 1.0
@@ -23,9 +24,9 @@ MIN_EXTENT_MM = 10.0
 MAX_EXTENT_MM = 2000.0
 
 # A joint's cartilage spans 20-150 mm (a knee's femoral cartilage the most): one over 300 mm
-# is in a smaller unit than declared (a mm file read as cm: 10x; an inch export read as mm:
-# 25.4x), which a bone (a whole femur spans ~500 mm) would pass under MAX_EXTENT_MM. The
-# shipped pipelines set it as max_extent_mm on their cartilage loads.
+# is in a smaller unit than declared (a mm file read as cm: 10x; a file converted from
+# inches to mm twice: 25.4x), which a bone (a whole femur spans ~500 mm) would pass under
+# MAX_EXTENT_MM. The shipped pipelines set it as max_extent_mm on their cartilage loads.
 MAX_CARTILAGE_EXTENT_MM = 300.0
 
 # A tetrahedron is the smallest closed surface; fewer faces cannot be a scan of a joint.

@@ -16,6 +16,7 @@ from cartpipe.values import Mesh
 from cartpipe.geometry.contact.clip import ConvexPolygons
 from cartpipe.geometry.topology import boundary_edge_mask, directed_edges, edge_report
 from cartpipe.geometry.areas import triangle_areas
+from cartpipe.geometry.boundary import edge_connected_face_labels
 from cartpipe.geometry.contact import OpposingSurface, contact_region, measure_contact
 from cartpipe.kernels.contact import contact
 from cartpipe.geometry.facing import facing_faces
@@ -126,7 +127,7 @@ def test_step2_the_side_is_read_off_a_normal_unless_a_lies_in_front_of_b(ctx):
 
 
 def test_one_open_scan_inside_out_stops_instead_of_reading_overlaps_as_gaps(tmp_path):
-    """The synthetic pair with A (or B) inside out measured 13.7 (13.1) mm^2 instead of 257.0, exit 0."""
+    """The synthetic pair with A (or B) inside out measured 13.7 (13.1) mm^2 instead of 257.0, exit 0: 0 % opposed."""
     specimen = REPO / "data" / "synthetic" / "contact"
     for name in ("surface_a", "surface_b"):
         vertices, faces = read_mesh(specimen / f"{name}.ply")
@@ -568,3 +569,18 @@ def test_clipping_what_is_already_clipped_away_is_empty():
     empty = polygons.clip(np.full((1, 3), -1.0))
     again = empty.clip(np.zeros((1, 0)))
     assert again.areas().tolist() == [0.0]
+
+
+def test_a_real_pair_half_opposed_at_its_rim_is_warned_about_not_refused(real_data, tmp_path):
+    """The Lenhart patella against the femoral cartilage opposes at ~50 % (its rim's closest points lie on far
+    parts of the femur): a warning at most, never the inside-out refusal (which a review found at eps2 3 mm)."""
+    knee = real_data / "knee-lenhart2015"
+    femoral = tmp_path / "femoral_cartilage.stl"
+    vertices, faces = read_mesh(knee / "combined_tibia_femur_cartilage.stl")
+    labels = edge_connected_face_labels(faces)
+    largest = np.argmax(np.bincount(labels, weights=triangle_areas(vertices, faces)))  # the femoral cartilage
+    trimesh.Trimesh(vertices, faces[labels == largest], process=False).export(femoral)
+    for eps2 in ("1", "3"):
+        code = main(["run", str(PIPELINE), str(knee / "lenhart2015-R-patella-cartilage.stl"), str(femoral),
+                     "--set", "units=m", "--set", f"eps2_mm={eps2}", "--out", str(tmp_path / f"out{eps2}"), "--quiet"])
+        assert code == 0

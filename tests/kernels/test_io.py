@@ -108,15 +108,15 @@ def test_a_file_of_degenerate_triangles_is_called_that_not_centimetres(ctx, tmp_
 
 
 def test_a_cartilage_surface_larger_than_any_joint_is_refused_where_a_bone_would_pass(ctx, tmp_path):
-    """A 60 mm hip cartilage read with units: cm (600 mm), or exported in inches (1.5 m), gave 1000 and 16000
-    times its volume with exit 0: under the 2 m bound for any surface, over the 300 mm of a cartilage."""
+    """A 60 mm hip cartilage read with units: cm (600 mm), or converted from inches to mm twice (1.5 m), gave
+    1000 and 16000 times its volume with exit 0: under the 2 m bound for any surface, over a cartilage's 300 mm."""
     path = sphere_file(tmp_path, radius=30.0, name="cartilage.stl")
     assert load(ctx, path=str(path), units="cm", label="").n_faces == 320  # a bone could be 600 mm
     with pytest.raises(KernelError, match=r"would span 600 mm.*max_extent_mm = 300.*probably in mm already") as error:
         load(ctx, path=str(path), units="cm", label="", max_extent_mm=300.0)
     assert "--set units=mm" in error.value.hint
     inches = sphere_file(tmp_path, radius=30.0 * 25.4, name="inches.stl")
-    with pytest.raises(KernelError, match="an inch export is 25.4 times too large"):
+    with pytest.raises(KernelError, match="converted from inches twice is 25.4 times too large"):
         load(ctx, path=str(inches), units="mm", label="", max_extent_mm=300.0)
     assert load(ctx, path=str(path), units="mm", label="", max_extent_mm=300.0).n_faces == 320
 
@@ -128,3 +128,14 @@ def test_the_shipped_pipelines_refuse_a_hip_cartilage_read_as_centimetres(real_d
     completed = cli("run", REPO / "pipelines" / pipeline, *files, "--set", "units=cm", "--out", tmp_path / "out",
                     "--quiet")
     assert completed.returncode == 2 and "max_extent_mm = 300" in completed.stderr, completed.stderr
+
+
+def test_an_inch_file_is_read_with_units_in_and_the_hint_names_both_units_that_fit(ctx, tmp_path):
+    """A 60 mm cartilage exported in inches is 2.36 units across: the hint said cm only, which gave a
+    volume 2.54^3 = 16 times too small with exit 0."""
+    path = sphere_file(tmp_path, radius=30.0 / 25.4, name="inches.stl")
+    with pytest.raises(KernelError, match="it looks like it is in centimetres or inches") as error:
+        load(ctx, path=str(path), units="mm", label="")
+    assert "--set units=cm or --set units=in" in error.value.hint and "2.54 times apart" in error.value.hint
+    mesh = load(ctx, path=str(path), units="in", label="")
+    assert np.ptp(mesh.vertices, axis=0).max() == pytest.approx(60.0, rel=1e-3)

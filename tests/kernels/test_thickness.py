@@ -420,3 +420,24 @@ def test_a_normal_radius_large_against_the_joint_is_warned_about(layer, ctx):
     assert normal_radius_warning(0.99 * NORMAL_RADIUS_SHARE * size, cartilage) is None
     assert normal_radius_warning(1.01 * NORMAL_RADIUS_SHARE * size, cartilage) is not None
     assert normal_radius_warning(0.0, *small) is None
+
+
+def test_a_closed_bone_in_two_parts_one_wound_inwards_has_that_part_reversed(ctx):
+    """A femur and a patella in one file, the patella exported inside out: its rays went into the bone and the
+    step stopped (normals pointing away); the whole mesh's volume was positive, so only the part can tell."""
+    ball, shell = trimesh.creation.icosphere(subdivisions=3, radius=10.0), trimesh.creation.icosphere(
+        subdivisions=3, radius=11.5)
+    cap = shell.faces[shell.vertices[shell.faces].mean(axis=1)[:, 2] > 4.0]  # the cartilage over each ball's top
+    used, index = np.unique(cap, return_inverse=True)
+    cap_vertices, cap_faces = shell.vertices[used], index.reshape(-1, 3)
+    shift = np.array([40.0, 0.0, 0.0])
+    bone = Mesh.from_arrays(np.vstack([ball.vertices, ball.vertices + shift]),
+                            np.vstack([ball.faces, ball.faces[:, ::-1] + len(ball.vertices)]), label="bone")
+    cartilage = Mesh.from_arrays(np.vstack([cap_vertices, cap_vertices + shift]),
+                                 np.vstack([cap_faces, cap_faces + len(cap_vertices)]), label="cartilage")
+    _, measured, miss_percent, rays = run(ctx, cartilage, bone)
+    assert any("1 of its 2 parts are wound inwards" in w for w in ctx.warnings)
+    values = measured.vertex_fields["thickness"]
+    second = np.arange(measured.n_vertices) >= len(ball.vertices)
+    assert np.isfinite(values[second]).sum() > 0.9 * np.isfinite(values[~second]).sum() > 0
+    assert np.nanmedian(np.abs(values - 1.5)) < 0.01

@@ -14,7 +14,8 @@ import numpy as np
 
 from cartpipe.geometry.areas import triangle_areas, triangle_normals
 from cartpipe.geometry.boundary import edge_connected_face_labels
-from cartpipe.geometry.enclosed_volume import component_volumes, enclosed_volume
+from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.outward_parts import parts_wound_outwards
 from cartpipe.geometry.facing import bone_facing_faces
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import face_normals_at_scale, vertex_normals_at_scale
@@ -153,7 +154,7 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
     if solid_face_labels is None:
         solid_face_labels = edge_connected_face_labels(faces)
     volume = enclosed_volume(solid_vertices, faces)
-    faces, parts_reversed = _parts_wound_outwards(solid_vertices, faces, solid_face_labels, volume)
+    faces, parts_reversed = parts_wound_outwards(solid_vertices, faces, solid_face_labels, volume)
     if parts_reversed:
         volume = enclosed_volume(solid_vertices, faces)
     reoriented = volume < 0
@@ -213,35 +214,6 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
     refuse_coincident(rays.thickness, cartilage=solid_label, bone=bone_label)
     return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw,
                                 vertex_part, part_areas, parts_reversed)
-
-
-def _parts_wound_outwards(vertices, faces, face_labels, volume):
-    """The faces with every part wound against the whole solid's orientation reversed, and how many were.
-
-    A part whose signed volume has the other sign than the whole's is a part exported inwards,
-    unless its bounding box lies inside another part's: then it is a cavity, wound inwards on purpose.
-    """
-    if len(faces) == 0 or face_labels.max() == 0:
-        return faces, 0
-    volumes = component_volumes(vertices, faces, face_labels)
-    sign = 1.0 if volume >= 0 else -1.0
-    against = np.flatnonzero(sign * volumes < 0)
-    if not len(against):
-        return faces, 0
-    corners = vertices[faces[:, 0]]
-    low = np.full((len(volumes), 3), np.inf)
-    high = np.full((len(volumes), 3), -np.inf)
-    np.minimum.at(low, face_labels, corners)
-    np.maximum.at(high, face_labels, corners)
-    along = np.flatnonzero(sign * volumes >= 0)
-    cavity = [bool(np.any(np.all((low[along] <= low[k]) & (high[k] <= high[along]), axis=1))) for k in against]
-    reverse = against[~np.array(cavity, dtype=bool)]
-    if not len(reverse):
-        return faces, 0
-    faces = faces.copy()
-    flip = np.isin(face_labels, reverse)
-    faces[flip] = faces[flip, ::-1]
-    return faces, len(reverse)
 
 
 def articular_face_normals(vertices, faces, bone_vertices, bone_faces, radius_mm, max_gap):
