@@ -83,7 +83,7 @@ def test_run_pipeline_help_lists_inputs_and_params(tmp_path):
     assert "d0_mm  (float, default 2.0, unit mm, > 0)" in text
     assert "rim tissue standing more than this off the other surface is trimmed" in text
     assert "wall_angle_deg  (float, default 45.0, unit deg, > 0, <= 90)" in text
-    assert "units  (str, default 'mm', one of mm, cm, m)" in text
+    assert "units  (str, default 'mm', one of mm, cm, in, m)" in text
     assert "volume [mm^3]" in text and "--json" in text
     plain = cli_in(tmp_path, "run", "--help")
     assert plain.returncode == 0 and "usage: cartpipe run" in plain.stdout

@@ -48,7 +48,7 @@ results: [b_area]
     ("  - lod: {path: x.ply}", 9, ["unknown kernel 'lod'", "did you mean 'load'"]),
     ("  - load: {path: x.ply, unit: m}", 9, ["no parameter 'unit'", "did you mean 'units'"]),
     ("  - load: {path: x.ply, units: 3}", 9, ["units", "expects a str"]),
-    ("  - load: {path: x.ply, units: km}", 9, ["must be one of mm, cm, m"]),
+    ("  - load: {path: x.ply, units: km}", 9, ["must be one of mm, cm, in, m"]),
     ("  - load: {path: '${cartilage}'}", 9, ["${cartilage} is not a pipeline param or input"]),
     ("  - swap", 9, ["stack check", "needs 2 mesh(es)", "holds 1"]),
     ("  - volume: {as: v}\n  - area: {as: [1]}", 10, ["'as' is a name or a mapping"]),
@@ -126,7 +126,7 @@ def test_scalar_inputs_are_taken_by_name(tmp_path):
 def test_set_overrides_are_typed_and_checked(tmp_path):
     assert parse_overrides(["d0_mm=2.5", "units=m", "flag=true"]) == {"d0_mm": 2.5, "units": "m", "flag": True}
     errors = errors_of(tmp_path, HEADER + '  - load: {path: "${a}", units: "${units}"}\n', {"units": "km"})
-    assert "must be one of mm, cm, m" in str(errors[0])
+    assert "must be one of mm, cm, in, m" in str(errors[0])
     errors = errors_of(tmp_path, HEADER + '  - load: {path: "${a}"}\n', {"unitz": "m"})
     assert "no param 'unitz'" in str(errors[0]) and "did you mean 'units'" in str(errors[0])
 

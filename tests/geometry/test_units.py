@@ -33,4 +33,4 @@ def test_given_labels_and_areas_change_nothing():
 
 
 def test_scale_factors():
-    assert SCALE_TO_MM == {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+    assert SCALE_TO_MM == {"mm": 1.0, "cm": 10.0, "in": 25.4, "m": 1000.0}
