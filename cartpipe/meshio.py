@@ -122,10 +122,13 @@ def read_mesh(path):
         vertices, faces, stored = numpy_reader(data, path) if numpy_reader else (None, None, None)
         if vertices is None:
             vertices, faces = _read_with_trimesh(path, suffix, data)
-            stored = np.float32 if suffix == ".stl" and _binary_stl(data) else None  # binary STL: float32
-    _check_arrays(vertices, faces, path)
+            if suffix == ".stl":
+                from cartpipe.stlio import is_binary
+
+                stored = np.float32 if is_binary(data) else None  # binary STL: float32
+    referenced = _check_arrays(vertices, faces, path)
     if stored is not None:
-        _check_rounding(vertices, faces, stored, path)
+        _check_rounding(vertices, faces, referenced, stored, path)
     return vertices, faces
 
 
@@ -154,9 +157,10 @@ def _read_ply(data: bytes, path=None):
 
 def _read_stl(data: bytes, path=None):
     """(vertices, faces) of an STL file :func:`cartpipe.stlio.stl_corners` reads, joined as trimesh joins them; else (None, None)."""
-    from cartpipe.stlio import joined_corners, stl_corners
+    from cartpipe.stlio import is_binary, joined_corners, stl_corners
 
-    corners = stl_corners(_ascii_text(data, ".stl"))
+    text = _ascii_text(data, ".stl")
+    corners = stl_corners(text)
     if corners is None:
         return None, None, None
     # Corners that parse as whole facets can still stop before the end: the end must be there.
@@ -167,7 +171,7 @@ def _read_stl(data: bytes, path=None):
     if not np.isfinite(corners).all():
         raise MeshFileError("vertex coordinates contain NaN or Inf", file=path, hint=CORRUPT_HINT)
     _check_magnitude(corners, path)
-    return (*joined_corners(corners), np.float32 if _binary_stl(data) else None)  # ASCII holds decimals
+    return (*joined_corners(corners), np.float32 if is_binary(text) else None)  # ASCII holds decimals
 
 
 def _read_with_trimesh(path, suffix, data: bytes):
@@ -281,9 +285,11 @@ def _ascii_text(data: bytes, suffix: str) -> bytes:
         if end < 0 or data[:end].isascii():  # binary data after the header is not text
             return data
         return _replace_non_ascii(data[:end]) + data[end:]
-    if suffix == ".stl" and len(data) >= 84 and \
-            len(data) == 84 + 50 * int.from_bytes(data[80:84], "little"):
-        return data  # binary STL: the 80-byte header is never decoded
+    if suffix == ".stl":
+        from cartpipe.stlio import is_binary
+
+        if is_binary(data):
+            return data  # binary STL: the 80-byte header is never decoded
     return _replace_non_ascii(data)
 
 
@@ -318,14 +324,7 @@ def _check_magnitude(vertices, path):
                             hint="the export's scale or units are broken: re-export in mm (or m with units: m)")
 
 
-def _binary_stl(data: bytes) -> bool:
-    """True when ``data`` is a binary STL (its facet count fits its length), whose coordinates are float32."""
-    from cartpipe.stlio import FACET
-
-    return len(data) >= 84 and len(data) - 84 == FACET.itemsize * int.from_bytes(data[80:84], "little")
-
-
-def _check_rounding(vertices, faces, stored, path):
+def _check_rounding(vertices, faces, referenced, stored, path):
     """Refuse coordinates whose stored float type rounds them by more than ROUNDING_SHARE of an edge.
 
     float32 keeps 24 bits: far from the origin (a scanner's or CT's frame) a step of the
@@ -333,9 +332,7 @@ def _check_rounding(vertices, faces, stored, path):
     thickness then measures the rounding (9e6 mm from the origin: 1 mm steps, and the
     bundled layer scan's area, 0.36 mm edges, read 41.5 % too large).
     """
-    referenced = np.zeros(len(vertices), dtype=bool)
-    referenced[faces.ravel()] = True  # a stray vertex far away rounds nothing that is measured
-    largest = float(np.abs(vertices[referenced]).max())
+    largest = float(np.abs(vertices[referenced]).max())  # a stray vertex far away rounds nothing measured
     rounding = float(np.spacing(np.asarray(largest, dtype=stored)))
     sample = faces[::max(1, len(faces) // 20_000)]  # ~20k faces: their median edge is the mesh's to a few %
     lengths = np.linalg.norm(vertices[sample[:, 0]] - vertices[sample[:, 1]], axis=1)
@@ -368,6 +365,7 @@ def _check_arrays(vertices, faces, path):
     if len(used) and (used == used[0]).all():
         raise MeshFileError(f"all {len(used)} vertices of the faces are at one point; the surface has no extent",
                             file=path, hint=CORRUPT_HINT)
+    return referenced
 
 
 _IV_BLOCK = re.compile(

@@ -55,13 +55,23 @@ def stl_corners(data: bytes):
     >>> stl_corners(text).tolist()
     [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
     """
-    if len(data) >= 84:
+    if is_binary(data):
         count = int.from_bytes(data[80:84], "little")
-        if len(data) - 84 == FACET.itemsize * count:
-            if count == 0:
-                return None
-            return np.frombuffer(data, dtype=FACET, count=count, offset=84)["corners"].reshape(-1, 3).astype(np.float64)
+        if count == 0:
+            return None
+        return np.frombuffer(data, dtype=FACET, count=count, offset=84)["corners"].reshape(-1, 3).astype(np.float64)
     return _ascii_corners(data)
+
+
+def is_binary(data: bytes) -> bool:
+    """True when ``data`` is a binary STL: its facet count fits its length (its coordinates are float32).
+
+    Examples
+    --------
+    >>> is_binary(bytes(80) + (0).to_bytes(4, "little")), is_binary(b"solid t\\nendsolid t\\n")
+    (True, False)
+    """
+    return len(data) >= 84 and len(data) - 84 == FACET.itemsize * int.from_bytes(data[80:84], "little")
 
 
 def _ascii_corners(data: bytes):
