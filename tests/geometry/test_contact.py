@@ -150,6 +150,29 @@ def test_coincident_curved_surfaces_give_the_same_area_however_a_is_triangulated
     assert areas[0].area < 0.95 * a.area  # the chords of A dip away from B between its vertices
 
 
+def test_nearly_parallel_surfaces_give_the_same_area_however_a_is_triangulated():
+    """Two nearly concentric spheres 0.05-0.25 mm apart, eps1 0.2 mm: the chord sags (~0.01 mm) are
+    far below eps1, but the gap changes by only ~0.005 mm across a triangle of A, so the iso-line
+    gap = eps1 moves by a whole triangle for an error of that size.
+
+    With a split tolerance of 3 % of eps1 alone, A split 0, 1 and 2 times (the same geometry) gave
+    853.9, 853.9 and 825.4 mm^2 (libhip m3 with gap at eps1 0.2: 379.7, 377.4, 374.4 mm^2 on A's
+    side, 363.2 on B's); the tolerance also follows each triangle's own gap range.
+    """
+    from scipy.spatial.transform import Rotation
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=25.0)
+    a = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.vertices[sphere.faces].mean(axis=1)[:, 2] > 12])
+    other = trimesh.creation.icosphere(subdivisions=5, radius=25.05)
+    other.vertices = Rotation.from_euler("xyz", [7, 11, 13], degrees=True).apply(other.vertices) + [0, 0, 0.2]
+    surface = OpposingSurface(other.vertices, other.faces[other.vertices[other.faces].mean(axis=1)[:, 2] > 8][:, ::-1])
+    areas = [measure_contact(m.vertices, m.faces, surface, eps1=0.2).region.area
+             for m in (a, a.subdivide(), a.subdivide().subdivide())]
+    assert max(areas) - min(areas) < 0.002 * areas[-1]
+    # The gap is below 0.2 mm where cos(theta) < 0.7518 on A: a band from the cap's rim (cos 0.48).
+    assert 0.3 * a.area < areas[0] < 0.6 * a.area
+
+
 def test_the_sub_triangles_are_capped_per_level(monkeypatch):
     # A large coarse pair of coincident surfaces could ask for 256 sub-triangles per face: each
     # level is split only while it stays under MAX_SUB_TRIANGLES.

@@ -18,15 +18,21 @@ A triangle whose gap range, widened by the chord sags of A and of B there
 longest edge ``L`` and the largest angle ``theta`` between the corners' normals), reaches
 ``eps1``, ``-eps2`` or 0 (where the overlap starts: its depth and mean) is a candidate.
 Its exact gap at the centroid is measured (:func:`signed_gap` along the face normal); where it
-differs from the mean of the corners' by more than :data:`REFINE_SHARE` of ``eps1`` and the
-difference can move the triangle across a threshold, the triangle is split into four at its
+differs from the mean of the corners' by more than :data:`REFINE_SHARE` of ``eps1``, or of the
+spread of its corners' gaps where that is smaller (:func:`_split_tolerance`: between nearly
+parallel surfaces an error far below ``eps1`` moves the iso-line across the whole triangle),
+and the difference can move the triangle across a threshold, the triangle is split into four at its
 edge midpoints, whose exact gaps are measured, and the same test is applied to the four, up
 to :data:`MAX_LEVELS` times (256 sub-triangles). The sub-triangles are then clipped like
 whole ones. A triangle with a sample past B's border stays whole (its cut along the border
 is :func:`~cartpipe.geometry.contact.surface.across_border`'s). Where the gaps are linear
 enough (separated or well-resolved surfaces) nothing is split. On those hip surfaces the area
-becomes 353.7 mm^2, and 352.8 and 352.6 mm^2 on A split once and twice; measured on B
-(``both: true``) 348.0 mm^2, where the linear gaps gave 60.8.
+becomes 352.9 mm^2, and 352.6 and 352.4 mm^2 on A split once and twice; measured on B
+(``both: true``) 348.2 mm^2, where the linear gaps gave 60.8. The same hip with its gap
+(0.057 mm at the closest) at ``eps1`` 0.2 mm: with a tolerance of 3 % of ``eps1`` alone,
+379.7, 377.4 and 374.4 mm^2 on A split 0, 1 and 2 times, 363.2 on B; with the spread's,
+372.0, 372.1 and 371.9, and 373.5 on B (an independent check with 100 exact signed
+distances per triangle of A: 371.5, and 375.4 on B).
 """
 
 from __future__ import annotations
@@ -39,10 +45,26 @@ from cartpipe.geometry.contact.surface import OpposingSurface, signed_gap
 
 #: A triangle is split where the exact centroid gap differs from its corners' mean by more than this share of eps1.
 REFINE_SHARE = 0.03
+#: The smallest split tolerance, as a share of REFINE_SHARE * eps1 (triangles whose corners' gaps are nearly equal).
+MIN_RANGE_SHARE = 0.05
 #: Splits per triangle at most: 4**4 = 256 sub-triangles.
 MAX_LEVELS = 4
 #: Sub-triangles made in one level at most (~0.1 GB of corners and gaps): past it the level is not split.
 MAX_SUB_TRIANGLES = 1_000_000
+
+
+def _split_tolerance(corner_gap, tolerance):
+    """Largest centroid error each triangle may keep: ``tolerance``, or less where its corners' gaps span less.
+
+    An error ``e`` moves the threshold's iso-line across a triangle by about ``e / range`` of
+    its width, where ``range`` is the spread of its corners' gaps: between nearly parallel
+    surfaces the range is small and an error far below ``eps1`` still misplaces a large share
+    of the triangle. :data:`REFINE_SHARE` of the range bounds that share; the floor
+    (:data:`MIN_RANGE_SHARE` of ``tolerance``) keeps triangles whose gap is flat to
+    rounding from being split to the last level.
+    """
+    spread = corner_gap.max(axis=1) - corner_gap.min(axis=1)
+    return np.clip(REFINE_SHARE * spread, MIN_RANGE_SHARE * tolerance, tolerance)
 
 
 def _crosses(low, high, eps1, eps2):
@@ -134,7 +156,7 @@ def split_where_not_linear(vertices, faces, gap, face_normals, surface_b: Opposi
         low = np.minimum(corner_gap.min(axis=1), centre_gap) - np.abs(error)
         high = np.maximum(corner_gap.max(axis=1), centre_gap) + np.abs(error)
         crosses = _crosses(low, high, eps1, eps2)
-        split = (np.abs(error) > tolerance) & crosses & (level < MAX_LEVELS)
+        split = (np.abs(error) > _split_tolerance(corner_gap, tolerance)) & crosses & (level < MAX_LEVELS)
         if 4 * int(split.sum()) > MAX_SUB_TRIANGLES:  # memory: keep this level's triangles as they are
             split[:] = False
             capped = True
