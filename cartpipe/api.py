@@ -71,6 +71,21 @@ def as_trimesh(mesh):
     return tm
 
 
+def _read_saved(path):
+    """A saved mesh file as a trimesh.Trimesh, with the fields a PLY file carries as its attributes."""
+    import trimesh
+
+    from cartpipe.meshio import read_ply_fields
+
+    if path.suffix != ".ply":
+        return trimesh.load(path, process=False)
+    vertices, faces, vertex_fields, face_fields = read_ply_fields(path)
+    tm = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
+    tm.vertex_attributes.update(vertex_fields)
+    tm.face_attributes.update(face_fields)
+    return tm
+
+
 class Result:
     """What one pipeline run produced.
 
@@ -258,10 +273,12 @@ class BatchResult:
 
     @property
     def meshes(self) -> dict:
-        """Specimen -> saved file name -> trimesh.Trimesh, read from ``out`` (what the pipeline's ``save`` wrote)."""
-        import trimesh
+        """Specimen -> saved file name -> trimesh.Trimesh, read from ``out`` (what the pipeline's ``save`` wrote).
 
-        return {name: {path.name: trimesh.load(path, process=False)
+        A PLY file's fields come back in ``vertex_attributes`` and ``face_attributes``, vector fields
+        with their components (:func:`cartpipe.meshio.read_ply_fields`), as in :attr:`Result.meshes`.
+        """
+        return {name: {path.name: _read_saved(path)
                        for path in sorted((self.out / name).iterdir()) if path.suffix in (".ply", ".stl", ".obj", ".off")}
                 for name in self.documents}
 
@@ -282,7 +299,7 @@ def _set_text(value) -> str:
     return json.dumps(value) if isinstance(value, (bool, int, float, str)) else str(value)
 
 
-def batch(pipeline, specimens, /, *, out=None, jobs=None, resume=False, kernels=(), progress=False,
+def batch(pipeline, specimens, /, *, out=None, jobs=None, resume=False, kernels=(), progress=False, match=None,
           **params) -> BatchResult:
     """Run a pipeline over every specimen subfolder of ``specimens``, as ``cartpipe batch`` does.
 
@@ -299,6 +316,9 @@ def batch(pipeline, specimens, /, *, out=None, jobs=None, resume=False, kernels=
         in a script, call this under ``if __name__ == "__main__":``.
     resume, kernels, progress
         As ``--resume``, ``--kernels``; progress lines on stderr.
+    match : dict of str to str, optional
+        Input name -> file-name pattern in each specimen folder, instead of the pipeline's
+        glob (as ``--match``), e.g. ``{"cartilage": "*_fc_*", "bone": "*femur*"}``.
     **params
         Pipeline params by name.
 
@@ -324,6 +344,8 @@ def batch(pipeline, specimens, /, *, out=None, jobs=None, resume=False, kernels=
     argv = [str(loaded.path), str(specimens), "--out", str(out)]
     argv += [] if jobs is None else ["-j", str(int(jobs))]
     argv += ["--resume"] if resume else []
+    for name, glob in (match or {}).items():
+        argv += ["--match", f"{name}={glob}"]
     for directory in kernels:
         argv += ["--kernels", str(directory)]
     for name, value in overrides.items():

@@ -13,6 +13,7 @@ skipped, 2 for a bad pipeline or arguments.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -22,6 +23,7 @@ import shutil
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -54,6 +56,9 @@ def configure_parser(parser):
     parser.add_argument("-j", "--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                         help="parallel specimens (default: number of cores)")
     parser.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a pipeline param")
+    parser.add_argument("--match", action="append", metavar="NAME=GLOB",
+                        help="bind input NAME to the file matching GLOB in each specimen folder, instead of the "
+                             "pipeline's glob (e.g. --match cartilage='*_fc_*' --match bone='*femur*')")
     parser.add_argument("--resume", action="store_true",
                         help="skip specimens whose results.json has the same pipeline hash, params and input hashes")
     parser.add_argument("--executor", choices=("local", "dask"), default="local",
@@ -66,8 +71,38 @@ def configure_parser(parser):
                              "(specimen, status, result, value, unit), the tidy layout R and pandas read")
 
 
-def discover(pipeline, folder) -> list:
-    """Specimen subfolders of ``folder`` (sorted), each bound to the pipeline's inputs or with the reason it is not."""
+def parse_matches(pipeline, items) -> dict:
+    """``--match NAME=GLOB`` items -> {input name: glob}, each name a declared input and each glob relative.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> pipeline = SimpleNamespace(inputs=[SimpleNamespace(name="cartilage"), SimpleNamespace(name="bone")])
+    >>> parse_matches(pipeline, ["cartilage=*_fc_*"])
+    {'cartilage': '*_fc_*'}
+    """
+    names = [decl.name for decl in pipeline.inputs]
+    globs = {}
+    for item in items or ():
+        name, sep, glob = item.partition("=")
+        if not sep or name not in names:
+            raise UserError(f"--match {item}: expected NAME=GLOB with NAME one of the pipeline's inputs "
+                            f"({', '.join(names) or 'none'})")
+        parts = glob.replace("\\", "/").split("/")
+        if not glob.strip() or glob.startswith(("/", "~")) or ".." in parts or (len(glob) > 1 and glob[1] == ":"):
+            raise UserError(f"--match {item}: the glob must be a non-empty pattern of file names inside each "
+                            "specimen folder", hint="e.g. --match cartilage='*_fc_*.stl'")
+        if name in globs:
+            raise UserError(f"--match gives input {name} twice")
+        globs[name] = glob
+    return globs
+
+
+def discover(pipeline, folder, globs=None) -> list:
+    """Specimen subfolders of ``folder`` (sorted), each bound to the pipeline's inputs or with the reason it is not.
+
+    ``globs``: {input name: glob} replacing the pipeline's globs (``--match``).
+    """
     from cartpipe.bindings import bind_folder
 
     folder = Path(folder)
@@ -76,7 +111,7 @@ def discover(pipeline, folder) -> list:
     specimens = []
     for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
         try:
-            specimens.append(Specimen(sub.name, sub, bind_folder(pipeline, sub, batch=True)))
+            specimens.append(Specimen(sub.name, sub, bind_folder(pipeline, sub, batch=True, globs=globs)))
         except UserError as exc:
             specimens.append(Specimen(sub.name, sub, None, str(exc)))
     if not specimens:
@@ -197,7 +232,7 @@ def summary_table(summary, n_specimens) -> str:
 class BatchTables:
     """results.csv and summary.json, rewritten atomically whenever a specimen finishes."""
 
-    def __init__(self, out_dir, pipeline, specimens, long_csv=False, without_cov=()):
+    def __init__(self, out_dir, pipeline, specimens, long_csv=False, without_cov=(), units=None):
         self.out_dir = out_dir
         self.pipeline = pipeline
         self.without_cov = frozenset(without_cov)
@@ -205,7 +240,8 @@ class BatchTables:
         self.summary = {"results": {}}
         self.rows = {s.name: {"specimen": s.name, "status": "pending", "error": "", "seconds": "", "results": {}}
                      for s in specimens}
-        self.units = {}
+        # The units the pipeline declares: the table's header has them before any specimen succeeds.
+        self.units = dict(units or {})
 
     def record(self, row):
         self.rows[row["specimen"]] = row
@@ -341,6 +377,41 @@ def _remove_stale_staging(out_dir):
             shutil.rmtree(stale, ignore_errors=True)
 
 
+def _declared_units(static) -> dict:
+    """Result names (after ``as:``) -> the unit their kernels declare, for the scalar outputs that have one."""
+    units = {}
+    for step in static.steps:
+        for output, name in zip(step.spec.pushes, step.outputs):
+            if output.unit:
+                units[name] = output.unit
+    return units
+
+
+@contextlib.contextmanager
+def _main_script_hidden_if_missing():
+    """Spawned workers start by running the parent's main script again, from its path.
+
+    A script read from standard input (``python -``) or typed into an interactive session
+    names a file that does not exist (``<stdin>``), and every worker died opening it. The
+    workers run only :func:`run_specimen`, none of the script: while they start, such a main
+    module shows no path (a script that does exist is left alone, as multiprocessing expects).
+    """
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if path is None or getattr(main, "__spec__", None) is not None or os.path.exists(path):
+        yield
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
+
+
+WORKER_DIED = ("its worker process died before the specimen finished (killed, out of memory, or a crash in a "
+               "compiled library); rerun the batch with --resume, with fewer -j if memory ran out")
+
+
 def _not_ratio(static) -> set:
     """Result names (after ``as:``) of the scalar outputs declared ``ratio=False`` (no CoV over specimens)."""
     names = set()
@@ -362,6 +433,7 @@ def run(args) -> int:
     static = check(pipeline, default_registry(kernel_dirs), overrides)
     static.raise_first()
     params = {k: v for k, v in static.variables.items() if k in pipeline.params}
+    globs = parse_matches(pipeline, args.match)
     if args.jobs < 1:
         raise UserError("-j must be at least 1")
     out_dir = Path(args.out)
@@ -372,7 +444,7 @@ def run(args) -> int:
         # Its results would be read as a specimen (or its files as the specimens' inputs) by the next run.
         raise UserError(f"--out {out_dir} is inside the specimens folder {args.specimens}",
                         hint="write the results to a folder outside the specimens folder")
-    discover(pipeline, args.specimens)  # a missing or empty specimens folder is refused before --out is made
+    discover(pipeline, args.specimens, globs)  # a missing or empty specimens folder is refused before --out is made
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -382,15 +454,16 @@ def run(args) -> int:
         if lock.took_over:
             time.sleep(3 * WATCHDOG_SECONDS)  # the dead batch's workers notice and exit first
         _remove_stale_staging(out_dir)
-        return _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, _not_ratio(static))
+        units = {name: unit for name, unit in _declared_units(static).items() if name in (pipeline.results or ())}
+        return _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, _not_ratio(static), globs, units)
 
 
-def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, without_cov=()):
-    specimens = discover(pipeline, args.specimens)
+def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, without_cov=(), globs=None, units=None):
+    specimens = discover(pipeline, args.specimens, globs)
     # Said at once: checking --resume hashes every input, and workers take seconds to start.
     print(f"cartpipe batch: {pipeline.name} on {len(specimens)} specimen{'s' if len(specimens) != 1 else ''} "
           f"in {args.specimens} -> {out_dir} ({args.executor}, -j {args.jobs})", file=sys.stderr, flush=True)
-    tables = BatchTables(out_dir, pipeline, specimens, long_csv=args.long_csv, without_cov=without_cov)
+    tables = BatchTables(out_dir, pipeline, specimens, long_csv=args.long_csv, without_cov=without_cov, units=units)
     progress = Progress(len(specimens))
 
     to_run = []
@@ -421,17 +494,28 @@ def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, without
               + (f", {resumed} up to date (--resume)" if resumed else "")
               + f"; starting {min(args.jobs, len(to_run))} worker{'s' if min(args.jobs, len(to_run)) > 1 else ''}",
               file=sys.stderr, flush=True)
-        submit, completed, shutdown = _submitter(args, min(args.jobs, len(to_run)))
-        try:
-            futures = [submit(run_specimen, str(pipeline.path.resolve()), s.name,
-                              {k: str(Path(v).resolve()) for k, v in s.bindings.items()}, overrides,
-                              str(out_dir.resolve() / s.name), kernel_dirs) for s in to_run]
-            for future in completed(futures):
-                row = future.result()
-                tables.record(row)
-                progress.update(row)
-        finally:
-            shutdown()
+        with _main_script_hidden_if_missing():
+            submit, completed, shutdown = _submitter(args, min(args.jobs, len(to_run)))
+            try:
+                futures = {submit(run_specimen, str(pipeline.path.resolve()), s.name,
+                                  {k: str(Path(v).resolve()) for k, v in s.bindings.items()}, overrides,
+                                  str(out_dir.resolve() / s.name), kernel_dirs): s.name for s in to_run}
+                for future in completed(list(futures)):
+                    try:
+                        row = future.result()
+                    except BrokenProcessPool:
+                        break  # every future left fails the same way: recorded below
+                    except Exception as exc:  # a Dask worker lost: that specimen only
+                        row = {"specimen": futures[future], "status": "failed", "seconds": "", "results": {},
+                               "error": f"{WORKER_DIED} ({type(exc).__name__}: {exc})"}
+                    tables.record(row)
+                    progress.update(row)
+            finally:
+                shutdown()
+        for name in [s.name for s in to_run if tables.rows[s.name]["status"] == "pending"]:
+            row = {"specimen": name, "status": "failed", "error": WORKER_DIED, "seconds": "", "results": {}}
+            tables.record(row)
+            progress.update(row)
     progress.close()
     failed = [r for r in tables.rows.values() if r["status"] != "ok"]
     print(f"cartpipe batch: {len(tables.rows) - len(failed)} of {len(tables.rows)} specimens ok; "

@@ -44,22 +44,25 @@ def bind_inputs(pipeline, arguments):
     return bindings
 
 
-def bind_folder(pipeline, folder, *, batch=False):
+def bind_folder(pipeline, folder, *, batch=False, globs=None):
     """Bind each input to the one file in ``folder`` matching its glob (none or several is an error).
 
     ``batch``: the folder is one specimen of a batch, where files cannot be named one by one.
+    ``globs``: {input name: glob} used instead of the pipeline's (``cartpipe batch --match``).
     """
     bindings = {}
+    globs = globs or {}
     for decl in pipeline.inputs:
-        pattern = decl.glob or f"*{decl.name}*"
+        pattern = globs.get(decl.name) or decl.glob or f"*{decl.name}*"
         named = sorted(p for p in folder.glob(pattern) if not p.name.startswith("."))
         matches = [p for p in named if p.is_file()]
         if len(matches) != 1:
             broken = [p.name for p in named if p.is_symlink() and not p.exists()]
             found = ", ".join(p.name for p in matches) or "no file"
             found += f" ({', '.join(broken)}: a broken symlink)" if broken else ""
-            hint = ("every specimen folder needs exactly one file matching each input's glob: rename or link its "
-                    "files, or copy the pipeline (cartpipe pipelines copy) and change the glob" if batch else
+            hint = ("every specimen folder needs exactly one file matching each input's glob: give the pattern "
+                    f"your files follow with --match {decl.name}='PATTERN' (e.g. '*_fc_*'), or rename or link "
+                    "the files" if batch else
                     "exactly one file must match; rename files or pass NAME=PATH")
             raise UserError(f"{folder}: input {decl.name} (glob {pattern!r}) matches {found}", hint=hint)
         bindings[decl.name] = matches[0]

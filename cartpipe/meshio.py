@@ -132,6 +132,75 @@ def read_mesh(path):
     return vertices, faces
 
 
+def read_ply_fields(path):
+    """A PLY file's mesh and the fields saved with it (what ``save`` writes as properties).
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    vertices : (n, 3) float64 ndarray
+    faces : (m, 3) int64 ndarray
+    vertex_fields, face_fields : dict of str to ndarray
+        One entry per property besides the coordinates and the index list; the columns
+        ``name_0 .. name_{k-1}`` of a vector field as one (n, k) array (``closest_point``),
+        the colour channels as ``color`` (n, 4) uint8 RGBA. A layout the numpy reader does not
+        take (:mod:`cartpipe.plyio`) gives the mesh with no fields.
+
+    Raises
+    ------
+    MeshFileError
+        As :func:`read_mesh`.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from cartpipe.values import Mesh
+    >>> mesh = Mesh.from_arrays(np.eye(3), np.array([[0, 1, 2]]), label="m").with_fields(
+    ...     vertex={"thickness": np.array([1.0, 2.0, 3.0]), "point": np.eye(3)}, step="example")
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     _ = write_mesh(mesh, Path(folder) / "m.ply")
+    ...     _, _, fields, _ = read_ply_fields(Path(folder) / "m.ply")
+    >>> fields["thickness"].tolist(), fields["point"].shape
+    ([1.0, 2.0, 3.0], (3, 3))
+    """
+    from cartpipe.plyio import COLOR_PROPERTIES, UnusualPly, parse_ply
+
+    vertices, faces = read_mesh(path)
+    try:
+        ply = parse_ply(Path(path).read_bytes())
+    except UnusualPly:
+        return vertices, faces, {}, {}
+    vertex_names = [n for n in ply.vertex.dtype.names if n not in ("x", "y", "z") and n not in COLOR_PROPERTIES]
+    vertex_fields = _regrouped(ply.vertex, vertex_names)
+    if all(c in ply.vertex.dtype.names for c in COLOR_PROPERTIES):
+        vertex_fields["color"] = np.column_stack([ply.vertex[c] for c in COLOR_PROPERTIES]).astype(np.uint8)
+    face_fields = _regrouped(ply.face, [n for n in ply.face.dtype.names if n != ply.index_list])
+    return vertices, faces, vertex_fields, face_fields
+
+
+def _regrouped(table, names) -> dict:
+    """Columns of a structured array by name, ``name_0 .. name_{k-1}`` (k >= 2, in order) as one (n, k) array."""
+    import re
+
+    fields, k = {}, 0
+    while k < len(names):
+        match = re.fullmatch(r"(.+)_0", names[k])
+        if match:
+            stem, width = match.group(1), 1
+            while k + width < len(names) and names[k + width] == f"{stem}_{width}":
+                width += 1
+            if width >= 2 and stem not in fields:
+                fields[stem] = np.column_stack([table[names[k + j]] for j in range(width)])
+                k += width
+                continue
+        fields[names[k]] = np.array(table[names[k]])
+        k += 1
+    return fields
+
+
 def _read_ply(data: bytes, path=None):
     """(vertices, faces) of a PLY file in the layout :func:`cartpipe.plyio.parse_ply` reads, else (None, None)."""
     from cartpipe.plyio import BrokenPly, UnusualPly, parse_ply

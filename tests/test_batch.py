@@ -282,3 +282,89 @@ def test_the_summary_gives_no_cov_for_coordinates_or_signed_changes():
             for v in (1.0, 2.0)]
     summary = summarize(rows, {"contact_area": "mm^2", "contact_centroid_y": "mm"}, names)
     assert summary["contact_area"]["cov"] is not None and summary["contact_centroid_y"]["cov"] is None
+
+
+def test_match_binds_files_named_otherwise_and_the_header_has_units_before_any_specimen_ran(tmp_path, specimens):
+    # libhip's m3_cg_jnt_rhip_fc_wo_gap.stl never matched mri-thickness's '*cart*': every specimen was
+    # skipped, and the table's header read "thickness_mean []".
+    import shutil
+
+    folder = tmp_path / "lab"
+    for name in ("s0", "s1"):
+        (folder / name).mkdir(parents=True)
+        shutil.copy(specimens / name / "cartilage.ply", folder / name / f"{name}_fc_scan.ply")
+    pipeline = write_pipeline(tmp_path)
+    skipped = batch(pipeline, folder, "--out", tmp_path / "skipped", "-j", "1")
+    assert skipped.returncode == 3 and "--match cartilage=" in skipped.stderr
+    with open(tmp_path / "skipped" / "results.csv") as handle:
+        assert "cartilage_area [mm^2]" in handle.readline()
+    matched = batch(pipeline, folder, "--out", tmp_path / "matched", "-j", "1", "--match", "cartilage=*_fc_*")
+    assert matched.returncode == 0, matched.stderr
+    alone = run_cli("run", pipeline, f"cartilage={specimens / 's1' / 'cartilage.ply'}", "--json", "--quiet")
+    assert float(read_rows(tmp_path / "matched")["s1"]["cartilage_area [mm^2]"]) == \
+        pytest.approx(json.loads(alone.stdout)["results"]["cartilage_area"]["value"], rel=1e-12)
+    wrong = batch(pipeline, folder, "--out", tmp_path / "wrong", "--match", "cartilge=*_fc_*")
+    assert wrong.returncode == 2 and "one of the pipeline's inputs (cartilage)" in wrong.stderr
+
+
+DYING_KERNEL = textwrap.dedent('''
+    import os
+    from cartpipe import Input, kernel
+
+    @kernel("die_if_small", pops=[Input("mesh", keep=True)])
+    def die_if_small(ctx, mesh):
+        """End the process on the smallest specimen, as the out-of-memory killer would (test helper)."""
+        if mesh.n_faces < 1700:
+            os._exit(9)
+''')
+
+
+def test_a_worker_that_dies_fails_its_specimens_without_a_traceback(tmp_path, specimens):
+    # A worker killed by the system broke the pool: the batch ended in a BrokenProcessPool traceback (exit 1).
+    plugins = tmp_path / "plugins"
+    plugins.mkdir()
+    (plugins / "die.py").write_text(DYING_KERNEL)
+    completed = batch(write_pipeline(tmp_path, "die_if_small"), specimens, "--out", tmp_path / "out", "-j", "1",
+                      "--kernels", plugins)
+    assert completed.returncode == 3 and "Traceback" not in completed.stderr
+    rows = read_rows(tmp_path / "out")
+    assert rows["s0"]["status"] == "failed" and "worker process died" in rows["s0"]["error"]
+    assert all(row["status"] != "pending" for row in rows.values())
+    resumed = batch(write_pipeline(tmp_path), specimens, "--out", tmp_path / "out", "-j", "1", "--resume")
+    assert read_rows(tmp_path / "out")["s0"]["status"] == "ok" and resumed.returncode == 3  # s_broken stays failed
+
+
+SAVING_PIPELINE = """\
+name: saved-distance
+inputs:
+  cartilage: {description: outer cap, glob: "cartilage.ply"}
+  bone: {description: inner cap, glob: "bone.ply"}
+steps:
+  - load: {path: "${cartilage}"}
+  - load: {path: "${bone}"}
+  - distance: {both: false}
+  - drop
+  - save: {path: cartilage_distance.ply}
+  - area: {as: cartilage_area}
+results: [cartilage_area]
+"""
+
+
+def test_batch_from_a_script_on_standard_input_and_its_saved_fields(tmp_path, specimens):
+    # Spawned workers re-ran the parent's main script by its path, '<stdin>': BrokenProcessPool. And the
+    # saved maps came back through trimesh's PLY reader without their fields.
+    import shutil
+
+    folder = tmp_path / "two"
+    for name in ("s0", "s1"):
+        shutil.copytree(specimens / name, folder / name)
+    (tmp_path / "saved.yaml").write_text(SAVING_PIPELINE)
+    script = (f"import cartpipe\n"
+              f"b = cartpipe.batch({str(tmp_path / 'saved.yaml')!r}, {str(folder)!r}, jobs=2)\n"
+              f"m = b.meshes['s1']['cartilage_distance.ply']\n"
+              f"print(sorted(b.status.values()), m.vertex_attributes['distance'].shape[0] == len(m.vertices),\n"
+              f"      m.vertex_attributes['closest_point'].shape[1])\n")
+    completed = subprocess.run([sys.executable, "-"], input=script, capture_output=True, text=True, cwd=tmp_path,
+                               timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert completed.returncode == 0, completed.stderr[-2000:]
+    assert completed.stdout.split() == ["['ok',", "'ok']", "True", "3"]
