@@ -83,7 +83,7 @@ def test_femur_defaults_measure_the_whole_layer(cli, real_data):
     assert default["cartilage_trimmed_percent"] < 20.0 and default["bone_trimmed_percent"] < 20.0
     assert abs(default["volume"] / wide["volume"] - 1.0) < 0.02
     reference = quadrature_volume(pieces(knee(real_data, cartilage.name))[0], knee(real_data, bone.name))
-    # 11137 mm^3 by quadrature, 11120 by the pipeline (its rim closed by stitching, both
+    # 11137 mm^3 by quadrature, 11136.7 by the pipeline (its rim closed by stitching, both
     # surfaces denoised); the paper's rule gives 2590.
     assert abs(default["volume"] / reference - 1.0) < 0.02
     assert 1.5 < default["mean_thickness"] < 2.5
