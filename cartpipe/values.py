@@ -230,6 +230,23 @@ class Mesh:
 
         return self.fact("face_normals", compute)
 
+    @property
+    def vertex_normals(self) -> np.ndarray:
+        """(n, 3) float: unit area-weighted vertex normals (the sum of the faces' cross products; zero where unused).
+
+        Kept as the fact ``vertex_normals`` (contact reads them for its gaps and sub-triangle test).
+
+        Examples
+        --------
+        >>> mesh = Mesh.from_arrays(np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]), label="m")
+        >>> mesh.vertex_normals.tolist()[0], mesh.vertex_normals is mesh.vertex_normals
+        ([0.0, 0.0, 1.0], True)
+        """
+        from cartpipe.geometry.vertex_geometry import vertex_normals
+
+        return self.fact("vertex_normals",
+                         lambda: _read_only(vertex_normals(self.vertices, self.faces, self.face_normal_vectors)))
+
     # --- new meshes from this one ------------------------------------------------------------
 
     def replace(self, *, vertices=None, faces=None, label=None, vertex_fields=None, face_fields=None,

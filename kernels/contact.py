@@ -15,7 +15,6 @@ from cartpipe.geometry.areas import normal_lengths
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator
-from cartpipe.geometry.vertex_geometry import vertex_normals
 from cartpipe.kernels._support import warn_normal_radius
 
 #: Default reach of the facing rule for closed solids (see :func:`cartpipe.geometry.facing.facing_faces`).
@@ -150,7 +149,7 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
     whole = faces is mesh.faces and mask.all()
     result = contact_against(mesh.vertices, faces, mask, other.vertices, other_faces, other_mask, eps1=eps1_mm,
                              eps2=eps2_mm, method=method, other_edges=other.edge_report, **_facts(mesh, faces),
-                             vertex_normals=_vertex_normals(mesh) if whole else None,
+                             vertex_normals=mesh.vertex_normals if whole else None,
                              names=(f"{role} {mesh.label!r}", f"{other.label!r}"))
     region = result.region
     smallest_gap = float(np.min(np.abs(result.gap), initial=np.inf, where=np.isfinite(result.gap)))
@@ -208,12 +207,6 @@ def _facts(mesh, faces) -> dict:
 def _read_only(array):
     array.flags.writeable = False  # shared through the mesh
     return array
-
-
-def _vertex_normals(mesh):
-    """The mesh's unit vertex normals, kept as the fact ``vertex_normals`` (render_map's shading needs the same)."""
-    return mesh.fact("vertex_normals",
-                     lambda: _read_only(vertex_normals(mesh.vertices, mesh.faces, mesh.face_normal_vectors)))
 
 
 def _contact_fields(result: ContactResult) -> dict:
