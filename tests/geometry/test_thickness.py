@@ -51,6 +51,24 @@ def test_open_surface_rule_on_parallel_plates():
         open_surface_thickness(bone.vertices, bone.faces[:, ::-1], lifted, cartilage.faces)
 
 
+def test_a_max_distance_beyond_a_closed_bones_thickness_finds_no_cartilage_behind_it():
+    """A closed 6 mm thick bone slab 2 mm under a cartilage plate. Cast backwards from the slab's
+    underside, a ray crosses the slab and meets the cartilage at 8 mm: with max_distance above
+    that, those vertices were read as meeting the cartilage behind them (the Lenhart patella at
+    max_mm 18.5: 4019 rays with 19.6 % misses instead of 3291 and 1.8 %; from 19 mm exit 2,
+    "the cartilage and the bone interpenetrate")."""
+    import trimesh
+
+    slab = trimesh.creation.box(extents=(10.0, 10.0, 6.0)).subdivide().subdivide().subdivide()
+    cartilage = grid_patch(n=16, size=8.0)
+    above = cartilage.vertices + [-4.0, -4.0, 5.0]  # the slab's top at z = 3: 2 mm of cartilage
+    short, long = (open_surface_thickness(slab.vertices, slab.faces, above, cartilage.faces, max_distance=limit,
+                                          normal_radius_mm=0.0) for limit in (5.0, 12.0))
+    assert long.n_rays == short.n_rays > 0 and long.n_misses == short.n_misses
+    assert long.counts["hits_behind"] == short.counts["hits_behind"] == 0
+    assert np.nanmax(np.abs(long.thickness - 2.0)) < 1e-9
+
+
 def test_mesh_face_normal_vectors_are_the_area_weighted_cross_products_the_kernels_pass_in():
     """thickness and contact hand ``mesh.face_normal_vectors`` to area-weighted vertex sums: they must stay twice-area long."""
     from cartpipe.geometry.areas import triangle_normals

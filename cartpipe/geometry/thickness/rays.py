@@ -118,7 +118,7 @@ def normal_ray_thickness(vertices, faces, target_vertices, target_faces, *, max_
     thickness[cast], hit_face[cast] = caster.first_hit(vertices[cast], directions[cast], max_distance)
     # Only the forward misses are re-cast backwards: cheap when the orientation is right,
     # and enough to tell an inverted normal from a missing target.
-    missed = cast & (hit_face < 0)
+    missed = np.flatnonzero(cast & (hit_face < 0))
     backward, _ = caster.first_hit(vertices[missed], -directions[missed], max_distance)
     hit_behind = np.zeros(len(vertices), dtype=bool)
     hit_behind[missed] = np.isfinite(backward)
@@ -126,11 +126,22 @@ def normal_ray_thickness(vertices, faces, target_vertices, target_faces, *, max_
     if check_occlusion:
         hit = np.flatnonzero(hit_face >= 0)
         self_caster = self_caster or RayCaster(vertices, faces)
-        start = vertices[hit] + SELF_CLEARANCE_MM * directions[hit]
-        self_distance, _ = self_caster.first_hit(start, directions[hit], max_distance)
-        occluded[hit] = self_distance + SELF_CLEARANCE_MM < thickness[hit]  # NaN compares False
+        occluded[hit] = _through_itself(self_caster, vertices[hit], directions[hit], thickness[hit], max_distance)
         thickness[occluded], hit_face[occluded] = np.nan, -1
+        # A ray cast backwards that crosses the measured surface before the target went through
+        # the bone to the cartilage on its other side (the far side of a closed bone, once
+        # max_distance exceeds the bone's thickness): no sign of interpenetrating surfaces.
+        behind = missed[hit_behind[missed]]
+        hit_behind[behind] = ~_through_itself(self_caster, vertices[behind], -directions[behind],
+                                              backward[hit_behind[missed]], max_distance)
     return RayThickness(thickness, hit_face, hit_behind, cast, occluded)
+
+
+def _through_itself(self_caster, origins, directions, distance, max_distance):
+    """Whether each ray crosses the measured surface (beyond :data:`SELF_CLEARANCE_MM`) before ``distance``."""
+    start = origins + SELF_CLEARANCE_MM * directions
+    self_distance, _ = self_caster.first_hit(start, directions, max_distance)
+    return self_distance + SELF_CLEARANCE_MM < distance  # NaN compares False
 
 
 def inverted_components(result: RayThickness, vertex_component: np.ndarray) -> np.ndarray:
