@@ -75,11 +75,15 @@ def _read_saved(path):
     """A saved mesh file as a trimesh.Trimesh, with the fields a PLY file carries as its attributes."""
     import trimesh
 
+    from cartpipe.errors import MeshFileError
     from cartpipe.meshio import read_ply_fields
 
     if path.suffix != ".ply":
         return trimesh.load(path, process=False)
-    vertices, faces, vertex_fields, face_fields = read_ply_fields(path)
+    try:
+        vertices, faces, vertex_fields, face_fields = read_ply_fields(path)
+    except MeshFileError:  # what cartpipe refuses to measure (an empty mesh) is still what was saved
+        return trimesh.load(path, process=False)
     tm = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
     tm.vertex_attributes.update(vertex_fields)
     tm.face_attributes.update(face_fields)

@@ -126,6 +126,9 @@ def run_specimen(pipeline_path, name, bindings, overrides, out_dir, kernel_dirs)
     from cartpipe.registry import default_registry
 
     started = time.perf_counter()
+    # Says that this specimen started, for the batch to tell it from the ones a dead worker never began.
+    with contextlib.suppress(OSError):
+        _started_marker(Path(out_dir)).touch()
     row = {"specimen": name, "status": "ok", "error": "", "results": {}}
     try:
         pipeline = load_pipeline(pipeline_path)
@@ -375,6 +378,16 @@ def _remove_stale_staging(out_dir):
     for stale in out_dir.glob(".*.cartpipe-*"):
         if stale.is_dir():
             shutil.rmtree(stale, ignore_errors=True)
+        elif stale.name.endswith(STARTED_SUFFIX):
+            stale.unlink(missing_ok=True)
+
+
+STARTED_SUFFIX = ".cartpipe-started"
+
+
+def _started_marker(specimen_out: Path) -> Path:
+    """The file a worker creates beside a specimen's output folder when it starts on it."""
+    return specimen_out.parent / f".{specimen_out.name}{STARTED_SUFFIX}"
 
 
 def _declared_units(static) -> dict:
@@ -409,7 +422,49 @@ def _main_script_hidden_if_missing():
 
 
 WORKER_DIED = ("its worker process died before the specimen finished (killed, out of memory, or a crash in a "
-               "compiled library); rerun the batch with --resume, with fewer -j if memory ran out")
+               "compiled library); rerun the batch with --resume (and the same --match), with fewer -j if memory ran out")
+
+
+def _run_pool(args, to_run, tables, progress, call, out_dir):
+    """Run ``to_run`` on worker processes, recording each row as it finishes.
+
+    A worker that dies (killed, out of memory) breaks the whole local pool, which stops its
+    other workers too: the specimens that had started fail with :data:`WORKER_DIED` (up to
+    one per worker), and those that had not are run on a new pool, so one crash does not
+    cost the rest of the batch.
+    """
+    waiting = list(to_run)
+    while waiting:
+        for specimen in waiting:
+            _started_marker(out_dir.resolve() / specimen.name).unlink(missing_ok=True)
+        broken = False
+        with _main_script_hidden_if_missing():
+            submit, completed, shutdown = _submitter(args, min(args.jobs, len(waiting)))
+            try:
+                futures = {submit(*call(s)): s.name for s in waiting}
+                for future in completed(list(futures)):
+                    try:
+                        row = future.result()
+                    except BrokenProcessPool:
+                        broken = True  # the unfinished ones all fail so: sorted out below
+                        continue
+                    except Exception as exc:  # a Dask worker lost: that specimen only
+                        row = {"specimen": futures[future], "status": "failed", "seconds": "", "results": {},
+                               "error": f"{WORKER_DIED} ({type(exc).__name__}: {exc})"}
+                    tables.record(row)
+                    progress.update(row)
+            finally:
+                shutdown()
+        unfinished = [s for s in waiting if tables.rows[s.name]["status"] == "pending"]
+        began = [s for s in unfinished if _started_marker(out_dir.resolve() / s.name).exists()]
+        # Without a start of its own to blame (a worker that died starting up), nothing is run again.
+        for specimen in (began or unfinished) if broken else unfinished:
+            row = {"specimen": specimen.name, "status": "failed", "error": WORKER_DIED, "seconds": "", "results": {}}
+            tables.record(row)
+            progress.update(row)
+        waiting = [s for s in unfinished if s not in began] if broken and began else []
+        for specimen in to_run:
+            _started_marker(out_dir.resolve() / specimen.name).unlink(missing_ok=True)
 
 
 def _not_ratio(static) -> set:
@@ -454,7 +509,9 @@ def run(args) -> int:
         if lock.took_over:
             time.sleep(3 * WATCHDOG_SECONDS)  # the dead batch's workers notice and exit first
         _remove_stale_staging(out_dir)
-        units = {name: unit for name, unit in _declared_units(static).items() if name in (pipeline.results or ())}
+        # The results a document will hold: the listed ones, or every scalar pushed (cartpipe.executor).
+        units = {name: unit for name, unit in _declared_units(static).items()
+                 if pipeline.results is None or name in pipeline.results}
         return _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, _not_ratio(static), globs, units)
 
 
@@ -494,28 +551,10 @@ def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, without
               + (f", {resumed} up to date (--resume)" if resumed else "")
               + f"; starting {min(args.jobs, len(to_run))} worker{'s' if min(args.jobs, len(to_run)) > 1 else ''}",
               file=sys.stderr, flush=True)
-        with _main_script_hidden_if_missing():
-            submit, completed, shutdown = _submitter(args, min(args.jobs, len(to_run)))
-            try:
-                futures = {submit(run_specimen, str(pipeline.path.resolve()), s.name,
-                                  {k: str(Path(v).resolve()) for k, v in s.bindings.items()}, overrides,
-                                  str(out_dir.resolve() / s.name), kernel_dirs): s.name for s in to_run}
-                for future in completed(list(futures)):
-                    try:
-                        row = future.result()
-                    except BrokenProcessPool:
-                        break  # every future left fails the same way: recorded below
-                    except Exception as exc:  # a Dask worker lost: that specimen only
-                        row = {"specimen": futures[future], "status": "failed", "seconds": "", "results": {},
-                               "error": f"{WORKER_DIED} ({type(exc).__name__}: {exc})"}
-                    tables.record(row)
-                    progress.update(row)
-            finally:
-                shutdown()
-        for name in [s.name for s in to_run if tables.rows[s.name]["status"] == "pending"]:
-            row = {"specimen": name, "status": "failed", "error": WORKER_DIED, "seconds": "", "results": {}}
-            tables.record(row)
-            progress.update(row)
+        _run_pool(args, to_run, tables, progress,
+                  lambda s: (run_specimen, str(pipeline.path.resolve()), s.name,
+                             {k: str(Path(v).resolve()) for k, v in s.bindings.items()}, overrides,
+                             str(out_dir.resolve() / s.name), kernel_dirs), out_dir)
     progress.close()
     failed = [r for r in tables.rows.values() if r["status"] != "ok"]
     print(f"cartpipe batch: {len(tables.rows) - len(failed)} of {len(tables.rows)} specimens ok; "

@@ -53,12 +53,15 @@ def bind_folder(pipeline, folder, *, batch=False, globs=None):
     bindings = {}
     globs = globs or {}
     for decl in pipeline.inputs:
-        pattern = globs.get(decl.name) or decl.glob or f"*{decl.name}*"
-        named = sorted(p for p in folder.glob(pattern) if not p.name.startswith("."))
+        # A pattern written with Windows separators means the same folders everywhere.
+        pattern = (globs.get(decl.name) or decl.glob or f"*{decl.name}*").replace("\\", "/")
+        # Hidden files and folders (.old/, .DS_Store) are never inputs, at any depth.
+        named = sorted(p for p in folder.glob(pattern)
+                       if not any(part.startswith(".") for part in p.relative_to(folder).parts))
         matches = [p for p in named if p.is_file()]
         if len(matches) != 1:
-            broken = [p.name for p in named if p.is_symlink() and not p.exists()]
-            found = ", ".join(p.name for p in matches) or "no file"
+            broken = [p.relative_to(folder).as_posix() for p in named if p.is_symlink() and not p.exists()]
+            found = ", ".join(p.relative_to(folder).as_posix() for p in matches) or "no file"
             found += f" ({', '.join(broken)}: a broken symlink)" if broken else ""
             hint = ("every specimen folder needs exactly one file matching each input's glob: give the pattern "
                     f"your files follow with --match {decl.name}='PATTERN' (e.g. '*_fc_*'), or rename or link "

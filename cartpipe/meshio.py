@@ -147,7 +147,9 @@ def read_ply_fields(path):
         One entry per property besides the coordinates and the index list; the columns
         ``name_0 .. name_{k-1}`` of a vector field as one (n, k) array (``closest_point``),
         the colour channels as ``color`` (n, 4) uint8 RGBA. A layout the numpy reader does not
-        take (:mod:`cartpipe.plyio`) gives the mesh with no fields.
+        take (:mod:`cartpipe.plyio`) gives the mesh with no fields. What PLY cannot say stays
+        as written: booleans come back as uint8, an (n, a, b) field as (n, a * b), and scalar
+        fields named ``t_0`` and ``t_1`` (with no ``t``) as one (n, 2) field ``t``.
 
     Raises
     ------
@@ -177,7 +179,7 @@ def read_ply_fields(path):
     vertex_fields = _regrouped(ply.vertex, vertex_names)
     if all(c in ply.vertex.dtype.names for c in COLOR_PROPERTIES):
         vertex_fields["color"] = np.column_stack([ply.vertex[c] for c in COLOR_PROPERTIES]).astype(np.uint8)
-    face_fields = _regrouped(ply.face, [n for n in ply.face.dtype.names if n != ply.index_list])
+    face_fields = _regrouped(ply.face, [n for n in ply.face.dtype.names if not n.startswith(ply.index_list)])
     return vertices, faces, vertex_fields, face_fields
 
 
@@ -188,7 +190,7 @@ def _regrouped(table, names) -> dict:
     fields, k = {}, 0
     while k < len(names):
         match = re.fullmatch(r"(.+)_0", names[k])
-        if match:
+        if match and match.group(1) not in names:  # a field of that name of its own: the columns stay apart
             stem, width = match.group(1), 1
             while k + width < len(names) and names[k + width] == f"{stem}_{width}":
                 width += 1

@@ -329,7 +329,10 @@ def test_a_worker_that_dies_fails_its_specimens_without_a_traceback(tmp_path, sp
     assert completed.returncode == 3 and "Traceback" not in completed.stderr
     rows = read_rows(tmp_path / "out")
     assert rows["s0"]["status"] == "failed" and "worker process died" in rows["s0"]["error"]
-    assert all(row["status"] != "pending" for row in rows.values())
+    # Only the specimen the worker died on: the others ran on new workers (and s_broken with its own error).
+    assert all(rows[f"s{k}"]["status"] == "ok" for k in range(1, 6))
+    assert rows["s_broken"]["status"] == "failed" and "worker process died" not in rows["s_broken"]["error"]
+    assert not list((tmp_path / "out").glob(".*.cartpipe-started"))
     resumed = batch(write_pipeline(tmp_path), specimens, "--out", tmp_path / "out", "-j", "1", "--resume")
     assert read_rows(tmp_path / "out")["s0"]["status"] == "ok" and resumed.returncode == 3  # s_broken stays failed
 
@@ -368,3 +371,41 @@ def test_batch_from_a_script_on_standard_input_and_its_saved_fields(tmp_path, sp
                                timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert completed.returncode == 0, completed.stderr[-2000:]
     assert completed.stdout.split() == ["['ok',", "'ok']", "True", "3"]
+
+
+def test_match_edge_cases_hidden_folders_windows_separators_and_a_pipeline_without_results(tmp_path, specimens):
+    import shutil
+
+    from cartpipe.bindings import bind_folder
+    from cartpipe.pipeline import load_pipeline
+
+    folder = tmp_path / "lab" / "s1"
+    (folder / "seg").mkdir(parents=True)
+    (folder / ".old").mkdir()
+    shutil.copy(specimens / "s1" / "cartilage.ply", folder / "seg" / "s1_fc.ply")
+    shutil.copy(specimens / "s1" / "cartilage.ply", folder / ".old" / "s1_fc.ply")  # a backup: never an input
+    pipeline = load_pipeline(write_pipeline(tmp_path))
+    assert bind_folder(pipeline, folder, globs={"cartilage": "**/*_fc*"})["cartilage"].parent.name == "seg"
+    assert bind_folder(pipeline, folder, globs={"cartilage": "seg\\*_fc*"})["cartilage"].name == "s1_fc.ply"
+    # Without a results: list the document holds every scalar pushed: the header names them with units.
+    (tmp_path / "plain.yaml").write_text((AREA_PIPELINE % "largest_component").replace("results: [cartilage_area]\n", ""))
+    skipped = batch(tmp_path / "plain.yaml", tmp_path / "lab", "--out", tmp_path / "out", "-j", "1")
+    assert skipped.returncode == 3
+    with open(tmp_path / "out" / "results.csv") as handle:
+        assert "cartilage_area [mm^2]" in handle.readline()
+
+
+def test_read_ply_fields_keeps_scalar_columns_apart_from_a_field_of_the_stem_name(tmp_path):
+    import numpy as np
+
+    from cartpipe.meshio import read_ply_fields, write_mesh
+    from cartpipe.values import Mesh
+
+    mesh = Mesh.from_arrays(np.eye(3), np.array([[0, 1, 2]]), label="m").with_fields(
+        vertex={"t_0": np.ones(3), "t_1": np.zeros(3), "t": np.arange(3.0), "p": np.eye(3)},
+        face={"piece": np.array([4])}, step="test")
+    write_mesh(mesh, tmp_path / "m.ply")
+    _, _, vertex_fields, face_fields = read_ply_fields(tmp_path / "m.ply")
+    assert sorted(vertex_fields) == ["p", "t", "t_0", "t_1"] and vertex_fields["p"].shape == (3, 3)
+    assert list(face_fields) == ["piece"] and face_fields["piece"].tolist() == [4]
+    assert Mesh.from_arrays(np.zeros((0, 3)), np.zeros((0, 3), dtype=int), label="e").vertex_normals.shape == (0, 3)

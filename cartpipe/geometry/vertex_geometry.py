@@ -38,8 +38,9 @@ def area_weighted_normal_sums(vertices: np.ndarray, faces: np.ndarray,
     # |cross| is twice the face area, so summing raw cross products weights by area.
     face_normals = triangle_normals(vertices, faces) if face_normals is None else face_normals
     corner_vertex = faces.ravel()
+    # float64 also when there are no faces (a bincount of nothing is an integer array).
     return np.stack([np.bincount(corner_vertex, weights=np.repeat(face_normals[:, axis], 3),
-                                 minlength=len(vertices)) for axis in range(3)], axis=1)
+                                 minlength=len(vertices)) for axis in range(3)], axis=1).astype(np.float64, copy=False)
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray, face_normals: np.ndarray | None = None) -> np.ndarray:
