@@ -429,42 +429,53 @@ def _run_pool(args, to_run, tables, progress, call, out_dir):
     """Run ``to_run`` on worker processes, recording each row as it finishes.
 
     A worker that dies (killed, out of memory) breaks the whole local pool, which stops its
-    other workers too: the specimens that had started fail with :data:`WORKER_DIED` (up to
-    one per worker), and those that had not are run on a new pool, so one crash does not
-    cost the rest of the batch.
+    other workers too. The specimens that had not started run again on a new pool; of those
+    that had, a lone one fails with :data:`WORKER_DIED`, and several are each run again on a
+    pool of their own, so that only the one that kills its worker fails.
     """
-    waiting = list(to_run)
-    while waiting:
-        for specimen in waiting:
-            _started_marker(out_dir.resolve() / specimen.name).unlink(missing_ok=True)
-        broken = False
-        with _main_script_hidden_if_missing():
-            submit, completed, shutdown = _submitter(args, min(args.jobs, len(waiting)))
-            try:
-                futures = {submit(*call(s)): s.name for s in waiting}
-                for future in completed(list(futures)):
-                    try:
-                        row = future.result()
-                    except BrokenProcessPool:
-                        broken = True  # the unfinished ones all fail so: sorted out below
-                        continue
-                    except Exception as exc:  # a Dask worker lost: that specimen only
-                        row = {"specimen": futures[future], "status": "failed", "seconds": "", "results": {},
-                               "error": f"{WORKER_DIED} ({type(exc).__name__}: {exc})"}
-                    tables.record(row)
-                    progress.update(row)
-            finally:
-                shutdown()
-        unfinished = [s for s in waiting if tables.rows[s.name]["status"] == "pending"]
+    rounds = [(list(to_run), args.jobs)]
+    while rounds:
+        group, jobs = rounds.pop(0)
+        broken = _pool_round(args, group, jobs, tables, progress, call, out_dir)
+        unfinished = [s for s in group if tables.rows[s.name]["status"] == "pending"]
         began = [s for s in unfinished if _started_marker(out_dir.resolve() / s.name).exists()]
+        for specimen in to_run:
+            _started_marker(out_dir.resolve() / specimen.name).unlink(missing_ok=True)
+        if not broken or not unfinished:
+            continue
+        if len(began) > 1:
+            rounds[:0] = [([specimen], 1) for specimen in began]  # which of them died is not known
         # Without a start of its own to blame (a worker that died starting up), nothing is run again.
-        for specimen in (began or unfinished) if broken else unfinished:
+        for specimen in (began if len(began) == 1 else [] if began else unfinished):
             row = {"specimen": specimen.name, "status": "failed", "error": WORKER_DIED, "seconds": "", "results": {}}
             tables.record(row)
             progress.update(row)
-        waiting = [s for s in unfinished if s not in began] if broken and began else []
-        for specimen in to_run:
-            _started_marker(out_dir.resolve() / specimen.name).unlink(missing_ok=True)
+        rest = [s for s in unfinished if s not in began] if began else []
+        if rest:
+            rounds.append((rest, jobs))
+
+
+def _pool_round(args, group, jobs, tables, progress, call, out_dir) -> bool:
+    """One pool over ``group``; whether a worker died and broke it."""
+    broken = False
+    with _main_script_hidden_if_missing():
+        submit, completed, shutdown = _submitter(args, min(jobs, len(group)))
+        try:
+            futures = {submit(*call(s)): s.name for s in group}
+            for future in completed(list(futures)):
+                try:
+                    row = future.result()
+                except BrokenProcessPool:
+                    broken = True  # the unfinished ones all fail so: sorted out by the caller
+                    continue
+                except Exception as exc:  # a Dask worker lost: that specimen only
+                    row = {"specimen": futures[future], "status": "failed", "seconds": "", "results": {},
+                           "error": f"{WORKER_DIED} ({type(exc).__name__}: {exc})"}
+                tables.record(row)
+                progress.update(row)
+        finally:
+            shutdown()
+    return broken
 
 
 def _not_ratio(static) -> set:

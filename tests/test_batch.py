@@ -324,12 +324,13 @@ def test_a_worker_that_dies_fails_its_specimens_without_a_traceback(tmp_path, sp
     plugins = tmp_path / "plugins"
     plugins.mkdir()
     (plugins / "die.py").write_text(DYING_KERNEL)
-    completed = batch(write_pipeline(tmp_path, "die_if_small"), specimens, "--out", tmp_path / "out", "-j", "1",
+    completed = batch(write_pipeline(tmp_path, "die_if_small"), specimens, "--out", tmp_path / "out", "-j", "2",
                       "--kernels", plugins)
     assert completed.returncode == 3 and "Traceback" not in completed.stderr
     rows = read_rows(tmp_path / "out")
     assert rows["s0"]["status"] == "failed" and "worker process died" in rows["s0"]["error"]
-    # Only the specimen the worker died on: the others ran on new workers (and s_broken with its own error).
+    # Only the specimen the worker died on: the one beside it and those not yet started ran again on new
+    # workers (and s_broken failed with its own error).
     assert all(rows[f"s{k}"]["status"] == "ok" for k in range(1, 6))
     assert rows["s_broken"]["status"] == "failed" and "worker process died" not in rows["s_broken"]["error"]
     assert not list((tmp_path / "out").glob(".*.cartpipe-started"))
