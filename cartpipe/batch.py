@@ -235,7 +235,7 @@ def summary_table(summary, n_specimens) -> str:
 class BatchTables:
     """results.csv and summary.json, rewritten atomically whenever a specimen finishes."""
 
-    def __init__(self, out_dir, pipeline, specimens, long_csv=False, without_cov=(), units=None):
+    def __init__(self, out_dir, pipeline, specimens, long_csv=False, without_cov=(), units=None, globs=None):
         self.out_dir = out_dir
         self.pipeline = pipeline
         self.without_cov = frozenset(without_cov)
@@ -245,6 +245,7 @@ class BatchTables:
                      for s in specimens}
         # The units the pipeline declares: the table's header has them before any specimen succeeds.
         self.units = dict(units or {})
+        self.globs = dict(globs or {})
 
     def record(self, row):
         self.rows[row["specimen"]] = row
@@ -275,6 +276,7 @@ class BatchTables:
         counts = {status: sum(r["status"] == status for r in self.rows.values())
                   for status in ("ok", "failed", "skipped", "pending")}
         summary = {"pipeline": {"name": self.pipeline.name, "sha256": self.pipeline.sha256},
+                   "match": self.globs,
                    "specimens": counts,
                    "results": summarize(list(self.rows.values()), {n: self.units.get(n, "") for n in names},
                                         self.without_cov)}
@@ -388,6 +390,20 @@ STARTED_SUFFIX = ".cartpipe-started"
 def _started_marker(specimen_out: Path) -> Path:
     """The file a worker creates beside a specimen's output folder when it starts on it."""
     return specimen_out.parent / f".{specimen_out.name}{STARTED_SUFFIX}"
+
+
+def _refuse_other_matches(out_dir, globs):
+    """A resumed batch binds its files as the run it resumes did: else every specimen would be skipped
+    and the table rewritten without its values."""
+    try:
+        before = json.loads((out_dir / SUMMARY_JSON).read_text()).get("match", {})
+    except (OSError, ValueError, AttributeError):
+        return
+    if isinstance(before, dict) and before != globs:
+        given = " ".join(f"--match {name}='{glob}'" for name, glob in before.items()) or "no --match"
+        raise UserError(f"--resume: the batch in {out_dir} bound its files with {given}, this run with "
+                        + (" ".join(f"--match {n}='{g}'" for n, g in globs.items()) or "no --match"),
+                        hint=f"give the same as before ({given}) to resume it, or a new --out")
 
 
 def _declared_units(static) -> dict:
@@ -520,6 +536,8 @@ def run(args) -> int:
         if lock.took_over:
             time.sleep(3 * WATCHDOG_SECONDS)  # the dead batch's workers notice and exit first
         _remove_stale_staging(out_dir)
+        if args.resume:
+            _refuse_other_matches(out_dir, globs)
         # The results a document will hold: the listed ones, or every scalar pushed (cartpipe.executor).
         units = {name: unit for name, unit in _declared_units(static).items()
                  if pipeline.results is None or name in pipeline.results}
@@ -531,7 +549,8 @@ def _run_locked(args, pipeline, overrides, kernel_dirs, params, out_dir, without
     # Said at once: checking --resume hashes every input, and workers take seconds to start.
     print(f"cartpipe batch: {pipeline.name} on {len(specimens)} specimen{'s' if len(specimens) != 1 else ''} "
           f"in {args.specimens} -> {out_dir} ({args.executor}, -j {args.jobs})", file=sys.stderr, flush=True)
-    tables = BatchTables(out_dir, pipeline, specimens, long_csv=args.long_csv, without_cov=without_cov, units=units)
+    tables = BatchTables(out_dir, pipeline, specimens, long_csv=args.long_csv, without_cov=without_cov, units=units,
+                         globs=globs)
     progress = Progress(len(specimens))
 
     to_run = []

@@ -303,6 +303,12 @@ def test_match_binds_files_named_otherwise_and_the_header_has_units_before_any_s
     alone = run_cli("run", pipeline, f"cartilage={specimens / 's1' / 'cartilage.ply'}", "--json", "--quiet")
     assert float(read_rows(tmp_path / "matched")["s1"]["cartilage_area [mm^2]"]) == \
         pytest.approx(json.loads(alone.stdout)["results"]["cartilage_area"]["value"], rel=1e-12)
+    # Resumed without the --match it was run with, every specimen was skipped and the table lost its values.
+    forgot = batch(pipeline, folder, "--out", tmp_path / "matched", "-j", "1", "--resume")
+    assert forgot.returncode == 2 and "--match cartilage='*_fc_*'" in forgot.stderr
+    assert read_rows(tmp_path / "matched")["s1"]["status"] == "ok"
+    again = batch(pipeline, folder, "--out", tmp_path / "matched", "-j", "1", "--resume", "--match", "cartilage=*_fc_*")
+    assert again.returncode == 0 and "2 of 2 specimens ok" in again.stderr and "running" not in again.stderr
     wrong = batch(pipeline, folder, "--out", tmp_path / "wrong", "--match", "cartilge=*_fc_*")
     assert wrong.returncode == 2 and "one of the pipeline's inputs (cartilage)" in wrong.stderr
 
