@@ -18,6 +18,9 @@ from cartpipe.geometry.distance_fields import (
 )
 
 PAIR_FIELD = "pair"
+# Both surfaces with at least this share of their border vertices on the other: two halves of one
+# solid (a patched hole's border on one side no longer lies on the other: the split hips give 92 %).
+HALVES_SHARE = 0.5
 
 
 @kernel(
@@ -100,6 +103,8 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
                           "other one, so there is no layer between them to measure",
                           hint=f"check the file given as {reference.label}: it should be the other surface "
                                f"(e.g. the bone under the cartilage), not a copy of {surface.label}")
+    if both:
+        _refuse_halves_of_one_solid(measured_surface, measured_reference, size)
     share = report[0]["behind_share"]
     if max_behind_fraction < 0.5 and share > max_behind_fraction:
         if surface.edge_report.closed:
@@ -117,3 +122,29 @@ def distance(ctx, surface, reference, *, method, both, max_behind_fraction=MAX_B
                  "are this specimen's cartilage and bone; set max_behind_fraction: 0.5 on the distance step to "
                  "measure anyway")
     return measured_surface, measured_reference
+
+
+def _refuse_halves_of_one_solid(surface, reference, size):
+    """Two surfaces whose borders lie on each other all along are the two sides of one closed solid.
+
+    A segmentation's solid split in two (its articular side and its bone side) meets itself at
+    its rim: every border vertex of each lies exactly on the other, where no scan's does (the
+    real joints and the synthetic scans: none of their border vertices within 1e-9 of the other
+    surface's size). Trimming and stitching would patch and close the two sides again, each in
+    its own way: the split libhip m3 hip read 1.3-3.5 % below the solid's own volume, or stopped
+    at stitch with a hole blamed on fill_holes.
+    """
+    shares = []
+    for mesh in (surface, reference):
+        border = mesh.boundary_vertex_mask
+        if not border.any():
+            return
+        shares.append(coincident_share(mesh.vertex_fields["distance"][border], mesh.vertices[border],
+                                       mesh.vertices, size=size))
+    if min(shares) >= HALVES_SHARE:
+        raise KernelError(
+            f"{surface.label} and {reference.label} meet along the whole of their borders "
+            f"({100 * shares[0]:.0f} % and {100 * shares[1]:.0f} % of their border vertices lie on the other): they "
+            "are the two sides of one closed solid (a segmentation split in two), not a scanned layer",
+            hint="measure the closed solid itself with solid-volume.yaml (volume, area) or mri-thickness.yaml "
+                 "(thickness map); with only the two halves, join them into one file first")

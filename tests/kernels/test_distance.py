@@ -357,3 +357,21 @@ def test_libigl_alone_gives_the_same_distances_exactly(layer, direction, monkeyp
     assert np.abs(alone.distance[sample] - brute).max() < ACCURACY_MM
     assert (alone.distance <= accelerated.distance + 1e-12).all()
     assert (accelerated.distance <= alone.distance + search_slack(other.vertices, alone.distance)).all()
+
+
+def test_the_two_sides_of_one_closed_solid_are_named(ctx):
+    # A segmentation's solid split into its articular and bone sides and given to volume.yaml: trimming
+    # and stitching closed the two sides again their own way (the libhip m3 hip 1.3-3.5 % low, or a stop
+    # at stitch blaming fill_holes).
+    solid = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    solid.vertices[:, 2] *= 0.2  # a lens: a thin layer
+    top = solid.faces[solid.triangles_center[:, 2] > 0]
+    upper = Mesh.from_arrays(solid.vertices, top, label="cartilage").submesh(np.ones(len(top), bool), step="t")
+    under = solid.faces[solid.triangles_center[:, 2] <= 0][:, ::-1]  # normals towards the cartilage
+    lower = Mesh.from_arrays(solid.vertices, under, label="bone").submesh(np.ones(len(under), bool), step="t")
+    with pytest.raises(KernelError, match="two sides of one closed solid") as refused:
+        distance(ctx, upper, lower, method="exact", both=True)
+    assert "solid-volume" in refused.value.hint
+    # A layer whose cartilage only touches the bone at a few rim points is still measured.
+    distance(ctx, upper.replace(vertices=upper.vertices + [0, 0, 0.05], step="lifted"), lower,
+             method="exact", both=True)
