@@ -111,6 +111,10 @@ def vertex_scalar_field(mesh, field: str, kernel_name: str) -> np.ndarray:
     return values
 
 
+#: Target coordinates this large are no measurement (in any unit a CSV holds): refused.
+MAX_TARGET_COORDINATE = 1e12
+
+
 def read_targets(path) -> tuple:
     """Read target coordinates from a CSV file.
 
@@ -130,7 +134,7 @@ def read_targets(path) -> tuple:
     Raises
     ------
     KernelError
-        Missing file, or a row that is not 3 numbers (optionally after a name).
+        Missing file, or a row that is not 3 finite numbers (optionally after a name).
     """
     path = Path(path)
     if not path.is_file():
@@ -150,6 +154,12 @@ def read_targets(path) -> tuple:
             if number == 1:
                 continue
             raise KernelError(f"{path}: row {number} is {','.join(row)!r}, not 'x,y,z' or 'name,x,y,z'")
+        if not all(np.isfinite(xyz)) or max(abs(c) for c in xyz) >= MAX_TARGET_COORDINATE:
+            # float() reads 'nan', 'inf' and 1e308: a study would report NaN (invalid JSON) or overflow.
+            raise KernelError(f"{path}: row {number} is {','.join(row)!r}: a coordinate that is not a finite "
+                              f"number below {MAX_TARGET_COORDINATE:g}",
+                              hint="export the targets as measured; a target that was not digitised is left out "
+                                   "of the file, not written as NaN")
         names.append(cells[0] if named else None)
         points.append(xyz)
     if not points:

@@ -19,6 +19,7 @@ from cartpipe.geometry.solid_thickness import CATEGORY_MEANINGS
 from cartpipe.geometry.thickness import closed_solid_thickness, nearest_thickness, open_surface_thickness
 from cartpipe.geometry.thickness.checks import refuse_coincident, refuse_identical
 from cartpipe.geometry.thickness.open_surface import CATEGORY_MEANINGS as OPEN_SURFACE_CATEGORIES
+from cartpipe.geometry.thickness.open_surface import OpenSurfaceThickness
 from cartpipe.kernels._support import PIECE_FIELD, describe_part, warn_normal_radius
 
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
@@ -169,13 +170,9 @@ def _face_areas(mesh):
 def _open(ctx, source, measured, target, params):
     radius = params["normal_radius_mm"]
     warn_normal_radius(ctx, radius, measured, target)
-    operators = (lambda: _operator(measured), lambda: _operator(target)) if radius > 0 else (None, None)
-    result = open_surface_thickness(
-        measured.vertices, measured.faces, target.vertices, target.faces, measured=source,
-        max_distance=params["max_mm"], normals=params["normals"], normal_radius_mm=radius,
-        positions=params["positions"], wall_angle_deg=params["wall_angle_deg"], operators=operators,
-        face_normals=measured.face_normal_vectors, face_areas=_face_areas(measured), edge_table=measured.edge_table,
-        labels=(measured.label, target.label))
+    pairs = _pairs(measured, target)
+    result = _open_surface(source, measured, target, params) if pairs is None else \
+        _pair_by_pair(source, measured, target, params, pairs)
     if result.reversed_message:
         ctx.warn(result.reversed_message)
     counts = result.counts
@@ -188,6 +185,55 @@ def _open(ctx, source, measured, target, params):
     _refuse_or_warn_beyond(ctx, counts["beyond_max_mm"], result.n_rays, params["max_mm"],
                            "meet the cartilage only beyond")
     return result.thickness, result.n_rays, result.n_misses, part_field
+
+
+def _open_surface(source, measured, target, params):
+    radius = params["normal_radius_mm"]
+    operators = (lambda: _operator(measured), lambda: _operator(target)) if radius > 0 else (None, None)
+    return open_surface_thickness(
+        measured.vertices, measured.faces, target.vertices, target.faces, measured=source,
+        max_distance=params["max_mm"], normals=params["normals"], normal_radius_mm=radius,
+        positions=params["positions"], wall_angle_deg=params["wall_angle_deg"], operators=operators,
+        face_normals=measured.face_normal_vectors, face_areas=_face_areas(measured), edge_table=measured.edge_table,
+        labels=(measured.label, target.label))
+
+
+def _pairs(measured, target):
+    """The pairs of parts of ``pair_parts`` on both surfaces, when there are several; else None."""
+    if not all("pair" in mesh.face_fields for mesh in (measured, target)):
+        return None
+    pairs = np.unique(np.asarray(measured.face_fields["pair"]))
+    return pairs if len(pairs) > 1 else None
+
+
+def _pair_by_pair(source, measured, target, params, pairs):
+    """Each part measured against its own partner only, as one result over the whole measured surface.
+
+    A ray from one bone part must not read the cartilage of another pair: two patellae 25.7 mm
+    apart in one file read a mean of 2.602 mm and a maximum of 9.997 (each alone: 2.075 and
+    4.012), the bone's side facing the other cartilage.
+    """
+    n = measured.n_vertices
+    thickness, footprint, hit_face = np.full(n, np.nan), np.zeros(n, dtype=bool), np.full(n, -1, dtype=np.int64)
+    directions, raw_directions = np.zeros((n, 3)), np.zeros((n, 3))
+    counts, reversed_parts, messages = {}, 0, []
+    for pair in pairs:
+        in_pair = np.asarray(target.face_fields["pair"]) == pair
+        part, vertex_index = measured.submesh(np.asarray(measured.face_fields["pair"]) == pair,
+                                              step=f"thickness: pair {pair + 1}", return_vertex_index=True)
+        other = target.submesh(in_pair, step=f"thickness: pair {pair + 1}")
+        found = _open_surface(source, part, other, params)
+        thickness[vertex_index], footprint[vertex_index] = found.thickness, found.footprint
+        directions[vertex_index], raw_directions[vertex_index] = found.directions, found.raw_directions
+        hit_face[vertex_index] = np.where(found.hit_face >= 0, np.flatnonzero(in_pair)[np.maximum(found.hit_face, 0)],
+                                          -1)
+        for name, count in found.counts.items():
+            counts[name] = counts.get(name, 0) + count
+        reversed_parts += found.components_reversed
+        if found.reversed_message:
+            messages.append(f"pair {pair + 1}: {found.reversed_message}")
+    return OpenSurfaceThickness(thickness, footprint, counts, reversed_parts, "; ".join(messages) or None,
+                                directions, raw_directions, hit_face)
 
 
 def _refuse_or_warn_beyond(ctx, beyond, n_rays, max_mm, what):

@@ -238,3 +238,22 @@ def test_a_solid_thicker_than_max_mm_is_warned_about_and_refused_as_between_open
         assert refused.returncode == 2 and "of the 8605 rays under the cartilage" in refused.stderr, max_mm
     plain = cli("run", REPO / "pipelines" / "mri-thickness.yaml", *files, "--out", tmp_path / "plain", "--quiet")
     assert plain.returncode == 0 and "max_mm" not in plain.stderr
+
+
+def test_two_patellae_in_one_pair_of_files_are_each_measured_against_their_own_cartilage(real_data, cli, tmp_path):
+    # Two copies 25.7 mm apart: rays from one bone's side read the other copy's cartilage (mean 2.602 mm,
+    # max 9.997, 7528 rays, exit 0), and 100 mm apart 60 of them counted as cartilage thicker than max_mm.
+    folder = real_data / "knee-lenhart2015"
+    alone, *_ = run_pipeline(cli, tmp_path / "alone", "thickness.yaml", folder / "lenhart2015-R-patella-cartilage.stl",
+                             folder / "lenhart2015-R-patella-bone.stl", "--set", "units=m")
+    for shift in (0.0257, 0.1):
+        files = []
+        for name in ("lenhart2015-R-patella-cartilage.stl", "lenhart2015-R-patella-bone.stl"):
+            mesh = trimesh.load(folder / name, process=False)
+            both = trimesh.util.concatenate([mesh, mesh.copy().apply_translation([shift, 0.0, 0.0])])
+            files.append(tmp_path / f"two_{shift}_{name}")
+            both.export(files[-1])
+        two, *_ = run_pipeline(cli, tmp_path / f"two{shift}", "thickness.yaml", *files, "--set", "units=m")
+        assert two["thickness_rays"] == 2 * alone["thickness_rays"]
+        for name in ("thickness_mean", "thickness_max", "thickness_median", "thickness_miss_fraction"):
+            assert two[name] == pytest.approx(alone[name], rel=1e-4), name

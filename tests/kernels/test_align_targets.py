@@ -72,3 +72,12 @@ def test_csv_rows_that_are_not_coordinates_are_reported(tmp_path):
     path.write_text("# targets of specimen 7\n\n1,2,3\n4,5,6\n")
     names, points = read_targets(path)
     assert names is None and points.tolist() == [[1, 2, 3], [4, 5, 6]]
+
+
+@pytest.mark.parametrize("value", ["NaN", "nan", "inf", "-Infinity", "1e308"])
+def test_a_target_file_with_a_coordinate_that_is_no_number_is_refused_naming_the_row(tmp_path, value):
+    # float() reads them all: a type I study printed an empty column and wrote NaN into its JSON, exit 0.
+    path = tmp_path / "targets.csv"
+    path.write_text(f"name,x,y,z\nT01,1.0,2.0,3.0\nT02,4.0,5.0,{value}\nT03,7.0,8.0,9.5\n")
+    with pytest.raises(KernelError, match="row 3 .* not a finite number"):
+        read_targets(path)
