@@ -65,7 +65,15 @@ def render_map(ctx, mesh, *, field, path, views, vmin, vmax, colormap, unit, siz
     table = lookup_table(colormap)
     if table is None:
         raise KernelError(f"unknown colormap {colormap!r}", hint="e.g. viridis, turbo, jet, gray, magma, coolwarm")
+    if vmin is not None and vmax is not None and not vmax > vmin:
+        raise KernelError(f"render_map: vmax ({vmax:g}) must be above vmin ({vmin:g})",
+                          hint="give the colour bar's low end as vmin and its high end as vmax")
     low, high = value_range(values, vmin, vmax)
+    default_low, default_high = value_range(values, None, None)
+    if (vmin is not None and vmax is None and default_high <= vmin) or \
+            (vmax is not None and vmin is None and default_low >= vmax):
+        ctx.warn(f"render_map: the colour bar runs {low:g} to {high:g}: the bound given lies beyond the field's "
+                 f"other end by default ({default_low:g} to {default_high:g}), so that end was moved; give both")
     colors = np.empty((mesh.n_vertices, 4), dtype=np.uint8)
     colors[:, :3] = field_colors(values, table, low, high)
     colors[:, 3] = 255

@@ -209,3 +209,12 @@ def test_without_matplotlibs_font_file_the_figures_use_helvetica_and_pillows_fon
     finally:
         for cached in (_figure._measuring_face, _figure._pdf_font):
             cached.cache_clear()
+
+
+def test_a_colour_bar_given_upside_down_is_refused_and_one_moved_is_warned_about(tmp_path):
+    # vmin 3 and vmax 1 ran with a colour bar from 3 to 4 mm, exit 0 and no word.
+    ctx = KernelContext(step="test", pipeline_dir=tmp_path, staging_dir=tmp_path, quiet=True)
+    with pytest.raises(KernelError, match=r"vmax \(1\) must be above vmin \(3\)"):
+        render_map(ctx, thickness_patch(), **{**PARAMS, "vmin": 3.0, "vmax": 1.0})
+    render_map(ctx, thickness_patch(), **{**PARAMS, "vmin": 5.0})  # above the field's 99th percentile (2)
+    assert any("so that end was moved" in warning for warning in ctx.warnings)
