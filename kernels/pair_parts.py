@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
-from cartpipe.geometry.part_pairing import pair_numbers, pair_parts as pair_surface_parts, parts_by_decreasing_area
+from cartpipe.geometry.part_pairing import MAX_GAP_MM, pair_numbers, pair_parts as pair_surface_parts, parts_by_decreasing_area
 from cartpipe.kernels._support import PIECE_FIELD, describe_part
 
 PAIR_FIELD = "pair"
@@ -41,11 +41,13 @@ def _one_piece(mesh):
         Param("one_to_one", bool, True,
               description="each bone part takes one cartilage part (volume: each pair is stitched); false: "
                           "several cartilage parts may share one bone (thickness over a whole bone)"),
+        Param("max_gap_mm", float, MAX_GAP_MM, unit="mm", min=0.0, exclusive_min=True,
+              description="a part's vertices farther than this from the other surface do not lie over it"),
         Param("unpaired", str, "drop", choices=("drop", "error"),
               description="a part without a partner: drop it with a warning naming it, or stop (exit 2)"),
     ],
 )
-def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
+def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired, max_gap_mm=MAX_GAP_MM):
     """Pair each part of the cartilage with the bone part under it (e.g. the two tibial plateaus).
 
     Parts are the edge-connected pieces of each surface (run ``drop_debris`` first). Both
@@ -64,7 +66,8 @@ def pair_parts(ctx, surface, reference, *, min_overlap, one_to_one, unpaired):
         overlaps = [None]
     else:
         pairing = pair_surface_parts(surface.vertices, surface.faces, labels[0], reference.vertices,
-                                     reference.faces, labels[1], min_overlap=min_overlap, one_to_one=one_to_one)
+                                     reference.faces, labels[1], min_overlap=min_overlap, one_to_one=one_to_one,
+                                     max_gap=max_gap_mm)
         partner_1 = pairing.partner_1
         overlaps = [float(pairing.overlap_1[i, j]) if j >= 0 else None for i, j in enumerate(partner_1)]
     lonely = [describe_part(surface, labels[0], i) + _why_unpaired(i, pairing, partner_1, surface.label,
@@ -105,7 +108,7 @@ def _why_unpaired(i, pairing, partner_1, surface_label, reference_label, min_ove
     share = float(pairing.overlap_1[i, best])
     if share < min_overlap:
         return (f" has no part of {reference_label} under it (at most {100 * share:.0f} % of it lies over "
-                f"one, min_overlap = {100 * min_overlap:g} %)")
+                f"one within max_gap_mm, min_overlap = {100 * min_overlap:g} %)")
     rival = np.flatnonzero(partner_1 == best)
     rival_text = f"{surface_label} part {int(rival[0]) + 1}" if len(rival) else "another part"
     return (f" lies over {reference_label} part {best + 1}, which is paired with {rival_text} (it covers more "

@@ -13,6 +13,10 @@ from cartpipe.geometry.topology import boundary_vertex_mask
 from cartpipe.geometry.vertex_geometry import vertex_areas
 
 
+#: A cartilage layer is thinner than this: farther from the bone, a part does not lie over it (mm).
+MAX_GAP_MM = 10.0
+
+
 @dataclass(frozen=True)
 class PartPairing:
     """Which part of surface 2 lies under each part of surface 1.
@@ -46,7 +50,7 @@ class PartPairing:
 
 
 def pair_parts(vertices_1, faces_1, part_1, vertices_2, faces_2, part_2, *, min_overlap=0.5,
-               one_to_one=True) -> PartPairing:
+               one_to_one=True, max_gap=MAX_GAP_MM) -> PartPairing:
     """Pair each part of surface 1 with the part of surface 2 under it, by footprint overlap.
 
     Method: docs/methods/components.md#pair_parts-surfaces-in-several-parts
@@ -61,6 +65,10 @@ def pair_parts(vertices_1, faces_1, part_1, vertices_2, faces_2, part_2, *, min_
         Least share of a part of surface 1 that must lie over its partner.
     one_to_one : bool
         Each part of surface 2 takes at most one part of surface 1.
+    max_gap : float
+        A vertex farther than this from its nearest vertex of the other surface does not lie
+        over it (a closed bone has no border, so its nearest vertex is interior to it from
+        anywhere: a cartilage part 100 mm away counted as lying over it).
 
     Returns
     -------
@@ -83,8 +91,8 @@ def pair_parts(vertices_1, faces_1, part_1, vertices_2, faces_2, part_2, *, min_
     faces_1, faces_2 = (np.asarray(f, dtype=np.int64) for f in (faces_1, faces_2))
     part_1, part_2 = (np.asarray(p, dtype=np.int64) for p in (part_1, part_2))
     k1, k2 = int(part_1.max()) + 1, int(part_2.max()) + 1
-    overlap_1 = _footprint_shares(vertices_1, faces_1, part_1, k1, vertices_2, faces_2, part_2, k2)
-    overlap_2 = _footprint_shares(vertices_2, faces_2, part_2, k2, vertices_1, faces_1, part_1, k1)
+    overlap_1 = _footprint_shares(vertices_1, faces_1, part_1, k1, vertices_2, faces_2, part_2, k2, max_gap)
+    overlap_2 = _footprint_shares(vertices_2, faces_2, part_2, k2, vertices_1, faces_1, part_1, k1, max_gap)
     best_2 = np.argmax(overlap_1, axis=1)
     best_1 = np.argmax(overlap_2, axis=1)
     paired = overlap_1[np.arange(k1), best_2] >= min_overlap
@@ -100,8 +108,9 @@ def pair_parts(vertices_1, faces_1, part_1, vertices_2, faces_2, part_2, *, min_
     return PartPairing(partner_1, partner_2, overlap_1, overlap_2)
 
 
-def _footprint_shares(vertices, faces, part, k, other_vertices, other_faces, other_part, other_k):
-    """(k, other_k) share of each part's area whose nearest other vertex is interior to each other part."""
+def _footprint_shares(vertices, faces, part, k, other_vertices, other_faces, other_part, other_k, max_gap=np.inf):
+    """(k, other_k) share of each part's area whose nearest other vertex is interior to each other part
+    and at most ``max_gap`` away."""
     from scipy.spatial import cKDTree
 
     vertices, other_vertices = np.asarray(vertices, float), np.asarray(other_vertices, float)
@@ -113,9 +122,9 @@ def _footprint_shares(vertices, faces, part, k, other_vertices, other_faces, oth
     other_vertex_part = np.zeros(len(other_vertices), dtype=np.int64)
     other_vertex_part[other_faces.ravel()] = np.repeat(other_part, 3)
     interior = ~boundary_vertex_mask(other_faces, len(other_vertices))
-    _, nearest = cKDTree(other_vertices[other_used]).query(vertices[used])
+    gap, nearest = cKDTree(other_vertices[other_used]).query(vertices[used])
     nearest = other_used[nearest]
-    over = interior[nearest]
+    over = interior[nearest] & (gap <= max_gap)
     shares = np.zeros((k, other_k))
     np.add.at(shares, (vertex_part[used][over], other_vertex_part[nearest][over]), vertex_area[used][over])
     part_area = np.bincount(vertex_part[used], weights=vertex_area[used], minlength=k)

@@ -91,3 +91,22 @@ def test_two_cartilage_parts_over_one_bone_share_it_unless_one_to_one():
     paired_c, _ = pair_parts(context, cartilage, bone, min_overlap=0.5, one_to_one=True, unpaired="drop")
     assert paired_c.n_faces == 400 * 2
     assert "lies over bone part 1, which is paired with cartilage part 1" in context.warnings[0]
+
+
+def test_a_closed_bone_does_not_lie_under_a_part_100_mm_away():
+    # A closed bone has no border, so its nearest vertex was interior to it from anywhere: a second
+    # cartilage part 100 mm away paired with it (overlap 1.0), and thickness blamed the 42 % trimmed on noise.
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    bone = Mesh.from_arrays(sphere.vertices, sphere.faces, label="bone")
+    cap = sphere.faces[sphere.triangles_center[:, 2] > 5.0]
+    near = Mesh.from_arrays(sphere.vertices * 1.2, cap)
+    far = Mesh.from_arrays(sphere.vertices * 1.2 + [100.0, 0, 0], cap)
+    cartilage = joined(near.submesh(np.ones(len(cap), bool)), far.submesh(np.ones(len(cap), bool)), label="cartilage")
+    context = ctx()
+    paired_c, _ = pair_parts(context, cartilage, bone, min_overlap=0.5, one_to_one=False, unpaired="drop")
+    assert paired_c.n_faces == cartilage.n_faces // 2
+    assert len(context.warnings) == 1 and "cartilage part" in context.warnings[0] and "max_gap_mm" in context.warnings[0]
+    kept = paired_c.vertices.mean(axis=0)
+    assert abs(kept[0]) < 1.0  # the part over the bone
