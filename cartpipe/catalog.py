@@ -178,7 +178,7 @@ def configure_parser(parser):
     parser.description = ("List the built-in pipelines, show one, or copy one to start writing your own. "
                           "`cartpipe run NAME ...` runs a built-in pipeline by name.")
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
-    show = actions.add_parser("show", help="print a built-in pipeline's YAML")
+    show = actions.add_parser("show", help="print a pipeline's YAML (a built-in name or a file)")
     show.add_argument("name", metavar="NAME")
     copy = actions.add_parser("copy", help="copy a built-in pipeline into DIR (or to FILE.yaml), to edit it")
     copy.add_argument("name", metavar="NAME")
@@ -200,7 +200,8 @@ def _builtin(name) -> Path:
 
 def run(args) -> int:
     if args.action == "show":
-        print(_builtin(args.name).read_text(encoding="utf-8"), end="")
+        # PIPELINE is an existing file first, else a built-in name, as everywhere else.
+        print(resolve_pipeline(args.name).read_text(encoding="utf-8"), end="")
         return 0
     if args.action == "copy":
         source = _builtin(args.name)

@@ -131,7 +131,11 @@ def check(pipeline: Pipeline, registry: Registry, overrides=None, bindings=None)
             stack_known = False
             continue
         result.steps.append(ResolvedStep(step, spec, params, outputs))
-        if not stack_known or params is None:
+        if params is None:
+            # What a step with a wrong parameter pushes is not known: later steps' stack checks
+            # would report its missing outputs as errors of their own.
+            stack_known = False
+        if not stack_known:
             continue
         try:
             simulate_step(stack, spec, params, outputs, step.index)

@@ -144,3 +144,11 @@ def test_clean_keeps_both_tibial_plateaus(tmp_path, real_data):
     assert len(kept) == 2
     assert document["results"]["area_before"]["value"] == pytest.approx(sum(p["area_mm2"] for p in kept), rel=1e-12)
     assert not document["warnings"]
+
+
+def test_pipelines_show_takes_a_file_as_every_pipeline_argument_does(tmp_path):
+    # "no built-in pipeline 'cp1/area.yaml'", although PIPELINE is an existing file first everywhere else.
+    copied = tmp_path / "mine.yaml"
+    copied.write_text((REPO / "pipelines" / "area.yaml").read_text().replace("name: area", "name: mine"))
+    completed = run_cli("pipelines", "show", copied)
+    assert completed.returncode == 0 and completed.stdout.startswith("name: mine")

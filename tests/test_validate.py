@@ -187,3 +187,13 @@ def test_thickness_fields_follow_the_measured_surface(tmp_path):
     assert "no vertex field 'thickness'" in str(errors[0])
     fixed = steps.replace("  - thickness_stats\n", "  - swap\n  - thickness_stats\n")
     assert not errors_of(tmp_path, HEADER + fixed)
+
+
+def test_a_step_with_a_wrong_parameter_adds_no_stack_error_after_it(tmp_path):
+    # `load: {unitz: m}` then `area`: a second error said area's stack was empty, although load was there.
+    path = tmp_path / "t.yaml"
+    path.write_text('name: t\ninputs:\n  surface: {glob: "*.*"}\nsteps:\n  - load: {path: "${surface}", unitz: m}\n'
+                    "  - area\nresults: [area]\n")
+    result = check(load_pipeline(path), default_registry())
+    messages = [str(error) for error in result.errors]
+    assert len(messages) == 1 and "no parameter 'unitz'" in messages[0]
