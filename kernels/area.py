@@ -5,6 +5,8 @@ Method: docs/methods/volume-area.md.
 
 from __future__ import annotations
 
+import numpy as np
+
 from cartpipe import Input, KernelError, Output, kernel
 
 
@@ -23,8 +25,13 @@ def area(ctx, mesh):
     fins = mesh.edge_report.nonmanifold_edges
     if fins:
         # A file whose faces are all listed twice measured twice its area, with exit 0.
-        raise KernelError(f"{mesh.label}: {fins} edges are shared by more than two faces (duplicated faces or "
-                          "fins), so the sum of its triangles is not the area of a surface",
+        faces = mesh.faces
+        repeated = int(np.count_nonzero((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2])
+                                        | (faces[:, 2] == faces[:, 0])))
+        cause = (f"{repeated} faces name a vertex twice (zero-area faces, whose edges count twice), or faces are "
+                 "duplicated or fins" if repeated else "duplicated faces or fins")
+        raise KernelError(f"{mesh.label}: {fins} edges are shared by more than two faces ({cause}), so the sum of "
+                          "its triangles is not the area of a surface",
                           hint="add a `repair` step after `load` (pip install 'cartpipe[repair]'), or re-export "
                                "the surface")
     if not mesh.area > 0:

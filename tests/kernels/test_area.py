@@ -32,3 +32,18 @@ def test_duplicated_faces_and_fins_are_refused_not_summed(ctx):
                             label="line")
     with pytest.raises(KernelError, match="no area"):
         area(ctx, flat)
+
+
+def test_faces_naming_a_vertex_twice_are_named_as_such():
+    # 50 faces (a, a, b) were blamed on "duplicated faces or fins" only.
+    import trimesh
+
+    from cartpipe.context import KernelContext
+    from cartpipe.errors import KernelError
+    from cartpipe.kernels.area import area
+    from cartpipe.values import Mesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    faces = np.vstack([sphere.faces, sphere.faces[:3, [0, 0, 1]]])
+    with pytest.raises(KernelError, match="3 faces name a vertex twice"):
+        area(KernelContext(step="t", pipeline_dir=".", quiet=True), Mesh.from_arrays(sphere.vertices, faces, label="m"))
