@@ -1,5 +1,7 @@
 import json
 
+import numpy as np
+
 import trimesh
 
 from tests.conftest import icosphere_mesh
@@ -35,3 +37,22 @@ def test_inspect_does_not_advise_dropping_a_substantial_part(cli, tmp_path):
     assert report["components"] == 2 and report["substantial_components"] == 2
     problem = next(p for p in report["problems"] if "components" in p)
     assert "keep every substantial part" in problem and "measure the largest only" in problem
+
+
+def test_an_unmerged_export_is_named_so_and_stray_vertices_do_not_hide_the_surfaces_extent():
+    # "11984 separate components, 11984 of them substantial (e.g. two tibial plateaus)", and "extent 173.5"
+    # for a 52 mm surface with 20 stray vertices far away.
+    import trimesh
+
+    from cartpipe.apps.inspect import format_report
+    from cartpipe.geometry.diagnose import diagnose
+    from cartpipe.kernels._support import MIN_PART_FRACTION
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=25.0)
+    soup = sphere.vertices[sphere.faces].reshape(-1, 3)
+    report = diagnose(soup, np.arange(len(soup)).reshape(-1, 3), MIN_PART_FRACTION)
+    assert any("unmerged export" in p for p in report["problems"])
+    assert not any("substantial" in p for p in report["problems"])
+    stray = np.vstack([sphere.vertices, [[500.0, 0, 0]]])
+    text = format_report("s.ply", diagnose(stray, sphere.faces, MIN_PART_FRACTION))
+    assert "without stray vertices and specks spans 50" in text

@@ -36,7 +36,10 @@ def format_report(path, r) -> str:
     lines = [
         f"{path}",
         f"  {r['vertices']} vertices, {r['faces']} faces, {r['components']} component(s)",
-        f"  bounding box {_xyz(low)} .. {_xyz(high)} (extent {r['extent']:.4g}; units look like {r['units_guess']})",
+        f"  bounding box {_xyz(low)} .. {_xyz(high)} (extent {r['extent']:.4g}"
+        + (f"; the surface without stray vertices and specks spans {r['measured_extent']:.4g}"
+           if abs(r["measured_extent"] - r["extent"]) > 1e-3 * r["extent"] else "")
+        + f"; units look like {r['units_guess']})",
         f"  area {r['area']:.6g}, mean edge length {r['mean_edge_length']:.4g}"
         + (f", closed: volume {r['volume']:.6g}" if r["closed"] else
            f", open: {r['boundary_loops']} boundary loop(s), {r['boundary_edges']} boundary edges"),

@@ -136,7 +136,12 @@ def _problems(r) -> list:
                         "specimen smaller than a human joint); load it with `units: cm` (or lower min_extent_mm)")
     if r["components"] > 1:
         parts, debris = r["substantial_components"], r["components"] - r["substantial_components"]
-        if parts > 1:
+        if r["duplicate_vertices"] and r["components"] >= r["faces"] // 2:
+            # An export that writes each face with corners of its own: the pieces are no parts.
+            problems.append(f"{r['components']} separate components from {r['faces']} faces: the faces do not share "
+                            f"their corners ({r['duplicate_vertices']} duplicate vertices, an unmerged export): "
+                            "add a `repair` step after `load`, which merges them")
+        elif parts > 1:
             problems.append(f"{r['components']} separate components, {parts} of them substantial (e.g. two tibial "
                             f"plateaus or compartments) and {debris} debris: the shipped pipelines keep every "
                             "substantial part (`drop_debris`); `largest_component` would measure the largest only")
