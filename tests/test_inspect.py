@@ -1,7 +1,6 @@
 import json
 
 import numpy as np
-
 import trimesh
 
 from tests.conftest import icosphere_mesh
