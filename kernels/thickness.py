@@ -22,6 +22,9 @@ from cartpipe.geometry.thickness.open_surface import CATEGORY_MEANINGS as OPEN_S
 from cartpipe.geometry.thickness.open_surface import OpenSurfaceThickness
 from cartpipe.kernels._support import PIECE_FIELD, describe_part, warn_normal_radius
 
+# Over this mean depth of the bone inside a cartilage solid (over the footprint) the map is warned about (mm).
+PENETRATION_WARNED_MM = 0.05
+
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
 #: for callers that pass the kernel's older parameter set (benchmarks, other kernels' tests).
 SCALE_DEFAULTS = {"normal_radius_mm": 1.0, "positions": "auto", "max_gap_mm": 0.5, "wall_angle_deg": 60.0}
@@ -282,6 +285,14 @@ def _solid(ctx, solid, bone, params):
     counts = rays.counts()
     _refuse_or_warn_beyond(ctx, int(np.count_nonzero(rays.exits_beyond & footprint)), result.n_rays,
                            params["max_mm"], "leave the cartilage solid only beyond")
+    depth = np.nan_to_num(rays.depth_inside[footprint], nan=0.0)
+    if depth.size and depth.mean() > PENETRATION_WARNED_MM:
+        # Below the refusal (max_gap_mm), a bone sunk into the solid over the whole footprint still
+        # takes its depth off every ray: the real hips overlap their bone by a mean 0.01-0.03 mm.
+        ctx.warn(f"the bone {bone.label!r} lies inside the cartilage solid at {100 * np.mean(depth > 0):.0f} % of "
+                 f"the footprint, a mean {depth.mean():.3f} mm deep (max {depth.max():.3f}): thickness is measured "
+                 "from the bone surface, so the map reads that much less than the solid's own bone side would "
+                 "give; check the registration or the bone/cartilage label boundary of the segmentation")
     if result.reoriented:
         ctx.note(solid_reoriented=True)
     if result.parts_reversed:

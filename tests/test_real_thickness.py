@@ -257,3 +257,26 @@ def test_two_patellae_in_one_pair_of_files_are_each_measured_against_their_own_c
         assert two["thickness_rays"] == 2 * alone["thickness_rays"]
         for name in ("thickness_mean", "thickness_max", "thickness_median", "thickness_miss_fraction"):
             assert two[name] == pytest.approx(alone[name], rel=1e-4), name
+
+
+def test_a_bone_sunk_into_the_cartilage_solid_is_warned_about(real_data, cli, tmp_path):
+    # Every cartilage vertex moved 0.2 mm towards the femoral head's centre: the map's mean fell from 0.962
+    # to 0.792 mm with no word (the bone 0.22 mm inside the solid over the whole footprint).
+    folder = real_data / "hip-libhip-m3"
+    solid = trimesh.load(folder / "m3_cg_jnt_rhip_fc_wo_gap.stl", process=False)
+    points = np.asarray(solid.vertices)
+    # The head's centre: a least-squares sphere through the cartilage's vertices.
+    system = np.column_stack([2 * points, np.ones(len(points))])
+    centre = np.linalg.lstsq(system, (points ** 2).sum(axis=1), rcond=None)[0][:3]
+    inward = (centre - points) / np.linalg.norm(centre - points, axis=1, keepdims=True)
+    sunk = tmp_path / "sunk.stl"
+    trimesh.Trimesh(points + 0.2 * inward, solid.faces, process=False).export(sunk)
+    out = tmp_path / "out"
+    completed = cli("run", REPO / "pipelines" / "mri-thickness.yaml", f"cartilage={sunk}",
+                    f"bone={folder / 'm3_rfemur_mm.stl'}", "--out", out, "--json", "--quiet")
+    assert completed.returncode == 0, completed.stderr
+    warnings = json.loads(completed.stdout)["warnings"]
+    assert any("lies inside the cartilage solid" in w and "mm deep" in w for w in warnings), warnings
+    plain = cli("run", REPO / "pipelines" / "mri-thickness.yaml", f"cartilage={folder / 'm3_cg_jnt_rhip_fc_wo_gap.stl'}",
+                f"bone={folder / 'm3_rfemur_mm.stl'}", "--out", tmp_path / "plain", "--json", "--quiet")
+    assert not json.loads(plain.stdout)["warnings"]
