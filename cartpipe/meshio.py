@@ -102,6 +102,12 @@ def read_mesh(path):
     MeshFileError
         Missing, empty, unreadable, face-less, NaN/Inf or out-of-range files, naming the file.
     """
+    vertices, faces, _ = _read_mesh(path)
+    return vertices, faces
+
+
+def _read_mesh(path):
+    """:func:`read_mesh`, and the parsed PLY (:class:`cartpipe.plyio.PlyData`) when numpy read one, else None."""
     path = Path(path)
     suffix = path.suffix.lower()
     check_input_file(path)
@@ -111,6 +117,7 @@ def read_mesh(path):
     if path.stat().st_size == 0:
         raise MeshFileError("file is empty", file=path, hint=REEXPORT_HINT)
     stored = None  # the coordinates' stored float type, where the format fixes it
+    vertices = faces = parsed = None
     if suffix == ".iv":
         vertices, faces = read_inventor(path)
     else:
@@ -118,8 +125,10 @@ def read_mesh(path):
             data = path.read_bytes()
         except OSError as exc:
             raise MeshFileError(f"cannot read file: {exc.strerror}", file=path) from None
-        numpy_reader = {".ply": _read_ply, ".stl": _read_stl}.get(suffix)
-        vertices, faces, stored = numpy_reader(data, path) if numpy_reader else (None, None, None)
+        if suffix == ".ply":
+            vertices, faces, stored, parsed = _read_ply(data, path)
+        elif suffix == ".stl":
+            vertices, faces, stored = _read_stl(data, path)
         if vertices is None:
             vertices, faces = _read_with_trimesh(path, suffix, data)
             if suffix == ".stl":
@@ -129,7 +138,7 @@ def read_mesh(path):
     referenced = _check_arrays(vertices, faces, path)
     if stored is not None:
         _check_rounding(vertices, faces, referenced, stored, path)
-    return vertices, faces
+    return vertices, faces, parsed
 
 
 def read_ply_fields(path):
@@ -168,12 +177,10 @@ def read_ply_fields(path):
     >>> fields["thickness"].tolist(), fields["point"].shape
     ([1.0, 2.0, 3.0], (3, 3))
     """
-    from cartpipe.plyio import COLOR_PROPERTIES, UnusualPly, parse_ply
+    from cartpipe.plyio import COLOR_PROPERTIES
 
-    vertices, faces = read_mesh(path)
-    try:
-        ply = parse_ply(Path(path).read_bytes())
-    except UnusualPly:
+    vertices, faces, ply = _read_mesh(path)  # the file read and parsed once, checked as read_mesh does
+    if ply is None:
         return vertices, faces, {}, {}
     vertex_names = [n for n in ply.vertex.dtype.names if n not in ("x", "y", "z") and n not in COLOR_PROPERTIES]
     vertex_fields = _regrouped(ply.vertex, vertex_names)
@@ -204,7 +211,8 @@ def _regrouped(table, names) -> dict:
 
 
 def _read_ply(data: bytes, path=None):
-    """(vertices, faces) of a PLY file in the layout :func:`cartpipe.plyio.parse_ply` reads, else (None, None)."""
+    """(vertices, faces, stored float type, PlyData) of a PLY file in the layout :func:`cartpipe.plyio.parse_ply`
+    reads, else four None."""
     from cartpipe.plyio import BrokenPly, UnusualPly, parse_ply
 
     try:
@@ -217,13 +225,13 @@ def _read_ply(data: bytes, path=None):
             # trimesh reads the vertices of such a file and calls it a point cloud.
             raise MeshFileError(f"its PLY format is {words[1].decode('latin-1')!r}, not ascii, "
                                 "binary_little_endian or binary_big_endian", file=path, hint=CORRUPT_HINT) from None
-        return None, None, None
+        return None, None, None, None
     except BrokenPly as exc:
         raise MeshFileError(f"not a readable PLY mesh: {exc} (a truncated or interrupted export?)", file=path,
                             hint=REEXPORT_HINT) from None
     kinds = [ply.vertex.dtype[name] for name in "xyz"]
     stored = min((kind for kind in kinds if kind.kind == "f"), key=lambda kind: kind.itemsize, default=None)
-    return ply.vertices, ply.faces, stored
+    return ply.vertices, ply.faces, stored, ply
 
 
 def _read_stl(data: bytes, path=None):

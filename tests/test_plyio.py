@@ -32,7 +32,7 @@ def trimesh_arrays(data: bytes):
 
 def assert_read_as_trimesh_reads(data: bytes):
     """The numpy reader takes the file and returns exactly trimesh's vertices and faces."""
-    vertices, faces, _ = _read_ply(data)
+    vertices, faces, _, _ = _read_ply(data)
     assert vertices is not None, "the numpy reader did not take this file"
     expected_vertices, expected_faces = trimesh_arrays(data)
     assert vertices.dtype == np.float64 and faces.dtype == np.int64
@@ -147,7 +147,7 @@ def test_ascii_values_pass_through_their_declared_type_as_in_trimesh():
               "element face 2\nproperty list uchar int vertex_indices\nend_header\n")
     data = (header + "0.1 0.1 1\n1.0000001 2.5 2\n3 0.3 7\n1e-3 4 -1\n3 0 1 2\n3 2 3 0\n").encode()
     assert_read_as_trimesh_reads(data)
-    vertices, _, _ = _read_ply(data)
+    vertices, _, _, _ = _read_ply(data)
     assert vertices[0, 0] == float(np.float32(0.1)) != 0.1 and vertices[0, 1] == 0.1
 
 
