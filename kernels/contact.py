@@ -163,12 +163,19 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
         f"{role}_smallest_abs_gap_mm": smallest_gap,
         f"{role}_vertices_beside_not_behind": result.beside_vertices,
         f"{role}_normals_opposed_fraction": result.opposed_fraction,
+        f"{role}_triangulation_sag_mm": result.triangulation_sag,
         f"{role}_seconds": {stage: round(t, 3) for stage, t in result.seconds.items()},
     })
     if region.split_capped:
         ctx.warn(f"{role} {mesh.label!r}: more triangles needed exact sub-triangle gaps than the memory bound "
                  "allows (their chord sags are comparable to eps1): the area depends on the triangulation there; "
                  "remesh finer or raise eps1_mm")
+    if result.triangulation_sag > eps1_mm:
+        sag = f"{result.triangulation_sag:.2g}"
+        ctx.warn(f"{role} {mesh.label!r}: in the contact zone the two meshes' triangles lie {sag} mm (median chord "
+                 f"sag) off the smooth surfaces, more than eps1 = {eps1_mm:g} mm, so the contact area depends on the "
+                 "triangulation (a remesh of the same libhip hip surfaces moved it by 20 %); mesh the contact zone "
+                 f"finer, or also report it at eps1_mm = {sag}")
     if region.area == 0:
         ctx.warn(f"{role} {mesh.label!r}: no contact found (smallest |gap| {smallest_gap:.4g} mm, "
                  f"eps1 {eps1_mm:g} mm); are the surfaces in their loaded pose?")

@@ -512,6 +512,50 @@ def test_real_hip_contact_does_not_depend_on_the_triangulation(real_data, ctx):
     assert out["contact_area_b"] == pytest.approx(out["contact_area"], rel=0.05)
 
 
+def sphere_caps(subdivisions, radius=20.0):
+    """A: the top cap of a sphere (normals out); B: the same sphere's cap, rotated (another mesh), normals in."""
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    turned = sphere.copy()
+    turned.apply_transform(trimesh.transformations.rotation_matrix(0.3, [1.0, 0.7, 0.2]))
+    caps = []
+    for mesh, label in ((sphere, "surface_a"), (turned, "surface_b")):
+        keep = mesh.triangles_center[:, 2] > (0.8 if label == "surface_a" else 0.6) * radius
+        faces = mesh.faces[keep]
+        caps.append(Mesh.from_arrays(mesh.vertices, faces if label == "surface_a" else faces[:, ::-1], label=label))
+    return caps
+
+
+def test_touching_surfaces_coarser_than_eps1_are_warned_about(ctx):
+    # Two meshes of one sphere (r 20 mm): where they touch, the gap between them is their chord
+    # sags (edges 6 mm: ~0.2 mm), so at eps1 0.01 mm the area is the triangulations'.
+    ctx.warnings.clear()
+    out = run(ctx, *sphere_caps(2))
+    assert out["contact_area"] > 0
+    assert any("chord sag" in w and "depends on the triangulation" in w for w in ctx.warnings)
+    sag = ctx.report["surface_a_triangulation_sag_mm"]
+    assert 0.2 < sag < 1.0
+    # The same surfaces meshed finely (edges 0.75 mm, sags ~0.004 mm) at a tolerance above that: no word.
+    ctx.warnings.clear()
+    run(ctx, *sphere_caps(5), eps1_mm=0.02)
+    assert ctx.report["surface_a_triangulation_sag_mm"] < 0.02
+    assert not any("chord sag" in w for w in ctx.warnings)
+
+
+def test_real_hip_contact_at_eps1_below_the_meshes_chord_sag_is_warned_about(real_data, ctx):
+    # m4 without gap at the default eps1 0.01 mm: the two meshes lie ~0.04 mm off the smooth
+    # surfaces where they touch (m3's area moved 352.9 -> 285.5 mm^2 under a remesh of A).
+    folder = real_data / "hip-libhip-m4-m7" / "m4"
+    a, b = (Mesh.from_arrays(*read_mesh(folder / f"m4_cg_jnt_rhip_{part}_wo_gap.stl"), label=part)
+            for part in ("fc", "ac"))
+    ctx.warnings.clear()
+    run(ctx, a, b)
+    assert 0.02 < ctx.report["surface_a_triangulation_sag_mm"] < 0.08
+    assert any("chord sag" in w for w in ctx.warnings)
+    ctx.warnings.clear()
+    run(ctx, a, b, eps1_mm=0.1)
+    assert not any("chord sag" in w for w in ctx.warnings)
+
+
 def test_real_knee_both_sides_do_not_read_the_far_femur_as_overlap(real_data, ctx):
     """Femoral vertices 30-47 mm from the plateau, in front of the tibial faces, read as overlaps with
     ``both: true``: a false "deeper than eps2, check the registration" warning, and, eps2 raised as it

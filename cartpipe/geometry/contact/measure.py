@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cartpipe.geometry.areas import normal_lengths, triangle_normals
-from cartpipe.geometry.chord_sag import chord_sag
+from cartpipe.geometry.chord_sag import SAG_FACTOR, chord_sag
 from cartpipe.geometry.contact.refine import split_where_not_linear
 from cartpipe.geometry.contact.region import ContactRegion, contact_region, corners_flagged, with_sub_triangles
 from cartpipe.geometry.contact.surface import OpposingSurface, across_border, signed_gap
@@ -50,6 +50,12 @@ class ContactResult:
         Vertices whose closest point on B lies behind them but which are no overlap: farther than
         ``eps2`` with the closest point beside them (more than 60 degrees off the normal), or in
         front of B's face there. Read as gaps.
+    triangulation_sag : float
+        How far the two triangulations depart from the smooth surfaces through their corners in
+        the contact zone (mm): the area-weighted median, over A's faces with a corner in
+        contact, of the chord sag of the face plus that of B's faces under its corners
+        (:func:`triangulation_sag`). NaN without contact. Where it exceeds eps1, the gap
+        between touching surfaces is set by the meshes, and so is the area.
     """
 
     region: ContactRegion
@@ -61,15 +67,17 @@ class ContactResult:
     too_deep_vertices: int
     seconds: dict
     beside_vertices: int = 0
+    triangulation_sag: float = float("nan")
 
 
 def _sub_triangles(vertices, faces, gap, face_normals, face_areas, candidate_mask, vertex_normals, surface_b,
-                   closest_face, rows, eps1, eps2):
-    """:func:`split_where_not_linear` of the candidate faces, their reach the chord sags of A and of B under them."""
+                   sag_b, eps1, eps2):
+    """:func:`split_where_not_linear` of the candidate faces, their reach the chord sags of A and of B under them.
+
+    ``sag_b``: per vertex of A, the chord sag of B's face closest to it.
+    """
     candidates = np.flatnonzero(candidate_mask)
     corner_faces = faces if len(candidates) == len(faces) else faces[candidates]
-    sag_b = np.zeros(len(vertices))
-    sag_b[rows] = surface_b.chord_sag()[closest_face]
     reach = chord_sag(vertices, corner_faces, vertex_normals)
     reach += np.maximum(np.maximum(sag_b[corner_faces[:, 0]], sag_b[corner_faces[:, 1]]), sag_b[corner_faces[:, 2]])
 
@@ -81,6 +89,51 @@ def _sub_triangles(vertices, faces, gap, face_normals, face_areas, candidate_mas
 
     return split_where_not_linear(vertices, faces, gap, unit_normals, surface_b, candidates, reach,
                                   eps1=eps1, eps2=eps2, signed=signed)
+
+
+def triangulation_sag(vertices, faces, face_areas, vertex_normals, sag_b_at_vertex) -> float:
+    """Area-weighted median, over ``faces``, of each face's chord sag plus the largest of B's under its corners.
+
+    Two meshes of one smooth surface (A's cartilage lying on B's) are each up to their chord
+    sags off it, so where the surfaces touch the gap between the meshes is of that size
+    whatever the joint does. On the libhip m3 hip (femoral against acetabular cartilage, edges
+    0.4-1.9 mm) it is 0.045 mm; there the contact area at eps1 0.01 mm read 352.9 mm^2 on the
+    published mesh and 285.5 and 335.4 mm^2 on isotropic remeshes of it at 0.8 and 0.4 mm (the same
+    surface), at eps1 0.05 mm 958.4, 946.2 and 955.2 mm^2.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (k, 3) int ndarray
+        A's faces in the contact zone.
+    face_areas : (k,) float ndarray
+    vertex_normals : (n, 3) float ndarray
+        A's unit vertex normals.
+    sag_b_at_vertex : (n,) float ndarray
+        Chord sag of B's face closest to each vertex of A.
+
+    Returns
+    -------
+    float
+        In mm, as the sag itself (the bounds of :func:`cartpipe.geometry.chord_sag.chord_sag`
+        divided by its safety factor); NaN for no faces.
+
+    Examples
+    --------
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0]]); n = np.tile([0., 0, 1], (3, 1))
+    >>> triangulation_sag(v, np.array([[0, 1, 2]]), np.array([0.5]), n, np.full(3, 0.02))
+    0.01
+    """
+    if not len(faces):
+        return float("nan")
+    corners = np.asarray(faces)
+    sag = chord_sag(vertices, corners, vertex_normals)
+    sag += np.maximum(np.maximum(sag_b_at_vertex[corners[:, 0]], sag_b_at_vertex[corners[:, 1]]),
+                      sag_b_at_vertex[corners[:, 2]])
+    order = np.argsort(sag, kind="stable")
+    weight = np.cumsum(np.asarray(face_areas, dtype=np.float64)[order])
+    middle = order[min(int(np.searchsorted(weight, 0.5 * weight[-1])), len(order) - 1)]
+    return float(sag[middle] / SAG_FACTOR)
 
 
 def _scattered(values, rows, n):
@@ -200,11 +253,13 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     region_args = dict(eps1=eps1, eps2=eps2, past=past, margin=margin, method=method, face_areas=face_areas,
                        corners_past=corners_past)
     split_started = time.perf_counter()
+    normals_all = vertex_normals_a if every_vertex else _scattered(normals, rows, len(vertices_a))
+    sag_b = np.zeros(len(vertices_a))
+    sag_b[rows] = surface_b.chord_sag()[found.closest.face]
     split = None
     if method == "clip":
         split = _sub_triangles(vertices_a, faces_a, gap, face_normals, face_areas, face_mask & (corners_past == 0),
-                               vertex_normals_a if every_vertex else _scattered(normals, rows, len(vertices_a)),
-                               surface_b, found.closest.face, rows, eps1, eps2)
+                               normals_all, surface_b, sag_b, eps1, eps2)
     split_seconds = time.perf_counter() - split_started
     if split is not None and len(split.split_faces):
         whole = face_mask.copy()
@@ -220,6 +275,9 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
             region = dataclasses.replace(region, split_capped=True)
 
     inside = used & ~past
+    in_contact = inside & (gap > -eps2) & (gap < eps1)
+    zone = face_mask & (corners_past == 0) & in_contact[faces_a].any(axis=1)
+    sag = triangulation_sag(vertices_a, faces_a[zone], face_areas[zone], normals_all, sag_b)
     near = ~found.past_border & (np.abs(found.gap) < max(eps1, eps2))
     opposition = np.einsum("ij,ij->i", normals[near], surface_b.face_normals(found.closest.face[near]))
     seconds = {"signed_gap": gap_found - started, "classify_and_clip": time.perf_counter() - gap_found,
@@ -227,11 +285,12 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     return ContactResult(
         region=region,
         gap=np.where(inside, gap, np.nan),
-        in_contact=inside & (gap > -eps2) & (gap < eps1),
+        in_contact=in_contact,
         past_border=past,
         opposed_fraction=float(np.mean(opposition < 0)) if near.any() else float("nan"),
         deepest_overlap=float(np.max(-gap[inside], initial=0.0)),
         too_deep_vertices=int(np.count_nonzero(inside & (gap <= -eps2))),
         seconds=seconds,
         beside_vertices=int(np.count_nonzero(beside)),
+        triangulation_sag=sag,
     )
