@@ -24,6 +24,9 @@ from cartpipe.kernels._support import PIECE_FIELD, describe_part, warn_normal_ra
 
 # Over this mean depth of the bone inside a cartilage solid (over the footprint) the map is warned about (mm).
 PENETRATION_WARNED_MM = 0.05
+# Over this share of a cartilage solid's area past the end of an open bone, the map is warned about
+# (the m3 hip over its femur cut through the head: 15-19 %; over the whole femur: 0).
+PAST_BONE_END_WARNED_SHARE = 0.01
 
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
 #: for callers that pass the kernel's older parameter set (benchmarks, other kernels' tests).
@@ -293,6 +296,12 @@ def _solid(ctx, solid, bone, params):
                  f"the footprint, a mean {depth.mean():.3f} mm deep (max {depth.max():.3f}): thickness is measured "
                  "from the bone surface, so the map reads that much less than the solid's own bone side would "
                  "give; check the registration or the bone/cartilage label boundary of the segmentation")
+    past_end_share = result.area_past_bone_end / max(result.solid_area, np.finfo(float).tiny)
+    if past_end_share > PAST_BONE_END_WARNED_SHARE:
+        ctx.warn(f"{100 * past_end_share:.0f} % of the cartilage solid {solid.label!r} ({result.area_past_bone_end:.4g} "
+                 f"mm^2) lies past the end of the bone {bone.label!r} (its closest bone point is on the bone's cut "
+                 "border): no ray starts there, so the map covers only the cartilage over the bone; give the "
+                 "whole bone (the segmentation's bone, not cropped under the cartilage)")
     if result.reoriented:
         ctx.note(solid_reoriented=True)
     if result.parts_reversed:
@@ -314,5 +323,6 @@ def _solid(ctx, solid, bone, params):
              normal_tilt_deg=tilt_summary(result.directions, result.raw_directions, footprint),
              positions=params["positions"], bone_inside_solid=int(np.isfinite(rays.depth_inside[footprint]).sum()),
              footprint_vertices_dropped=int(footprint.sum() - np.unique(bone.faces[face_mask]).size),
-             solid_volume_mm3=result.solid_volume, solid_parts=len(result.part_areas))
+             solid_volume_mm3=result.solid_volume, solid_parts=len(result.part_areas),
+             solid_area_past_bone_end_mm2=result.area_past_bone_end)
     return solid, pushed, 100.0 * result.n_misses / result.n_rays, result.n_rays

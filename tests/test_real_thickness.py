@@ -280,3 +280,25 @@ def test_a_bone_sunk_into_the_cartilage_solid_is_warned_about(real_data, cli, tm
     plain = cli("run", REPO / "pipelines" / "mri-thickness.yaml", f"cartilage={folder / 'm3_cg_jnt_rhip_fc_wo_gap.stl'}",
                 f"bone={folder / 'm3_rfemur_mm.stl'}", "--out", tmp_path / "plain", "--json", "--quiet")
     assert not json.loads(plain.stdout)["warnings"]
+
+
+def test_a_bone_cropped_under_the_cartilage_is_warned_about(real_data, cli, tmp_path):
+    # The m3 femur cut by a plane through its cartilage (at half the cartilage's half length along
+    # its longest axis): the footprint shrank from 8572 to 6200 rays and the mean rose 2.7 %, no word.
+    folder = real_data / "hip-libhip-m3"
+    solid = trimesh.load(folder / "m3_cg_jnt_rhip_fc_wo_gap.stl")
+    femur = trimesh.load(folder / "m3_rfemur_mm.stl")
+    centre = solid.vertices.mean(axis=0)
+    axis = np.linalg.svd(solid.vertices - centre, full_matrices=False)[2][0]
+    cut = 0.5 * ((solid.vertices - centre) @ axis).max()
+    cropped = femur.submesh([np.flatnonzero((femur.triangles_center - centre) @ axis < cut)], append=True)
+    cropped.export(tmp_path / "cropped.stl")
+    results, report, _, _ = run_pipeline(cli, tmp_path, "mri-thickness.yaml", folder / "m3_cg_jnt_rhip_fc_wo_gap.stl",
+                                         tmp_path / "cropped.stl")
+    document = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert results["thickness_rays"] < 0.8 * 8572
+    assert report["solid_area_past_bone_end_mm2"] > 0.1 * solid.area
+    assert any("past the end of the bone" in w for w in document["warnings"]), document["warnings"]
+    whole, whole_report, _, _ = run_pipeline(cli, tmp_path / "whole", "mri-thickness.yaml",
+                                             folder / "m3_cg_jnt_rhip_fc_wo_gap.stl", folder / "m3_rfemur_mm.stl")
+    assert whole_report["solid_area_past_bone_end_mm2"] == 0.0 and whole["thickness_rays"] == 8572

@@ -53,6 +53,11 @@ class ClosedSolidThickness:
         Area of every part of the solid (mm^2).
     parts_reversed : int
         Parts wound inwards (not a cavity inside another part) whose faces were reversed.
+    area_past_bone_end : float
+        Area of the solid (mm^2) past the end of an open bone: :func:`area_past_bone_end`
+        (0 for a closed bone).
+    solid_area : float
+        Area of the whole solid (mm^2).
     """
 
     rays: SolidThickness
@@ -64,6 +69,8 @@ class ClosedSolidThickness:
     vertex_part: np.ndarray
     part_areas: np.ndarray
     parts_reversed: int = 0
+    area_past_bone_end: float = 0.0
+    solid_area: float = 0.0
 
     @property
     def lonely_parts(self) -> np.ndarray:
@@ -212,8 +219,60 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
                          f"within {max_distance:g} mm ({category_text(counts)})",
                          hint="raise max_mm or wall_angle_deg, or check the orientation of the bone")
     refuse_coincident(rays.thickness, cartilage=solid_label, bone=bone_label)
+    past_end = 0.0 if bone_closed else area_past_bone_end(solid_vertices, faces, bone_vertices, bone_faces,
+                                                          reach=max_distance, face_areas=solid_face_areas)
     return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw,
-                                vertex_part, part_areas, parts_reversed)
+                                vertex_part, part_areas, parts_reversed, past_end, float(solid_face_areas.sum()))
+
+
+def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *, reach, face_areas=None) -> float:
+    """Area of the solid whose closest bone point, within ``reach``, lies on the open bone's border.
+
+    A segmentation's bone cut off under the cartilage (a femur cropped through its head) leaves
+    part of the cartilage with no bone under it: no ray starts there, so the footprint shrinks and
+    the map describes only the rest, with no miss to show for it. The solid's vertices past the
+    cut have their closest bone point on the cut's border. A bone cropped far from the cartilage
+    (a proximal femur cut at the shaft) has its border out of ``reach``. On the libhip m3 hip with
+    its femur cut by a plane through the cartilage at 70 % and 50 % of its half length: 15 % and
+    19 % of the solid's area (footprint 7141 and 6200 rays instead of 8572, mean +1.0 % and +2.7 %);
+    the whole femur: 0.
+
+    Parameters
+    ----------
+    solid_vertices : (n, 3) float ndarray
+    solid_faces : (m, 3) int ndarray
+    bone_vertices : (p, 3) float ndarray
+    bone_faces : (q, 3) int ndarray
+        An open bone surface.
+    reach : float
+        Solid vertices farther than this from the bone are not counted (mm; the rays' max_mm).
+    face_areas : (m,) float ndarray, optional
+        Areas of the solid's faces.
+
+    Returns
+    -------
+    float
+        mm^2: the solid's vertex areas (a third of the adjacent faces') summed over those vertices.
+
+    Examples
+    --------
+    A 2 mm slab (64 mm^2) over a plate that ends under its middle: the half past the end, and the vertices on it.
+
+    >>> import trimesh
+    >>> slab = trimesh.creation.box(extents=(4, 4, 2)).subdivide().subdivide(); _ = slab.apply_translation((0, 0, 1))
+    >>> plate = trimesh.creation.box(extents=(8, 8, 1)).subdivide().subdivide().subdivide()
+    >>> _ = plate.apply_translation((-4, 0, -0.5))
+    >>> top = plate.faces[plate.face_normals[:, 2] > 0.5]
+    >>> round(area_past_bone_end(slab.vertices, slab.faces, plate.vertices, top, reach=10.0), 1)
+    38.0
+    """
+    from cartpipe.geometry.distance_fields import closest_fields
+
+    fields = closest_fields(solid_vertices, bone_vertices, bone_faces)
+    past = fields["closest_on_boundary"] & (fields["distance"] <= reach)
+    if not past.any():
+        return 0.0
+    return float(vertex_areas(solid_vertices, solid_faces, face_areas)[past].sum())
 
 
 def articular_face_normals(vertices, faces, bone_vertices, bone_faces, radius_mm, max_gap):
