@@ -43,8 +43,10 @@ DOCUMENTED_CATEGORIES = {"sample", "outside_footprint", "side_wall", "no_exit", 
 
 
 def largest_part(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
-    parts = mesh.split(only_watertight=False)
-    return max(parts, key=lambda part: len(part.faces)) if len(parts) > 1 else mesh
+    labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+    if labels.max() == 0:
+        return mesh
+    return mesh.submesh([np.flatnonzero(labels == np.bincount(labels).argmax())], append=True)
 
 
 def area_weighted_normals(mesh: trimesh.Trimesh) -> np.ndarray:
@@ -302,3 +304,24 @@ def test_a_bone_cropped_under_the_cartilage_is_warned_about(real_data, cli, tmp_
     whole, whole_report, _, _ = run_pipeline(cli, tmp_path / "whole", "mri-thickness.yaml",
                                              folder / "m3_cg_jnt_rhip_fc_wo_gap.stl", folder / "m3_rfemur_mm.stl")
     assert whole_report["solid_area_past_bone_end_mm2"] == 0.0 and whole["thickness_rays"] == 8572
+
+
+def test_a_ray_past_the_cartilage_edge_is_no_sample_whatever_max_mm(real_data, cli, tmp_path):
+    # The Lenhart femur over its subchondral patch: at max_mm 20 nine rays from near the cartilage's
+    # edge ran on above the bone and met cartilage lying 1 mm over another part of it, 16.4-19.7 mm
+    # on: thickness_max 19.74 mm (5.06 at max_mm 10 to 16), exit 0. They are now off the footprint.
+    folder = real_data / "knee-lenhart2015"
+    femoral = largest_part(trimesh.load(folder / "combined_tibia_femur_cartilage.stl"))
+    femoral.export(tmp_path / "femoral-cartilage.stl")
+    figures = {}
+    for max_mm in (10, 20, 30):
+        results, report, _, _ = run_pipeline(cli, tmp_path / f"max{max_mm}", "thickness.yaml",
+                                             tmp_path / "femoral-cartilage.stl",
+                                             folder / "lenhart2015-R-femur-subchondral-bone.stl",
+                                             "--set", "units=m", "--set", f"max_mm={max_mm}")
+        figures[max_mm] = results
+        assert report["misses"] <= 0.05 * report["rays"]
+    assert figures[10]["thickness_max"] == pytest.approx(5.064, abs=0.01)
+    for max_mm in (20, 30):
+        for name in ("thickness_max", "thickness_mean", "thickness_median", "thickness_p95"):
+            assert figures[max_mm][name] == pytest.approx(figures[10][name], rel=1e-9), name

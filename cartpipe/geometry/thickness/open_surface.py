@@ -21,6 +21,10 @@ never 0) when it
 - meets it on a face steeper than ``wall_angle_deg`` to the ray (``side_wall``),
 - meets it only beyond ``max_distance`` (``beyond_max_mm``).
 
+A ray that meets the other surface, within ``max_distance`` or beyond it, but not over its
+vertex (:func:`_over_the_vertex`: past the cartilage's edge, onto cartilage over another part
+of the bone) is off the footprint (``hits_over_another_part``), whatever ``max_distance`` is.
+
 Orientation is checked, not guessed: per connected component of the measured surface,
 when more rays hit backwards than forwards its normals point away from the other surface
 (``normals``: ``as_is`` refuses, ``flip`` reverses all, ``auto`` reverses those components).
@@ -61,6 +65,9 @@ CATEGORY_MEANINGS = {
     "beyond_max_mm": "the ray meets the cartilage forwards only farther than max_mm, over the vertex (crossing "
                      "no bone first, the cartilage's normal there leading back to it): cartilage thicker than "
                      "max_mm, or the files' units: a miss, NaN",
+    "hits_over_another_part": "the ray meets the cartilage within max_mm but not over the vertex (it passed the "
+                              "cartilage's edge and met cartilage over another part of the bone): counted with "
+                              "outside_footprint, no ray",
 }
 
 
@@ -232,8 +239,17 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
     side_wall = side_wall_hits(values, result.hit_face, directions, target_face_normals_at_scale.__getitem__,
                                wall_angle_deg)
     values[side_wall] = np.nan
-    footprint = result.cast & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
-                               | starts_on_target)
+    # A hit within max_distance must lie over its vertex too, as one beyond it must (a ray past the
+    # cartilage's edge meets cartilage over another part of the bone): off the footprint, as there.
+    if edges is None:
+        from cartpipe.geometry.topology import edge_table as _edge_table
+
+        edges = _edge_table(faces, len(vertices))[1]
+    elsewhere = _hits_over_another_part(values, edges, lambda rows: ~_over_the_vertex(
+        origins[rows], directions[rows], values[rows], result.hit_face[rows], caster, self_caster, landing=False))
+    values[elsewhere] = np.nan
+    footprint = result.cast & ~elsewhere & (np.isfinite(result.thickness) | result.occluded | result.hit_behind
+                                            | starts_on_target)
     beyond = _beyond_max_distance(result.cast & ~footprint, origins, directions, caster, self_caster, max_distance)
     footprint |= beyond
     n_rays = int(footprint.sum())
@@ -251,7 +267,8 @@ def open_surface_thickness(vertices, faces, target_vertices, target_faces, *, me
                  "scan is the articular surface and not the bone side")
     counts = {"hits_behind": behind, "occluded": int(result.occluded.sum()),
               "starts_on_cartilage": int(starts_on_target.sum()), "side_wall": int(side_wall.sum()),
-              "beyond_max_mm": int(beyond.sum()), "outside_footprint": int((result.cast & ~footprint).sum())}
+              "beyond_max_mm": int(beyond.sum()), "outside_footprint": int((result.cast & ~footprint).sum()),
+              "hits_over_another_part": int(elsewhere.sum())}
     hit_face = np.where(np.isfinite(values), result.hit_face, -1)
     return OpenSurfaceThickness(values, footprint, counts, len(inverted), message, directions,
                                 sign[:, None] * raw, hit_face)
@@ -261,12 +278,8 @@ def _beyond_max_distance(candidates, origins, directions, caster, self_caster, m
     """Rays of ``candidates`` that meet the other surface forwards only beyond ``max_distance`` over the vertex:
     misses under the footprint (a thicker layer, or the files' units), not vertices off it.
 
-    Over the vertex: the ray crosses no part of the measured surface first, and from where it
-    meets the other surface, back along that surface's normal, the measured surface is met
-    within half the ray's length of the vertex (a layer: back next to the vertex; where the
-    way back passes the measured surface's border, its line must pass that close). A closed
-    bone's far side looks out or through the bone, and a ray from a condyle's rim across the
-    notch meets the other condyle, whose normal leads back to its own bone: both stay off it.
+    The ray must cross no part of the measured surface first, and meet the other surface over
+    the vertex (:func:`_over_the_vertex`).
     """
     beyond = np.zeros(len(candidates), dtype=bool)
     rows = np.flatnonzero(candidates)
@@ -280,20 +293,100 @@ def _beyond_max_distance(candidates, origins, directions, caster, self_caster, m
     ray = directions[rows]
     own, _ = self_caster.first_hit(origins[rows] + SELF_CLEARANCE_MM * ray, ray)
     clear = ~(own + SELF_CLEARANCE_MM < far)  # NaN compares False
-    rows, far, face, ray = rows[clear], far[clear], face[clear], ray[clear]
+    rows, far, face = rows[clear], far[clear], face[clear]
+    beyond[rows[_over_the_vertex(origins[rows], directions[rows], far, face, caster, self_caster)]] = True
+    return beyond
+
+
+#: A sample whose value differs from a neighbour's by more than this share of the larger is on a jump.
+JUMP_SHARE = 0.25
+
+
+def _hits_over_another_part(values, edges, elsewhere_of):
+    """The samples whose hit is not over their vertex, testing only where the field is not smooth.
+
+    A ray that passes the cartilage's edge and meets cartilage over another part of the bone
+    reads a value unrelated to its neighbours': the field jumps (2 to 18 mm on the Lenhart
+    femur), or a neighbour has no sample. So the samples on the footprint's edge or on a jump
+    (a neighbour differing by more than :data:`JUMP_SHARE`) are tested (``elsewhere_of``, rows
+    -> bool), then the untested samples next to every one that failed, until none fails: the
+    inside of a run of such rays is reached from its edge. Where the layer's field is smooth
+    (every other sample) no ray is cast: on a 300k-face layer 0.15 s.
+
+    Parameters
+    ----------
+    values : (n,) float ndarray
+        Per vertex, the thickness (NaN: no sample).
+    edges : (E, 2) int ndarray
+        The measured surface's undirected edges.
+    elsewhere_of : callable
+        Rows (int array) -> bool array, True where the hit is not over the vertex.
+
+    Returns
+    -------
+    (n,) bool ndarray
+    """
+    sample = np.isfinite(values)
+    first, second = edges[:, 0], edges[:, 1]
+    with np.errstate(invalid="ignore"):
+        jump = ~(np.abs(values[first] - values[second]) <= JUMP_SHARE * np.fmax(values[first], values[second]))
+    todo = np.zeros(len(values), dtype=bool)
+    todo[first[jump]] = True
+    todo[second[jump]] = True
+    todo &= sample
+    tested = np.zeros(len(values), dtype=bool)
+    elsewhere = np.zeros(len(values), dtype=bool)
+    while todo.any():
+        rows = np.flatnonzero(todo)
+        tested[rows] = True
+        failed = rows[elsewhere_of(rows)]
+        elsewhere[failed] = True
+        near = np.zeros(len(values), dtype=bool)
+        near[failed] = True
+        todo = np.zeros(len(values), dtype=bool)
+        todo[second[near[first]]] = True
+        todo[first[near[second]]] = True
+        todo &= sample & ~tested
+    return elsewhere
+
+
+def _over_the_vertex(origins, directions, far, face, caster, self_caster, *, landing=True):
+    """Whether each ray's hit on the other surface (at ``far``, on ``face``) lies over the ray's own vertex.
+
+    From where the ray meets the other surface, the way back along that surface's normal must
+    meet the measured surface no nearer than half the ray's length (the layer's far side is as
+    far from its near side as the ray is long, to the cosine of a ray within 60 degrees of the
+    layer's normal); where the way back passes the measured surface's border and meets nothing,
+    the measured surface must nowhere be nearer to the hit than that. With ``landing`` (rays
+    beyond ``max_distance``, whose footprint is in question), the way back must also land within
+    half the ray's length of the vertex, or where it meets nothing its line pass that close. A
+    closed bone's far side looks out or through the bone, a ray from a condyle's rim across the
+    notch meets the other condyle, whose normal leads back to its own bone, and a ray that passes
+    the cartilage's edge and runs on above the bone meets cartilage lying 1 mm over another part
+    of it, 18 mm on (the Lenhart femur's subchondral patch at ``max_mm`` 20: nine such rays read
+    16.4-19.7 mm where the layer is 2 mm thick): none is over its vertex.
+    """
     corners = caster.vertices[caster.faces[face]]
     back = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     back /= np.maximum(np.linalg.norm(back, axis=1), np.finfo(float).tiny)[:, None]
-    back *= -np.sign(np.einsum("ij,ij->i", back, ray))[:, None]  # towards the side the ray came from
-    hit = origins[rows] + far[:, None] * ray
+    back *= -np.sign(np.einsum("ij,ij->i", back, directions))[:, None]  # towards the side the ray came from
+    hit = origins + far[:, None] * directions
     returned, _ = self_caster.first_hit(hit, back)
-    landing = hit + np.nan_to_num(returned)[:, None] * back
-    # Past the measured surface's border the way back meets nothing: then its line must pass the vertex.
-    offset = np.where(np.isfinite(returned), np.linalg.norm(landing - origins[rows], axis=1),
-                      np.linalg.norm(np.cross(origins[rows] - hit, back), axis=1))
-    near = offset < 0.5 * far
-    beyond[rows[near]] = True
-    return beyond
+    met = np.isfinite(returned)
+    over = ~(returned < 0.5 * far)  # NaN compares False
+    if landing:
+        landed = hit + np.nan_to_num(returned)[:, None] * back
+        # Past the measured surface's border the way back meets nothing: then its line must pass the vertex.
+        offset = np.where(met, np.linalg.norm(landed - origins, axis=1),
+                          np.linalg.norm(np.cross(origins - hit, back), axis=1))
+        over &= offset < 0.5 * far
+    past_border = np.flatnonzero(over & ~met)
+    if len(past_border):
+        from cartpipe.geometry.closest_point import TriangleMeshIndex
+
+        nearest = TriangleMeshIndex(self_caster.vertices, self_caster.faces).closest_points(hit[past_border]).distance
+        over[past_border] = nearest >= 0.5 * far[past_border]
+    return over
 
 
 def _target_facts(prepared, faces, radius):
