@@ -6,13 +6,17 @@ import numpy as np
 
 from cartpipe.geometry.areas import triangle_normals
 from cartpipe.geometry.normals import face_normals_at_scale
-from cartpipe.geometry.raycast import RayCaster
+from cartpipe.geometry.raycast import ORIGIN_BACKOFF_MM, RayCaster
 
 #: Largest angle between a face's own normal and its normal at scale still taken as noise (see
 #: :func:`facing_faces`); scanner noise at 0.02 mm and 0.3 mm spacing tilts faces by a median ~5 degrees.
 FACING_NOISE_TILT_DEG = 30.0
 #: Surfaces closer than this are taken to coincide: a face this little behind the other surface is on it.
-COINCIDENT_MM = 1e-3
+#: Twice the rays' back-off (:data:`cartpipe.geometry.raycast.ORIGIN_BACKOFF_MM`): the forward ray of the
+#: inside test starts that far behind the face, so a face less deep than the back-off saw the other
+#: surface's face behind it as the way out, and one as deep as it was decided by float32 rounding (a face
+#: of the m7 hip 1.00015e-3 mm inside the acetabular cartilage: kept or dropped by a 1-degree rotation).
+COINCIDENT_MM = 2 * ORIGIN_BACKOFF_MM
 
 
 def facing_faces(vertices, faces, other_vertices, other_faces, *, behind, max_gap, caster=None,

@@ -191,3 +191,22 @@ def test_the_sub_triangles_are_capped_per_level(monkeypatch):
     # Past the bound the faces keep their linear gaps (the area of A's triangulation), and say so.
     assert capped.split_capped and not full.split_capped
     assert capped.split_faces < full.split_faces and np.isfinite(capped.area)
+
+
+def test_a_face_as_deep_inside_the_other_solid_as_the_rays_back_off_faces_it_whatever_the_pose():
+    # The m7 hip had a face 1.00015e-3 mm inside the acetabular cartilage: the inside test's forward
+    # ray, started 1e-3 mm behind the face, began 1.5e-7 mm in front of the other solid's face, so
+    # float32 rounding chose whether it left the solid; a 1-degree rotation moved the area 6.4e-4.
+    from scipy.spatial.transform import Rotation
+
+    from cartpipe.geometry.facing import facing_faces
+
+    for depth in (1.00001e-3, 2.00001e-3, 0.3):
+        low, high = boxes(gap=-depth)
+        areas = set()
+        for seed in range(12):
+            turn = Rotation.from_rotvec(np.random.default_rng(seed).normal(size=3) * np.radians(1)).as_matrix()
+            a, b = (box.vertices @ turn.T + [300.0, -200.0, 800.0] for box in (low, high))
+            mask = facing_faces(a, low.faces, b, high.faces, behind=1.0, max_gap=2.0, within_other=True)
+            areas.add(round(float(low.area_faces[mask].sum()), 9))
+        assert areas == {100.0}, (depth, areas)
