@@ -556,6 +556,24 @@ def test_real_hip_contact_at_eps1_below_the_meshes_chord_sag_is_warned_about(rea
     assert not any("chord sag" in w for w in ctx.warnings)
 
 
+def test_real_knee_remeshed_has_no_false_overlap_where_b_border_crosses_a_side_wall(real_data, ctx):
+    # The Lenhart tibia against the femoral cartilage, both Loop-subdivided once: in 8 faces that
+    # B's border crosses, the side wall's corners inside the border read as gaps (+7.8 mm, they do
+    # not face B) and those past it as the rim plane's continued overlap (-7.6 mm): the clipping
+    # drew a contact band between them, max_overlap = eps2 (1.0 mm) against a deepest vertex 0.399.
+    folder = real_data / "knee-lenhart2015"
+    tibia = trimesh.load(folder / "lenhart2015-R-tibia-cartilage.stl")
+    combined = trimesh.load(folder / "combined_tibia_femur_cartilage.stl")
+    labels = trimesh.graph.connected_component_labels(combined.face_adjacency, node_count=len(combined.faces))
+    femoral = combined.submesh([np.flatnonzero(labels == np.bincount(labels).argmax())], append=True)
+    a, b = (Mesh.from_arrays(*(lambda m: (m.vertices * 1000.0, m.faces))(mesh.subdivide_loop(iterations=1)),
+                             label=label) for mesh, label in ((tibia, "tibia"), (femoral, "femur")))
+    out = run(ctx, a, b)
+    deepest = float(np.nanmax(out["surface_a"].vertex_fields["overlap"]))
+    assert out["max_overlap"] < 0.45 and out["max_overlap"] == pytest.approx(deepest, abs=0.02)
+    assert out["contact_area"] == pytest.approx(168.15, rel=0.01)  # the published meshes' area
+
+
 def test_real_knee_both_sides_do_not_read_the_far_femur_as_overlap(real_data, ctx):
     """Femoral vertices 30-47 mm from the plateau, in front of the tibial faces, read as overlaps with
     ``both: true``: a false "deeper than eps2, check the registration" warning, and, eps2 raised as it

@@ -248,7 +248,7 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
         corners = np.unique(faces_a[crossed])
         local = np.searchsorted(rows, corners)
         margin[corners], clip_gap[corners] = across_border(vertices_a[corners], normals[local], found.take(local),
-                                                           surface_b)
+                                                           surface_b, deep=eps2, facing_cos=BESIDE_COS)
     face_areas = normal_lengths(face_normals) / 2.0 if face_areas_a is None else face_areas_a
     region_args = dict(eps1=eps1, eps2=eps2, past=past, margin=margin, method=method, face_areas=face_areas,
                        corners_past=corners_past)

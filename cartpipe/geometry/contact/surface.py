@@ -117,7 +117,7 @@ def signed_gap(points, normals, surface: OpposingSurface) -> SignedGap:
     return SignedGap(gap, on_border, closest)
 
 
-def across_border(points, normals, gap: SignedGap, surface: OpposingSurface):
+def across_border(points, normals, gap: SignedGap, surface: OpposingSurface, *, deep=np.inf, facing_cos=0.5):
     """Margin to B's border, and the gap continued past it, at corners of triangles the border crosses.
 
     The margin is a signed distance to B's border measured along B: inside, the distance
@@ -142,6 +142,14 @@ def across_border(points, normals, gap: SignedGap, surface: OpposingSurface):
         Of ``points`` against B.
     surface : OpposingSurface
         Surface B.
+    deep : float
+        A continued overlap at least this deep (eps2) at a point whose normal does not oppose
+        the rim plane's within ``arccos(facing_cos)`` is read as a gap: the point does not face
+        B there (a side wall's corner), as A's points inside the border are read
+        (:func:`cartpipe.geometry.contact.measure.measure_contact`). Mixed, the two drew a
+        false contact band through the triangle between a +7.8 mm corner and a -7.6 mm one
+        (the Lenhart tibia against the femur, Loop-subdivided: ``max_overlap`` = eps2).
+    facing_cos : float
 
     Returns
     -------
@@ -162,5 +170,8 @@ def across_border(points, normals, gap: SignedGap, surface: OpposingSurface):
         offset = points[past] - gap.closest.point[past]
         height = np.einsum("ij,ij->i", offset, normal)
         margin[past] = -np.linalg.norm(offset - height[:, None] * normal, axis=1)
-        continued[past] = height
+        # normal . A's normal <= 0 by the orientation above; beside when A's normal is more than
+        # arccos(facing_cos) from opposing it.
+        beside = (height <= -deep) & (np.einsum("ij,ij->i", normal, normals[past]) > -facing_cos)
+        continued[past] = np.where(beside, -height, height)
     return margin, continued
