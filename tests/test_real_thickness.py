@@ -325,3 +325,24 @@ def test_a_ray_past_the_cartilage_edge_is_no_sample_whatever_max_mm(real_data, c
     for max_mm in (20, 30):
         for name in ("thickness_max", "thickness_mean", "thickness_median", "thickness_p95"):
             assert figures[max_mm][name] == pytest.approx(figures[10][name], rel=1e-9), name
+
+
+def test_the_other_joint_surface_exported_with_the_cartilage_and_touching_it_is_named_not_measured(real_data, cli,
+                                                                                                 tmp_path):
+    # m3's femoral and acetabular cartilage in one file, touching (without gap): 92 femoral rays were
+    # lost where the two meet (the exit of one is the entry of the other), and 8 rays from the femur
+    # at the femoral cartilage's rim measured the acetabular part (0.45-0.56 mm, in the map), so it
+    # was not named as unmeasured. Now the map is the femoral cartilage's alone.
+    folder = real_data / "hip-libhip-m3"
+    femoral, acetabular = (trimesh.load(folder / f"m3_cg_jnt_rhip_{part}_wo_gap.stl") for part in ("fc", "ac"))
+    trimesh.util.concatenate([femoral, acetabular]).export(tmp_path / "both.stl", file_type="stl_ascii")
+    alone, _, _, _ = run_pipeline(cli, tmp_path / "alone", "mri-thickness.yaml", folder / "m3_cg_jnt_rhip_fc_wo_gap.stl",
+                                  folder / "m3_rfemur_mm.stl")
+    both, report, _, _ = run_pipeline(cli, tmp_path, "mri-thickness.yaml", tmp_path / "both.stl",
+                                      folder / "m3_rfemur_mm.stl")
+    warnings = json.loads((tmp_path / "out" / "results.json").read_text())["warnings"]
+    assert report["solid_parts"] == 2
+    assert both["thickness_rays"] == alone["thickness_rays"] == 8572
+    for name in ("thickness_mean", "thickness_min", "thickness_max", "thickness_median", "thickness_p95"):
+        assert both[name] == pytest.approx(alone[name], rel=1e-12), name
+    assert any("part 2 of 2" in w and "not measured" in w for w in warnings), warnings

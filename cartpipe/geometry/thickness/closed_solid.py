@@ -14,13 +14,14 @@ import numpy as np
 
 from cartpipe.geometry.areas import triangle_areas, triangle_normals
 from cartpipe.geometry.boundary import edge_connected_face_labels
-from cartpipe.geometry.enclosed_volume import enclosed_volume
+from cartpipe.geometry.enclosed_volume import component_volumes, enclosed_volume
 from cartpipe.geometry.outward_parts import parts_wound_outwards
 from cartpipe.geometry.facing import bone_facing_faces
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import face_normals_at_scale, vertex_normals_at_scale
+from cartpipe.geometry.raycast import RayCaster
 from cartpipe.geometry.positions import surface_at_scale
-from cartpipe.geometry.solid_thickness import SolidThickness, solid_thickness_along_normals
+from cartpipe.geometry.solid_thickness import OUTSIDE_FOOTPRINT, SolidThickness, solid_thickness_along_normals
 from cartpipe.geometry.thickness.checks import (
     INTERPENETRATION_SHARE,
     refuse_coincident,
@@ -28,6 +29,12 @@ from cartpipe.geometry.thickness.checks import (
     refuse_small_footprint,
 )
 from cartpipe.geometry.vertex_geometry import vertex_areas
+
+
+#: A part of the solid whose footprint covers less than this share of its bone side (half its area)
+#: does not sit on this bone (a part of the other joint surface touching this one): its rays are
+#: off the footprint and it is named as unmeasured.
+STRAY_PART_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -185,10 +192,8 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
     if flip:
         used = -used
     wall_normals = articular_face_normals(solid_vertices, faces, bone_vertices, bone_faces, normal_radius_mm, max_gap)
-    rays = solid_thickness_along_normals(
-        origins, used, solid_vertices, faces, max_gap=max_gap, max_distance=max_distance,
-        wall_angle_deg=wall_angle_deg, solid_face_normals=wall_normals,
-        bone_vertices=bone_vertices, bone_faces=bone_faces)
+    rays = _part_by_part(origins, used, solid_vertices, faces, solid_face_labels, wall_normals, bone_vertices,
+                         bone_faces, max_gap=max_gap, max_distance=max_distance, wall_angle_deg=wall_angle_deg)
     counts = rays.counts()
     footprint = rays.footprint
     n_rays = int(footprint.sum())
@@ -201,10 +206,31 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
     solid_face_areas = triangle_areas(solid_vertices, faces)
     part_areas = np.bincount(solid_face_labels, weights=solid_face_areas)
     vertex_part = np.where(rays.first_face >= 0, solid_face_labels[np.maximum(rays.first_face, 0)], -1)
+    bone_vertex_areas = vertex_areas(bone_vertices, bone_faces, bone_face_areas)
+    part_footprint = np.bincount(vertex_part[footprint], weights=bone_vertex_areas[footprint],
+                                 minlength=len(part_areas))
+    # A part whose footprint is a sliver of its bone side does not sit on this bone: the acetabular
+    # cartilage exported with the femoral one and touching it (m3 without gap) met 8 rays from the
+    # femur at the femoral cartilage's rim, so it was measured (0.45-0.56 mm, in the femoral map)
+    # instead of named as having no bone under it. Its rays are off the footprint.
+    stray = (part_footprint > 0) & (part_footprint < STRAY_PART_SHARE * 0.5 * part_areas)
+    on_stray = footprint & (vertex_part >= 0) & stray[np.maximum(vertex_part, 0)]
+    if on_stray.any() and (footprint & ~on_stray).any():
+        off = np.flatnonzero(on_stray)
+        rays.category[off] = OUTSIDE_FOOTPRINT
+        for values in (rays.thickness, rays.entry, rays.depth_inside):
+            values[off] = np.nan
+        rays.first_face[off] = -1
+        if rays.exits_beyond is not None:
+            rays.exits_beyond[off] = False
+        vertex_part[off] = -1
+        footprint = rays.footprint
+        n_rays = int(footprint.sum())
+        counts = rays.counts()
     measured_parts = np.bincount(vertex_part[vertex_part >= 0], minlength=len(part_areas)) > 0
     # A thin layer's bone side is about half its surface; the footprint should cover most of that
     # (of the parts that have a bone under them: a part with none is named by the caller).
-    footprint_area = float(vertex_areas(bone_vertices, bone_faces, bone_face_areas)[footprint].sum())
+    footprint_area = float(bone_vertex_areas[footprint].sum())
     refuse_small_footprint(footprint_area, 0.5 * float(part_areas[measured_parts].sum()),
                            cartilage=solid_label, bone=bone_label)
     depth = rays.depth_inside[footprint]
@@ -223,6 +249,44 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
                                                           reach=max_distance, face_areas=solid_face_areas)
     return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw,
                                 vertex_part, part_areas, parts_reversed, past_end, float(solid_face_areas.sum()))
+
+
+def _part_by_part(origins, directions, solid_vertices, faces, labels, wall_normals, bone_vertices, bone_faces,
+                  **rule) -> SolidThickness:
+    """:func:`solid_thickness_along_normals` of a solid in several parts, each part on its own.
+
+    Two parts that touch (femoral and acetabular cartilage exported together, m3 without gap)
+    share the surface where they meet: a ray from the femur leaves the one where it enters the
+    other, at the same distance, and a whole-solid tracer may report the entry first, so the ray
+    read as entering the solid far from the bone: 92 of m3's 8572 rays were off the footprint. Each
+    part is therefore traced alone and every bone vertex takes the part it is under (the nearest
+    entry, 0 inside). A solid with a cavity (a part wound inwards, inside another) is traced
+    whole: its parts are not solids on their own.
+    """
+    parts = int(labels.max()) + 1 if len(labels) else 0
+    whole = dict(bone_vertices=bone_vertices, bone_faces=bone_faces, solid_face_normals=wall_normals, **rule)
+    if parts < 2 or np.any(component_volumes(solid_vertices, faces, labels) <= 0):
+        return solid_thickness_along_normals(origins, directions, solid_vertices, faces, **whole)
+    bone_caster = RayCaster(bone_vertices, bone_faces)
+    best = None
+    for part in range(parts):
+        index = np.flatnonzero(labels == part)
+        found = solid_thickness_along_normals(origins, directions, solid_vertices, faces[index],
+                                              solid_face_normals=wall_normals[index], bone_vertices=bone_vertices,
+                                              bone_faces=bone_faces, bone_caster=bone_caster, **rule)
+        first_face = np.where(found.first_face >= 0, index[np.maximum(found.first_face, 0)], -1)
+        found = SolidThickness(found.thickness, found.category, found.entry, found.depth_inside, first_face,
+                               found.exits_beyond)
+        if best is None:
+            best = found
+            continue
+        # Under this part, and not under the one kept so far or under this one nearer to the bone.
+        take = found.footprint & (~best.footprint | (found.entry < best.entry))
+        best = SolidThickness(*(np.where(take, new, old) for new, old in (
+            (found.thickness, best.thickness), (found.category, best.category), (found.entry, best.entry),
+            (found.depth_inside, best.depth_inside), (found.first_face, best.first_face),
+            (found.exits_beyond, best.exits_beyond))))
+    return best
 
 
 def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *, reach, face_areas=None) -> float:
