@@ -164,7 +164,11 @@ class _MeanHeights:
         With a thread ``pool``, its worker takes the second half of the blocks: the array
         operations release the GIL, so on two cores a pass takes little more than half the time.
         """
-        x = coordinates.astype(np.float32)
+        # Only differences of coordinates enter: taken about the bounding box's centre, float32 keeps
+        # them to its precision relative to the mesh size, not to the distance from the origin (a CT hip
+        # ~850 mm from it: 3.8e-5 mm off after a translation by 1000 mm, 1.2e-6 mm centred).
+        centre = 0.5 * (coordinates.min(axis=1) + coordinates.max(axis=1)) if coordinates.size else 0.0
+        x = (coordinates - np.reshape(centre, (-1, 1))).astype(np.float32)
         nrm = np.ascontiguousarray(normals.T, dtype=np.float32)
         first, second, terms = self.first, self.second, self.terms
         starts = range(0, len(first), self.BLOCK)

@@ -130,3 +130,17 @@ def test_shape_change_from_given_face_normals_is_the_enclosed_volume_change():
     assert given.volume_change_percent == pytest.approx(100 * (1.01**3 - 1), rel=1e-9)
     assert given.area_change_percent == pytest.approx(100 * (1.01**2 - 1), rel=1e-9)
     assert given == shape_change(sphere.vertices, moved, sphere.faces, closed=True)
+
+
+def test_a_surface_far_from_the_origin_is_denoised_as_at_it():
+    # A CT hip sits ~850 mm from the scanner's origin: taken in float32 from there, the pass read the
+    # Lenhart tibia's bone 3.8e-5 mm off (0.5 % of its displacement) after a translation by 1000 mm.
+    rng = np.random.default_rng(3)
+    patch = grid_patch(n=30, size=6.0)
+    vertices = patch.vertices + rng.normal(0.0, 0.02, patch.vertices.shape)
+    shift = np.array([1000.0, -800.0, 900.0])
+    kwargs = dict(sigma_c=0.3, sigma_s=0.05, iterations=3)
+    near = bilateral_denoise(vertices, patch.faces, **kwargs)
+    far = bilateral_denoise(vertices + shift, patch.faces, **kwargs) - shift
+    assert np.abs(near - vertices).max() > 1e-3  # it does move the vertices
+    assert np.abs(far - near).max() < 1e-9
