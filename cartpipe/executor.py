@@ -143,6 +143,12 @@ def run_pipeline(pipeline, registry, bindings, overrides=None, out_dir=None, qui
     """
     missing = [decl.name for decl in pipeline.inputs if decl.name not in bindings]
     if missing:
+        as_params = [name for name in missing if name in (overrides or {})]
+        if as_params:
+            # `--set cartilage=FILE` binds nothing: inputs are given without --set.
+            raise UserError(f"--set {as_params[0]}: {as_params[0]} is an input, not a param",
+                            file=pipeline.path, hint="give inputs without --set, as NAME=PATH: "
+                            + " ".join(f"{name}=FILE" for name in missing))
         raise UserError(f"missing input {', '.join(missing)}", file=pipeline.path,
                         hint="give one file per input, in order or as NAME=PATH: "
                              + " ".join(decl.name for decl in pipeline.inputs))
