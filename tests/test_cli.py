@@ -124,7 +124,7 @@ def test_input_binding_errors(cli, closed_stl):
     assert missing.returncode == 2 and "missing input cartilage" in missing.stderr
     as_param = cli("run", SOLID, "--set", f"cartilage={closed_stl}")
     assert as_param.returncode == 2 and "cartilage is an input, not a param" in as_param.stderr
-    assert f"cartilage=FILE" in as_param.stderr
+    assert "cartilage=FILE" in as_param.stderr
 
 
 def test_validate_and_kernels_commands(cli, tmp_path):
