@@ -11,6 +11,11 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.hole_filling import PLANE_FIT, fill_holes
 from cartpipe.geometry.hole_filling.patches import TRIANGLE_MAX_ANGLE_DEG
 
+#: A filled hole larger than this (mm^2) is warned about: scan gaps are a few mm^2 (the synthetic
+#: scans' holes, 0.5-1.5 mm across the semi-axes: up to 7 mm^2), a full-thickness lesion cut out of a
+#: cartilage scan is not (6 and 10 mm across: 28 and 79 mm^2), and its patch is measured as cartilage.
+LARGE_HOLE_MM2 = 10.0
+
 
 def _extend_fields(fields, n_total):
     """Fields padded to ``n_total`` rows: NaN for float fields, zero (of the field's dtype) otherwise."""
@@ -48,10 +53,12 @@ def _extend_fields(fields, n_total):
               description="smallest angle of new triangles (Grabner 3.2: 30)"),
         Param("max_area_factor", float, 2.0, min=0, exclusive_min=True,
               description="largest new triangle, in mean areas A of the hole's border triangles (Grabner: 2)"),
+        Param("warn_area_mm2", float, LARGE_HOLE_MM2, unit="mm^2", min=0,
+              description="a filled hole larger than this is warned about (a lesion, not a scan gap?); 0 = never"),
     ],
 )
 def fill_holes_kernel(ctx, mesh, *, keep_border, max_perimeter_mm, max_edges, fit_rings, fit_degree,
-                      min_angle_deg, max_area_factor):
+                      min_angle_deg, max_area_factor, warn_area_mm2=LARGE_HOLE_MM2):
     """Close the holes of a scanned surface with patches that continue the surface around them.
 
     Every boundary loop is a hole except, with ``keep_border``, each component's outer border
@@ -82,6 +89,13 @@ def fill_holes_kernel(ctx, mesh, *, keep_border, max_perimeter_mm, max_edges, fi
         ctx.warn(f"hole {hole['hole']} ({hole['boundary_edges']} edges) closed by {hole['method']}: "
                  f"{hole['fallback_reason']}")
     added_area = float(sum(h["added_area_mm2"] for h in result.holes))
+    large = [h for h in result.holes if warn_area_mm2 > 0 and h["added_area_mm2"] > warn_area_mm2]
+    if large:
+        sizes = ", ".join(f"{h['added_area_mm2']:.3g} mm^2 (perimeter {h['perimeter_mm']:.3g} mm)" for h in large)
+        ctx.warn(f"{mesh.label}: {len(large)} hole(s) larger than {warn_area_mm2:g} mm^2 filled and measured as "
+                 f"the surface around them: {sizes}. Scan gaps are a few mm^2; if a hole is a lesion (cartilage "
+                 "missing down to the bone), the volume and thickness there are not the joint's: give a scan that "
+                 "covers the lesion's floor (the exposed bone) instead of a hole")
     ctx.note(holes=result.holes, open_loops=result.open_loops,
              boundary_loops_after=len(result.open_loops))
     ctx.log(f"{mesh.label}: filled {len(result.holes)} holes ({added_area:.3f} mm^2), "

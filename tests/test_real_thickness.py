@@ -304,6 +304,17 @@ def test_a_bone_cropped_under_the_cartilage_is_warned_about(real_data, cli, tmp_
     whole, whole_report, _, _ = run_pipeline(cli, tmp_path / "whole", "mri-thickness.yaml",
                                              folder / "m3_cg_jnt_rhip_fc_wo_gap.stl", folder / "m3_rfemur_mm.stl")
     assert whole_report["solid_area_past_bone_end_mm2"] == 0.0 and whole["thickness_rays"] == 8572
+    # A bone that ends where the cartilage does (its faces within 0.3 mm of the solid, a subchondral
+    # patch): every ray is there, and no word (the rim's side wall is within the layer's thickness).
+    from cartpipe.geometry.closest_point import closest_points_on_mesh
+
+    near = closest_points_on_mesh(femur.triangles_center, solid.vertices, solid.faces).distance < 0.3
+    femur.submesh([np.flatnonzero(near)], append=True).export(tmp_path / "patch.stl")
+    patch, patch_report, _, _ = run_pipeline(cli, tmp_path / "patch", "mri-thickness.yaml",
+                                             folder / "m3_cg_jnt_rhip_fc_wo_gap.stl", tmp_path / "patch.stl")
+    assert patch["thickness_rays"] == 8572 and patch_report["solid_area_past_bone_end_mm2"] == 0.0
+    warnings = json.loads((tmp_path / "patch" / "out" / "results.json").read_text())["warnings"]
+    assert not any("past the end of the bone" in w for w in warnings), warnings
 
 
 def test_a_ray_past_the_cartilage_edge_is_no_sample_whatever_max_mm(real_data, cli, tmp_path):

@@ -245,8 +245,12 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
                          f"within {max_distance:g} mm ({category_text(counts)})",
                          hint="raise max_mm or wall_angle_deg, or check the orientation of the bone")
     refuse_coincident(rays.thickness, cartilage=solid_label, bone=bone_label)
+    # Past the end by more than twice the layer's median thickness: not the rim of cartilage that
+    # ends where the bone does (a subchondral patch cut at the footprint's edge).
+    beyond = 2.0 * float(np.nanmedian(rays.thickness[footprint])) if counts["sample"] else 0.0
     past_end = 0.0 if bone_closed else area_past_bone_end(solid_vertices, faces, bone_vertices, bone_faces,
-                                                          reach=max_distance, face_areas=solid_face_areas)
+                                                          reach=max_distance, beyond=beyond,
+                                                          face_areas=solid_face_areas)
     return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw,
                                 vertex_part, part_areas, parts_reversed, past_end, float(solid_face_areas.sum()))
 
@@ -289,17 +293,21 @@ def _part_by_part(origins, directions, solid_vertices, faces, labels, wall_norma
     return best
 
 
-def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *, reach, face_areas=None) -> float:
-    """Area of the solid whose closest bone point, within ``reach``, lies on the open bone's border.
+def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *, reach, beyond=0.0,
+                       face_areas=None) -> float:
+    """Area of the solid whose closest bone point, farther than ``beyond`` and within ``reach``, is on the open bone's border.
 
     A segmentation's bone cut off under the cartilage (a femur cropped through its head) leaves
     part of the cartilage with no bone under it: no ray starts there, so the footprint shrinks and
     the map describes only the rest, with no miss to show for it. The solid's vertices past the
     cut have their closest bone point on the cut's border. A bone cropped far from the cartilage
-    (a proximal femur cut at the shaft) has its border out of ``reach``. On the libhip m3 hip with
-    its femur cut by a plane through the cartilage at 70 % and 50 % of its half length: 15 % and
-    19 % of the solid's area (footprint 7141 and 6200 rays instead of 8572, mean +1.0 % and +2.7 %);
-    the whole femur: 0.
+    (a proximal femur cut at the shaft) has its border out of ``reach``, and a bone that ends where
+    the cartilage does (a subchondral patch cut at the footprint's edge) has it within the layer's
+    thickness of the rim only: the caller passes twice the median thickness as ``beyond``. On the
+    libhip m3 hip (median 0.97 mm) with its femur cut by a plane through the cartilage at 70 % and
+    50 % of its half length: 11 % and 15 % of the solid's area (footprint 7141 and 6200 rays instead
+    of 8572, mean +1.0 % and +2.7 %); the whole femur, or the femur's faces within 0.3 mm of the
+    solid: 0 (2.5 % and 1.7 % without ``beyond``: the rim's side wall).
 
     Parameters
     ----------
@@ -310,6 +318,8 @@ def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *
         An open bone surface.
     reach : float
         Solid vertices farther than this from the bone are not counted (mm; the rays' max_mm).
+    beyond : float
+        Nor are those this near to it (mm).
     face_areas : (m,) float ndarray, optional
         Areas of the solid's faces.
 
@@ -320,7 +330,7 @@ def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *
 
     Examples
     --------
-    A 2 mm slab (64 mm^2) over a plate that ends under its middle: the half past the end, and the vertices on it.
+    A 2 mm slab (64 mm^2) over a plate that ends under its middle: the half past the end.
 
     >>> import trimesh
     >>> slab = trimesh.creation.box(extents=(4, 4, 2)).subdivide().subdivide(); _ = slab.apply_translation((0, 0, 1))
@@ -328,12 +338,12 @@ def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *
     >>> _ = plate.apply_translation((-4, 0, -0.5))
     >>> top = plate.faces[plate.face_normals[:, 2] > 0.5]
     >>> round(area_past_bone_end(slab.vertices, slab.faces, plate.vertices, top, reach=10.0), 1)
-    38.0
+    33.5
     """
     from cartpipe.geometry.distance_fields import closest_fields
 
     fields = closest_fields(solid_vertices, bone_vertices, bone_faces)
-    past = fields["closest_on_boundary"] & (fields["distance"] <= reach)
+    past = fields["closest_on_boundary"] & (fields["distance"] <= reach) & (fields["distance"] > beyond)
     if not past.any():
         return 0.0
     return float(vertex_areas(solid_vertices, solid_faces, face_areas)[past].sum())
