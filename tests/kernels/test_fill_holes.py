@@ -231,3 +231,20 @@ def test_holes_punched_into_a_real_patella_cartilage_are_restored(real_data):
     assert area == pytest.approx(original.to_trimesh().area, rel=0.002)
     found = closest_points_on_mesh(result.vertices[opened.n_vertices:], original.vertices, original.faces)
     assert np.sqrt(np.mean(found.distance**2)) < 0.05
+
+
+def test_a_hole_larger_than_a_scan_gap_is_warned_about(ctx):
+    # A 10 mm full-thickness lesion cut out of the Lenhart tibia's cartilage scan was filled and
+    # measured as cartilage (volume 2421 for 2145 mm^3) with no word. Here: a 4 mm (16 mm^2) and a
+    # 2 mm (4 mm^2) square hole in a 12 mm patch.
+    patch = square_holes(grid_patch(n=24, size=12.0), [(3.0, 3.0, 1.0), (8.0, 8.0, 2.0)])
+    ctx.warnings.clear()
+    _, count, area, _ = run_kernel(ctx, patch)
+    assert count == 2 and area == pytest.approx(20.0, rel=1e-6)
+    large = [w for w in ctx.warnings if "larger than" in w]
+    assert len(large) == 1 and "1 hole(s) larger than 10 mm^2" in large[0]
+    assert "16 mm^2" in large[0] and "lesion" in large[0]
+    ctx.warnings.clear()
+    run_kernel(ctx, patch, warn_area_mm2=20.0)
+    run_kernel(ctx, patch, warn_area_mm2=0.0)
+    assert not any("larger than" in w for w in ctx.warnings)
