@@ -170,10 +170,13 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
         ctx.warn(f"{role} {mesh.label!r}: more triangles needed exact sub-triangle gaps than the memory bound "
                  "allows (their chord sags are comparable to eps1): the area depends on the triangulation there; "
                  "remesh finer or raise eps1_mm")
-    if result.triangulation_sag > eps1_mm:
+    if result.triangulation_sag > eps1_mm and region.mean_overlap < result.triangulation_sag:
+        # Surfaces that overlap by more than the sags (the Lenhart knee: mean 0.18 mm for sags of 0.012;
+        # the synthetic spheres) have their contact's extent set by the overlap, and a remesh barely moves it.
         sag = f"{result.triangulation_sag:.2g}"
-        ctx.warn(f"{role} {mesh.label!r}: in the contact zone the two meshes' triangles lie {sag} mm (median chord "
-                 f"sag) off the smooth surfaces, more than eps1 = {eps1_mm:g} mm, so the contact area depends on the "
+        ctx.warn(f"{role} {mesh.label!r}: the surfaces touch rather than overlap (mean overlap "
+                 f"{region.mean_overlap:.2g} mm) and the two meshes' triangles lie {sag} mm (median chord sag) off "
+                 f"the smooth surfaces there, more than eps1 = {eps1_mm:g} mm, so the contact area depends on the "
                  "triangulation (a remesh of the same libhip hip surfaces moved it by 20 %); mesh the contact zone "
                  f"finer, or also report it at eps1_mm = {sag}")
     if region.area == 0:

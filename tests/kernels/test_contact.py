@@ -534,6 +534,14 @@ def test_touching_surfaces_coarser_than_eps1_are_warned_about(ctx):
     assert any("chord sag" in w and "depends on the triangulation" in w for w in ctx.warnings)
     sag = ctx.report["surface_a_triangulation_sag_mm"]
     assert 0.2 < sag < 1.0
+    # Spheres that overlap by more than their sags (the synthetic pair at 2000 faces: sags 0.0125 mm,
+    # mean overlap 0.16 mm) have the contact's extent set by the overlap: 256.15 mm^2 for 256.97, no word.
+    generate_specimen(SpecimenParams.create("contact", faces=2000, seed=0), ctx.pipeline_dir / "coarse")
+    a, b = (Mesh.from_arrays(*read_mesh(ctx.pipeline_dir / "coarse" / f"surface_{x}.ply"), label=f"surface_{x}")
+            for x in "ab")
+    ctx.warnings.clear()
+    run(ctx, a, b)
+    assert ctx.report["surface_a_triangulation_sag_mm"] > EPS1 and not any("chord sag" in w for w in ctx.warnings)
     # The same surfaces meshed finely (edges 0.75 mm, sags ~0.004 mm) at a tolerance above that: no word.
     ctx.warnings.clear()
     run(ctx, *sphere_caps(5), eps1_mm=0.02)
