@@ -284,8 +284,12 @@ def _part_by_part(origins, directions, solid_vertices, faces, labels, wall_norma
         if best is None:
             best = found
             continue
-        # Under this part, and not under the one kept so far or under this one nearer to the bone.
-        take = found.footprint & (~best.footprint | (found.entry < best.entry))
+        # Under this part, and not under the one kept so far or under this one nearer to the bone (a
+        # footprint ray without an entry started inside its part and left it beyond max_mm: entry 0).
+        def entry(result):
+            return np.where(result.footprint & np.isnan(result.entry), 0.0, result.entry)
+
+        take = found.footprint & (~best.footprint | (entry(found) < entry(best)))
         best = SolidThickness(*(np.where(take, new, old) for new, old in (
             (found.thickness, best.thickness), (found.category, best.category), (found.entry, best.entry),
             (found.depth_inside, best.depth_inside), (found.first_face, best.first_face),
