@@ -279,6 +279,18 @@ def test_a_bone_sunk_into_the_cartilage_solid_is_warned_about(real_data, cli, tm
     assert completed.returncode == 0, completed.stderr
     warnings = json.loads(completed.stdout)["warnings"]
     assert any("lies inside the cartilage solid" in w and "mm deep" in w for w in warnings), warnings
+    # Shifted 1 mm off the head along the cartilage's middle direction instead: the far side lifts off
+    # the femur, and 42 % of the rays were lost with no word on it.
+    lifted = tmp_path / "lifted.stl"
+    middle = points.mean(axis=0) - centre
+    trimesh.Trimesh(points + middle / np.linalg.norm(middle), solid.faces, process=False).export(lifted)
+    completed = cli("run", REPO / "pipelines" / "mri-thickness.yaml", f"cartilage={lifted}",
+                    f"bone={folder / 'm3_rfemur_mm.stl'}", "--out", tmp_path / "lifted-out", "--json", "--quiet")
+    assert completed.returncode == 0, completed.stderr
+    document = json.loads(completed.stdout)
+    report = next(step["report"] for step in document["steps"] if step["kernel"] == "thickness")
+    assert report["footprint_share_of_bone_side"] < 0.6
+    assert any("of the bone side of the cartilage solid" in w for w in document["warnings"]), document["warnings"]
     plain = cli("run", REPO / "pipelines" / "mri-thickness.yaml", f"cartilage={folder / 'm3_cg_jnt_rhip_fc_wo_gap.stl'}",
                 f"bone={folder / 'm3_rfemur_mm.stl'}", "--out", tmp_path / "plain", "--json", "--quiet")
     assert not json.loads(plain.stdout)["warnings"]

@@ -65,6 +65,9 @@ class ClosedSolidThickness:
         (0 for a closed bone).
     solid_area : float
         Area of the whole solid (mm^2).
+    footprint_area, bone_side_area : float
+        The bone's area under the footprint, and half the area of the solid's measured parts
+        (a thin layer's bone side), mm^2: the libhip hips' footprints cover 92-95 % of it.
     """
 
     rays: SolidThickness
@@ -78,6 +81,8 @@ class ClosedSolidThickness:
     parts_reversed: int = 0
     area_past_bone_end: float = 0.0
     solid_area: float = 0.0
+    footprint_area: float = 0.0
+    bone_side_area: float = 0.0
 
     @property
     def lonely_parts(self) -> np.ndarray:
@@ -231,8 +236,8 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
     # A thin layer's bone side is about half its surface; the footprint should cover most of that
     # (of the parts that have a bone under them: a part with none is named by the caller).
     footprint_area = float(bone_vertex_areas[footprint].sum())
-    refuse_small_footprint(footprint_area, 0.5 * float(part_areas[measured_parts].sum()),
-                           cartilage=solid_label, bone=bone_label)
+    bone_side_area = 0.5 * float(part_areas[measured_parts].sum())
+    refuse_small_footprint(footprint_area, bone_side_area, cartilage=solid_label, bone=bone_label)
     depth = rays.depth_inside[footprint]
     deep = np.isfinite(depth) & (depth > max_gap)
     if deep.mean() > INTERPENETRATION_SHARE:
@@ -252,7 +257,8 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
                                                           reach=max_distance, beyond=beyond,
                                                           face_areas=solid_face_areas)
     return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw,
-                                vertex_part, part_areas, parts_reversed, past_end, float(solid_face_areas.sum()))
+                                vertex_part, part_areas, parts_reversed, past_end, float(solid_face_areas.sum()),
+                                footprint_area, bone_side_area)
 
 
 def _part_by_part(origins, directions, solid_vertices, faces, labels, wall_normals, bone_vertices, bone_faces,
