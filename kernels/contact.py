@@ -15,7 +15,7 @@ from cartpipe.geometry.areas import normal_lengths
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator
-from cartpipe.kernels._support import warn_normal_radius
+from cartpipe.kernels._support import describe_part, warn_normal_radius
 
 #: Default reach of the facing rule for closed solids (see :func:`cartpipe.geometry.facing.facing_faces`).
 DEFAULT_FACING_GAP_MM = 2.0
@@ -186,6 +186,7 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
         ctx.warn(f"{role} {mesh.label!r}: {result.too_deep_vertices} vertices overlap the other surface by "
                  f"eps2 = {eps2_mm:g} mm or more (deepest {result.deepest_overlap:.3g} mm); they are not counted "
                  "as contact: check the registration, or raise eps2_mm if the cartilage deforms that much")
+    _refuse_a_part_inside_out(ctx, mesh, other, result)
     if result.opposed_fraction < OPPOSED_REFUSED_SHARE:
         # One surface is inside out: its overlaps read as gaps and its gaps as overlaps (the synthetic
         # pair gave 13.7 mm^2 instead of 257.0 with exit 0): 0 % opposed. The hip pairs oppose at 100 %,
@@ -202,6 +203,43 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
                  "of its normals point the same way as the other surface's: each surface's normals must point "
                  "towards the other, or overlaps are read as gaps")
     return result, 100.0 * region.area / region.surface_area
+
+
+#: A part of a surface with fewer vertices near the other surface than this is not judged on its own.
+PART_OPPOSITION_MIN_VERTICES = 20
+
+
+def _refuse_a_part_inside_out(ctx, mesh, other, result):
+    """The opposition rule of :func:`_one_side`, part by part: one part inside out is refused, half so warned.
+
+    Pooled, a tibia with one plateau inside out read 53 % opposed, over the refusal (10 %) and
+    the warning (50 %): 102.7 mm^2 for 168.1 with no word. Each part's winding is consistent on
+    its own edges, so no edge check sees it either.
+    """
+    if result.opposed_vertices is None or mesh.n_faces == 0:
+        return
+    labels = mesh.face_labels
+    if labels.max() == 0:
+        return
+    vertex_part = np.full(mesh.n_vertices, -1, dtype=np.int64)
+    vertex_part[mesh.faces.ravel()] = np.repeat(labels, 3)
+    counted = result.opposed_vertices >= 0
+    parts = vertex_part[counted]
+    totals = np.bincount(parts, minlength=labels.max() + 1)
+    opposed = np.bincount(parts, weights=result.opposed_vertices[counted], minlength=labels.max() + 1)
+    for part in np.flatnonzero(totals >= PART_OPPOSITION_MIN_VERTICES):
+        share = opposed[part] / totals[part]
+        what = describe_part(mesh, labels, part)
+        if share < OPPOSED_REFUSED_SHARE:
+            raise KernelError(
+                f"{what}: where it is close to {other.label!r}, {100 * (1 - share):.0f} % of its normals point "
+                "the same way as the other surface's: this part is inside out, so its overlaps would read as gaps",
+                hint="re-export that part with its faces reversed (MeshLab: Invert Faces Orientation on it), so "
+                     "that every part's normals point towards the other surface")
+        if share < 0.5:
+            ctx.warn(f"{what}: where it is close to {other.label!r}, {100 * (1 - share):.0f} % of its normals "
+                     "point the same way as the other surface's: each part's normals must point towards the other "
+                     "surface, or overlaps are read as gaps")
 
 
 def _facts(mesh, faces) -> dict:

@@ -582,6 +582,26 @@ def test_real_knee_remeshed_has_no_false_overlap_where_b_border_crosses_a_side_w
     assert out["contact_area"] == pytest.approx(168.15, rel=0.01)  # the published meshes' area
 
 
+def test_real_tibia_with_one_plateau_inside_out_is_refused(real_data, ctx):
+    # Each plateau's winding is consistent on its own edges, and pooled the vertices read 53 %
+    # opposed: 102.7 mm^2 for 168.1 with no word. Judged part by part, the inverted one is named.
+    folder = real_data / "knee-lenhart2015"
+    tibia = trimesh.load(folder / "lenhart2015-R-tibia-cartilage.stl")
+    combined = trimesh.load(folder / "combined_tibia_femur_cartilage.stl")
+    labels = trimesh.graph.connected_component_labels(combined.face_adjacency, node_count=len(combined.faces))
+    femoral = combined.submesh([np.flatnonzero(labels == np.bincount(labels).argmax())], append=True)
+    plateau = trimesh.graph.connected_component_labels(tibia.face_adjacency, node_count=len(tibia.faces))
+    faces = tibia.faces.copy()
+    flip = plateau == np.bincount(plateau).argmax()
+    faces[flip] = faces[flip][:, ::-1]
+    a = Mesh.from_arrays(tibia.vertices * 1000.0, faces, label="tibia")
+    b = Mesh.from_arrays(femoral.vertices * 1000.0, femoral.faces, label="femur")
+    with pytest.raises(KernelError, match="this part is inside out"):
+        run(ctx, a, b)
+    assert run(ctx, Mesh.from_arrays(tibia.vertices * 1000.0, tibia.faces, label="tibia"), b)["contact_area"] == \
+        pytest.approx(168.15, abs=0.01)
+
+
 def test_real_knee_both_sides_do_not_read_the_far_femur_as_overlap(real_data, ctx):
     """Femoral vertices 30-47 mm from the plateau, in front of the tibial faces, read as overlaps with
     ``both: true``: a false "deeper than eps2, check the registration" warning, and, eps2 raised as it

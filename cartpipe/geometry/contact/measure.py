@@ -50,6 +50,9 @@ class ContactResult:
         Vertices whose closest point on B lies behind them but which are no overlap: farther than
         ``eps2`` with the closest point beside them (more than 60 degrees off the normal), or in
         front of B's face there. Read as gaps.
+    opposed_vertices : (n,) int8 ndarray
+        Per vertex of A, 1 where it counts for ``opposed_fraction`` as opposed, 0 as not, -1
+        where it does not count (for the fraction part by part).
     triangulation_sag : float
         How far the two triangulations depart from the smooth surfaces through their corners in
         the contact zone (mm): the area-weighted median, over A's faces with a corner in
@@ -68,6 +71,7 @@ class ContactResult:
     seconds: dict
     beside_vertices: int = 0
     triangulation_sag: float = float("nan")
+    opposed_vertices: np.ndarray | None = None
 
 
 def _sub_triangles(vertices, faces, gap, face_normals, face_areas, candidate_mask, vertex_normals, surface_b,
@@ -280,6 +284,8 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     sag = triangulation_sag(vertices_a, faces_a[zone], face_areas[zone], normals_all, sag_b)
     near = ~found.past_border & (np.abs(found.gap) < max(eps1, eps2))
     opposition = np.einsum("ij,ij->i", normals[near], surface_b.face_normals(found.closest.face[near]))
+    opposed_vertices = np.full(len(vertices_a), -1, dtype=np.int8)
+    opposed_vertices[rows[near]] = opposition < 0
     seconds = {"signed_gap": gap_found - started, "classify_and_clip": time.perf_counter() - gap_found,
                "sub_triangle_gaps": split_seconds}
     return ContactResult(
@@ -293,4 +299,5 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
         seconds=seconds,
         beside_vertices=int(np.count_nonzero(beside)),
         triangulation_sag=sag,
+        opposed_vertices=opposed_vertices,
     )
