@@ -11,7 +11,14 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.meshio import MAX_COORDINATE
-from cartpipe.geometry.rigid_motion import RIGID_TOLERANCE, apply_transform, rigidity_error, rotation_angle_deg
+from cartpipe.geometry.rigid_motion import (RIGID_TOLERANCE, apply_transform, nearest_rotation, rigidity_error,
+                                            rotation_angle_deg)
+from cartpipe.geometry.units import SCALE_TO_MM
+
+#: A matrix this far from rigid (|R^T R - I| or |det R - 1|) is a rigid motion written with too few digits
+#: or fitted to markers (a rotation printed with 5 decimals: 1e-5; a motion-capture fit: 1e-4): its R is
+#: replaced by the nearest rotation. Farther, it is refused unless allow_scale.
+NEAR_RIGID_TOLERANCE = 1e-3
 
 
 def read_matrix(path) -> np.ndarray:
@@ -86,9 +93,13 @@ def read_matrix(path) -> np.ndarray:
         Param("matrix", str, "", description="file with the 4x4 matrix [R t; 0 0 0 1] (t in mm); "
               "empty: identity"),
         Param("allow_scale", bool, False, description="accept a non-rigid matrix (scale, shear, mirror)"),
+        Param("units", str, "mm", choices=tuple(SCALE_TO_MM),
+              description="units of the matrix's translation column (cm, in and m are scaled to mm)"),
+        Param("mesh_units", str, "mm", choices=tuple(SCALE_TO_MM),
+              description="units the meshes were read in (load's units): a translation in other units is warned about"),
     ],
 )
-def transform(ctx, mesh, *, matrix, allow_scale):
+def transform(ctx, mesh, *, matrix, allow_scale, units="mm", mesh_units="mm"):
     """Move a mesh rigidly by a 4x4 homogeneous matrix read from a text file.
 
     ``matrix`` names a file of 4 rows of 4 numbers, ``[R t; 0 0 0 1]`` with ``t`` in mm; an
@@ -99,16 +110,29 @@ def transform(ctx, mesh, *, matrix, allow_scale):
         ctx.note(matrix="identity")
         return mesh
     homogeneous = read_matrix(matrix)
+    homogeneous[:3, 3] *= SCALE_TO_MM[units]
     linear = homogeneous[:3, :3]
     error = rigidity_error(linear)
     determinant = float(np.linalg.det(linear))
+    if units != mesh_units and np.any(homogeneous[:3, 3]):
+        ctx.warn(f"{matrix}: the translation is read in {units} and the meshes were in {mesh_units}: if the matrix "
+                 f"came with the meshes, in {mesh_units}, set its units to {mesh_units} (contact.yaml: --set "
+                 f"transform_units={mesh_units}); read in {units}, it moves {mesh.label!r} by "
+                 f"{np.linalg.norm(homogeneous[:3, 3]):.4g} mm")
+    orthonormalised = False
+    if RIGID_TOLERANCE < error <= NEAR_RIGID_TOLERANCE and determinant > 0 and not allow_scale:
+        # A rigid motion written with too few digits: the nearest rotation moves the mesh rigidly.
+        homogeneous[:3, :3] = nearest_rotation(linear)
+        linear, orthonormalised = homogeneous[:3, :3], True
+        ctx.note(orthonormalised_from_error=error)
+        error = rigidity_error(linear)
     if error > RIGID_TOLERANCE:
         if not allow_scale:
             raise KernelError(
                 f"{matrix}: the matrix is not rigid (|R^T R - I| or |det R - 1| is {error:.3g}, "
                 f"det R = {determinant:.6g}; tolerance {RIGID_TOLERANCE:g})",
-                hint="a loaded pose is a rigid motion; fix the matrix, or set allow_scale: true "
-                     "if scaling is intended")
+                hint="a loaded pose is a rigid motion; fix the matrix, or set allow_scale: true on the transform "
+                     "step if scaling is intended (contact.yaml's transforms take rigid matrices only)")
         if abs(determinant) < 1e-12:
             raise KernelError(f"{matrix}: the matrix is singular (det R = {determinant:.3g})")
         ctx.warn(f"non-rigid transform: areas scale by about {abs(determinant) ** (2 / 3):.6g}"
@@ -120,7 +144,8 @@ def transform(ctx, mesh, *, matrix, allow_scale):
         raise KernelError(f"{matrix}: the moved {mesh.label!r} reaches coordinates of {largest:.3g} mm; a joint "
                           f"stays within {MAX_COORDINATE:.0e} mm",
                           hint="check the matrix's translation column (mm) and that it is the pose of this mesh")
-    ctx.note(matrix=str(matrix), rigidity_error=error, determinant=determinant,
+    ctx.note(matrix=str(matrix), rigidity_error=error, determinant=determinant, orthonormalised=orthonormalised,
+             translation_units=units,
              rotation_deg=rotation_angle_deg(linear) if error <= RIGID_TOLERANCE else None,
              translation_mm=homogeneous[:3, 3].tolist())
     return mesh.replace(vertices=vertices, faces=faces, step=f"transform ({Path(matrix).name})")

@@ -13,8 +13,9 @@ inputs:
   surface_b: {description: "opposing cartilage surface B", glob: "*surface_b*"}
 params:
   units: {default: mm, description: "units of the input files (mm; cm, in or m are scaled to mm)"}
-  transform_a: {default: "", description: "4x4 matrix file [R t; 0 0 0 1] (t in mm) placing A in the loaded pose; empty: as scanned"}
+  transform_a: {default: "", description: "4x4 matrix file [R t; 0 0 0 1] (t in transform_units) placing A in the loaded pose; empty: as scanned"}
   transform_b: {default: "", description: "4x4 matrix file placing B in the loaded pose; empty: as scanned"}
+  transform_units: {default: mm, description: "units of the matrices' translation (mm; cm, in or m are scaled to mm)"}
   eps1_mm: {default: 0.01, description: "largest gap still in contact (Grabner: 0.01 mm)"}
   eps2_mm: {default: 1.0, description: "largest overlap depth still in contact (Grabner: 1 mm)"}
   normal_radius_mm: {default: 0.0, description: "closed solids: the facing rule looks along the face normals at this scale (0: each face's own)"}
@@ -23,11 +24,11 @@ steps:
   - load: {path: "${surface_a}", units: "${units}", label: surface_a, max_extent_mm: 300}
   - drop_debris
   - denoise: {iterations: "${denoise_iterations}", as: {denoise_area_change: surface_a_area_change, denoise_volume_change: surface_a_volume_change, denoise_swept_volume: surface_a_swept_volume}}
-  - transform: {matrix: "${transform_a}"}
+  - transform: {matrix: "${transform_a}", units: "${transform_units}", mesh_units: "${units}"}
   - load: {path: "${surface_b}", units: "${units}", label: surface_b, max_extent_mm: 300}
   - drop_debris
   - denoise: {iterations: "${denoise_iterations}", as: {denoise_area_change: surface_b_area_change, denoise_volume_change: surface_b_volume_change, denoise_swept_volume: surface_b_swept_volume}}
-  - transform: {matrix: "${transform_b}"}
+  - transform: {matrix: "${transform_b}", units: "${transform_units}", mesh_units: "${units}"}
   - contact: {eps1_mm: "${eps1_mm}", eps2_mm: "${eps2_mm}", normal_radius_mm: "${normal_radius_mm}"}
   - render_map: {field: overlap, path: overlap_map.png, colormap: turbo, views: [auto], unit: mm}
   - save: {path: surface_a_gap.ply}

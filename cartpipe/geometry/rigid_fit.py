@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from cartpipe.geometry.rigid_motion import nearest_rotation
+
 # Targets whose spread perpendicular to their main line is below this fraction of their
 # size do not fix the rotation about that line.
 COLLINEAR_RATIO = 1e-6
@@ -87,9 +89,7 @@ def rigid_fit(moving: np.ndarray, fixed: np.ndarray):
                          f"centres), {max(size) / max(min(size), np.finfo(float).tiny):.3g} times apart: no rigid motion "
                          "changes a size; check that both are in the same units (mm, m)")
     covariance = (fixed - fixed_centre).T @ (moving - moving_centre)
-    u, _, vt = np.linalg.svd(covariance)
-    correction = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
-    rotation = u @ correction @ vt
+    rotation = nearest_rotation(covariance)
     translation = fixed_centre - rotation @ moving_centre
     residual = moving @ rotation.T + translation - fixed
     rms = float(np.sqrt((residual ** 2).sum(axis=1).mean()))

@@ -34,6 +34,36 @@ def rigidity_error(linear: np.ndarray) -> float:
     return float(max(orthonormality, abs(np.linalg.det(linear) - 1.0)))
 
 
+def nearest_rotation(matrix: np.ndarray) -> np.ndarray:
+    """The proper rotation nearest to a 3x3 matrix (Frobenius norm): ``U diag(1, 1, +-1) V^T`` of its SVD.
+
+    For a matrix close to a rotation (one written with too few digits, or fitted to noisy markers)
+    this is the rotation it stands for; for a covariance of point sets it is Kabsch's rotation
+    (:func:`cartpipe.geometry.rigid_fit.rigid_fit`).
+
+    Parameters
+    ----------
+    matrix : (3, 3) float ndarray
+
+    Returns
+    -------
+    (3, 3) float ndarray
+        Orthonormal, determinant +1.
+
+    Examples
+    --------
+    A rotation by 30 degrees about z printed with 4 decimals:
+
+    >>> rounded = np.array([[0.8660, -0.5, 0], [0.5, 0.8660, 0], [0, 0, 1]])
+    >>> rotation = nearest_rotation(rounded)
+    >>> round(rigidity_error(rounded), 6), rigidity_error(rotation) < 1e-12
+    (4.4e-05, True)
+    """
+    u, _, vt = np.linalg.svd(matrix)
+    correction = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt)) or 1.0])
+    return u @ correction @ vt
+
+
 def apply_transform(vertices: np.ndarray, faces: np.ndarray, matrix: np.ndarray):
     """Move vertices by a homogeneous matrix (column vectors: ``x' = R x + t``).
 

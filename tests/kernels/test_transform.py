@@ -116,3 +116,30 @@ def test_a_matrix_moving_the_mesh_beyond_any_joint_is_refused(ctx, tmp_path, tra
     matrix[2, 3] = translation
     with pytest.raises(KernelError, match="reaches coordinates of .* a joint stays within"):
         transform(ctx, grid_patch(n=3), matrix=write(tmp_path / "far.txt", matrix), allow_scale=False)
+
+
+def test_a_rotation_printed_with_four_decimals_is_taken_as_its_nearest_rotation(ctx, tmp_path):
+    # A motion-capture fit or a rotation printed with 4-5 decimals is 1e-5 to 1e-4 off rigid: refused
+    # before, with a hint to a param contact.yaml does not have. Now its R is the nearest rotation.
+    path = tmp_path / "pose.txt"
+    matrix = rigid_matrix(5)
+    np.savetxt(path, matrix, fmt="%.4f")
+    mesh = grid_patch(n=3)
+    moved = transform(ctx, mesh, matrix=str(path), allow_scale=False)
+    assert ctx.report["orthonormalised"] and ctx.report["orthonormalised_from_error"] > RIGID_TOLERANCE
+    assert ctx.report["rigidity_error"] < 1e-12
+    assert np.allclose(triangle_areas(moved.vertices, moved.faces), triangle_areas(mesh.vertices, mesh.faces))
+    assert np.abs(moved.vertices - (mesh.vertices @ matrix[:3, :3].T + matrix[:3, 3])).max() < 2e-3
+
+
+def test_the_translation_is_read_in_its_units_and_a_mismatch_with_the_meshes_is_warned_about(ctx, tmp_path):
+    # A knee in metres with its loaded pose in metres: the translation was read as mm, 1000 times too
+    # small (contact 186.7 mm^2 for 202.2), with no word.
+    matrix = rigid_matrix(translation=(0.0125, -0.003, 0.0))
+    path = write(tmp_path / "pose_m.txt", matrix)
+    mesh = grid_patch(n=2)
+    moved = transform(ctx, mesh, matrix=path, allow_scale=False, units="m", mesh_units="m")
+    assert np.allclose(moved.vertices, mesh.vertices @ matrix[:3, :3].T + [12.5, -3.0, 0.0], atol=1e-9)
+    assert not ctx.warnings
+    transform(ctx, mesh, matrix=path, allow_scale=False, units="mm", mesh_units="m")
+    assert len(ctx.warnings) == 1 and "transform_units=m" in ctx.warnings[0]
