@@ -19,6 +19,7 @@ import numpy as np
 from cartpipe.geometry.areas import normal_lengths, triangle_normals
 from cartpipe.geometry.closest_point import TriangleMeshIndex, closest_on_boundary
 from cartpipe.geometry.raycast import RayCaster
+from cartpipe.geometry.pseudo_normals import pseudo_normals
 from cartpipe.geometry.vertex_geometry import area_weighted_normal_sums
 
 DEVIATION_METHODS = ("ray", "closest")
@@ -201,14 +202,17 @@ def _ray_tips(vertices, faces, target_vertices, target_faces, max_distance, cast
 def _closest_tips(vertices, faces, target_vertices, target_faces, max_distance, index):
     """Exact closest target points; those on the target's boundary mark non-overlap.
 
-    Returns tips, closest faces, distances signed by the target face normal, and the far / rim masks.
+    Returns tips, closest faces, distances signed by the target's pseudo-normal there
+    (:func:`cartpipe.geometry.pseudo_normals.pseudo_normals`), and the far / rim masks.
     """
     index = index or TriangleMeshIndex(target_vertices, target_faces)
     found = index.exact(vertices, with_nearest_vertex=False)
     rim = closest_on_boundary(target_faces, len(target_vertices), found.face, found.barycentric)
     rim |= ~np.isin(np.arange(len(vertices)), faces)
-    face_normal = triangle_normals(target_vertices, target_faces[found.face])
-    side = np.sign(np.einsum("ij,ij->i", found.point - vertices, face_normal))
+    # Signed by the pseudo-normal of the feature the closest point lies on: a face's own normal signs a
+    # point beside a sharp edge wrongly.
+    normal = pseudo_normals(target_vertices, target_faces, found.face, found.barycentric)
+    side = np.sign(np.einsum("ij,ij->i", found.point - vertices, normal))
     far = ~(found.distance <= max_distance)
     return found.point, found.face, side * found.distance, far, rim
 

@@ -57,3 +57,24 @@ def test_surface_deviation_rejects_unknown_methods():
     vertices, faces = _flat(n=2)
     with pytest.raises(ValueError):
         surface_deviation(vertices, faces, vertices, faces, method="normal")
+
+
+def test_closest_deviation_is_signed_by_the_pseudo_normal_at_a_sharp_rim(real_data):
+    # The libhip m3 femoral cartilage against itself moved by half a degree (about a point 0.06 mm
+    # off): beside its thin rim the closest point lies on an edge or corner, where the closest face's
+    # own normal gave the wrong side at 27 of its 5992 vertices (up to 0.16 mm). The sign must be the
+    # winding number's: negative outside the reference (its surface lies behind the vertex), positive inside.
+    import igl
+
+    from cartpipe.meshio import read_mesh
+
+    vertices, faces = read_mesh(real_data / "hip-libhip-m3" / "m3_cg_jnt_rhip_fc_w_gap.stl")[:2]
+    matrix = np.array([[0.999980961532, 1.90384679143e-05, 0.00617059242717, 5.19752137855],
+                       [1.90384679143e-05, 0.999980961532, -0.00617059242717, -5.17752137855],
+                       [-0.00617059242717, 0.00617059242717, 0.999961923064, 0.307341601175]])
+    moved = vertices @ matrix[:, :3].T + matrix[:, 3]
+    found = surface_deviation(moved, faces, vertices, faces, method="closest", max_distance=1.0)
+    inside = igl.winding_number(np.ascontiguousarray(vertices), np.ascontiguousarray(faces), moved) > 0.5
+    valid = np.isfinite(found.distance) & (np.abs(found.distance) > 1e-9)
+    assert valid.sum() > 0.99 * len(moved)
+    assert np.array_equal(found.distance[valid] > 0, inside[valid])
