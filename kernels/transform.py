@@ -13,6 +13,7 @@ from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.meshio import MAX_COORDINATE
 from cartpipe.geometry.rigid_motion import (RIGID_TOLERANCE, apply_transform, nearest_rotation, rigidity_error,
                                             rotation_angle_deg)
+from cartpipe.geometry.areas import triangle_areas
 from cartpipe.geometry.units import SCALE_TO_MM
 
 #: A matrix this far from rigid (|R^T R - I| or |det R - 1|) is a rigid motion written with too few digits
@@ -135,9 +136,13 @@ def transform(ctx, mesh, *, matrix, allow_scale, units="mm", mesh_units="mm"):
                      "step if scaling is intended (contact.yaml's transforms take rigid matrices only)")
         if abs(determinant) < 1e-12:
             raise KernelError(f"{matrix}: the matrix is singular (det R = {determinant:.3g})")
-        ctx.warn(f"non-rigid transform: areas scale by about {abs(determinant) ** (2 / 3):.6g}"
-                 + (" and the mesh is mirrored (winding reversed)" if determinant < 0 else ""))
     vertices, faces = apply_transform(mesh.vertices, mesh.faces, homogeneous)
+    if error > RIGID_TOLERANCE:
+        # The mesh's own area ratio: |det|^(2/3) is that of a uniform scale only (a shear keeps det 1).
+        before = float(triangle_areas(mesh.vertices, mesh.faces).sum())
+        ratio = float(triangle_areas(vertices, faces).sum()) / before if before > 0 else float("nan")
+        ctx.warn(f"non-rigid transform: the area scales by {ratio:.6g} and the volume by {abs(determinant):.6g}"
+                 + (" and the mesh is mirrored (winding reversed)" if determinant < 0 else ""))
     largest = float(np.abs(vertices).max()) if len(vertices) else 0.0
     if not largest <= MAX_COORDINATE:  # NaN too
         # The bound every loaded file meets: beyond it float32 searches (and the joint) lose all meaning.

@@ -61,7 +61,7 @@ def test_a_scale_is_refused_unless_allowed(ctx, tmp_path):
         transform(ctx, mesh, matrix=path, allow_scale=False)
     scaled = transform(ctx, mesh, matrix=path, allow_scale=True)
     assert scaled.to_trimesh().area == pytest.approx(mesh.to_trimesh().area * 1.001 ** 2)
-    assert any("areas scale by about 1.002" in w for w in ctx.warnings)
+    assert any("the area scales by 1.002" in w and "volume by 1.003" in w for w in ctx.warnings)
 
 
 def test_an_allowed_mirror_keeps_the_normals_on_the_same_side(ctx, tmp_path):
@@ -143,3 +143,15 @@ def test_the_translation_is_read_in_its_units_and_a_mismatch_with_the_meshes_is_
     assert not ctx.warnings
     transform(ctx, mesh, matrix=path, allow_scale=False, units="mm", mesh_units="m")
     assert len(ctx.warnings) == 1 and "transform_units=m" in ctx.warnings[0]
+
+
+def test_an_allowed_shear_reports_the_area_it_changes(ctx, tmp_path):
+    # A shear keeps det R = 1: "areas scale by about 1" while a hip cartilage's area went 10092.8 -> 10072.0.
+    matrix = np.eye(4)
+    matrix[0, 2] = 0.2
+    mesh = grid_patch(n=4)
+    mesh = Mesh.from_arrays(mesh.vertices + np.c_[np.zeros((mesh.n_vertices, 2)), mesh.vertices[:, :1]], mesh.faces)
+    sheared = transform(ctx, mesh, matrix=write(tmp_path / "shear.txt", matrix), allow_scale=True)
+    ratio = sheared.to_trimesh().area / mesh.to_trimesh().area
+    assert abs(ratio - 1) > 0.01
+    assert any(f"the area scales by {ratio:.6g}" in w for w in ctx.warnings), ctx.warnings
