@@ -36,3 +36,21 @@ def test_without_pymeshlab_the_error_says_how_to_install_it(ctx, monkeypatch, cl
         repair.kernel_spec.func(ctx, icosphere_mesh(), merge_tolerance_mm=1e-6)
     documented = cli("kernels", "repair")
     assert documented.returncode == 0 and "pip install 'cartpipe[repair]'" in documented.stdout
+
+
+def test_a_soup_rounded_in_float32_far_from_the_origin_is_named_with_the_tolerance_that_merges_it(ctx):
+    # A CT hip's soup written in float32 at 824 mm: its copies of a vertex differ by the rounding
+    # (6e-5 mm), over the default tolerance; it stayed a soup and the next step stopped on its
+    # boundary edges, with a hint to repair it.
+    sphere = icosphere_mesh(subdivisions=2, radius=10.0)
+    corners = sphere.vertices[sphere.faces].reshape(-1, 3) + [824.0, -300.0, 100.0]
+    rng = np.random.default_rng(0)
+    soup = Mesh.from_arrays(corners + rng.uniform(-3e-5, 3e-5, corners.shape), np.arange(len(corners)).reshape(-1, 3))
+    ctx.warnings.clear()
+    still = repair(ctx, soup, merge_tolerance_mm=1e-6)
+    assert diagnose(still.vertices, still.faces)["boundary_edges"] > 0
+    assert len(ctx.warnings) == 1 and "set merge_tolerance_mm to" in ctx.warnings[0]
+    suggested = float(ctx.warnings[0].rsplit("set merge_tolerance_mm to ", 1)[1].split()[0])
+    ctx.warnings.clear()
+    merged = repair(ctx, soup, merge_tolerance_mm=suggested)
+    assert diagnose(merged.vertices, merged.faces)["boundary_edges"] == 0 and not ctx.warnings
