@@ -158,6 +158,10 @@ def _check_param_values(pipeline, variables, overrides, result):
             bad = [v for v in value if not _plain_json(v)]
         else:
             bad = [] if _plain_json(value) else [value]
+        if bad and isinstance(decl.default, str) and not isinstance(value, list):
+            # A text param given a word YAML reads as a number (`--set kind=nan`): the word.
+            variables[name] = str(value)
+            continue
         if bad:
             if isinstance(bad[0], float):
                 kind, hint = "NaN or Inf", "give a finite number"

@@ -25,8 +25,9 @@ NEAR_RIGID_TOLERANCE = 1e-3
 def read_matrix(path) -> np.ndarray:
     """Read a 4x4 homogeneous matrix from a text file.
 
-    Four rows of four numbers separated by spaces, tabs, commas or semicolons; blank
-    lines and lines starting with ``#`` are ignored.
+    Four rows of four numbers separated by spaces, tabs, commas or semicolons (numpy's
+    printed brackets are read as spaces, a byte-order mark is skipped); blank lines and
+    lines starting with ``#`` are ignored.
 
     Parameters
     ----------
@@ -61,11 +62,14 @@ def read_matrix(path) -> np.ndarray:
         raise KernelError(f"cannot read the matrix file {path}: {exc}",
                           hint="give a text file with 4 rows of 4 numbers") from None
     rows = []
-    for line in text.splitlines():
+    for line in text.lstrip("\ufeff").splitlines():  # a byte-order mark from a Windows editor
         line = line.strip()
         if not line or line.startswith("#"):
             continue
-        fields = line.replace(",", " ").replace(";", " ").split()
+        # Commas, semicolons and numpy's brackets (a printed array) separate numbers like spaces.
+        fields = line.replace(",", " ").replace(";", " ").replace("[", " ").replace("]", " ").split()
+        if not fields:
+            continue
         try:
             rows.append([float(x) for x in fields])
         except ValueError:

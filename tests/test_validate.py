@@ -197,3 +197,18 @@ def test_a_step_with_a_wrong_parameter_adds_no_stack_error_after_it(tmp_path):
     result = check(load_pipeline(path), default_registry())
     messages = [str(error) for error in result.errors]
     assert len(messages) == 1 and "no parameter 'unitz'" in messages[0]
+
+
+def test_a_text_param_set_to_a_word_yaml_reads_as_a_number_keeps_the_word(tmp_path):
+    text = """
+        inputs:
+          surface: {glob: "*.ply"}
+        params:
+          label: {default: "surface"}
+          d0_mm: {default: 2.0}
+        steps:
+          - load: {path: "${surface}", label: "${label}"}
+          - area
+    """
+    assert errors_of(tmp_path, text, parse_overrides(["label=nan"])) == []
+    assert any("NaN or Inf" in str(e) for e in errors_of(tmp_path, text, parse_overrides(["d0_mm=nan"])))

@@ -155,3 +155,13 @@ def test_an_allowed_shear_reports_the_area_it_changes(ctx, tmp_path):
     ratio = sheared.to_trimesh().area / mesh.to_trimesh().area
     assert abs(ratio - 1) > 0.01
     assert any(f"the area scales by {ratio:.6g}" in w for w in ctx.warnings), ctx.warnings
+
+
+def test_a_printed_numpy_array_and_a_byte_order_mark_are_read(tmp_path):
+    matrix = rigid_matrix(2)
+    printed = tmp_path / "printed.txt"
+    printed.write_text(np.array2string(matrix, precision=17, separator=", ", max_line_width=200))
+    assert np.allclose(read_matrix(printed), matrix, atol=1e-12)
+    marked = tmp_path / "marked.txt"
+    marked.write_text("\ufeff" + "\n".join(" ".join(f"{x:.17g}" for x in row) for row in matrix), encoding="utf-8")
+    assert np.allclose(read_matrix(marked), matrix, atol=1e-12)
