@@ -205,6 +205,12 @@ def _resolve_params(step, spec, variables, error):
                   hint=f"its parameters: {', '.join(names) or 'none'}; see `cartpipe kernels {spec.name}`")
             ok = False
             continue
+        unclosed = _unclosed_placeholder(raw)
+        if unclosed:
+            error(f"parameter {name}: {unclosed!r} opens a ${{...}} it does not close", line,
+                  hint="write ${name} with its closing brace")
+            ok = False
+            continue
         try:
             value = substitute(raw, variables)
         except KeyError as exc:
@@ -294,3 +300,11 @@ def _check_results(pipeline, result, stack_known):
             result.errors.append(PipelineError(
                 f"result {name!r} is pushed by steps {steps}: which one to report is ambiguous",
                 file=pipeline.path, line=pipeline.results_line, hint="rename one with `as:`"))
+
+
+def _unclosed_placeholder(value):
+    """The text of a parameter value (or of an item of a list) with a ``${`` and no ``}`` after it, else None."""
+    for text in (value if isinstance(value, list) else [value]):
+        if isinstance(text, str) and "${" in text and "}" not in text[text.rindex("${"):]:
+            return text
+    return None

@@ -212,3 +212,15 @@ def test_a_text_param_set_to_a_word_yaml_reads_as_a_number_keeps_the_word(tmp_pa
     """
     assert errors_of(tmp_path, text, parse_overrides(["label=nan"])) == []
     assert any("NaN or Inf" in str(e) for e in errors_of(tmp_path, text, parse_overrides(["d0_mm=nan"])))
+
+
+def test_an_unclosed_placeholder_is_named_at_its_line(tmp_path):
+    # `path: "${surface"` passed validate and failed at run time as a file named '${surface'.
+    errors = errors_of(tmp_path, """
+        inputs:
+          surface: {glob: "*.ply"}
+        steps:
+          - load: {path: "${surface"}
+          - area
+    """)
+    assert len(errors) == 1 and "opens a ${...} it does not close" in str(errors[0]) and errors[0].line == 5
