@@ -27,9 +27,10 @@ PENETRATION_WARNED_MM = 0.05
 # Over this share of a cartilage solid's area past the end of an open bone, the map is warned about
 # (the m3 hip over its femur cut through the head: 15-19 %; over the whole femur: 0).
 PAST_BONE_END_WARNED_SHARE = 0.01
-# Below this share of a cartilage solid's bone side (half its area) under the footprint the map is warned
-# about: the libhip hips cover 92-95 %, m3 lifted 1 mm off its femur 56 % (42 % of the rays lost, no word).
-FOOTPRINT_WARNED_SHARE = 0.6
+# Below this share of a cartilage solid part's bone side (half its area) under the footprint the map is
+# warned about: the libhip hips cover 92-95 % (82 % with their cartilage made 4 times as thick), m3 lifted
+# 1 mm off its femur 56 % (42 % of the rays lost), its top 30 % lifted 0.8 mm 67 % (mean -6.6 %).
+FOOTPRINT_WARNED_SHARE = 0.75
 
 #: Defaults of the parameters added with the closed-solid rule and the normals at scale; filled in
 #: for callers that pass the kernel's older parameter set (benchmarks, other kernels' tests).
@@ -300,12 +301,15 @@ def _solid(ctx, solid, bone, params):
                  "from the bone surface, so the map reads that much less than the solid's own bone side would "
                  "give; check the registration or the bone/cartilage label boundary of the segmentation")
     covered = result.footprint_area / max(result.bone_side_area, np.finfo(float).tiny)
-    if covered < FOOTPRINT_WARNED_SHARE:
-        ctx.warn(f"the bone {bone.label!r} lies under only {100 * covered:.0f} % of the bone side of the cartilage "
-                 f"solid {solid.label!r} ({result.footprint_area:.4g} of about {result.bone_side_area:.4g} mm^2, "
-                 f"half its area): the rest is farther than max_gap_mm = {params['max_gap_mm']:g} mm from the bone, "
-                 "so the map lacks it; check the registration, or raise max_gap_mm if the segmentation leaves a "
-                 "gap between bone and cartilage")
+    shares = result.part_footprint_share
+    worst = int(np.nanargmin(shares)) if shares is not None and np.isfinite(shares).any() else None
+    if worst is not None and shares[worst] < FOOTPRINT_WARNED_SHARE:
+        what = (describe_part(solid, solid.face_labels, worst) if len(shares) > 1
+                else f"the cartilage solid {solid.label!r}")
+        ctx.warn(f"the bone {bone.label!r} lies under only {100 * shares[worst]:.0f} % of the bone side of {what} "
+                 f"(taken as half its area): the rest is farther than max_gap_mm = {params['max_gap_mm']:g} mm from "
+                 "the bone, so the map lacks it; check the registration, or raise max_gap_mm if the segmentation "
+                 "leaves a gap between bone and cartilage")
     past_end_share = result.area_past_bone_end / max(result.solid_area, np.finfo(float).tiny)
     if past_end_share > PAST_BONE_END_WARNED_SHARE:
         ctx.warn(f"{100 * past_end_share:.0f} % of the cartilage solid {solid.label!r} ({result.area_past_bone_end:.4g} "

@@ -291,6 +291,17 @@ def test_a_bone_sunk_into_the_cartilage_solid_is_warned_about(real_data, cli, tm
     report = next(step["report"] for step in document["steps"] if step["kernel"] == "thickness")
     assert report["footprint_share_of_bone_side"] < 0.6
     assert any("of the bone side of the cartilage solid" in w for w in document["warnings"]), document["warnings"]
+    # Only the 30 % of it farthest along that direction lifted 0.8 mm: 30 % of the rays lost, mean -6.6 %.
+    along = (points - centre) @ (middle / np.linalg.norm(middle))
+    top = along > np.quantile(along, 0.7)
+    partly = points + 0.8 * top[:, None] * (points - centre) / np.linalg.norm(points - centre, axis=1, keepdims=True)
+    trimesh.Trimesh(partly, solid.faces, process=False).export(tmp_path / "partly.stl")
+    completed = cli("run", REPO / "pipelines" / "mri-thickness.yaml", f"cartilage={tmp_path / 'partly.stl'}",
+                    f"bone={folder / 'm3_rfemur_mm.stl'}", "--out", tmp_path / "partly-out", "--json", "--quiet")
+    document = json.loads(completed.stdout)
+    report = next(step["report"] for step in document["steps"] if step["kernel"] == "thickness")
+    assert report["footprint_share_of_bone_side"] < 0.75
+    assert any("of the bone side of the cartilage solid" in w for w in document["warnings"]), document["warnings"]
     plain = cli("run", REPO / "pipelines" / "mri-thickness.yaml", f"cartilage={folder / 'm3_cg_jnt_rhip_fc_wo_gap.stl'}",
                 f"bone={folder / 'm3_rfemur_mm.stl'}", "--out", tmp_path / "plain", "--json", "--quiet")
     assert not json.loads(plain.stdout)["warnings"]
@@ -316,6 +327,16 @@ def test_a_bone_cropped_under_the_cartilage_is_warned_about(real_data, cli, tmp_
     whole, whole_report, _, _ = run_pipeline(cli, tmp_path / "whole", "mri-thickness.yaml",
                                              folder / "m3_cg_jnt_rhip_fc_wo_gap.stl", folder / "m3_rfemur_mm.stl")
     assert whole_report["solid_area_past_bone_end_mm2"] == 0.0 and whole["thickness_rays"] == 8572
+    # Cut only 2 mm inside the cartilage's far rim: 183 of 8572 rays lost, a narrow band past the end,
+    # still named (a reach of twice the median thickness had hidden it).
+    rim = femur.submesh([np.flatnonzero((femur.triangles_center - centre) @ axis
+                                        < ((solid.vertices - centre) @ axis).max() - 2.0)], append=True)
+    rim.export(tmp_path / "rim.stl")
+    _, rim_report, _, _ = run_pipeline(cli, tmp_path / "rim", "mri-thickness.yaml",
+                                       folder / "m3_cg_jnt_rhip_fc_wo_gap.stl", tmp_path / "rim.stl")
+    warnings = json.loads((tmp_path / "rim" / "out" / "results.json").read_text())["warnings"]
+    assert rim_report["solid_area_past_bone_end_mm2"] > 0.01 * solid.area
+    assert any("past the end of the bone" in w for w in warnings), warnings
     # A bone that ends where the cartilage does (its faces within 0.3 mm of the solid, a subchondral
     # patch): every ray is there, and no word (the rim's side wall is within the layer's thickness).
     from cartpipe.geometry.closest_point import closest_points_on_mesh

@@ -68,6 +68,8 @@ class ClosedSolidThickness:
     footprint_area, bone_side_area : float
         The bone's area under the footprint, and half the area of the solid's measured parts
         (a thin layer's bone side), mm^2: the libhip hips' footprints cover 92-95 % of it.
+    part_footprint_share : (k,) float ndarray
+        The same share for every part (NaN for a part with no bone under it).
     """
 
     rays: SolidThickness
@@ -83,6 +85,7 @@ class ClosedSolidThickness:
     solid_area: float = 0.0
     footprint_area: float = 0.0
     bone_side_area: float = 0.0
+    part_footprint_share: np.ndarray | None = None
 
     @property
     def lonely_parts(self) -> np.ndarray:
@@ -238,6 +241,12 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
     footprint_area = float(bone_vertex_areas[footprint].sum())
     bone_side_area = 0.5 * float(part_areas[measured_parts].sum())
     refuse_small_footprint(footprint_area, bone_side_area, cartilage=solid_label, bone=bone_label)
+    # The same share part by part: a part lifted off the bone is diluted by the others pooled.
+    under = footprint & (vertex_part >= 0)
+    part_share = np.full(len(part_areas), np.nan)
+    part_share[measured_parts] = (np.bincount(vertex_part[under], weights=bone_vertex_areas[under],
+                                              minlength=len(part_areas))[measured_parts]
+                                  / np.maximum(0.5 * part_areas[measured_parts], np.finfo(float).tiny))
     depth = rays.depth_inside[footprint]
     deep = np.isfinite(depth) & (depth > max_gap)
     if deep.mean() > INTERPENETRATION_SHARE:
@@ -250,15 +259,14 @@ def closed_solid_thickness(solid_vertices, solid_faces, bone_vertices, bone_face
                          f"within {max_distance:g} mm ({category_text(counts)})",
                          hint="raise max_mm or wall_angle_deg, or check the orientation of the bone")
     refuse_coincident(rays.thickness, cartilage=solid_label, bone=bone_label)
-    # Past the end by more than twice the layer's median thickness: not the rim of cartilage that
-    # ends where the bone does (a subchondral patch cut at the footprint's edge).
-    beyond = 2.0 * float(np.nanmedian(rays.thickness[footprint])) if counts["sample"] else 0.0
-    past_end = 0.0 if bone_closed else area_past_bone_end(solid_vertices, faces, bone_vertices, bone_faces,
-                                                          reach=max_distance, beyond=beyond,
-                                                          face_areas=solid_face_areas)
+    past_end = 0.0
+    if not bone_closed:
+        past_end = area_past_bone_end(solid_vertices, faces, bone_vertices, bone_faces, reach=max_distance,
+                                      beyond=_rim_reach(rays.thickness, footprint, bone_faces),
+                                      face_areas=solid_face_areas)
     return ClosedSolidThickness(rays, footprint[bone_faces].all(axis=1), float(volume), bool(reoriented), used, raw,
                                 vertex_part, part_areas, parts_reversed, past_end, float(solid_face_areas.sum()),
-                                footprint_area, bone_side_area)
+                                footprint_area, bone_side_area, part_share)
 
 
 def _part_by_part(origins, directions, solid_vertices, faces, labels, wall_normals, bone_vertices, bone_faces,
@@ -303,6 +311,27 @@ def _part_by_part(origins, directions, solid_vertices, faces, labels, wall_norma
     return best
 
 
+#: The rim of cartilage that ends where the bone does reaches past the bone's border by its side wall
+#: and the articular surface curving down to it: this far plus twice the thickness at the footprint's
+#: edge (the libhip hips over the footprint's own saved bone: 0 % past it, 2 % at 0 mm).
+RIM_REACH_MM = 1.0
+
+
+def _rim_reach(thickness, footprint, bone_faces):
+    """How far past an open bone's border the solid's rim may reach when the bone ends at the rim (mm).
+
+    :data:`RIM_REACH_MM` plus twice the median thickness at the footprint's edge (its vertices that
+    share a face with one off it): about 1.1 mm on the libhip hips, whose cartilage thins to nothing;
+    the Lenhart model's cartilage, 2-4 mm thick at its border, would get 5-9 mm.
+    """
+    on = footprint[bone_faces]
+    edge = np.zeros(len(footprint), dtype=bool)
+    mixed = on.any(axis=1) & ~on.all(axis=1)
+    edge[bone_faces[mixed].ravel()] = True
+    edge &= footprint & np.isfinite(thickness)
+    return RIM_REACH_MM + (2.0 * float(np.median(thickness[edge])) if edge.any() else 0.0)
+
+
 def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *, reach, beyond=0.0,
                        face_areas=None) -> float:
     """Area of the solid whose closest bone point, farther than ``beyond`` and within ``reach``, is on the open bone's border.
@@ -313,11 +342,12 @@ def area_past_bone_end(solid_vertices, solid_faces, bone_vertices, bone_faces, *
     cut have their closest bone point on the cut's border. A bone cropped far from the cartilage
     (a proximal femur cut at the shaft) has its border out of ``reach``, and a bone that ends where
     the cartilage does (a subchondral patch cut at the footprint's edge) has it within the layer's
-    thickness of the rim only: the caller passes twice the median thickness as ``beyond``. On the
-    libhip m3 hip (median 0.97 mm) with its femur cut by a plane through the cartilage at 70 % and
-    50 % of its half length: 11 % and 15 % of the solid's area (footprint 7141 and 6200 rays instead
-    of 8572, mean +1.0 % and +2.7 %); the whole femur, or the femur's faces within 0.3 mm of the
-    solid: 0 (2.5 % and 1.7 % without ``beyond``: the rim's side wall).
+    thickness of the rim only (the caller passes that reach as ``beyond``, :func:`_rim_reach`). On
+    the libhip m3 hip with its femur cut by a plane through the cartilage at 70 % and 50 % of its
+    half length: 13 % and 17 % of the solid's area (footprint 7141 and 6200 rays instead of 8572,
+    mean +1.0 % and +2.7 %); m4's cut 2 mm above the cartilage's lowest point: 2 % (8320 rays for
+    8499, mean +1.2 %); the whole femur, or a bone ending at the rim (the femur's faces within 0.3 mm
+    of the solid, the footprint's own saved bone): 0 (1.7-2.5 % without ``beyond``: the rim).
 
     Parameters
     ----------
