@@ -15,6 +15,7 @@ from cartpipe.geometry.areas import normal_lengths
 from cartpipe.geometry.enclosed_volume import enclosed_volume
 from cartpipe.geometry.input_error import InputError
 from cartpipe.geometry.normals import averaging_operator
+from cartpipe.geometry.vertex_geometry import vertex_areas
 from cartpipe.kernels._support import describe_part, warn_normal_radius
 
 #: Default reach of the facing rule for closed solids (see :func:`cartpipe.geometry.facing.facing_faces`).
@@ -205,8 +206,11 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
     return result, 100.0 * region.area / region.surface_area
 
 
-#: A part of a surface with fewer vertices near the other surface than this is not judged on its own.
-PART_OPPOSITION_MIN_VERTICES = 20
+#: A part of a surface with less of its area (mm^2) near and in front of the other surface than this is not
+#: judged on its own: the inverted Lenhart plateau has about 190 mm^2 there, the Lenhart patella, which
+#: barely touches the femoral cartilage in its pose (10 mm^2 of contact, 50 % opposed pooled), 9-16 mm^2 in
+#: any of its parts when split.
+PART_OPPOSITION_MIN_AREA_MM2 = 50.0
 
 
 def _refuse_a_part_inside_out(ctx, mesh, other, result):
@@ -214,7 +218,8 @@ def _refuse_a_part_inside_out(ctx, mesh, other, result):
 
     Pooled, a tibia with one plateau inside out read 53 % opposed, over the refusal (10 %) and
     the warning (50 %): 102.7 mm^2 for 168.1 with no word. Each part's winding is consistent on
-    its own edges, so no edge check sees it either.
+    its own edges, so no edge check sees it either. A part is judged on its vertices in front of
+    the other surface (on the side its normal points to), where an inverted part lies.
     """
     if result.opposed_vertices is None or mesh.n_faces == 0:
         return
@@ -223,11 +228,16 @@ def _refuse_a_part_inside_out(ctx, mesh, other, result):
         return
     vertex_part = np.full(mesh.n_vertices, -1, dtype=np.int64)
     vertex_part[mesh.faces.ravel()] = np.repeat(labels, 3)
-    counted = result.opposed_vertices >= 0
+    # On its vertices in front of the other surface only: an inside-out part lies there with its normals
+    # along the other's, while a rim that has curled behind the other surface (the Lenhart patella's
+    # distal rim: 95 % unopposed, in a part of its own) is no sign of one.
+    counted = (result.opposed_vertices >= 0) & result.in_front_of_b
     parts = vertex_part[counted]
     totals = np.bincount(parts, minlength=labels.max() + 1)
     opposed = np.bincount(parts, weights=result.opposed_vertices[counted], minlength=labels.max() + 1)
-    for part in np.flatnonzero(totals >= PART_OPPOSITION_MIN_VERTICES):
+    area = np.bincount(parts, weights=vertex_areas(mesh.vertices, mesh.faces, mesh.face_areas)[counted],
+                       minlength=labels.max() + 1)
+    for part in np.flatnonzero(area >= PART_OPPOSITION_MIN_AREA_MM2):
         share = opposed[part] / totals[part]
         what = describe_part(mesh, labels, part)
         if share < OPPOSED_REFUSED_SHARE:

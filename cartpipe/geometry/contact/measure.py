@@ -53,6 +53,8 @@ class ContactResult:
     opposed_vertices : (n,) int8 ndarray
         Per vertex of A, 1 where it counts for ``opposed_fraction`` as opposed, 0 as not, -1
         where it does not count (for the fraction part by part).
+    in_front_of_b : (n,) bool ndarray
+        Those of them on the side of B its normal at the closest point points to.
     triangulation_sag : float
         How far the two triangulations depart from the smooth surfaces through their corners in
         the contact zone (mm): the area-weighted median, over A's faces with a corner in
@@ -72,6 +74,7 @@ class ContactResult:
     beside_vertices: int = 0
     triangulation_sag: float = float("nan")
     opposed_vertices: np.ndarray | None = None
+    in_front_of_b: np.ndarray | None = None
 
 
 def _sub_triangles(vertices, faces, gap, face_normals, face_areas, candidate_mask, vertex_normals, surface_b,
@@ -286,6 +289,10 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
     opposition = np.einsum("ij,ij->i", normals[near], surface_b.face_normals(found.closest.face[near]))
     opposed_vertices = np.full(len(vertices_a), -1, dtype=np.int8)
     opposed_vertices[rows[near]] = opposition < 0
+    # Which of them lie in front of B (on the side its normal points to), as A's vertices in contact do.
+    front_of_b = np.zeros(len(vertices_a), dtype=bool)
+    front_of_b[rows[near]] = np.einsum("ij,ij->i", points[near] - found.closest.point[near],
+                                       surface_b.face_normals(found.closest.face[near])) > 0
     seconds = {"signed_gap": gap_found - started, "classify_and_clip": time.perf_counter() - gap_found,
                "sub_triangle_gaps": split_seconds}
     return ContactResult(
@@ -300,4 +307,5 @@ def measure_contact(vertices_a, faces_a, surface_b: OpposingSurface, *, eps1=DEF
         beside_vertices=int(np.count_nonzero(beside)),
         triangulation_sag=sag,
         opposed_vertices=opposed_vertices,
+        in_front_of_b=front_of_b,
     )
