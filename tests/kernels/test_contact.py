@@ -598,6 +598,16 @@ def test_real_tibia_with_one_plateau_inside_out_is_refused(real_data, ctx):
     b = Mesh.from_arrays(femoral.vertices * 1000.0, femoral.faces, label="femur")
     with pytest.raises(KernelError, match="this part is inside out"):
         run(ctx, a, b)
+    # The patella, which barely touches the femoral cartilage in this pose (50 % opposed pooled), cut in
+    # two along its length: no part has 50 mm^2 near and in front of it, so it is judged pooled only.
+    patella = trimesh.load(folder / "lenhart2015-R-patella-cartilage.stl")
+    along = patella.triangles_center @ np.linalg.svd(patella.vertices - patella.vertices.mean(axis=0))[2][0]
+    for share in (0.2, 0.5, 0.8):
+        cut = np.quantile(along, share)
+        keep = np.abs(along - cut) > 0.6e-3  # a gap of about two rows of faces
+        split = Mesh.from_arrays(patella.vertices * 1000.0, patella.faces[keep], label="patella")
+        assert split.face_labels.max() >= 1
+        assert run(ctx, split, b)["contact_area"] > 0
     assert run(ctx, Mesh.from_arrays(tibia.vertices * 1000.0, tibia.faces, label="tibia"), b)["contact_area"] == \
         pytest.approx(168.15, abs=0.01)
 
