@@ -20,6 +20,9 @@ from cartpipe.geometry.units import SCALE_TO_MM
 #: or fitted to markers (a rotation printed with 5 decimals: 1e-5; a motion-capture fit: 1e-4): its R is
 #: replaced by the nearest rotation. Farther, it is refused unless allow_scale.
 NEAR_RIGID_TOLERANCE = 1e-3
+#: ... as long as replacing it moves no vertex by more than this (mm): beyond, the matrix's digits do not
+#: fix the pose to the contact's eps1 and it is refused.
+ORTHONORMALISED_MAX_MM = 1e-3
 
 
 def read_matrix(path) -> np.ndarray:
@@ -98,13 +101,14 @@ def read_matrix(path) -> np.ndarray:
         Param("matrix", str, "", description="file with the 4x4 matrix [R t; 0 0 0 1] (t in mm); "
               "empty: identity"),
         Param("allow_scale", bool, False, description="accept a non-rigid matrix (scale, shear, mirror)"),
-        Param("units", str, "mm", choices=tuple(SCALE_TO_MM),
-              description="units of the matrix's translation column (cm, in and m are scaled to mm)"),
+        Param("units", str, "", choices=("",) + tuple(SCALE_TO_MM),
+              description="units of the matrix's translation column (cm, in and m are scaled to mm); empty: mm, "
+                          "warned about when the meshes were read in other units"),
         Param("mesh_units", str, "mm", choices=tuple(SCALE_TO_MM),
               description="units the meshes were read in (load's units): a translation in other units is warned about"),
     ],
 )
-def transform(ctx, mesh, *, matrix, allow_scale, units="mm", mesh_units="mm"):
+def transform(ctx, mesh, *, matrix, allow_scale, units="", mesh_units="mm"):
     """Move a mesh rigidly by a 4x4 homogeneous matrix read from a text file.
 
     ``matrix`` names a file of 4 rows of 4 numbers, ``[R t; 0 0 0 1]`` with ``t`` in mm; an
@@ -115,29 +119,42 @@ def transform(ctx, mesh, *, matrix, allow_scale, units="mm", mesh_units="mm"):
         ctx.note(matrix="identity")
         return mesh
     homogeneous = read_matrix(matrix)
+    said = bool(units)
+    units = units or "mm"
     homogeneous[:3, 3] *= SCALE_TO_MM[units]
     linear = homogeneous[:3, :3]
     error = rigidity_error(linear)
     determinant = float(np.linalg.det(linear))
-    if units != mesh_units and np.any(homogeneous[:3, 3]):
-        ctx.warn(f"{matrix}: the translation is read in {units} and the meshes were in {mesh_units}: if the matrix "
-                 f"came with the meshes, in {mesh_units}, set its units to {mesh_units} (contact.yaml: --set "
-                 f"transform_units={mesh_units}); read in {units}, it moves {mesh.label!r} by "
+    if not said and units != mesh_units and np.any(homogeneous[:3, 3]):
+        ctx.warn(f"{matrix}: the translation is read in mm and the meshes were in {mesh_units}: if the matrix "
+                 f"came with the meshes, in {mesh_units}, say so (contact.yaml: --set transform_units={mesh_units}; "
+                 f"--set transform_units=mm confirms mm); read in mm, it moves {mesh.label!r} by "
                  f"{np.linalg.norm(homogeneous[:3, 3]):.4g} mm")
     orthonormalised = False
-    if RIGID_TOLERANCE < error <= NEAR_RIGID_TOLERANCE and determinant > 0 and not allow_scale:
-        # A rigid motion written with too few digits: the nearest rotation moves the mesh rigidly.
-        homogeneous[:3, :3] = nearest_rotation(linear)
+    # How far the matrix's inexactness may move the mesh: the error times its farthest vertex from the
+    # origin (CT data sits ~850 mm from it, where 1e-4 is 0.08 mm, eight times the contact's eps1).
+    reach = float(np.abs(mesh.vertices).max()) * np.sqrt(3) if mesh.n_vertices else 0.0
+    rotation = nearest_rotation(linear) if determinant > 0 else None
+    moved_by = float(np.abs(rotation - linear).max()) * reach if rotation is not None else np.inf
+    if (RIGID_TOLERANCE < error <= NEAR_RIGID_TOLERANCE and moved_by <= ORTHONORMALISED_MAX_MM
+            and not allow_scale):
+        # A rigid motion written with a digit too few: the nearest rotation moves the mesh rigidly.
+        homogeneous[:3, :3] = rotation
         linear, orthonormalised = homogeneous[:3, :3], True
-        ctx.note(orthonormalised_from_error=error)
+        ctx.note(orthonormalised_from_error=error, orthonormalised_moves_mm=moved_by)
         error = rigidity_error(linear)
     if error > RIGID_TOLERANCE:
         if not allow_scale:
+            near = error <= NEAR_RIGID_TOLERANCE and determinant > 0
             raise KernelError(
                 f"{matrix}: the matrix is not rigid (|R^T R - I| or |det R - 1| is {error:.3g}, "
-                f"det R = {determinant:.6g}; tolerance {RIGID_TOLERANCE:g})",
-                hint="a loaded pose is a rigid motion; fix the matrix, or set allow_scale: true on the transform "
-                     "step if scaling is intended (contact.yaml's transforms take rigid matrices only)")
+                f"det R = {determinant:.6g}; tolerance {RIGID_TOLERANCE:g})"
+                + (f": at this mesh's distance from the origin that uncertainty moves it by up to {moved_by:.2g} mm"
+                   if near else ""),
+                hint=("write R with more digits (at least 7 significant ones), or the pose relative to a point "
+                      "near the joint" if near else
+                      "a loaded pose is a rigid motion; fix the matrix, or set allow_scale: true on the transform "
+                      "step if scaling is intended (contact.yaml's transforms take rigid matrices only)"))
         if abs(determinant) < 1e-12:
             raise KernelError(f"{matrix}: the matrix is singular (det R = {determinant:.3g})")
     vertices, faces = apply_transform(mesh.vertices, mesh.faces, homogeneous)

@@ -15,7 +15,7 @@ params:
   units: {default: mm, description: "units of the input files (mm; cm, in or m are scaled to mm)"}
   transform_a: {default: "", description: "4x4 matrix file [R t; 0 0 0 1] (t in transform_units) placing A in the loaded pose; empty: as scanned"}
   transform_b: {default: "", description: "4x4 matrix file placing B in the loaded pose; empty: as scanned"}
-  transform_units: {default: mm, description: "units of the matrices' translation (mm; cm, in or m are scaled to mm)"}
+  transform_units: {default: "", description: "units of the matrices' translation (mm, cm, in or m, scaled to mm); empty: mm, warned about when units is not mm"}
   eps1_mm: {default: 0.01, description: "largest gap still in contact (Grabner: 0.01 mm)"}
   eps2_mm: {default: 1.0, description: "largest overlap depth still in contact (Grabner: 1 mm)"}
   normal_radius_mm: {default: 0.0, description: "closed solids: the facing rule looks along the face normals at this scale (0: each face's own)"}

@@ -130,6 +130,11 @@ def test_a_rotation_printed_with_four_decimals_is_taken_as_its_nearest_rotation(
     assert ctx.report["rigidity_error"] < 1e-12
     assert np.allclose(triangle_areas(moved.vertices, moved.faces), triangle_areas(mesh.vertices, mesh.faces))
     assert np.abs(moved.vertices - (mesh.vertices @ matrix[:3, :3].T + matrix[:3, 3])).max() < 2e-3
+    # The same matrix on a mesh 846 mm from the origin (CT coordinates): its four decimals fix the pose
+    # only to ~0.05 mm there, and replacing R moved the hip enough to read 266.6 mm^2 of contact for 352.9.
+    far = Mesh.from_arrays(mesh.vertices + [846.0, -120.0, 60.0], mesh.faces)
+    with pytest.raises(KernelError, match="moves it by up to"):
+        transform(ctx, far, matrix=str(path), allow_scale=False)
 
 
 def test_the_translation_is_read_in_its_units_and_a_mismatch_with_the_meshes_is_warned_about(ctx, tmp_path):
@@ -141,7 +146,9 @@ def test_the_translation_is_read_in_its_units_and_a_mismatch_with_the_meshes_is_
     moved = transform(ctx, mesh, matrix=path, allow_scale=False, units="m", mesh_units="m")
     assert np.allclose(moved.vertices, mesh.vertices @ matrix[:3, :3].T + [12.5, -3.0, 0.0], atol=1e-9)
     assert not ctx.warnings
-    transform(ctx, mesh, matrix=path, allow_scale=False, units="mm", mesh_units="m")
+    transform(ctx, mesh, matrix=path, allow_scale=False, units="mm", mesh_units="m")  # said: no word
+    assert not ctx.warnings
+    transform(ctx, mesh, matrix=path, allow_scale=False, units="", mesh_units="m")  # not said: read as mm
     assert len(ctx.warnings) == 1 and "transform_units=m" in ctx.warnings[0]
 
 
