@@ -15,6 +15,9 @@ from cartpipe.geometry.hole_filling.patches import TRIANGLE_MAX_ANGLE_DEG
 #: scans' holes, 0.5-1.5 mm across the semi-axes: up to 7 mm^2), a full-thickness lesion cut out of a
 #: cartilage scan is not (6 and 10 mm across: 28 and 79 mm^2), and its patch is measured as cartilage.
 LARGE_HOLE_MM2 = 10.0
+#: ... and larger than this many of the faces around it: a synthetic scan at 1000-2000 faces has gaps of
+#: 10-27 mm^2 that are whole faces (about 1 mm^2 each); the Lenhart knee's faces are 0.24 mm^2.
+HOLE_FACES_WARNED = 40
 
 
 def _extend_fields(fields, n_total):
@@ -89,13 +92,15 @@ def fill_holes_kernel(ctx, mesh, *, keep_border, max_perimeter_mm, max_edges, fi
         ctx.warn(f"hole {hole['hole']} ({hole['boundary_edges']} edges) closed by {hole['method']}: "
                  f"{hole['fallback_reason']}")
     added_area = float(sum(h["added_area_mm2"] for h in result.holes))
-    large = [h for h in result.holes if warn_area_mm2 > 0 and h["added_area_mm2"] > warn_area_mm2]
+    # Over the limit and over HOLE_FACES_WARNED of the mesh's faces there: a coarse mesh's gaps are whole faces.
+    large = [h for h in result.holes if warn_area_mm2 > 0
+             and h["added_area_mm2"] > max(warn_area_mm2, HOLE_FACES_WARNED * h["border_triangle_area_mm2"])]
     if large:
         sizes = ", ".join(f"{h['added_area_mm2']:.3g} mm^2 (perimeter {h['perimeter_mm']:.3g} mm)" for h in large)
         ctx.warn(f"{mesh.label}: {len(large)} hole(s) larger than {warn_area_mm2:g} mm^2 filled and measured as "
                  f"the surface around them: {sizes}. Scan gaps are a few mm^2; if a hole is a lesion (cartilage "
-                 "missing down to the bone), the volume and thickness there are not the joint's: give a scan that "
-                 "covers the lesion's floor (the exposed bone) instead of a hole")
+                 "missing down to the bone, cut out of the scan), the volume and thickness there are not the joint's: "
+                 "give a scan that covers the lesion's floor (the exposed bone) instead of a hole")
     ctx.note(holes=result.holes, open_loops=result.open_loops,
              boundary_loops_after=len(result.open_loops))
     ctx.log(f"{mesh.label}: filled {len(result.holes)} holes ({added_area:.3f} mm^2), "
