@@ -564,16 +564,20 @@ def test_real_hip_contact_at_eps1_below_the_meshes_chord_sag_is_warned_about(rea
     assert not any("chord sag" in w for w in ctx.warnings)
 
 
+def knee_tibia_and_femoral_cartilage(folder):
+    """The Lenhart tibial cartilage and the femoral cartilage (the largest part of the combined file), trimesh, m."""
+    tibia = trimesh.load(folder / "lenhart2015-R-tibia-cartilage.stl")
+    combined = trimesh.load(folder / "combined_tibia_femur_cartilage.stl")
+    labels = trimesh.graph.connected_component_labels(combined.face_adjacency, node_count=len(combined.faces))
+    return tibia, combined.submesh([np.flatnonzero(labels == np.bincount(labels).argmax())], append=True)
+
+
 def test_real_knee_remeshed_has_no_false_overlap_where_b_border_crosses_a_side_wall(real_data, ctx):
     # The Lenhart tibia against the femoral cartilage, both Loop-subdivided once: in 8 faces that
     # B's border crosses, the side wall's corners inside the border read as gaps (+7.8 mm, they do
     # not face B) and those past it as the rim plane's continued overlap (-7.6 mm): the clipping
     # drew a contact band between them, max_overlap = eps2 (1.0 mm) against a deepest vertex 0.399.
-    folder = real_data / "knee-lenhart2015"
-    tibia = trimesh.load(folder / "lenhart2015-R-tibia-cartilage.stl")
-    combined = trimesh.load(folder / "combined_tibia_femur_cartilage.stl")
-    labels = trimesh.graph.connected_component_labels(combined.face_adjacency, node_count=len(combined.faces))
-    femoral = combined.submesh([np.flatnonzero(labels == np.bincount(labels).argmax())], append=True)
+    tibia, femoral = knee_tibia_and_femoral_cartilage(real_data / "knee-lenhart2015")
     a, b = (Mesh.from_arrays(*(lambda m: (m.vertices * 1000.0, m.faces))(mesh.subdivide_loop(iterations=1)),
                              label=label) for mesh, label in ((tibia, "tibia"), (femoral, "femur")))
     out = run(ctx, a, b)
@@ -586,10 +590,7 @@ def test_real_tibia_with_one_plateau_inside_out_is_refused(real_data, ctx):
     # Each plateau's winding is consistent on its own edges, and pooled the vertices read 53 %
     # opposed: 102.7 mm^2 for 168.1 with no word. Judged part by part, the inverted one is named.
     folder = real_data / "knee-lenhart2015"
-    tibia = trimesh.load(folder / "lenhart2015-R-tibia-cartilage.stl")
-    combined = trimesh.load(folder / "combined_tibia_femur_cartilage.stl")
-    labels = trimesh.graph.connected_component_labels(combined.face_adjacency, node_count=len(combined.faces))
-    femoral = combined.submesh([np.flatnonzero(labels == np.bincount(labels).argmax())], append=True)
+    tibia, femoral = knee_tibia_and_femoral_cartilage(folder)
     plateau = trimesh.graph.connected_component_labels(tibia.face_adjacency, node_count=len(tibia.faces))
     faces = tibia.faces.copy()
     flip = plateau == np.bincount(plateau).argmax()
