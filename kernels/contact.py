@@ -207,8 +207,8 @@ def _one_side(ctx, side, other_side, eps1_mm, eps2_mm, method):
 
 
 #: A part of a surface with less of its area (mm^2) near and in front of the other surface than this is not
-#: judged on its own: the inverted Lenhart plateau has about 190 mm^2 there, the Lenhart patella, which
-#: barely touches the femoral cartilage in its pose (10 mm^2 of contact, 50 % opposed pooled), 9-16 mm^2 in
+#: judged on its own: the inverted Lenhart plateau has 187 mm^2 there, the Lenhart patella, which
+#: barely touches the femoral cartilage in its pose (10 mm^2 of contact, 50 % opposed pooled), 4-16 mm^2 in
 #: any of its parts when split.
 PART_OPPOSITION_MIN_AREA_MM2 = 50.0
 
