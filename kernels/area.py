@@ -7,15 +7,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from cartpipe import Input, KernelError, Output, kernel
+from cartpipe import Input, KernelError, Output, Param, kernel
+
+#: No human joint surface or bone has more area than this (mm^2, 0.2 m^2: four times a femur's
+#: whole surface): a mm file read as cm measures 100 times its area (the libhip m3 cartilage:
+#: 1,013,998.7 mm^2 with exit 0).
+MAX_AREA_MM2 = 200_000.0
 
 
 @kernel(
     "area",
     pops=[Input("mesh", keep=True, description="surface to measure (left on the stack)")],
     pushes=[Output("area", unit="mm^2", description="sum of the triangle areas")],
+    params=[Param("max_area_mm2", float, MAX_AREA_MM2, unit="mm^2", min=0, exclusive_min=True,
+                  description="larger areas stop the run: no human joint surface or bone is that large "
+                              "(the units are wrong); raise it for other specimens")],
 )
-def area(ctx, mesh):
+def area(ctx, mesh, *, max_area_mm2=MAX_AREA_MM2):
     """Total surface area: the sum of the areas of all triangles.
 
     Works on open and closed meshes. Use ``as:`` to name the result
@@ -37,4 +45,9 @@ def area(ctx, mesh):
     if not mesh.area > 0:
         raise KernelError(f"{mesh.label}: its triangles have no area (all of them degenerate)",
                           hint="the file is corrupt: re-export it from the scanner or segmentation software")
+    if mesh.area > max_area_mm2:
+        raise KernelError(f"{mesh.label}: an area of {mesh.area:.6g} mm^2 is more than any human joint surface or "
+                          f"bone has (max_area_mm2 = {max_area_mm2:g})",
+                          hint="check the units the file was read in (--set units=mm, cm or m as it is: a mm file "
+                               "read as cm measures 100 times its area), or raise max_area_mm2 on the area step")
     return mesh.area

@@ -47,3 +47,13 @@ def test_faces_naming_a_vertex_twice_are_named_as_such():
     faces = np.vstack([sphere.faces, sphere.faces[:3, [0, 0, 1]]])
     with pytest.raises(KernelError, match="3 faces name a vertex twice"):
         area(KernelContext(step="t", pipeline_dir=".", quiet=True), Mesh.from_arrays(sphere.vertices, faces, label="m"))
+
+
+def test_an_area_no_joint_or_bone_has_stops_the_run(cli, real_data):
+    # The libhip m3 cartilage (mm) read as cm measured 1,013,998.7 mm^2 with exit 0.
+    cartilage = real_data / "hip-libhip-m3" / "m3_cg_jnt_rhip_fc_wo_gap.stl"
+    wrong = cli("run", "area", cartilage, "--set", "units=cm", "--quiet")
+    assert wrong.returncode == 2 and "more than any human joint surface or bone" in wrong.stderr
+    assert "--set units=mm" in wrong.stderr
+    right = cli("run", "area", cartilage, "--json", "--quiet")
+    assert right.returncode == 0
