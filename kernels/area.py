@@ -9,8 +9,8 @@ import numpy as np
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 
-#: No human joint surface or bone has more area than this (mm^2, 0.2 m^2; the libhip m3 femur, the
-#: largest surface in ../shared/real-data, has 24080 mm^2): a mm file read as cm measures 100 times its
+#: No human joint surface or bone has more area than this (mm^2, 0.2 m^2; the libhip m4 femur, the
+#: largest surface in ../shared/real-data, has 27501 mm^2): a mm file read as cm measures 100 times its
 #: area (the libhip m3 cartilage: 1,013,998.7 mm^2 with exit 0).
 MAX_AREA_MM2 = 200_000.0
 
