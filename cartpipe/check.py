@@ -56,6 +56,9 @@ def parse_overrides(pairs) -> dict:
             value = yaml.safe_load(text) if text.strip() else ""
         except yaml.YAMLError:
             value = text
+        if _YAML11_NUMBER.fullmatch(text.strip()):
+            # YAML 1.1 reads 0x10 as 16, 010 as 8, 0b11 as 3 and 1_0 as 10: a typo, not a number meant.
+            value = text
         if not isinstance(value, (str, int, float, bool)):  # dicts, lists, null, dates: keep the text
             value = text
         if isinstance(value, str):
@@ -66,6 +69,10 @@ def parse_overrides(pairs) -> dict:
                             hint=f"give --set {name}=... once")
         overrides[name] = value
     return overrides
+
+
+#: Numbers YAML 1.1 reads in forms nobody types for a measurement: hex, octal, binary, sexagesimal, underscores.
+_YAML11_NUMBER = re.compile(r"[+-]?(0[xXoObB][0-9a-fA-F_]+|0[0-7_]+|\d[\d_]*_[\d_.]*|\d+(:[0-5]?\d)+(\.\d*)?)")
 
 
 def _number(text: str):

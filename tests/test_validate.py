@@ -224,3 +224,11 @@ def test_an_unclosed_placeholder_is_named_at_its_line(tmp_path):
           - area
     """)
     assert len(errors) == 1 and "opens a ${...} it does not close" in str(errors[0]) and errors[0].line == 5
+
+
+def test_yaml_1_1_number_forms_on_the_command_line_are_not_reinterpreted():
+    # YAML 1.1 read --set max_mm=0x10 as 16, 010 as 8 and 1:30 as 90: typos taken as other numbers.
+    assert parse_overrides(["max_mm=0x10"])["max_mm"] == "0x10"  # refused by a numeric param
+    assert parse_overrides(["max_mm=1:30"])["max_mm"] == "1:30"
+    assert parse_overrides(["max_mm=010"])["max_mm"] == 10  # decimal, as typed
+    assert parse_overrides(["max_mm=0.05"])["max_mm"] == 0.05 and parse_overrides(["n=12"])["n"] == 12
