@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from cartpipe import Input, KernelError, Output, Param, kernel
 from cartpipe.geometry.diagnose import diagnose
-from cartpipe.geometry.mesh_repair import INSTALL_HINT, repair_mesh
+from cartpipe.geometry.mesh_repair import INSTALL_HINT, repair_mesh, unmerged_border_vertices
 
 REPAIR_COUNTS = ("duplicate_vertices", "degenerate_faces", "duplicate_faces", "nonmanifold_edges",
                  "inconsistent_edges", "unreferenced_vertices")
@@ -37,35 +37,13 @@ def repair(ctx, mesh, *, merge_tolerance_mm):
         raise KernelError(f"mesh {mesh.label!r} has no faces left after repair",
                           hint="the file holds only degenerate or non-manifold faces; check it with `cartpipe inspect`")
     after = diagnose(vertices, faces)
-    _warn_unmerged_border(ctx, mesh.label, vertices, faces, merge_tolerance_mm)
+    unmerged, precision = unmerged_border_vertices(vertices, faces, merge_tolerance_mm)
+    if unmerged:
+        ctx.warn(f"mesh {mesh.label!r}: {unmerged} border vertices lie within {precision:.2g} mm of another (the "
+                 f"float32 rounding of coordinates this far from the origin), over merge_tolerance_mm = "
+                 f"{merge_tolerance_mm:g}: set merge_tolerance_mm to {precision:.2g} to merge them")
     ctx.note(before={k: before[k] for k in REPAIR_COUNTS}, after={k: after[k] for k in REPAIR_COUNTS},
              faces_removed=before["faces"] - after["faces"])
     if mesh.vertex_fields:
         ctx.warn(f"repair renumbers vertices; dropped fields {', '.join(mesh.vertex_fields)}")
     return mesh.replace(vertices=vertices, faces=faces, vertex_fields={}, face_fields={}, step="repair")
-
-
-def _warn_unmerged_border(ctx, label, vertices, faces, merge_tolerance_mm):
-    """Border vertices that lie on each other within the coordinates' float32 precision, unmerged.
-
-    An export whose duplicated vertices were written in float32 (binary STL, PLY ``float``) far from
-    the origin differs by its rounding there, 6e-5 mm at a CT hip's 824 mm: over the default
-    tolerance, so the soup stayed a soup and the next step stopped on its "boundary edges".
-    """
-    import numpy as np
-
-    from cartpipe.geometry.topology import boundary_vertex_mask
-
-    border = np.flatnonzero(boundary_vertex_mask(faces, len(vertices)))
-    if len(border) < 2:
-        return
-    precision = 8.0 * float(np.spacing(np.float32(np.abs(vertices).max())))
-    if precision <= merge_tolerance_mm:
-        return
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(vertices[border]).query_pairs(precision, output_type="ndarray")
-    if len(pairs):
-        ctx.warn(f"mesh {label!r}: {len(np.unique(pairs))} border vertices lie within {precision:.2g} mm of another "
-                 f"(the float32 rounding of coordinates this far from the origin), over merge_tolerance_mm = "
-                 f"{merge_tolerance_mm:g}: set merge_tolerance_mm to {precision:.2g} to merge them")

@@ -83,6 +83,50 @@ def repair_mesh(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: flo
     return new_vertices, np.ascontiguousarray(new_faces)
 
 
+def unmerged_border_vertices(vertices: np.ndarray, faces: np.ndarray, merge_tolerance_mm: float):
+    """Border vertices that lie on another one within the coordinates' float32 rounding, but over the tolerance.
+
+    A soup whose copies of a vertex were written in float32 (binary STL, PLY ``float``) far from the
+    origin differs by the rounding there, 6e-5 mm at a CT hip's 824 mm: over the default merge
+    tolerance, so it stays a soup and the next step stops on its boundary edges.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float ndarray
+    faces : (m, 3) int ndarray
+        The repaired mesh.
+    merge_tolerance_mm : float
+        The tolerance the vertices were merged with.
+
+    Returns
+    -------
+    count : int
+        Border vertices within ``precision`` of another border vertex (0 when ``precision`` is
+        not above the tolerance).
+    precision : float
+        Eight float32 steps at the largest coordinate (mm): the tolerance that merges them.
+
+    Examples
+    --------
+    Two triangles meeting along an edge whose copies differ by 1e-4 mm, 800 mm from the origin:
+
+    >>> v = np.array([[0., 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 1e-4], [0, 1, 0], [1, 1, 0]]) + 800
+    >>> count, precision = unmerged_border_vertices(v, np.array([[0, 1, 2], [3, 5, 4]]), 1e-6)
+    >>> count, round(precision, 6)
+    (4, 0.000488)
+    """
+    from cartpipe.geometry.topology import boundary_vertex_mask
+
+    precision = 8.0 * float(np.spacing(np.float32(np.abs(vertices).max()))) if len(vertices) else 0.0
+    border = np.flatnonzero(boundary_vertex_mask(faces, len(vertices)))
+    if precision <= merge_tolerance_mm or len(border) < 2:
+        return 0, precision
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(vertices[border]).query_pairs(precision, output_type="ndarray")
+    return int(len(np.unique(pairs))), precision
+
+
 def faces_on_nonmanifold_edges(faces: np.ndarray) -> np.ndarray:
     """Faces with an edge that three or more faces share.
 
